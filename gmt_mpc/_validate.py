@@ -1,0 +1,75 @@
+"""Small argument checks shared by the public constructors.
+
+Each check raises :class:`~gmt_mpc.errors.ParameterError` or :class:`~gmt_mpc.errors.ParameterTypeError`
+with a one-line message that names the parameter, its value and the rule it breaks.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+from collections.abc import Iterable
+from numbers import Real
+
+import numpy as np
+
+from .errors import ParameterError, ParameterTypeError, UnknownNameError
+
+
+def real(name: str, value: object) -> float:
+    """Return ``value`` as a finite float, or raise naming ``name``."""
+    if isinstance(value, bool) or not isinstance(value, Real | np.floating | np.integer):
+        raise ParameterTypeError(f"{name} ({value!r}) must be a real number")
+    out = float(value)
+    if not math.isfinite(out):
+        raise ParameterError(f"{name} ({value!r}) must be finite")
+    return out
+
+
+def positive(name: str, value: object) -> float:
+    """Return ``value`` as a float > 0."""
+    out = real(name, value)
+    if out <= 0.0:
+        raise ParameterError(f"{name} ({value!r}) must be > 0")
+    return out
+
+
+def nonnegative(name: str, value: object) -> float:
+    """Return ``value`` as a float >= 0."""
+    out = real(name, value)
+    if out < 0.0:
+        raise ParameterError(f"{name} ({value!r}) must be >= 0")
+    return out
+
+
+def integer(name: str, value: object, minimum: int | None = None) -> int:
+    """Return ``value`` as an int (``minimum`` inclusive)."""
+    if isinstance(value, bool) or not isinstance(value, int | np.integer):
+        raise ParameterTypeError(f"{name} ({value!r}) must be an integer")
+    out = int(value)
+    if minimum is not None and out < minimum:
+        raise ParameterError(f"{name} ({out}) must be >= {minimum}")
+    return out
+
+
+def finite_vector(name: str, value: object, size: int) -> np.ndarray:
+    """Return ``value`` as a finite float vector of length ``size``."""
+    try:
+        arr = np.asarray(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError) as exc:
+        raise ParameterTypeError(f"{name} ({value!r}) must be a vector of {size} real numbers") from exc
+    if arr.size != size:
+        raise ParameterError(f"{name} has length {arr.size}, must have length {size}")
+    if not np.all(np.isfinite(arr)):
+        raise ParameterError(f"{name} ({arr.tolist()}) must be finite")
+    return arr
+
+
+def choice(name: str, value: object, options: Iterable[str]) -> str:
+    """Return ``value`` if it is one of ``options``, else raise with the options and a suggestion."""
+    opts = sorted(options)
+    if not isinstance(value, str) or value not in opts:
+        near = difflib.get_close_matches(str(value), opts, n=1)
+        hint = f" (did you mean {near[0]!r}?)" if near else ""
+        raise UnknownNameError(f"{name} ({value!r}) must be one of {', '.join(map(repr, opts))}{hint}")
+    return value

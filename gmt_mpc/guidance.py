@@ -1,0 +1,160 @@
+"""Altitude guidance, §3: critical and trusted regions, z_0, z_r and the criteria gamma and lambda.
+
+All lengths in metres. The camera footprint is the square ``L_FOV`` of eq. (11)-(12); the true footprint
+check of the simulation uses the camera's actual angles.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import _validate as v
+
+
+class LemmaWarning(UserWarning):
+    """A choice breaks a sufficient condition of the paper (Lemma 1's bound on z_0)."""
+
+
+@dataclass(frozen=True)
+class ErrorBounds:
+    """Upper bounds of the localisation errors, eq. (10), in metres (Table 3).
+
+    Attributes
+    ----------
+    uav, mt : tuple of float
+        ``(delta_x, delta_y, delta_z)`` bounds of the quadrotor and the target position errors.
+    """
+
+    uav: tuple[float, float, float] = (0.10, 0.15, 0.10)
+    mt: tuple[float, float, float] = (0.10, 0.15, 0.10)
+
+    def __post_init__(self) -> None:
+        for who in ("uav", "mt"):
+            vals = getattr(self, who)
+            if len(vals) != 3:
+                raise v.ParameterError(f"ErrorBounds.{who} has {len(vals)} values, must have 3 (x, y, z)")
+            for axis, val in zip("xyz", vals, strict=True):
+                v.nonnegative(f"ErrorBounds.{who}.{axis}", val)
+
+    @property
+    def delta_xy(self) -> float:
+        """``Delta_x-y = max(|d_x^uav| + |d_x^mt|, |d_y^uav| + |d_y^mt|)`` (§3.1)."""
+        return max(self.uav[0] + self.mt[0], self.uav[1] + self.mt[1])
+
+    @property
+    def delta_z(self) -> float:
+        """``Delta_z``: the altitude errors' effect on the horizontal plane (§3.1).
+
+        Taken as ``|d_z^mt| + |d_z^uav|`` (the paper's bar-Delta_z): with the footprint no smaller than
+        the height (Assumption 2, a 90 degree full angle at the limit), an altitude error moves the footprint
+        edge by at most half of itself on each side. Table 3 prints Delta_z = 20 cm = 10 + 10 cm.
+        """
+        return self.uav[2] + self.mt[2]
+
+
+def critical_region(epsilon: float, bounds: ErrorBounds) -> float:
+    """``L_C = epsilon + 2 (Delta_z + Delta_x-y)``, eq. (14)-(15).
+
+    Parameters
+    ----------
+    epsilon : float
+        The margin for target bursts faster than the quadrotor, metres, > 0.
+    """
+    eps = v.positive("epsilon", epsilon)
+    return eps + 2.0 * (bounds.delta_z + bounds.delta_xy)
+
+
+def trusted_region(z_hat: float, z_0: float) -> float:
+    """``L_TR(z_hat) = z_hat - z_0`` above ``z_0``, else 0, eq. (16)."""
+    return max(z_hat - z_0, 0.0)
+
+
+def footprint_side(z_hat: float, z_0: float, L_C: float) -> float:
+    """``L_FOV(z_hat) = L_TR(z_hat) + L_C``, eq. (12)."""
+    return trusted_region(z_hat, z_0) + L_C
+
+
+def z0_lemma1(z_mt_hat: float, L_C: float, margin: float = 0.0) -> float:
+    """The lowest altitude Lemma 1 allows: ``z_0 = L_C + z_mt_hat (+ margin)``."""
+    return L_C + z_mt_hat + v.nonnegative("margin", margin)
+
+
+def z0_offset(z_mt_hat: float, dz0: float, L_C: float, warn: bool = True) -> float:
+    """``z_0 = z_mt_hat + dz0``, a fixed offset above the target (Table 3's Delta z0).
+
+    Warns with :class:`LemmaWarning` when ``dz0 < L_C``, which breaks Lemma 1 (Table 3: dz0 = 2.8 m but
+    L_C = 3.0 m).
+    """
+    dz0 = v.real("dz0", dz0)
+    if warn and dz0 < L_C:
+        warnings.warn(f"dz0 ({dz0} m) is below L_C ({L_C} m): z_0 breaks Lemma 1 (z_0 >= L_C + z_mt)",
+                      LemmaWarning, stacklevel=2)
+    return z_mt_hat + dz0
+
+
+def z_reference(e_x: float, e_y: float, z_0: float, adjust: bool = True) -> float:
+    """Altitude reference: eq. (20) ``2 max(|e_x|, |e_y|) + z_0`` (proposed), or eq. (29) ``z_0``."""
+    return 2.0 * max(abs(e_x), abs(e_y)) + z_0 if adjust else z_0
+
+
+def gamma(e_z: float, epsilon: float) -> float:
+    """Lemma 3's criterion ``gamma = e_z + epsilon`` (> 0 keeps the target in view), eq. (19)."""
+    return e_z + epsilon
+
+
+def lam(e_z: float, e_x: float, e_y: float, epsilon: float) -> float:
+    """Lemma 4's criterion ``lambda = e_z + epsilon - 2 min(|e_x|, |e_y|)`` (< 0: target lost), eq. (28)."""
+    return e_z + epsilon - 2.0 * min(abs(e_x), abs(e_y))
+
+
+class ReferenceFilter:
+    """Smooths the altitude reference and gives its first two derivatives.
+
+    The paper filters references with a first-order filter of pole ``alpha`` (Table 2, after Camacho &
+    Bordons: ``w(k) = alpha w(k-1) + (1 - alpha) r(k)``). The altitude loop also needs ``dz_r/dt`` and
+    ``d2z_r/dt2`` (eq. 43, 44, 52); differencing the noisy ``z_r`` of eq. (20) would amplify the
+    measurement noise. So the filter is two such first-order stages in series, each with the continuous
+    pole ``-a``, ``a = -ln(alpha) / Ts`` (discrete pole ``alpha`` at period ``Ts``); its state gives the
+    derivatives without differencing:
+
+        x1' = a (r - x1),  x2' = a (x1 - x2),  z_r = x2,  dz_r = a (x1 - x2),  d2z_r = a^2 (r - 2 x1 + x2).
+
+    The input is held over each period, and the state is advanced exactly.
+
+    Parameters
+    ----------
+    alpha : float
+        Discrete pole in (0, 1); closer to 1 is smoother.
+    Ts : float
+        Update period, seconds.
+    initial : float
+        Initial reference (both stages start at rest there).
+    """
+
+    def __init__(self, alpha: float, Ts: float, initial: float = 0.0) -> None:
+        self.alpha = v.real("alpha", alpha)
+        if not 0.0 < self.alpha < 1.0:
+            raise v.ParameterError(f"alpha ({alpha!r}) must be in (0, 1)")
+        self.Ts = v.positive("Ts", Ts)
+        self.a = -math.log(self.alpha) / self.Ts
+        # Exact discretisation of the cascade: x(k+1) = Ad x(k) + Bd r(k).
+        al, at = self.alpha, self.a * self.Ts
+        self._Ad = np.array([[al, 0.0], [at * al, al]])
+        self._Bd = np.array([1.0 - al, 1.0 - al - at * al])
+        self.x = np.full(2, v.real("initial", initial))
+
+    def output(self, r: float) -> tuple[float, float, float]:
+        """``(z_r, dz_r/dt, d2z_r/dt2)`` now, for the input ``r`` held from now on."""
+        x1, x2 = self.x
+        a = self.a
+        return float(x2), float(a * (x1 - x2)), float(a * a * (r - 2.0 * x1 + x2))
+
+    def update(self, r: float) -> tuple[float, float, float]:
+        """Output for input ``r``, then advance the state one period."""
+        out = self.output(r)
+        self.x = self._Ad @ self.x + self._Bd * r
+        return out

@@ -1,0 +1,186 @@
+"""The built-in exact solver for the fallback QP of eq. (50).
+
+Two exact methods, both ending in a solve of the equality-constrained KKT system of the optimal active set:
+
+* **Enumeration** (explicit MPC). For every candidate active set ``S`` (linearly independent rows, at most
+  ``n`` of them) the KKT system gives ``u`` and the multipliers as linear maps of the parameter ``x``;
+  they are precomputed. Online, one matrix product evaluates the multipliers of ``S`` and the slacks of
+  the other rows for every candidate at once, and the candidate whose worst value is largest is taken:
+  for a strictly convex QP exactly one ``u`` satisfies all the KKT conditions, so the candidate with no
+  negative value is the optimum. Used while the number of candidates is small (``P = 3, N = 2``: 4 or 7).
+* **LDP / NNLS** (Lawson & Hanson, *Solving Least Squares Problems*, ch. 23), for large horizons: the QP
+  is turned into a least-distance problem solved by ``scipy.optimize.nnls``; the active set it finds is
+  then re-solved exactly.
+
+Rows with no input in them (``C B = 0`` under Euler) are left out and reported; see
+:class:`~gmt_mpc.qp.problem.QPResult`.
+"""
+
+from __future__ import annotations
+
+from itertools import combinations
+from math import comb
+
+import numpy as np
+from scipy.linalg import solve_triangular
+from scipy.optimize import nnls
+
+from .problem import ParametricQP, QPData, QPResult
+
+#: Above this many candidate active sets the solver uses the LDP/NNLS method.
+MAX_CANDIDATES = 4096
+
+#: Relative tolerance of the feasibility and sign checks.
+TOL = 1e-9
+
+
+def _kkt_maps(h: np.ndarray, a_s: np.ndarray, fq: np.ndarray, bq_s: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Linear maps ``x -> u`` and ``x -> lambda_S`` of the KKT system with active rows ``S``.
+
+    ``[[H, A_S'], [A_S, 0]] [u; lambda_S] = [-F_q x; B_q,S x]``.
+    """
+    n, k = h.shape[0], a_s.shape[0]
+    kkt = np.zeros((n + k, n + k))
+    kkt[:n, :n] = h
+    kkt[:n, n:] = a_s.T
+    kkt[n:, :n] = a_s
+    sol = np.linalg.solve(kkt, np.vstack([-fq, bq_s]))
+    return sol[:n], sol[n:]
+
+
+class ExactSolver:
+    """Exact solution of a :class:`ParametricQP` (the default ``"exact"`` backend).
+
+    Parameters
+    ----------
+    qp : ParametricQP
+        ``H`` must be symmetric positive definite.
+    """
+
+    name = "exact"
+
+    def __init__(self, qp: ParametricQP) -> None:
+        self.qp = qp
+        self.kept = np.array(qp.kept, dtype=int)
+        self.dropped = np.array(qp.dropped, dtype=int)
+        self._chol = np.linalg.cholesky(qp.H)  # lower, H = L L'
+        n, k = qp.H.shape[0], self.kept.size
+        self.n_candidates = sum(comb(k, j) for j in range(min(n, k) + 1))
+        self.method = "enumeration" if self.n_candidates <= MAX_CANDIDATES else "nnls"
+        if self.method == "enumeration":
+            self._build_enumeration()
+
+    # -- enumeration ------------------------------------------------------------------------------------
+    def _build_enumeration(self) -> None:
+        qp, kept = self.qp, self.kept
+        n = qp.H.shape[0]
+        sets, u_maps, checks, scales = [], [], [], []
+        for size in range(min(n, kept.size) + 1):
+            for s in combinations(kept.tolist(), size):
+                a_s = qp.A[list(s)]
+                if size and np.linalg.matrix_rank(a_s) < size:
+                    continue
+                u_map, lam_map = _kkt_maps(qp.H, a_s, qp.F_q, qp.B_q[list(s)])
+                rest = [j for j in kept.tolist() if j not in s]
+                slack_map = qp.B_q[rest] - qp.A[rest] @ u_map  # b_j - A_j u >= 0
+                check = np.vstack([lam_map, slack_map])
+                sets.append(s)
+                u_maps.append(u_map)
+                checks.append(check)
+                scales.append(1.0 / np.maximum(np.abs(check).sum(axis=1), 1e-300))
+        self._sets = sets
+        self._u_maps = np.array(u_maps)  # (n_cand, n, nx)
+        self._nk = kept.size
+        # Scale each check row so that candidates compare on the same footing.
+        self._checks = (np.vstack(checks) * np.concatenate(scales)[:, None]) if kept.size else None
+        self._ncand = len(sets)
+
+    def _pick(self, x: np.ndarray) -> tuple[int, float]:
+        """Index of the optimal candidate and its worst (scaled) check value."""
+        if self._checks is None:
+            return 0, 0.0
+        worst = (self._checks @ x).reshape(self._ncand, self._nk).min(axis=1)
+        i = int(worst.argmax())
+        return i, float(worst[i])
+
+    def solve_u(self, x: np.ndarray) -> np.ndarray:
+        """Only the optimal input sequence for parameter ``x`` (the fast path of the closed loop)."""
+        if self.method == "enumeration":
+            return self._u_maps[self._pick(x)[0]] @ x
+        return self.solve(x).u
+
+    # -- nnls -------------------------------------------------------------------------------------------
+    def _active_set_nnls(self, data: QPData) -> tuple[int, ...] | None:
+        """Active set of the kept rows by LDP -> NNLS; ``None`` if the kept rows are infeasible."""
+        kept = self.kept
+        if kept.size == 0:  # nothing to constrain (and scipy's nnls crashes on an empty matrix)
+            return ()
+        a, b = data.A[kept], data.b[kept]
+        # u = L^-T (z - L^-1 f): min ||z||  s.t.  A L^-T z <= b + A H^-1 f.
+        l_inv_f = solve_triangular(self._chol, data.f, lower=True)
+        g = solve_triangular(self._chol, a.T, lower=True).T  # A L^-T
+        h = b + g @ l_inv_f
+        e = np.vstack([-g.T, -h[None, :]])
+        rhs = np.zeros(e.shape[0])
+        rhs[-1] = 1.0
+        w, _ = nnls(e, rhs, maxiter=50 * e.shape[1] + 100)
+        r = e @ w - rhs
+        if abs(r[-1]) < 1e-14:
+            return None
+        z = -r[:-1] / r[-1]
+        u = solve_triangular(self._chol.T, z - l_inv_f, lower=False)
+        viol = a @ u - b
+        tol = TOL * (1.0 + np.abs(b))
+        return tuple(int(kept[j]) for j in np.flatnonzero(viol >= -tol))
+
+    # -- full result ------------------------------------------------------------------------------------
+    def solve(self, x: np.ndarray) -> QPResult:
+        """Solve the QP for parameter ``x``; never raises on infeasibility.
+
+        Returns
+        -------
+        QPResult
+            ``status`` is ``"optimal"`` or ``"infeasible"``; ``slack`` is the largest violation.
+        """
+        qp = self.qp
+        x = np.asarray(x, dtype=float)
+        data = qp.instance(x)
+        m = qp.A.shape[0]
+        if self.method == "enumeration":
+            i, worst = self._pick(x)
+            active = self._sets[i]
+            feasible_kept = worst >= -TOL
+        else:
+            found = self._active_set_nnls(data)
+            feasible_kept = found is not None
+            active = self._independent(found or ())
+        # Re-solve the KKT system of the chosen active set from the data itself (exact to rounding).
+        rows = list(active)
+        u_col, lam_s = _kkt_maps(qp.H, qp.A[rows], data.f[:, None], data.b[rows, None])
+        u = u_col[:, 0]
+        lam = np.zeros(m)
+        lam[rows] = lam_s[:, 0]
+        viol = qp.A @ u - data.b
+        slack_dropped = float(np.max(viol[self.dropped], initial=0.0))
+        slack_kept = 0.0 if feasible_kept else float(np.max(viol[self.kept], initial=0.0))
+        slack = max(slack_dropped, slack_kept, 0.0)
+        status = "optimal" if (feasible_kept and slack_dropped <= 0.0) else "infeasible"
+        return QPResult(u=u, status=status, slack=slack, active=tuple(active), multipliers=lam,
+                        solver=self.name, dropped=qp.dropped)
+
+    def _independent(self, rows: tuple[int, ...]) -> tuple[int, ...]:
+        """A linearly independent subset of ``rows`` (greedy, in order)."""
+        out: list[int] = []
+        for r in rows:
+            if np.linalg.matrix_rank(self.qp.A[[*out, r]]) == len(out) + 1:
+                out.append(r)
+        return tuple(out)
+
+
+def solve_qp(H: np.ndarray, f: np.ndarray, A: np.ndarray, b: np.ndarray) -> QPResult:
+    """Solve one QP ``min 1/2 u'Hu + f'u  s.t.  A u <= b`` exactly (a convenience for single instances)."""
+    f = np.asarray(f, dtype=float)
+    b = np.asarray(b, dtype=float)
+    qp = ParametricQP(H=np.asarray(H, dtype=float), A=np.asarray(A, dtype=float).reshape(-1, f.size),
+                      F_q=f[:, None], B_q=b[:, None])
+    return ExactSolver(qp).solve(np.ones(1))
