@@ -111,6 +111,16 @@ def lam(e_z: float, e_x: float, e_y: float, epsilon: float) -> float:
     return e_z + epsilon - 2.0 * min(abs(e_x), abs(e_y))
 
 
+def loss_margin(bounds: ErrorBounds) -> float:
+    """``2 Delta_z + 4 Delta_x-y``: how far below 0 ``lambda`` must be to prove the target lost.
+
+    Lemma 4 (eq. 28) drops the error terms (``epsilon +- Delta_z ~ epsilon``). Without that approximation,
+    eq. (30)-(31) with Lemma 2 give: for ``z_r = z_0`` and ``z_hat >= z_0``, ``lambda < -loss_margin``
+    implies ``min(|x - x_mt|, |y - y_mt|) > L_FOV / 2``. ``lambda < 0`` alone does not.
+    """
+    return 2.0 * bounds.delta_z + 4.0 * bounds.delta_xy
+
+
 class ReferenceFilter:
     """Smooths the altitude reference and gives its first two derivatives.
 

@@ -43,6 +43,11 @@ class Terrain:
         self.height = ca.Function("terrain", [x, y], [h], ["x", "y"], ["h"])
         self.gradient = ca.Function("terrain_grad", [x, y], [grad], ["x", "y"], ["grad"])
         self.hessian = ca.Function("terrain_hess", [x, y], [hess], ["x", "y"], ["hess"])
+        probe = [float(self.height(px, py)) for px, py in ((0.0, 0.0), (1.3, -2.1))]
+        if not np.all(np.isfinite(probe)):
+            # math.sin(x) and float(x) turn a CasADi symbol into NaN without an error
+            raise v.ParameterError(f"terrain {name!r}: height(x, y) is not finite at (0, 0) or (1.3, -2.1); "
+                                   "build it from casadi operations, not math.*")
 
     def __call__(self, x: float, y: float) -> float:
         return float(self.height(x, y))
