@@ -4,12 +4,20 @@ Implements "Three-dimensional guidance and control for ground moving target trac
 (Aeronautical Journal, 2021). See ``docs/paper-notes.md`` for every interpretation of the paper.
 """
 
-from .errors import GmtMpcError, ParameterError, ParameterTypeError, SolverError, UnknownNameError
+from .errors import (
+    ConfigError,
+    GmtMpcError,
+    ParameterError,
+    ParameterTypeError,
+    SimulationError,
+    SolverError,
+    UnknownNameError,
+)
 from .models.error_dynamics import ErrorModel
 from .mpc import LinearMPC
 from .qp import QPResult
 
 __version__ = "0.1.0"
 
-__all__ = ["ErrorModel", "GmtMpcError", "LinearMPC", "ParameterError", "ParameterTypeError", "QPResult",
-           "SolverError", "UnknownNameError", "__version__"]
+__all__ = ["ConfigError", "ErrorModel", "GmtMpcError", "LinearMPC", "ParameterError", "ParameterTypeError", "QPResult",
+           "SimulationError", "SolverError", "UnknownNameError", "__version__"]

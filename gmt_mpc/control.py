@@ -13,9 +13,6 @@ With the corrections of docs/paper-notes.md:
 from __future__ import annotations
 
 import casadi as ca
-import numpy as np
-
-from .models.error_dynamics import ErrorModel
 from .models.quadrotor import DPHI, DPSI, DTHETA, MIXING_INV, PHI, PSI, THETA, QuadrotorParams
 from .mpc import LinearMPC
 
@@ -65,49 +62,27 @@ class FeedbackLinearisation:
         self.motors = ca.Function("mixing_inverse", [u], [ca.mtimes(ca.DM(MIXING_INV), u)], ["u"], ["v"])
 
 
-class AttitudeController:
-    """The rotational loop: MPC on each angle's error model (eq. 45-51) and eq. (55), then eq. (37).
+def attitude_step(params: QuadrotorParams, mpc: LinearMPC) -> ca.Function:
+    """One period of the rotational loop as a CasADi Function: eq. (55), (37), (38) and the mixing inverse.
 
-    Holds the integral states ``int (eta - eta_r)``. Call :meth:`step` once per control period.
+    ``(x[12], integral[3], eta_r[3], deta_r[3], ddeta_r[3], a_z) -> (v_raw[4], integral_next[3])``
 
-    Parameters
-    ----------
-    params : QuadrotorParams
-    mpc : LinearMPC
-        MPC of the rotational error model (shared by the three angles, as in Table 2).
+    Each angle's error state ``[eta - eta_r, deta - deta_r, int (eta - eta_r)]`` gets the first move of
+    the rotational MPC (eq. 51), ``a_eta = ddeta_r + E*`` (eq. 55); eq. (37) turns it into ``u_phi, u_theta,
+    u_psi``, eq. (38) gives ``u_z`` from ``a_z`` and the current attitude, and ``T^-1`` the motor voltages
+    (not yet clipped to [0, 1]). The integral is advanced by ``Ts (eta - eta_r)``.
     """
-
-    def __init__(self, params: QuadrotorParams, mpc: LinearMPC) -> None:
-        self.fl = FeedbackLinearisation(params)
-        self.mpc = mpc
-        self.Ts = mpc.model.Ts
-        self._k = mpc.gain[0]  # first move of eq. (51), applied to each angle
-        self.integral = np.zeros(3)
-
-    @classmethod
-    def from_tuning(cls, params: QuadrotorParams, Ts: float, P: int | str, N: int | str, Q: object, R: object,
-                    discretization: str = "exact") -> AttitudeController:
-        """Build the MPC from a tuning (Table 2 columns) and wrap it."""
-        return cls(params, LinearMPC(ErrorModel(Ts, discretization), P, N, Q, R))
-
-    def step(self, x: np.ndarray, eta_ref: np.ndarray, deta_ref: np.ndarray, a_ref: np.ndarray,
-             u_z: float) -> np.ndarray:
-        """Motor voltages (unclipped) for state ``x`` and attitude references.
-
-        Parameters
-        ----------
-        x : numpy.ndarray, shape (12,)
-            Measured state.
-        eta_ref, deta_ref, a_ref : numpy.ndarray, shape (3,)
-            Reference angles, rates and angular accelerations ``[phi_r, theta_r, psi_r]`` (eq. 42).
-        u_z : float
-            Total thrust input from eq. (38).
-        """
-        angles = x[[PHI, THETA, PSI]]
-        rates = x[[DPHI, DTHETA, DPSI]]
-        e = angles - eta_ref
-        de = rates - deta_ref
-        a_des = a_ref + self._k[0] * e + self._k[1] * de + self._k[2] * self.integral  # eq. (55)
-        self.integral = self.integral + self.Ts * e
-        u_rot = np.asarray(self.fl.attitude_inputs(a_des, rates)).ravel()
-        return np.asarray(self.fl.motors(np.append(u_rot, u_z))).ravel()
+    fl = FeedbackLinearisation(params)
+    k = mpc.gain[0]
+    ts = mpc.model.Ts
+    x = ca.SX.sym("x", 12)
+    integral, eta_r, deta_r, ddeta_r = (ca.SX.sym(n, 3) for n in ("integral", "eta_r", "deta_r", "ddeta_r"))
+    a_z = ca.SX.sym("a_z")
+    angles = ca.vertcat(x[PHI], x[THETA], x[PSI])
+    rates = ca.vertcat(x[DPHI], x[DTHETA], x[DPSI])
+    e = angles - eta_r
+    a_eta = ddeta_r + k[0] * e + k[1] * (rates - deta_r) + k[2] * integral  # eq. (55)
+    u = ca.vertcat(fl.attitude_inputs(a_eta, rates), fl.thrust(a_z, x[PHI], x[THETA]))
+    return ca.Function("attitude_step", [x, integral, eta_r, deta_r, ddeta_r, a_z],
+                       [fl.motors(u), integral + ts * e],
+                       ["x", "integral", "eta_r", "deta_r", "ddeta_r", "a_z"], ["v_raw", "integral_next"])

@@ -26,3 +26,11 @@ class UnknownNameError(ParameterError):
 
 class SolverError(GmtMpcError):
     """A QP backend failed in a way that cannot be reported as a status."""
+
+
+class ConfigError(ParameterError):
+    """A scenario file or override breaks a rule; the message names the key (``section.key``)."""
+
+
+class SimulationError(GmtMpcError):
+    """The closed loop could not run (not a divergence, which is reported in the summary)."""

@@ -8,9 +8,11 @@ from __future__ import annotations
 
 import math
 import warnings
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.linalg
 
 from . import _validate as v
 
@@ -122,18 +124,19 @@ def loss_margin(bounds: ErrorBounds) -> float:
 
 
 class ReferenceFilter:
-    """Smooths the altitude reference and gives its first two derivatives.
+    """Smooths a reference and gives its first two derivatives without differencing.
 
     The paper filters references with a first-order filter of pole ``alpha`` (Table 2, after Camacho &
     Bordons: ``w(k) = alpha w(k-1) + (1 - alpha) r(k)``). The altitude loop also needs ``dz_r/dt`` and
     ``d2z_r/dt2`` (eq. 43, 44, 52); differencing the noisy ``z_r`` of eq. (20) would amplify the
-    measurement noise. So the filter is two such first-order stages in series, each with the continuous
-    pole ``-a``, ``a = -ln(alpha) / Ts`` (discrete pole ``alpha`` at period ``Ts``); its state gives the
-    derivatives without differencing:
+    measurement noise. So the filter is ``order`` such first-order stages in series, each with the
+    continuous pole ``-a``, ``a = -ln(alpha) / Ts`` (discrete pole ``alpha`` at period ``Ts``):
 
-        x1' = a (r - x1),  x2' = a (x1 - x2),  z_r = x2,  dz_r = a (x1 - x2),  d2z_r = a^2 (r - 2 x1 + x2).
+        x_0 = r,   dx_i/dt = a (x_{i-1} - x_i),   output x_n,
+        dx_n/dt = a (x_{n-1} - x_n),   d2x_n/dt2 = a^2 (x_{n-2} - 2 x_{n-1} + x_n).
 
-    The input is held over each period, and the state is advanced exactly.
+    With ``order = 2`` the second derivative contains ``r`` itself (noise passes with gain ``a^2``); with
+    ``order = 3`` it does not. The input is held over each period, and the state is advanced exactly.
 
     Parameters
     ----------
@@ -142,29 +145,36 @@ class ReferenceFilter:
     Ts : float
         Update period, seconds.
     initial : float
-        Initial reference (both stages start at rest there).
+        Initial reference (every stage starts at rest there).
+    order : int
+        Number of stages, >= 2.
     """
 
-    def __init__(self, alpha: float, Ts: float, initial: float = 0.0) -> None:
+    def __init__(self, alpha: float, Ts: float, initial: float = 0.0, order: int = 3) -> None:
         self.alpha = v.real("alpha", alpha)
         if not 0.0 < self.alpha < 1.0:
             raise v.ParameterError(f"alpha ({alpha!r}) must be in (0, 1)")
         self.Ts = v.positive("Ts", Ts)
+        self.order = v.integer("order", order, minimum=2)
         self.a = -math.log(self.alpha) / self.Ts
-        # Exact discretisation of the cascade: x(k+1) = Ad x(k) + Bd r(k).
-        al, at = self.alpha, self.a * self.Ts
-        self._Ad = np.array([[al, 0.0], [at * al, al]])
-        self._Bd = np.array([1.0 - al, 1.0 - al - at * al])
-        self.x = np.full(2, v.real("initial", initial))
+        n = self.order
+        chain = np.zeros((n + 1, n + 1))  # [x_1..x_n, r]
+        for i in range(n):
+            chain[i, i] = -self.a
+            chain[i, i - 1 if i else n] = self.a
+        phi = scipy.linalg.expm(chain * self.Ts)
+        self.Ad = phi[:n, :n]
+        self.Bd = phi[:n, n]
+        self.x = np.full(n, v.real("initial", initial))
 
-    def output(self, r: float) -> tuple[float, float, float]:
-        """``(z_r, dz_r/dt, d2z_r/dt2)`` now, for the input ``r`` held from now on."""
-        x1, x2 = self.x
-        a = self.a
-        return float(x2), float(a * (x1 - x2)), float(a * a * (r - 2.0 * x1 + x2))
+    def derivatives(self, x: Sequence, r: object) -> tuple:
+        """``(z_r, dz_r/dt, d2z_r/dt2)`` for state ``x`` and input ``r``; works on floats and CasADi symbols."""
+        a, n = self.a, self.order
+        prev2 = r if n == 2 else x[n - 3]
+        return x[n - 1], a * (x[n - 2] - x[n - 1]), a * a * (prev2 - 2 * x[n - 2] + x[n - 1])
 
     def update(self, r: float) -> tuple[float, float, float]:
-        """Output for input ``r``, then advance the state one period."""
-        out = self.output(r)
-        self.x = self._Ad @ self.x + self._Bd * r
-        return out
+        """Output for input ``r`` (held for the coming period), then advance the state one period."""
+        out = tuple(float(o) for o in self.derivatives(self.x, r))
+        self.x = self.Ad @ self.x + self.Bd * r
+        return out  # type: ignore[return-value]

@@ -164,8 +164,7 @@ class LinearMPC:
         of them is violated the result has ``status == "infeasible"`` and a positive ``slack``. This
         method never raises on an infeasible problem.
         """
-        x = np.append(_state(e), v.real("lower", lower))
-        return self.backend(solver).solve(x)
+        return self.backend(solver).solve(parameter(_state(e), v.real("lower", lower)))
 
     def solve_with_fallback(self, e: object, lower: float, solver: str = "exact",
                             rule: str = "horizon") -> QPResult:
@@ -179,19 +178,33 @@ class LinearMPC:
             its first row. ``"horizon"`` (default): call the QP when any of ``e(k+i|k)``, ``i = 1..P``,
             breaks the bound.
         """
-        v.choice("rule", rule, RULES)
         x = _state(e)
         lower = v.real("lower", lower)
-        pred = self._first_pos @ x if rule == "paper" else float(np.min(self._pos_closed @ x))
-        if pred > lower:
-            u = self.gain @ x
-            return QPResult(u=u, status="optimal", slack=0.0, active=(), multipliers=np.zeros(self.P),
+        if not self.needs_qp(x, lower, v.choice("rule", rule, RULES)):
+            return QPResult(u=self.gain @ x, status="optimal", slack=0.0, active=(), multipliers=np.zeros(self.P),
                             solver="closed-form", dropped=self.constraint_qp.dropped)
-        return self.backend(solver).solve(np.append(x, lower))
+        return self.backend(solver).solve(parameter(x, lower))
+
+    def needs_qp(self, e: np.ndarray, lower: float, rule: str = "horizon") -> bool:
+        """Whether the closed form breaks ``e(k+i|k)[position] > lower`` (§4.2; see :meth:`solve_with_fallback`).
+
+        ``e`` must already be a validated float vector of length 3 (this is the closed loop's hot path).
+        """
+        if rule == "paper":
+            return not float(self._first_pos @ e) > lower
+        return not float(np.min(self._pos_closed @ e)) > lower
 
     def __repr__(self) -> str:
         return (f"LinearMPC({self.model!r}, P={self.P}, N={self.N}, Q={np.diag(self.Q).tolist()}, "
                 f"R={self.R.tolist()})")
+
+
+def parameter(e: np.ndarray, lower: float) -> np.ndarray:
+    """The QP parameter ``[e, lower]``."""
+    x = np.empty(4)
+    x[:3] = e
+    x[3] = lower
+    return x
 
 
 def _state(e: object) -> np.ndarray:

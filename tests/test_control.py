@@ -5,7 +5,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from gmt_mpc.control import AttitudeController, FeedbackLinearisation
+import gmt_mpc as g
+from gmt_mpc.control import FeedbackLinearisation, attitude_step
 from gmt_mpc.models import quadrotor as qm
 
 P = qm.QuadrotorParams()
@@ -50,13 +51,14 @@ def test_reference_is_clipped_at_tilt_limit():
 
 def test_attitude_loop_tracks_a_step_on_the_nonlinear_model():
     """Eq. (55) + (37) at 100 Hz hold a 0.2 rad roll step and a 0.5 rad yaw step within 2 s."""
-    ctrl = AttitudeController.from_tuning(P, Ts=0.01, P=10, N=5, Q=[100, 1, 10], R=0.01)
-    step = qm.rk4_step(P, 0.01)
-    x = np.zeros(12)
-    ref = np.array([0.2, 0.0, 0.5])
+    mpc = g.LinearMPC(g.ErrorModel(0.01, "exact"), P=20, N=5, Q=[1e4, 10, 1e3], R=0.1)
+    step_fn = attitude_step(P, mpc)
+    plant = qm.rk4_step(P, 0.01)
+    x, integral = np.zeros(12), np.zeros(3)
+    ref, zero = np.array([0.2, 0.0, 0.5]), np.zeros(3)
     for _ in range(200):
-        u_z = float(FL.thrust(0.0, x[qm.PHI], x[qm.THETA]))
-        v = np.clip(ctrl.step(x, ref, np.zeros(3), np.zeros(3), u_z), 0.0, 1.0)
-        x = np.array(step(x, v, np.zeros(6))).ravel()
+        v_raw, integral = step_fn(x, integral, ref, zero, zero, 0.0)
+        x = np.array(plant(x, np.clip(np.array(v_raw).ravel(), 0.0, 1.0), np.zeros(6))).ravel()
     np.testing.assert_allclose(x[[qm.PHI, qm.THETA, qm.PSI]], ref, atol=2e-3)
-    assert np.all(np.abs(ctrl.mpc.poles) < 1.0)
+    assert abs(x[qm.DZ]) < 0.05  # eq. (38) keeps the altitude while tilting
+    assert np.all(np.abs(mpc.poles) < 1.0)

@@ -109,6 +109,7 @@ def test_lemma4_as_printed_is_not_sufficient():
     (lambda: gd.ErrorBounds(mt=(0.1, 0.1)), "ErrorBounds.mt"),
     (lambda: gd.ReferenceFilter(1.0, 0.1), "alpha"),
     (lambda: gd.ReferenceFilter(0.5, 0.0), "Ts"),
+    (lambda: gd.ReferenceFilter(0.5, 0.1, order=1), "order"),
     (lambda: gd.z0_lemma1(0.0, 3.0, margin=-1), "margin"),
 ])
 def test_bad_guidance_input(call, match):
@@ -116,27 +117,37 @@ def test_bad_guidance_input(call, match):
         call()
 
 
-def test_reference_filter_against_continuous_cascade():
-    """The filter's state and derivatives equal those of the continuous cascade (scipy expm)."""
+@pytest.mark.parametrize("order", [2, 3])
+def test_reference_filter_against_continuous_cascade(order):
+    """The filter's output and derivatives equal those of the continuous cascade, by hand-built matrices."""
     alpha, Ts = 0.9, 0.1
-    f = gd.ReferenceFilter(alpha, Ts, initial=1.0)
+    f = gd.ReferenceFilter(alpha, Ts, initial=1.0, order=order)
     a = -math.log(alpha) / Ts
-    Ac = np.array([[-a, 0.0], [a, -a]])
-    Bc = np.array([a, 0.0])
-    M = np.zeros((3, 3))
-    M[:2, :2], M[:2, 2] = Ac, Bc
+    Ac = -a * np.eye(order) + a * np.eye(order, k=-1)
+    Bc = np.zeros(order)
+    Bc[0] = a
+    M = np.zeros((order + 1, order + 1))
+    M[:order, :order], M[:order, order] = Ac, Bc
     Phi = scipy.linalg.expm(M * Ts)
-    x = np.array([1.0, 1.0])
+    x = np.ones(order)
     rng = np.random.default_rng(3)
     for _ in range(50):
         r = rng.uniform(0, 5)
         z, dz, ddz = f.update(r)
-        assert z == pytest.approx(x[1], abs=1e-12)
         xdot = Ac @ x + Bc * r
-        assert dz == pytest.approx(xdot[1], abs=1e-12)
-        assert ddz == pytest.approx((Ac @ xdot)[1], abs=1e-10)
-        x = Phi[:2, :2] @ x + Phi[:2, 2] * r
+        assert z == pytest.approx(x[-1], abs=1e-12)
+        assert dz == pytest.approx(xdot[-1], abs=1e-12)
+        assert ddz == pytest.approx((Ac @ xdot)[-1], abs=1e-10)  # r held: d2x_n = (Ac dx)_n
+        x = Phi[:order, :order] @ x + Phi[:order, order] * r
     assert f.alpha == alpha
+
+
+def test_reference_filter_first_stage_is_the_papers_filter():
+    """One stage with the input held is w(k) = alpha w(k-1) + (1 - alpha) r (Camacho & Bordons)."""
+    f = gd.ReferenceFilter(0.3, 0.1, initial=0.0, order=2)
+    x1 = f.x[0]
+    f.update(1.0)
+    assert f.x[0] == pytest.approx(0.3 * x1 + 0.7 * 1.0, abs=1e-14)
 
 
 def test_reference_filter_converges_to_a_step_with_unit_gain():

@@ -66,6 +66,7 @@ class ExactSolver:
         self._chol = np.linalg.cholesky(qp.H)  # lower, H = L L'
         n, k = qp.H.shape[0], self.kept.size
         self.n_candidates = sum(comb(k, j) for j in range(min(n, k) + 1))
+        self._dropped_violation = -qp.B_q[self.dropped]  # A_j = 0, so A_j u - b_j = -B_q,j x
         self.method = "enumeration" if self.n_candidates <= MAX_CANDIDATES else "nnls"
         if self.method == "enumeration":
             self._build_enumeration()
@@ -74,7 +75,7 @@ class ExactSolver:
     def _build_enumeration(self) -> None:
         qp, kept = self.qp, self.kept
         n = qp.H.shape[0]
-        sets, u_maps, checks, scales = [], [], [], []
+        sets, u_maps, lam_maps, checks, scales = [], [], [], [], []
         for size in range(min(n, kept.size) + 1):
             for s in combinations(kept.tolist(), size):
                 a_s = qp.A[list(s)]
@@ -86,10 +87,13 @@ class ExactSolver:
                 check = np.vstack([lam_map, slack_map])
                 sets.append(s)
                 u_maps.append(u_map)
+                lam_maps.append(lam_map)
                 checks.append(check)
                 scales.append(1.0 / np.maximum(np.abs(check).sum(axis=1), 1e-300))
         self._sets = sets
         self._u_maps = np.array(u_maps)  # (n_cand, n, nx)
+        self._lam_maps = lam_maps
+        self._set_rows = [np.array(s, dtype=int) for s in sets]
         self._nk = kept.size
         # Scale each check row so that candidates compare on the same footing.
         self._checks = (np.vstack(checks) * np.concatenate(scales)[:, None]) if kept.size else None
@@ -144,25 +148,29 @@ class ExactSolver:
         """
         qp = self.qp
         x = np.asarray(x, dtype=float)
-        data = qp.instance(x)
         m = qp.A.shape[0]
+        lam = np.zeros(m)
         if self.method == "enumeration":
             i, worst = self._pick(x)
             active = self._sets[i]
             feasible_kept = worst >= -TOL
+            u = self._u_maps[i] @ x
+            lam[self._set_rows[i]] = self._lam_maps[i] @ x
         else:
+            data = qp.instance(x)
             found = self._active_set_nnls(data)
             feasible_kept = found is not None
             active = self._independent(found or ())
-        # Re-solve the KKT system of the chosen active set from the data itself (exact to rounding).
-        rows = list(active)
-        u_col, lam_s = _kkt_maps(qp.H, qp.A[rows], data.f[:, None], data.b[rows, None])
-        u = u_col[:, 0]
-        lam = np.zeros(m)
-        lam[rows] = lam_s[:, 0]
-        viol = qp.A @ u - data.b
-        slack_dropped = float(np.max(viol[self.dropped], initial=0.0))
-        slack_kept = 0.0 if feasible_kept else float(np.max(viol[self.kept], initial=0.0))
+            # Re-solve the KKT system of the active set found (exact to rounding).
+            rows = list(active)
+            u_col, lam_s = _kkt_maps(qp.H, qp.A[rows], data.f[:, None], data.b[rows, None])
+            u = u_col[:, 0]
+            lam[rows] = lam_s[:, 0]
+        # Rows with no input: their violation is -b_j, whatever u is.
+        slack_dropped = float(np.max(self._dropped_violation @ x, initial=0.0)) if self.dropped.size else 0.0
+        slack_kept = 0.0
+        if not feasible_kept:
+            slack_kept = float(np.max(qp.A[self.kept] @ u - qp.B_q[self.kept] @ x, initial=0.0))
         slack = max(slack_dropped, slack_kept, 0.0)
         status = "optimal" if (feasible_kept and slack_dropped <= 0.0) else "infeasible"
         return QPResult(u=u, status=status, slack=slack, active=tuple(active), multipliers=lam,

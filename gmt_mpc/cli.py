@@ -1,0 +1,117 @@
+"""The ``gmt-mpc`` command: run the paper's scenarios, list them, show them resolved.
+
+Exit codes: 0 success, 1 the run diverged, 2 bad input (one line on stderr, no traceback; ``--debug``
+shows it), 130 interrupted (the partial results are written).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+from . import __version__, config
+from .errors import GmtMpcError
+
+EXIT_OK, EXIT_DIVERGED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with the package's one-line error style and exit code 2."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        sys.stderr.write(f"gmt-mpc: error: {message}\n")
+        raise SystemExit(EXIT_USAGE)
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="gmt-mpc", description="MPC guidance and control of a quadrotor tracking a ground target.")
+    p.add_argument("--version", action="version", version=f"gmt-mpc {__version__}")
+    p.add_argument("--debug", action="store_true", help="show tracebacks")
+    sub = p.add_subparsers(dest="command", parser_class=_Parser)
+    run = sub.add_parser("run", help="run a scenario (default: paper-nominal)")
+    run.add_argument("scenario", nargs="?", default="paper-nominal", help="bundled name or TOML path")
+    run.add_argument("--out", help="output folder (default: runs/<scenario>-seed<seed>)")
+    run.add_argument("--seed", type=int, help="random seed of the sensor errors")
+    run.add_argument("--qp-solver", help="QP backend for the altitude constraint (eq. 50)")
+    run.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                     help="override a scenario value, e.g. --set translational.N=2 (repeatable)")
+    run.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    run.add_argument("--quiet", action="store_true", help="no progress bar and no summary on stdout")
+    run.add_argument("--force", action="store_true", help="overwrite an existing output folder")
+    sub.add_parser("list", help="list the bundled scenarios")
+    show = sub.add_parser("show", help="print a scenario fully resolved, as TOML")
+    show.add_argument("scenario", help="bundled name or TOML path")
+    show.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    return p
+
+
+def _load(args: argparse.Namespace) -> config.Scenario:
+    overrides = list(args.set)
+    if getattr(args, "seed", None) is not None:
+        overrides.append(f"seed={args.seed}")
+    if getattr(args, "qp_solver", None):
+        overrides.append(f'translational.qp_solver="{args.qp_solver}"')
+    return config.load(args.scenario, overrides)
+
+
+def _run(args: argparse.Namespace) -> int:
+    from .output import run_folder, write_run
+    from .sim.loop import simulate
+
+    scenario = _load(args)
+    folder, note = run_folder(args.out, scenario, args.force)
+    if note and not args.quiet:
+        print(f"note: {note}", file=sys.stderr)
+    result = simulate(scenario, progress=None if not args.quiet else False)
+    summary = write_run(result, folder, plots=not args.no_plots)
+    if not args.quiet:
+        _print_summary(summary, folder)
+    if result.interrupted:
+        print(f"gmt-mpc: interrupted; partial results in {folder}", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    if result.diverged_at_s is not None:
+        print(f"gmt-mpc: {result.notes[-1]}; partial results in {folder}", file=sys.stderr)
+        return EXIT_DIVERGED
+    return EXIT_OK
+
+
+def _print_summary(summary: dict, folder: object) -> None:
+    print(f"{summary['scenario']} (seed {summary['seed']}): {summary['simulated_s']:.1f} s simulated in "
+          f"{summary['sim_wall_s']:.2f} s (real-time factor {summary['realtime_factor']:.0f})")
+    keys = ("gamma_min", "lambda_min", "fov_retention", "first_loss_s", "max_abs_ex", "max_abs_ey", "motor_min",
+            "motor_max", "saturated_steps", "fallback_count", "qp_failures")
+    names = list(summary["vehicles"])
+    print(f"{'':16s}" + "".join(f"{n:>16s}" for n in names))
+    for k in keys:
+        vals = [summary["vehicles"][n][k] for n in names]
+        print(f"{k:16s}" + "".join(f"{'-' if v is None else (f'{v:.3f}' if isinstance(v, float) else v):>16}"
+                                    for v in vals))
+    print(f"results: {folder}")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``gmt-mpc`` console script."""
+    parser = _parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return EXIT_USAGE
+    try:
+        if args.command == "list":
+            for name, desc in config.bundled().items():
+                print(f"{name:20s} {desc}")
+            return EXIT_OK
+        if args.command == "show":
+            sys.stdout.write(config.dumps(_load(args)))
+            return EXIT_OK
+        return _run(args)
+    except GmtMpcError as exc:
+        if args.debug:
+            raise
+        print(f"gmt-mpc: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,104 @@
+"""The run summary (``summary.json``) computed from a :class:`~gmt_mpc.sim.loop.SimResult`."""
+
+from __future__ import annotations
+
+import math
+import platform
+from importlib import metadata
+from typing import Any
+
+import numpy as np
+
+from . import __version__
+from .sim.inner import LOG_ROWS
+from .sim.loop import GUIDANCE_COLUMNS, QP_FAILED, QP_INFEASIBLE, SimResult, VehicleLog
+
+_C = {name: i for i, name in enumerate(LOG_ROWS)}
+_G = {name: i for i, name in enumerate(GUIDANCE_COLUMNS)}
+_MOTORS = [_C[f"v{i}"] for i in range(1, 5)]
+
+
+def _num(x: float) -> float | None:
+    """A JSON-safe float (None for NaN, e.g. a metric over no samples)."""
+    return None if x is None or not math.isfinite(x) else float(x)
+
+
+def vehicle_summary(log: VehicleLog, t: np.ndarray) -> dict[str, Any]:
+    """The per-vehicle figures of ``summary.json``.
+
+    ``fov_retention`` is the fraction of control steps with the true target inside the true footprint;
+    ``first_loss_s`` the first such step's time (None if never lost). ``gamma_min`` and ``lambda_min``
+    are over guidance steps; ``max_abs_ex``, ``max_abs_ey`` and ``rms_exy`` over the measured errors
+    (eq. 9). ``motor_min``/``motor_max`` are the commanded voltages before clipping to [0, 1], and
+    ``saturated_steps`` counts the control steps where a command was outside it. ``fallback_count``
+    counts the QP calls (eq. 50), ``qp_failures`` those that were infeasible or whose backend failed, and
+    ``qp_solve_us`` their solve times.
+    """
+    c, g = log.control, log.guidance
+    in_view = c[:, _C["in_view"]] > 0.5
+    lost = np.flatnonzero(~in_view)
+    qp_rows = g[:, _G["fallback"]] > 0.5
+    qp_us = g[qp_rows, _G["qp_us"]]
+    status = g[:, _G["qp_status"]]
+    exy = g[:, [_G["e_x"], _G["e_y"]]]
+    motors = c[:, _MOTORS]
+    return {
+        "gamma_min": _num(np.min(g[:, _G["gamma"]], initial=np.inf)),
+        "lambda_min": _num(np.min(g[:, _G["lambda"]], initial=np.inf)),
+        "fov_retention": _num(float(np.mean(in_view)) if in_view.size else math.nan),
+        "first_loss_s": _num(float(t[lost[0]])) if lost.size else None,
+        "lost_steps": int(lost.size),
+        "max_abs_ex": _num(np.max(np.abs(exy[:, 0]), initial=-np.inf)),
+        "max_abs_ey": _num(np.max(np.abs(exy[:, 1]), initial=-np.inf)),
+        "rms_exy": _num(float(np.sqrt(np.mean(np.sum(exy**2, axis=1)))) if exy.size else math.nan),
+        "motor_min": _num(np.min(motors, initial=np.inf)),
+        "motor_max": _num(np.max(motors, initial=-np.inf)),
+        "saturated_steps": int(np.sum(c[:, _C["saturated"]] > 0.5)),
+        "fallback_count": int(np.sum(qp_rows)),
+        "qp_failures": int(np.sum((status == QP_INFEASIBLE) | (status == QP_FAILED))),
+        "qp_backend_errors": int(np.sum(status == QP_FAILED)),
+        "qp_solve_us": {
+            "median": _num(float(np.median(qp_us))) if qp_us.size else None,
+            "p99": _num(float(np.percentile(qp_us, 99))) if qp_us.size else None,
+            "max": _num(float(np.max(qp_us))) if qp_us.size else None,
+        },
+        "z_min": _num(np.min(g[:, _G["z_hat"]], initial=np.inf)),
+        "z_max": _num(np.max(g[:, _G["z_hat"]], initial=-np.inf)),
+    }
+
+
+def summarise(result: SimResult) -> dict[str, Any]:
+    """The whole ``summary.json`` dict of a run (wall-time fields: ``sim_wall_s``, ``realtime_factor``)."""
+    sc = result.scenario
+    simulated = float(result.steps / sc.rates.control_hz)
+    return {
+        "scenario": sc.name,
+        "seed": sc.seed,
+        "duration_s": sc.duration_s,
+        "simulated_s": simulated,
+        "complete": result.steps == result.exo.w.shape[0],
+        "interrupted": result.interrupted,
+        "diverged_at_s": result.diverged_at_s,
+        "diverged_vehicle": result.diverged_vehicle,
+        "notes": list(result.notes),
+        "sim_wall_s": result.sim_wall_s,
+        "realtime_factor": simulated / result.sim_wall_s if result.sim_wall_s > 0 else None,
+        "qp_solver": sc.translational.qp_solver,
+        "vehicles": {name: vehicle_summary(log, result.t) for name, log in result.vehicles.items()},
+        "versions": versions(),
+    }
+
+
+def versions() -> dict[str, str]:
+    """Versions of gmt-mpc, Python and the numerical packages a result depends on."""
+    out = {"gmt_mpc": __version__, "python": platform.python_version()}
+    for pkg in ("casadi", "numpy", "scipy", "qpsolvers", "osqp"):
+        try:
+            out[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            out[pkg] = "not installed"
+    return out
+
+
+#: Fields that differ between two runs of the same scenario and seed.
+WALL_TIME_FIELDS = ("sim_wall_s", "realtime_factor")

@@ -1,0 +1,246 @@
+"""The paper's figures (Figs 4-14) and the camera-footprint view, one function per figure."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")  # files only; no display needed
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
+
+from .sim.inner import LOG_ROWS  # noqa: E402
+from .sim.loop import GUIDANCE_COLUMNS, SimResult  # noqa: E402
+
+_C = {n: i for i, n in enumerate(LOG_ROWS)}
+_G = {n: i for i, n in enumerate(GUIDANCE_COLUMNS)}
+LABEL = {"proposed": "Quad1 (proposed, eq. 20)", "fixed-altitude": "Quad2 (fixed altitude, eq. 29)"}
+STYLE = {"proposed": {"color": "tab:blue"}, "fixed-altitude": {"color": "tab:orange"}}
+
+
+def _fig(rows: int = 1, cols: int = 1, height: float = 3.0, **kw) -> tuple[Figure, np.ndarray]:
+    fig, axes = plt.subplots(rows, cols, figsize=(9, height * rows), squeeze=False, **kw)
+    return fig, axes.ravel()
+
+
+def _target(result: SimResult) -> np.ndarray:
+    """True target positions ``[x, y, z]`` at the logged control steps."""
+    return result.exo.target[: result.steps][:, [2, 4, 0]]
+
+
+def trajectories_3d(result: SimResult) -> Figure:
+    """Fig. 4: 3-D trajectories of the target and the vehicles."""
+    fig = plt.figure(figsize=(8, 6))
+    ax = fig.add_subplot(projection="3d")
+    tp = _target(result)
+    ax.plot(tp[:, 0], tp[:, 1], tp[:, 2], "k-", lw=1, label="target")
+    for name, log in result.vehicles.items():
+        c = log.control
+        ax.plot(c[:, _C["x2"]], c[:, _C["x4"]], c[:, _C["x0"]], lw=1, label=LABEL[name], **STYLE[name])
+    ax.set(xlabel="x (m)", ylabel="y (m)", zlabel="z (m)", title="Fig. 4: 3-D trajectories")
+    ax.legend(fontsize=8)
+    return fig
+
+
+def planes(result: SimResult) -> Figure:
+    """Fig. 5: the trajectories on the x-y and x-z planes."""
+    fig, (a, b) = _fig(1, 2, height=4.0)
+    tp = _target(result)
+    a.plot(tp[:, 0], tp[:, 1], "k-", lw=1, label="target")
+    b.plot(tp[:, 0], tp[:, 2], "k-", lw=1, label="target")
+    for name, log in result.vehicles.items():
+        c = log.control
+        a.plot(c[:, _C["x2"]], c[:, _C["x4"]], lw=1, label=LABEL[name], **STYLE[name])
+        b.plot(c[:, _C["x2"]], c[:, _C["x0"]], lw=1, label=LABEL[name], **STYLE[name])
+    a.set(xlabel="x (m)", ylabel="y (m)", title="Fig. 5: x-y plane")
+    b.set(xlabel="x (m)", ylabel="z (m)", title="x-z plane")
+    a.legend(fontsize=7)
+    return fig
+
+
+def positions(result: SimResult) -> Figure:
+    """Fig. 6: position components against time."""
+    fig, axes = _fig(3, 1, sharex=True)
+    t, tp = result.t, _target(result)
+    for ax, (label, row, col) in zip(axes, (("x", "x2", 0), ("y", "x4", 1), ("z", "x0", 2)), strict=True):
+        ax.plot(t, tp[:, col], "k-", lw=1, label="target")
+        for name, log in result.vehicles.items():
+            ax.plot(t, log.control[:, _C[row]], lw=1, label=LABEL[name], **STYLE[name])
+        ax.set_ylabel(f"{label} (m)")
+    axes[0].set_title("Fig. 6: positions")
+    axes[0].legend(fontsize=7)
+    axes[-1].set_xlabel("t (s)")
+    return fig
+
+
+def position_errors(result: SimResult) -> Figure:
+    """Fig. 7: the measured tracking errors e_x, e_y, e_z (eq. 9)."""
+    fig, axes = _fig(3, 1, sharex=True)
+    for ax, col in zip(axes, ("e_x", "e_y", "e_z"), strict=True):
+        for name, log in result.vehicles.items():
+            g = log.guidance
+            ax.plot(g[:, 0], g[:, _G[col]], lw=1, label=LABEL[name], **STYLE[name])
+        ax.set_ylabel(f"{col} (m)")
+        ax.grid(alpha=0.3)
+    axes[0].set_title("Fig. 7: position tracking errors")
+    axes[0].legend(fontsize=7)
+    axes[-1].set_xlabel("t (s)")
+    return fig
+
+
+def attitude_errors(result: SimResult) -> Figure:
+    """Fig. 8: attitude errors against the filtered references."""
+    fig, axes = _fig(3, 1, sharex=True)
+    t = result.t
+    for ax, (ang, ref) in zip(axes, (("x6", "phi_r"), ("x8", "theta_r"), ("x10", "psi_r")), strict=True):
+        for name, log in result.vehicles.items():
+            c = log.control
+            ax.plot(t, c[:, _C[ang]] - c[:, _C[ref]], lw=0.8, label=LABEL[name], **STYLE[name])
+        ax.set_ylabel(f"e_{ref[:-2]} (rad)")
+        ax.grid(alpha=0.3)
+    axes[0].set_title("Fig. 8: attitude tracking errors")
+    axes[0].legend(fontsize=7)
+    axes[-1].set_xlabel("t (s)")
+    return fig
+
+
+def motors(result: SimResult) -> Figure:
+    """Fig. 9: the commanded motor voltages v_i (eq. 3), with the admissible interval [0, 1]."""
+    names = list(result.vehicles)
+    fig, axes = _fig(len(names), 1, sharex=True)
+    for ax, name in zip(axes, names, strict=True):
+        c = result.vehicles[name].control
+        for i in range(1, 5):
+            ax.plot(result.t, c[:, _C[f"v{i}"]], lw=0.6, label=f"v{i}")
+        ax.axhspan(0, 1, color="g", alpha=0.06)
+        ax.axhline(0, color="k", lw=0.5)
+        ax.axhline(1, color="k", lw=0.5)
+        ax.set(ylabel="v (-)", title=f"Fig. 9: motor commands, {LABEL[name]}")
+        ax.legend(fontsize=7, ncol=4)
+    axes[-1].set_xlabel("t (s)")
+    return fig
+
+
+def gamma(result: SimResult) -> Figure:
+    """Fig. 10: gamma = e_z + epsilon (Lemma 3); positive keeps the target in view."""
+    fig, (ax,) = _fig(1, 1)
+    for name, log in result.vehicles.items():
+        g = log.guidance
+        ax.plot(g[:, 0], g[:, _G["gamma"]], lw=1, label=LABEL[name], **STYLE[name])
+    ax.axhline(0, color="r", lw=0.8)
+    ax.set(xlabel="t (s)", ylabel="gamma (m)", title="Fig. 10: gamma = e_z + epsilon (z_r of eq. 20)")
+    ax.legend(fontsize=7)
+    return fig
+
+
+def guidance_quantities(result: SimResult) -> Figure:
+    """Fig. 11: what the altitude law sees: |e_x|, |e_y|, z_mt, the law's z_r, the filtered z_r, and z."""
+    name = "proposed" if "proposed" in result.vehicles else next(iter(result.vehicles))
+    g = result.vehicles[name].guidance
+    n = result.scenario.rates.steps_per_guidance
+    zmt = result.exo.target[: result.steps : n, 0][: g.shape[0]]
+    fig, (a, b) = _fig(2, 1, sharex=True)
+    a.plot(g[:, 0], np.abs(g[:, _G["e_x"]]), lw=0.8, label="|e_x|")
+    a.plot(g[:, 0], np.abs(g[:, _G["e_y"]]), lw=0.8, label="|e_y|")
+    a.set(ylabel="m", title=f"Fig. 11: guidance quantities, {LABEL[name]}")
+    a.legend(fontsize=7)
+    b.plot(g[:, 0], zmt, "k-", lw=1, label="z_mt (true)")
+    b.plot(g[:, 0], g[:, _G["z_0"]], lw=0.8, label="z_0")
+    b.plot(g[:, 0], g[:, _G["z_r_law"]], lw=0.6, label="z_r, eq. 20")
+    b.plot(g[:, 0], g[:, _G["z_r"]], lw=1, label="z_r filtered")
+    b.plot(g[:, 0], g[:, _G["z_hat"]], lw=1, label="z (measured)")
+    b.set(xlabel="t (s)", ylabel="m")
+    b.legend(fontsize=7, ncol=3)
+    return fig
+
+
+def relative_distance(result: SimResult) -> Figure:
+    """Fig. 12: true x and y distances between each vehicle and the target."""
+    fig, axes = _fig(2, 1, sharex=True)
+    tp = _target(result)
+    for ax, (label, row, col) in zip(axes, (("x", "x2", 0), ("y", "x4", 1)), strict=True):
+        for name, log in result.vehicles.items():
+            ax.plot(result.t, log.control[:, _C[row]] - tp[:, col], lw=1, label=LABEL[name], **STYLE[name])
+        ax.set_ylabel(f"{label} - {label}_mt (m)")
+        ax.grid(alpha=0.3)
+    axes[0].set_title("Fig. 12: relative distance to the target")
+    axes[0].legend(fontsize=7)
+    axes[-1].set_xlabel("t (s)")
+    return fig
+
+
+def criteria(result: SimResult) -> Figure:
+    """Fig. 13: gamma of Quad1 (Lemma 3) and lambda of Quad2 (Lemma 4)."""
+    fig, (ax,) = _fig(1, 1)
+    for name, log in result.vehicles.items():
+        col = "gamma" if name == "proposed" else "lambda"
+        g = log.guidance
+        ax.plot(g[:, 0], g[:, _G[col]], lw=1, label=f"{col}, {LABEL[name]}", **STYLE[name])
+    ax.axhline(0, color="r", lw=0.8)
+    ax.set(xlabel="t (s)", ylabel="m", title="Fig. 13: gamma > 0 keeps the target; lambda < 0 indicates its loss")
+    ax.legend(fontsize=7)
+    return fig
+
+
+def altitudes(result: SimResult) -> Figure:
+    """Fig. 14: reference and actual altitudes of Quad1 and Quad2."""
+    fig, (ax,) = _fig(1, 1)
+    for name, log in result.vehicles.items():
+        g = log.guidance
+        ax.plot(g[:, 0], g[:, _G["z_r"]], "--", lw=1, label=f"z_r, {LABEL[name]}", **STYLE[name])
+        ax.plot(result.t, log.control[:, _C["x0"]], lw=1, label=f"z, {LABEL[name]}", **STYLE[name])
+    ax.set(xlabel="t (s)", ylabel="z (m)", title="Fig. 14: reference and actual altitudes")
+    ax.legend(fontsize=7)
+    return fig
+
+
+def footprint(result: SimResult) -> Figure:
+    """The target in the true camera footprint: image coordinates (edges at +-1) and in-view flags."""
+    names = list(result.vehicles)
+    fig, axes = _fig(len(names), 1, sharex=True)
+    for ax, name in zip(axes, names, strict=True):
+        c = result.vehicles[name].control
+        ax.plot(result.t, c[:, _C["c_x"]], lw=0.8, label="c_x (body x)")
+        ax.plot(result.t, c[:, _C["c_y"]], lw=0.8, label="c_y (body y)")
+        lost = c[:, _C["in_view"]] < 0.5
+        if lost.any():
+            ax.fill_between(result.t, -1.5, 1.5, where=lost, color="r", alpha=0.15, label="target out of view")
+        ax.axhline(1, color="k", lw=0.6)
+        ax.axhline(-1, color="k", lw=0.6)
+        ax.set(ylim=(-1.6, 1.6), ylabel="image coord.",
+               title=f"Target in the camera footprint, {LABEL[name]}: retention {np.mean(~lost):.3f}")
+        ax.legend(fontsize=7, loc="upper right")
+    axes[-1].set_xlabel("t (s)")
+    return fig
+
+
+FIGURES: dict[str, Callable[[SimResult], Figure]] = {
+    "fig04_trajectories_3d": trajectories_3d,
+    "fig05_planes": planes,
+    "fig06_positions": positions,
+    "fig07_position_errors": position_errors,
+    "fig08_attitude_errors": attitude_errors,
+    "fig09_motors": motors,
+    "fig10_gamma": gamma,
+    "fig11_guidance": guidance_quantities,
+    "fig12_relative_distance": relative_distance,
+    "fig13_criteria": criteria,
+    "fig14_altitudes": altitudes,
+    "footprint": footprint,
+}
+
+
+def save_figures(result: SimResult, folder: Path,
+                 writer: Callable[[Path, Callable[[Path], None]], None]) -> list[str]:
+    """Save every figure as PNG through ``writer(path, write)`` (atomic); returns the file names."""
+    names = []
+    for name, make in FIGURES.items():
+        fig = make(result)
+        fig.tight_layout()
+        writer(folder / f"{name}.png", lambda p, fig=fig: fig.savefig(p, dpi=110, format="png"))
+        plt.close(fig)
+        names.append(f"{name}.png")
+    return names

@@ -1,0 +1,113 @@
+"""Everything outside the vehicles, drawn once per run and shared by every vehicle.
+
+The target's trajectory (eq. 8 on the terrain), the disturbances (§5), the measurement errors (eq. 10) and
+the acceleration-estimate errors (eq. 53) are computed up front from the scenario and one seeded
+``numpy.random.Generator``, so both vehicles see identical sequences.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..config import Channel, Scenario, Sensors
+from ..models.target import TargetModel, Terrain
+
+
+@dataclass(frozen=True)
+class Exogenous:
+    """Sequences on the control grid (``n_c`` steps) and the guidance grid (``n_g`` steps).
+
+    Attributes
+    ----------
+    t : (n_c + 1,) control-step times, s
+    target : (n_c + 1, 6) true target state ``[z, dz, x, dx, y, dy]``
+    target_accel : (n_c + 1, 3) true target acceleration ``[a_x, a_y, a_z]``
+    w : (n_c, 6) disturbances ``[w_z, w_x, w_y, w_phi, w_theta, w_psi]`` held over each control step
+    uav_error, mt_error : (n_g, 3) position measurement errors ``(x, y, z)``, m
+    accel_error : (n_g, 3) target acceleration estimate errors ``(x, y, z)``, m/s^2
+    """
+
+    t: np.ndarray
+    target: np.ndarray
+    target_accel: np.ndarray
+    w: np.ndarray
+    uav_error: np.ndarray
+    mt_error: np.ndarray
+    accel_error: np.ndarray
+
+
+def terrain_of(scenario: Scenario) -> Terrain:
+    """The scenario's terrain."""
+    cfg = scenario.terrain
+    if cfg.kind == "hills":
+        base = Terrain.hills(cfg.amplitude_m, cfg.wavelength_m)
+        if cfg.height_m == 0.0:
+            return base
+        h = cfg.height_m
+        return Terrain(lambda x, y: h + base.height(x, y), name="hills")
+    return Terrain.flat(cfg.height_m)
+
+
+def _channel(ch: Channel, t: np.ndarray) -> np.ndarray:
+    wave = np.sin if ch.wave == "sin" else np.cos
+    return ch.amplitude * (t >= ch.start_s) * wave(ch.omega_rad_s * t)
+
+
+def _errors(rng: np.random.Generator, mode: str, bound: tuple[float, ...], n: int) -> np.ndarray:
+    b = np.asarray(bound, dtype=float)
+    if mode == "uniform":
+        return rng.uniform(-b, b, size=(n, b.size))
+    if mode == "bias":
+        return np.tile(rng.uniform(-b, b), (n, 1))
+    return np.zeros((n, b.size))
+
+
+def _accel_errors(rng: np.random.Generator, sensors: Sensors, t_g: np.ndarray) -> np.ndarray:
+    d = np.asarray(sensors.accel_error_mps2, dtype=float)
+    mode = sensors.accel_error_mode
+    if mode == "bias":
+        return np.tile(d, (t_g.size, 1))
+    if mode == "uniform":
+        return rng.uniform(-np.abs(d), np.abs(d), size=(t_g.size, 3))
+    if mode == "sine":
+        return np.sin(2 * np.pi * t_g / sensors.accel_error_period_s)[:, None] * d
+    return np.zeros((t_g.size, 3))
+
+
+def generate(scenario: Scenario) -> Exogenous:
+    """Draw the run's exogenous sequences (deterministic for a given scenario and seed)."""
+    rates = scenario.rates
+    h = 1.0 / rates.control_hz
+    n_c = round(scenario.duration_s * rates.control_hz)
+    n_g = -(-n_c // rates.steps_per_guidance)
+    t = np.arange(n_c + 1) * h
+    # Target: exact double integrator, acceleration sampled at the start of each control step.
+    tgt = scenario.target
+    accel = np.zeros((n_c + 1, 2))
+    for seg in tgt.segments:
+        accel[t >= seg.start_s - 1e-12] = seg.accel_mps2
+    planar = np.zeros((n_c + 1, 4))
+    planar[0] = [tgt.position_m[0], tgt.velocity_mps[0], tgt.position_m[1], tgt.velocity_mps[1]]
+    vel = planar[0, [1, 3]] + np.vstack([np.zeros(2), np.cumsum(accel[:-1] * h, axis=0)])
+    pos = planar[0, [0, 2]] + np.vstack([np.zeros(2), np.cumsum(vel[:-1] * h + 0.5 * accel[:-1] * h * h, axis=0)])
+    planar[:, [0, 2]], planar[:, [1, 3]] = pos, vel
+    model = TargetModel(terrain_of(scenario))
+    full = model.full_state.map(n_c + 1)
+    xi, az = full(planar.T, accel.T)
+    target = np.array(xi).T
+    target_accel = np.column_stack([accel, np.array(az).ravel()])
+    # Disturbances, held over each control step.
+    d = scenario.disturbance
+    tc = t[:-1]
+    w = np.column_stack([_channel(getattr(d, k), tc) for k in ("z", "x", "y", "phi", "theta", "psi")])
+    # Sensors, drawn in a fixed order from one generator.
+    rng = np.random.default_rng(scenario.seed)
+    s = scenario.sensors
+    t_g = np.arange(n_g) * rates.steps_per_guidance * h
+    uav_error = _errors(rng, s.mode, s.uav_error_m, n_g)
+    mt_error = _errors(rng, s.mode, s.mt_error_m, n_g)
+    accel_error = _accel_errors(rng, s, t_g)
+    return Exogenous(t=t, target=target, target_accel=target_accel, w=w, uav_error=uav_error,
+                     mt_error=mt_error, accel_error=accel_error)

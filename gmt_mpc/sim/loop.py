@@ -1,0 +1,263 @@
+"""The multi-rate closed loop (§5): guidance at ``rates.guidance_hz``, the compiled inner loop in between.
+
+At each guidance step every vehicle measures (eq. 9-10), computes its altitude reference (eq. 20 for
+``proposed``, eq. 29 for ``fixed-altitude``) through the reference filter, runs the translational MPC
+(eq. 51, with the QP of eq. 50 for the altitude when the closed form breaks e_z >= -epsilon) and forms the
+desired accelerations (eq. 52). The inner loop then runs one guidance period for all vehicles in one call.
+The vehicles share the target, disturbance and sensor sequences.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..config import Scenario
+from ..guidance import ErrorBounds, ReferenceFilter, critical_region
+from ..models.error_dynamics import ErrorModel
+from ..models.quadrotor import DX, DY, DZ, PHI, THETA, X, Y, Z
+from ..mpc import LinearMPC, parameter
+from ..qp import make_backend
+from .exogenous import Exogenous, generate
+from .inner import LOG_ROWS, initial_state, period_function
+
+#: Columns of the per-guidance-step log of each vehicle.
+GUIDANCE_COLUMNS = ("t", "gamma", "lambda", "e_x", "e_y", "e_z", "de_x", "de_y", "de_z", "z_hat", "z_r_law",
+                    "z_r", "z_0", "fallback", "qp_status", "slack", "qp_us", "a_x", "a_y", "a_z")
+#: ``qp_status`` codes.
+QP_NONE, QP_OPTIMAL, QP_INFEASIBLE, QP_FAILED = 0, 1, 2, 3
+#: Attitude beyond which the plant counts as diverged (the vehicle has flipped), rad.
+DIVERGED_TILT = math.pi / 2
+#: Distance from the target beyond which the plant counts as diverged, m.
+DIVERGED_RANGE = 1e4
+
+
+def translational_mpc(scenario: Scenario) -> LinearMPC:
+    """The guidance loop's MPC from the scenario (shared by the x, y and z axes, Table 2)."""
+    tr = scenario.translational
+    return LinearMPC(ErrorModel(1.0 / scenario.rates.guidance_hz, tr.discretization), tr.P, tr.N, tr.Q, tr.R)
+
+
+class VehicleGuidance:
+    """Guidance and translational control of one vehicle (its integral states and reference filter).
+
+    Parameters
+    ----------
+    scenario : Scenario
+    adjust : bool
+        True for the proposed law (eq. 20), False for the fixed-altitude baseline (eq. 29).
+    mpc : LinearMPC
+        The translational MPC.
+    """
+
+    def __init__(self, scenario: Scenario, adjust: bool, mpc: LinearMPC) -> None:
+        g = scenario.guidance
+        self.adjust = adjust
+        self.mpc = mpc
+        self.k = tuple(float(c) for c in mpc.gain[0])
+        self.Ts = 1.0 / scenario.rates.guidance_hz
+        self.eps = g.epsilon_m
+        self.L_C = critical_region(g.epsilon_m, ErrorBounds(g.bound_uav_m, g.bound_mt_m))
+        self.lemma1 = g.z0_mode == "lemma1"
+        self.dz0 = g.lemma1_margin_m if self.lemma1 else g.dz0_m
+        self.rule = scenario.translational.fallback_rule
+        self.backend = mpc.backend(scenario.translational.qp_solver)
+        self.exact = mpc.backend("exact")
+        self.alpha = scenario.translational.alpha
+        self.filter: ReferenceFilter | None = None
+        self.ix = self.iy = self.iz = 0.0
+        self.g = scenario.quadrotor.g
+        lim = scenario.quadrotor.attitude_limits
+        self.tan_phi, self.tan_theta = math.tan(min(lim[0], 1.5)), math.tan(min(lim[1], 1.5))
+
+    def step(self, t: float, x: np.ndarray, target: np.ndarray, a_mt: np.ndarray, nu: np.ndarray,
+             nm: np.ndarray, da: np.ndarray, row: np.ndarray) -> tuple[float, float, float]:
+        """Desired accelerations ``(a_x, a_y, a_z)`` (eq. 52); fills ``row`` (GUIDANCE_COLUMNS)."""
+        z_hat, x_hat, y_hat = x[Z] + nu[2], x[X] + nu[0], x[Y] + nu[1]
+        zm_hat, xm_hat, ym_hat = target[0] + nm[2], target[2] + nm[0], target[4] + nm[1]
+        e_x, e_y = x_hat - xm_hat, y_hat - ym_hat  # eq. (9)
+        de_x, de_y = x[DX] - target[3], x[DY] - target[5]
+        z_0 = (self.L_C + zm_hat + self.dz0) if self.lemma1 else (zm_hat + self.dz0)
+        big, small = max(abs(e_x), abs(e_y)), min(abs(e_x), abs(e_y))
+        z_r_law = 2.0 * big + z_0  # eq. (20)
+        if self.filter is None:
+            self.filter = ReferenceFilter(self.alpha, self.Ts, initial=z_r_law if self.adjust else z_0)
+        z_r, dz_r, ddz_r = self.filter.update(z_r_law if self.adjust else z_0)  # eq. (29) for the baseline
+        e_z, de_z = z_hat - z_r, x[DZ] - dz_r
+        k0, k1, k2 = self.k
+        u_x = k0 * e_x + k1 * de_x + k2 * self.ix  # eq. (51), first move
+        u_y = k0 * e_y + k1 * de_y + k2 * self.iy
+        ez_state = np.array([e_z, de_z, self.iz])
+        # Eq. (19) is about the law's z_r (eq. 20), the MPC tracks the filtered one: in the MPC's error
+        # coordinates, z_hat - z_r_law >= -epsilon reads e_z >= -epsilon + (z_r_law - z_r).
+        lower = -self.eps + ((z_r_law if self.adjust else z_0) - z_r)
+        fallback, status, slack, qp_us = 0.0, QP_NONE, 0.0, 0.0
+        if self.mpc.needs_qp(ez_state, lower, self.rule):
+            fallback = 1.0
+            u_z, status, slack, qp_us = self._constrained(ez_state, lower)
+        else:
+            u_z = k0 * e_z + k1 * de_z + k2 * self.iz
+        a_x, a_y = a_mt[0] + da[0] + u_x, a_mt[1] + da[1] + u_y  # eq. (52), (53)
+        a_z = ddz_r + u_z
+        # Anti-windup (the paper is silent): an axis whose command asks for more tilt than the attitude
+        # limit allows does not integrate, so a saturated burst does not wind the integral up.
+        lift = max(self.g + a_z, 1e-6)
+        if abs(a_x) <= self.tan_theta * lift:
+            self.ix += self.Ts * e_x
+        if abs(a_y) <= self.tan_phi * lift:
+            self.iy += self.Ts * e_y
+        self.iz += self.Ts * e_z
+        gamma = z_hat - z_r_law + self.eps  # Lemma 3 with eq. (20)'s z_r
+        lam = z_hat - z_0 + self.eps - 2.0 * small  # Lemma 4 with z_r = z_0
+        row[:] = (t, gamma, lam, e_x, e_y, e_z, de_x, de_y, de_z, z_hat, z_r_law, z_r, z_0, fallback, status,
+                  slack, qp_us, a_x, a_y, a_z)
+        return a_x, a_y, a_z
+
+    def _constrained(self, ez_state: np.ndarray, lower: float) -> tuple[float, int, float, float]:
+        """First move of the QP (eq. 50), its status code, slack and solve time in microseconds.
+
+        A backend that raises falls back to the exact solver and counts as a failure.
+        """
+        x = parameter(ez_state, lower)
+        t0 = time.perf_counter_ns()
+        try:
+            res = self.backend.solve(x)
+        except Exception:  # any backend error is reported, never a crash of the run
+            res = None
+        qp_us = (time.perf_counter_ns() - t0) / 1e3
+        if res is None:
+            res = self.exact.solve(x)
+            return float(res.u[0]), QP_FAILED, res.slack, qp_us
+        return float(res.u[0]), QP_OPTIMAL if res.status == "optimal" else QP_INFEASIBLE, res.slack, qp_us
+
+
+@dataclass
+class VehicleLog:
+    """The logs of one vehicle: control rate (LOG_ROWS) and guidance rate (GUIDANCE_COLUMNS)."""
+
+    control: np.ndarray
+    guidance: np.ndarray
+
+
+@dataclass
+class SimResult:
+    """A closed-loop run. Logs are truncated to what was computed."""
+
+    scenario: Scenario
+    exo: Exogenous
+    vehicles: dict[str, VehicleLog]
+    steps: int  #: control steps computed
+    sim_wall_s: float
+    diverged_at_s: float | None = None
+    diverged_vehicle: str | None = None
+    interrupted: bool = False
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def t(self) -> np.ndarray:
+        """Control-step times of the logged steps, s."""
+        return self.exo.t[: self.steps]
+
+
+def _diverged(x: np.ndarray, target: np.ndarray) -> bool:
+    if not np.all(np.isfinite(x)):
+        return True
+    if abs(x[PHI]) > DIVERGED_TILT or abs(x[THETA]) > DIVERGED_TILT:
+        return True
+    return max(abs(x[X] - target[2]), abs(x[Y] - target[4]), abs(x[Z] - target[0])) > DIVERGED_RANGE
+
+
+def simulate(scenario: Scenario, progress: bool | None = None) -> SimResult:
+    """Run the scenario's closed loop for every vehicle in ``scenario.vehicles``.
+
+    Parameters
+    ----------
+    progress : bool, optional
+        Show a progress bar; default: when stderr is a terminal.
+
+    Returns
+    -------
+    SimResult
+        A diverged run stops at the divergence and an interrupted one (Ctrl-C) at the interruption; both
+        keep their logs up to there.
+    """
+    scenario.validate()
+    exo = generate(scenario)
+    params = scenario.quadrotor
+    period = period_function(scenario, params)
+    names = list(scenario.vehicles)
+    nv = len(names)
+    mapped = period.map(nv) if nv > 1 else period
+    mpc = translational_mpc(scenario)
+    make_backend(scenario.translational.qp_solver, mpc.constraint_qp)  # fail early on an unknown name
+    guid = [VehicleGuidance(scenario, name == "proposed", mpc) for name in names]
+    n = scenario.rates.steps_per_guidance
+    n_c = exo.w.shape[0]
+    n_g = exo.uav_error.shape[0]
+    ctrl = np.full((nv, n_c, len(LOG_ROWS)), np.nan)
+    glog = np.full((nv, n_g, len(GUIDANCE_COLUMNS)), np.nan)
+    x0 = np.array([*scenario.initial.xi, *scenario.initial.eta], dtype=float)
+    X_ = np.tile(x0, (nv, 1))
+    eta0 = (x0[PHI], x0[THETA], x0[10])
+    S = np.tile(np.array(initial_state(eta0)), (nv, 1))
+    cmd = np.zeros((nv, 4))
+    result = SimResult(scenario, exo, {}, 0, 0.0)
+    bar = _progress_bar(n_g, progress)
+    t_start = time.perf_counter()
+    done = 0
+    try:
+        for j in range(n_g):
+            k0 = j * n
+            k1 = min(k0 + n, n_c)
+            t = exo.t[k0]
+            for v in range(nv):
+                cmd[v, :3] = guid[v].step(t, X_[v], exo.target[k0], exo.target_accel[k0], exo.uav_error[j],
+                                          exo.mt_error[j], exo.accel_error[j], glog[v, j])
+            W = _pad(exo.w[k0:k1], n)
+            TP = _pad(exo.target[k0:k1][:, [2, 4, 0]], n)
+            out = mapped(X_.T, S.T, cmd.T, np.tile(W.T, (1, nv)), np.tile(TP.T, (1, nv)))
+            X_ = np.array(out[0]).T.reshape(nv, 12)
+            S = np.array(out[1]).T.reshape(nv, -1)
+            logs = np.array(out[2]).reshape(len(LOG_ROWS), nv, n)
+            ctrl[:, k0:k1] = logs[:, :, : k1 - k0].transpose(1, 2, 0)
+            done = k1
+            if bar is not None and j % 25 == 0:
+                bar.update(min(25, n_g - bar.n))
+            bad = [names[v] for v in range(nv) if _diverged(X_[v], exo.target[k1])]
+            if bad:
+                result.diverged_at_s = float(exo.t[k1])
+                result.diverged_vehicle = bad[0]
+                result.notes.append(f"{', '.join(bad)} diverged at t = {exo.t[k1]:.2f} s; the run stopped there")
+                break
+    except KeyboardInterrupt:
+        result.interrupted = True
+        result.notes.append(f"interrupted at t = {exo.t[done]:.2f} s; logs kept up to there")
+    finally:
+        result.sim_wall_s = time.perf_counter() - t_start
+        if bar is not None:
+            bar.close()
+    n_gd = -(-done // n)
+    result.steps = done
+    result.vehicles = {name: VehicleLog(ctrl[v, :done], glog[v, :n_gd]) for v, name in enumerate(names)}
+    return result
+
+
+def _pad(a: np.ndarray, n: int) -> np.ndarray:
+    """``a`` with its last row repeated to ``n`` rows (the last guidance period may be short)."""
+    if a.shape[0] == n:
+        return a
+    return np.vstack([a, np.repeat(a[-1:], n - a.shape[0], axis=0)])
+
+
+def _progress_bar(total: int, progress: bool | None):  # noqa: ANN202 - tqdm or None
+    if progress is None:
+        progress = sys.stderr.isatty()
+    if not progress:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit="guidance step", leave=False, file=sys.stderr)
