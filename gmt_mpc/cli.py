@@ -93,7 +93,10 @@ def _print_summary(summary: dict, folder: object) -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``gmt-mpc`` console script."""
     parser = _parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # bad usage (exit 2), --help or --version (exit 0)
+        return int(exc.code or 0)
     if args.command is None:
         parser.print_help()
         return EXIT_USAGE

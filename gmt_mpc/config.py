@@ -308,9 +308,6 @@ class Scenario:
 
 # -- TOML <-> dataclasses -------------------------------------------------------------------------------
 
-_QUAD_FIELDS = [f for f in dataclasses.fields(QuadrotorParams) if f.init]
-
-
 def _fields(cls: type) -> dict[str, tuple[Any, Any]]:
     """``name -> (type, default)`` of the init fields of dataclass ``cls``."""
     hints = typing.get_type_hints(cls)
@@ -386,11 +383,7 @@ def from_dict(data: dict[str, Any]) -> Scenario:
 
 
 def to_dict(obj: Any) -> Any:
-    """The TOML-ready dict of a dataclass (tuples as lists, k1 resolved)."""
-    if isinstance(obj, QuadrotorParams):
-        out = {f.name: to_dict(getattr(obj, f.name)) for f in _QUAD_FIELDS}
-        out["k1"] = obj.thrust_gain
-        return out
+    """The TOML-ready dict of a dataclass (tuples as lists)."""
     if dataclasses.is_dataclass(obj):
         return {f.name: to_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj) if f.init}
     if isinstance(obj, tuple | list):

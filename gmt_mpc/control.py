@@ -13,6 +13,7 @@ With the corrections of docs/paper-notes.md:
 from __future__ import annotations
 
 import casadi as ca
+
 from .models.quadrotor import DPHI, DPSI, DTHETA, MIXING_INV, PHI, PSI, THETA, QuadrotorParams
 from .mpc import LinearMPC
 
@@ -35,7 +36,7 @@ class FeedbackLinearisation:
 
     def __init__(self, params: QuadrotorParams) -> None:
         self.params = params
-        m, g, k1 = params.m, params.g, params.thrust_gain
+        m, g, k1 = params.m, params.g, params.k1
         a1, a2, a3 = params.a
         c1, c2, c3 = params.c
         a_eta, rates = ca.SX.sym("a_eta", 3), ca.SX.sym("rates", 3)

@@ -14,10 +14,11 @@ import numpy as np
 from . import config
 from .errors import GmtMpcError
 from .metrics import summarise
+from .models.quadrotor import STATE_NAMES
 from .sim.inner import LOG_ROWS
 from .sim.loop import GUIDANCE_COLUMNS, SimResult
 
-STATE = ("z", "dz", "x", "dx", "y", "dy", "phi", "dphi", "theta", "dtheta", "psi", "dpsi")
+STATE = STATE_NAMES
 
 
 def _atomic(path: Path, write: Callable[[Path], None]) -> None:
@@ -71,7 +72,8 @@ def guidance_table(result: SimResult) -> tuple[list[str], np.ndarray]:
     for name, log in result.vehicles.items():
         cols += [f"{name}.{s}" for s in STATE] + [f"{name}.{c}" for c in GUIDANCE_COLUMNS[1:]]
         cols.append(f"{name}.in_view")
-        parts += [log.control[idx, :12], log.guidance[: idx.size, 1:], log.control[idx, LOG_ROWS.index("in_view")][:, None]]
+        in_view = log.control[idx, LOG_ROWS.index("in_view")][:, None]
+        parts += [log.control[idx, :12], log.guidance[: idx.size, 1:], in_view]
     return cols, np.hstack(parts)
 
 

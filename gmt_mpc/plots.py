@@ -8,12 +8,12 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")  # files only; no display needed
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.figure import Figure
 
-from .sim.inner import LOG_ROWS  # noqa: E402
-from .sim.loop import GUIDANCE_COLUMNS, SimResult  # noqa: E402
+from .sim.inner import LOG_ROWS
+from .sim.loop import GUIDANCE_COLUMNS, SimResult
 
 _C = {n: i for i, n in enumerate(LOG_ROWS)}
 _G = {n: i for i, n in enumerate(GUIDANCE_COLUMNS)}

@@ -18,7 +18,7 @@ P = qm.QuadrotorParams()
 
 def test_default_parameters_and_hover():
     assert (P.Ixx, P.Iyy, P.Izz, P.l) == (0.0069, 0.0069, 0.0137, 0.27)
-    assert P.thrust_gain == pytest.approx(P.m * P.g / 2)
+    assert P.k1 == pytest.approx(P.m * P.g / 2)
     assert P.hover_voltage == pytest.approx(0.5)
     dx = np.array(qm.dynamics(P)(np.zeros(12), np.full(4, 0.5), np.zeros(6))).ravel()
     np.testing.assert_allclose(dx, 0.0, atol=1e-15)
@@ -34,7 +34,7 @@ def test_single_motor_moments_by_hand():
     """Motor 3 alone: roll acceleration b1 k1 v3, yaw -b3 k1 v3, thrust k1 v3 / m."""
     v = np.array([0.0, 0.0, 0.3, 0.0])
     dx = np.array(qm.dynamics(P)(np.zeros(12), v, np.zeros(6))).ravel()
-    k1 = P.thrust_gain
+    k1 = P.k1
     assert dx[qm.DPHI] == pytest.approx(P.l / P.Ixx * k1 * 0.3)
     assert dx[qm.DPSI] == pytest.approx(-P.c_yaw / P.Izz * k1 * 0.3)
     assert dx[qm.DZ] == pytest.approx(-P.g + k1 * 0.3 / P.m)

@@ -12,7 +12,7 @@ gyroscopic term (``J_r``) is not in eq. (1) and is left out.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
@@ -50,8 +50,9 @@ class QuadrotorParams:
         Mass, kg (0.65, chosen).
     g : float
         Gravity, m/s^2.
-    k1 : float or None
-        Thrust per unit voltage, N (eq. 3). ``None`` means ``m g / 2``: hover at ``v_i = 0.5``.
+    k1 : float
+        Thrust per unit voltage, N (eq. 3): 3.18825 = m g / 2 for the default mass, so that the vehicle
+        hovers at ``v_i = 0.5`` (set it with ``m``: the hover voltage is ``m g / (4 k1)``).
     c_yaw : float
         Yaw moment per newton of thrust, m (0.024 = d/b of the OS4 simulator).
     h0, h1, T_pwm : float
@@ -67,33 +68,25 @@ class QuadrotorParams:
     l: float = 0.27
     m: float = 0.65
     g: float = 9.81
-    k1: float | None = None
+    k1: float = 0.65 * 9.81 / 2
     c_yaw: float = 0.024
     h0: float = 1e-3
     h1: float = 1e-3
     T_pwm: float = 20e-3
     attitude_limits: tuple[float, float, float] = (math.pi / 4, math.pi / 4, math.pi)
-    _k1: float = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
-        for name in ("Ixx", "Iyy", "Izz", "l", "m", "g", "c_yaw", "T_pwm"):
+        for name in ("Ixx", "Iyy", "Izz", "l", "m", "g", "k1", "c_yaw", "T_pwm"):
             v.positive(f"QuadrotorParams.{name}", getattr(self, name))
         for name in ("J_r", "h0", "h1"):
             v.nonnegative(f"QuadrotorParams.{name}", getattr(self, name))
-        k1 = self.m * self.g / 2.0 if self.k1 is None else v.positive("QuadrotorParams.k1", self.k1)
-        if 4.0 * k1 <= self.m * self.g:
-            raise v.ParameterError(f"QuadrotorParams.k1 ({k1}) must exceed m g / 4 ({self.m * self.g / 4}) "
+        if 4.0 * self.k1 <= self.m * self.g:
+            raise v.ParameterError(f"QuadrotorParams.k1 ({self.k1}) must exceed m g / 4 ({self.m * self.g / 4}) "
                                    "so that the motors can lift the vehicle")
-        object.__setattr__(self, "_k1", k1)
         if len(self.attitude_limits) != 3:
             raise v.ParameterError("QuadrotorParams.attitude_limits must have 3 values (phi, theta, psi)")
         for name, lim in zip(("phi", "theta", "psi"), self.attitude_limits, strict=True):
             v.positive(f"QuadrotorParams.attitude_limits.{name}", lim)
-
-    @property
-    def thrust_gain(self) -> float:
-        """``k1``, N per unit voltage."""
-        return self._k1
 
     # Coefficients of eq. (1), with the paper's names.
     @property
@@ -110,13 +103,13 @@ class QuadrotorParams:
     @property
     def c(self) -> tuple[float, float, float]:
         """``c_i = b_i k1``, the gains of eq. (37) (undefined in the paper)."""
-        k1 = self._k1
+        k1 = self.k1
         return tuple(bi * k1 for bi in self.b)  # type: ignore[return-value]
 
     @property
     def hover_voltage(self) -> float:
         """``v_i`` that hovers: ``m g / (4 k1)``."""
-        return self.m * self.g / (4.0 * self._k1)
+        return self.m * self.g / (4.0 * self.k1)
 
 
 def dynamics(params: QuadrotorParams) -> ca.Function:
@@ -124,7 +117,7 @@ def dynamics(params: QuadrotorParams) -> ca.Function:
     x = ca.SX.sym("x", 12)
     vv = ca.SX.sym("v", 4)
     w = ca.SX.sym("w", 6)
-    k1 = params.thrust_gain
+    k1 = params.k1
     t1, t2, t3, t4 = (k1 * vv[i] for i in range(4))
     a1, a2, a3 = params.a
     b1, b2, b3 = params.b

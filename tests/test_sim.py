@@ -1,0 +1,185 @@
+"""The closed loop: the shipped scenarios' claims, the stored reference run, and the inner loop."""
+
+import math
+
+import numpy as np
+import pytest
+
+from gmt_mpc import config
+from gmt_mpc.control import attitude_step
+from gmt_mpc.metrics import WALL_TIME_FIELDS, summarise
+from gmt_mpc.models.quadrotor import rk4_step
+from gmt_mpc.qp import registry
+from gmt_mpc.sim import camera, exogenous, inner
+from gmt_mpc.sim.loop import GUIDANCE_COLUMNS, simulate
+from tests import reference
+
+QP_US = GUIDANCE_COLUMNS.index("qp_us")
+
+
+def summary(name, *overrides):
+    result = simulate(config.load(name, list(overrides)), progress=False)
+    return result, summarise(result)
+
+
+def test_paper_nominal_quad1_keeps_the_target():
+    result, s = summary("paper-nominal")
+    q1 = s["vehicles"]["proposed"]
+    assert s["complete"] and s["diverged_at_s"] is None
+    assert q1["gamma_min"] > 0  # gamma > 0 at every guidance step
+    assert q1["fov_retention"] == 1.0 and q1["first_loss_s"] is None
+    assert q1["saturated_steps"] == 0
+    assert q1["motor_min"] >= 0.0 and q1["motor_max"] <= 1.0
+    assert result.vehicles["proposed"].guidance.shape[0] == 2500
+
+
+@pytest.mark.parametrize("seed", range(10))
+def test_paper_accel_error_quad1_keeps_quad2_loses(seed):
+    _, s = summary("paper-accel-error", f"seed={seed}")
+    q1, q2 = s["vehicles"]["proposed"], s["vehicles"]["fixed-altitude"]
+    assert q1["gamma_min"] > 0 and q1["fov_retention"] == 1.0
+    assert q2["lambda_min"] < 0 and q2["fov_retention"] < 1.0
+    assert q1["saturated_steps"] == 0 and q2["saturated_steps"] == 0
+
+
+def test_terrain_quad1_keeps_the_target():
+    _, s = summary("terrain")
+    assert s["vehicles"]["proposed"]["fov_retention"] == 1.0
+
+
+def test_paper_literal_diverges_and_keeps_partial_results():
+    result, s = summary("paper-literal")
+    assert s["diverged_at_s"] is not None and not s["complete"]
+    assert s["simulated_s"] == pytest.approx(s["diverged_at_s"])
+    assert result.steps == round(s["diverged_at_s"] * 100)
+    for log in result.vehicles.values():
+        assert log.control.shape[0] == result.steps
+
+
+def test_reproducible_and_seeded():
+    a, sa = summary("paper-nominal", "duration_s=20")
+    b, sb = summary("paper-nominal", "duration_s=20")
+    for key in WALL_TIME_FIELDS:
+        sa.pop(key), sb.pop(key)
+    for s in (sa, sb):
+        for v in s["vehicles"].values():
+            v.pop("qp_solve_us")
+    assert sa == sb
+    for name in a.vehicles:
+        np.testing.assert_array_equal(a.vehicles[name].control, b.vehicles[name].control)
+        ga, gb = a.vehicles[name].guidance, b.vehicles[name].guidance
+        np.testing.assert_array_equal(np.delete(ga, QP_US, 1), np.delete(gb, QP_US, 1))
+    c, _ = summary("paper-nominal", "duration_s=20", "seed=1")
+    assert not np.array_equal(a.exo.uav_error, c.exo.uav_error)
+
+
+def test_stored_reference_run():
+    """An accidental change to the dynamics, guidance or control shows here (to 1e-9)."""
+    stored = np.load(reference.PATH)
+    now = reference.arrays(reference.run())
+    assert set(stored.files) == set(now)
+    for key in stored.files:
+        a, b = stored[key], now[key]
+        if key.endswith(".guidance"):
+            a, b = np.delete(a, QP_US, 1), np.delete(b, QP_US, 1)
+        np.testing.assert_allclose(b, a, rtol=1e-9, atol=1e-9, err_msg=key)
+    assert stored["proposed.guidance"][:, GUIDANCE_COLUMNS.index("fallback")].sum() > 0
+
+
+def test_vehicles_share_exogenous_sequences_and_differ_only_in_altitude_law():
+    result, s = summary("paper-nominal", "duration_s=30")
+    g1 = result.vehicles["proposed"].guidance
+    g2 = result.vehicles["fixed-altitude"].guidance
+    np.testing.assert_array_equal(g1[:, GUIDANCE_COLUMNS.index("z_0")], g2[:, GUIDANCE_COLUMNS.index("z_0")])
+    assert np.all(g1[:, GUIDANCE_COLUMNS.index("z_r_law")] >= g1[:, GUIDANCE_COLUMNS.index("z_0")])
+    assert s["vehicles"]["proposed"]["z_max"] > s["vehicles"]["fixed-altitude"]["z_max"]
+
+
+def test_inner_period_equals_step_by_step_composition():
+    """The compiled period == attitude_step + clip + RK4 called one control step at a time."""
+    sc = config.load("paper-nominal", ["duration_s=1", "rotational.alpha=0.5"])
+    params = sc.quadrotor
+    period = inner.period_function(sc, params)
+    step = attitude_step(params, inner.rotational_mpc(sc))
+    plant = rk4_step(params, 0.01)
+    from gmt_mpc.control import FeedbackLinearisation
+    from gmt_mpc.guidance import ReferenceFilter
+
+    fl = FeedbackLinearisation(params)
+    rng = np.random.default_rng(0)
+    x = np.zeros(12)
+    x[[0, 2, 4, 6, 7, 8, 10]] = [3.0, 0.4, -0.3, 0.05, 0.2, -0.04, 0.1]
+    s0 = np.array(inner.initial_state((0.02, -0.01, 0.0)))
+    cmd = np.array([0.8, -0.5, 0.3, 0.0])
+    W = rng.normal(size=(6, 10))
+    TP = rng.normal(size=(3, 10))
+    x_end, s_end, log = (np.array(o) for o in period(x, s0, cmd, W, TP))
+    ref = np.array(fl.attitude_reference(cmd[:3], x[10])).ravel()
+    raw = np.array([ref[0], ref[1], cmd[3]])
+    filters = [ReferenceFilter(0.5, 0.01, order=inner.FILTER_ORDER) for _ in range(3)]
+    for f, init in zip(filters, (0.02, -0.01, 0.0), strict=True):
+        f.x = np.full(inner.FILTER_ORDER, init)
+    xi, integral = x.copy(), np.zeros(3)
+    for k in range(10):
+        outs = [f.update(r) for f, r in zip(filters, raw, strict=True)]
+        eta_r, deta_r, ddeta_r = (np.array([o[j] for o in outs]) for j in range(3))
+        v_raw, integral = (np.array(o).ravel() for o in step(xi, integral, eta_r, deta_r, ddeta_r, cmd[2]))
+        np.testing.assert_allclose(log[12:16, k], v_raw, rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(log[:12, k], xi, rtol=1e-10, atol=1e-12)
+        xi = np.array(plant(xi, np.clip(v_raw, 0, 1), W[:, k])).ravel()
+    np.testing.assert_allclose(x_end.ravel(), xi, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(s_end.ravel()[:3], integral, rtol=1e-10, atol=1e-12)
+
+
+def test_camera_footprint_by_hand():
+    f = camera.footprint(config.Camera(fov_deg=(60.0, 90.0)))
+    x = np.zeros(12)
+    x[0] = 3.0  # 3 m above flat ground: half-sides 3 tan 30 = 1.732 (body x), 3 tan 45 = 3 (body y)
+    def view(tp, psi=0.0):
+        x[10] = psi
+        return np.array(f(x, tp)).ravel()
+    assert view([1.7, 0.0, 0.0])[0] == 1 and view([1.75, 0.0, 0.0])[0] == 0
+    assert view([0.0, 2.9, 0.0])[0] == 1 and view([0.0, 3.1, 0.0])[0] == 0
+    assert view([1.0, 0.0, 0.0])[1] == pytest.approx(1.0 / (3 * math.tan(math.radians(30))))
+    # yawed by 90 degrees the long side is along earth x
+    assert view([2.9, 0.0, 0.0], psi=math.pi / 2)[0] == 1
+    assert view([0.0, 0.0, 3.5])[0] == 0  # target above the camera
+
+
+def test_exogenous_sequences():
+    sc = config.load("paper-nominal", ["duration_s=10"])
+    ex = exogenous.generate(sc)
+    assert ex.w.shape == (1000, 6) and ex.uav_error.shape == (100, 3)
+    assert np.all(np.abs(ex.uav_error) <= np.array(sc.sensors.uav_error_m))
+    assert np.all(np.abs(ex.mt_error) <= np.array(sc.sensors.mt_error_m))
+    # target: 0.4 m/s^2 for 5 s, then cruise at 2 m/s: x(10) = 5 + 10 = 15 m
+    assert ex.target[-1, 2] == pytest.approx(15.0)
+    assert ex.target[-1, 3] == pytest.approx(2.0)
+    late = config.load("paper-nominal", ["duration_s=80"])
+    w = exogenous.generate(late).w
+    t = np.arange(8000) * 0.01
+    np.testing.assert_allclose(w[:, 1], 2.0 * (t >= 70) * np.cos(t))  # w_x = 2 u(t - 70) cos t
+    np.testing.assert_allclose(w[:, 0], 1.0 * (t >= 40) * np.sin(t))  # w_z = u(t - 40) sin t
+    bias = exogenous.generate(config.load("paper-nominal", ["duration_s=2", "sensors.mode=bias"]))
+    assert np.all(bias.uav_error == bias.uav_error[0])
+
+
+def test_a_raising_backend_falls_back_to_exact_and_is_counted(monkeypatch):
+    class Broken:
+        name = "broken"
+
+        def __init__(self, qp):
+            pass
+
+        def solve(self, x):
+            raise RuntimeError("backend crashed")
+
+        solve_u = solve
+
+    monkeypatch.setitem(registry._FACTORIES, "broken", Broken)
+    _, s = summary("paper-nominal", *reference.OVERRIDES, "translational.qp_solver=broken")
+    _, ok = summary("paper-nominal", *reference.OVERRIDES)
+    q1, q1_ok = s["vehicles"]["proposed"], ok["vehicles"]["proposed"]
+    assert q1["fallback_count"] > 0
+    assert q1["qp_backend_errors"] == q1["fallback_count"] == q1["qp_failures"]
+    assert q1["gamma_min"] == q1_ok["gamma_min"]  # the exact solver took over
