@@ -201,10 +201,10 @@ def simulate(scenario: Scenario, progress: bool | None = None) -> SimResult:
     ctrl = np.full((nv, n_c, len(LOG_ROWS)), np.nan)
     glog = np.full((nv, n_g, len(GUIDANCE_COLUMNS)), np.nan)
     x0 = np.array([*scenario.initial.xi, *scenario.initial.eta], dtype=float)
-    X_ = np.tile(x0, (nv, 1))
-    eta0 = (x0[PHI], x0[THETA], x0[10])
-    S = np.tile(np.array(initial_state(eta0)), (nv, 1))
-    cmd = np.zeros((nv, 4))
+    # Zero-copy buffers of the compiled period (column-major nonzeros = these C-ordered arrays).
+    io = _PeriodBuffers(mapped, nv, n)
+    io.x[:] = x0
+    io.s[:] = initial_state((x0[PHI], x0[THETA], x0[10]))
     result = SimResult(scenario, exo, {}, 0, 0.0)
     bar = _progress_bar(n_g, progress)
     t_start = time.perf_counter()
@@ -215,19 +215,16 @@ def simulate(scenario: Scenario, progress: bool | None = None) -> SimResult:
             k1 = min(k0 + n, n_c)
             t = exo.t[k0]
             for v in range(nv):
-                cmd[v, :3] = guid[v].step(t, X_[v], exo.target[k0], exo.target_accel[k0], exo.uav_error[j],
-                                          exo.mt_error[j], exo.accel_error[j], glog[v, j])
-            W = _pad(exo.w[k0:k1], n)
-            TP = _pad(exo.target[k0:k1][:, [2, 4, 0]], n)
-            out = mapped(X_.T, S.T, cmd.T, np.tile(W.T, (1, nv)), np.tile(TP.T, (1, nv)))
-            X_ = np.array(out[0]).T.reshape(nv, 12)
-            S = np.array(out[1]).T.reshape(nv, -1)
-            logs = np.array(out[2]).reshape(len(LOG_ROWS), nv, n)
-            ctrl[:, k0:k1] = logs[:, :, : k1 - k0].transpose(1, 2, 0)
+                io.cmd[v, :3] = guid[v].step(t, io.x[v], exo.target[k0], exo.target_accel[k0], exo.uav_error[j],
+                                             exo.mt_error[j], exo.accel_error[j], glog[v, j])
+            io.w[:] = _pad(exo.w[k0:k1], n)
+            io.tp[:] = _pad(exo.target[k0:k1][:, [2, 4, 0]], n)
+            io.evaluate()
+            ctrl[:, k0:k1] = io.log[:, : k1 - k0]
             done = k1
             if bar is not None and j % 25 == 0:
                 bar.update(min(25, n_g - bar.n))
-            bad = [names[v] for v in range(nv) if _diverged(X_[v], exo.target[k1])]
+            bad = [names[v] for v in range(nv) if _diverged(io.x[v], exo.target[k1])]
             if bad:
                 result.diverged_at_s = float(exo.t[k1])
                 result.diverged_vehicle = bad[0]
@@ -244,6 +241,45 @@ def simulate(scenario: Scenario, progress: bool | None = None) -> SimResult:
     result.steps = done
     result.vehicles = {name: VehicleLog(ctrl[v, :done], glog[v, :n_gd]) for v, name in enumerate(names)}
     return result
+
+
+class _PeriodBuffers:
+    """Inputs and outputs of the compiled period for ``nv`` vehicles, bound once to a CasADi FunctionBuffer.
+
+    Each array's C-ordered memory is the column-major nonzeros CasADi reads and writes, so one period is
+    one call without conversions. The state is updated in place: ``x`` and ``s`` are both an input and
+    (copied from) an output.
+    """
+
+    def __init__(self, fn, nv: int, n: int) -> None:  # noqa: ANN001 - a casadi.Function
+        ns = fn.size1_in(1)
+        self.x, self.s, self.cmd = np.zeros((nv, 12)), np.zeros((nv, ns)), np.zeros((nv, 4))
+        self._w, self._tp = np.zeros((nv, n, 6)), np.zeros((nv, n, 3))
+        self._x_end, self._s_end = np.zeros((nv, 12)), np.zeros((nv, ns))
+        self.log = np.zeros((nv, n, fn.size1_out(2)))
+        self._buf, self._eval = fn.buffer()
+        for i, a in enumerate((self.x, self.s, self.cmd, self._w, self._tp)):
+            self._buf.set_arg(i, memoryview(a.reshape(-1)))
+        for i, a in enumerate((self._x_end, self._s_end, self.log)):
+            self._buf.set_res(i, memoryview(a.reshape(-1)))
+
+    @property
+    def w(self) -> np.ndarray:
+        """Disturbances of the period, ``(n, 6)``, the same for every vehicle (broadcast on assignment)."""
+        return self._w
+
+    @property
+    def tp(self) -> np.ndarray:
+        """True target positions ``(n, 3)``, the same for every vehicle."""
+        return self._tp
+
+    def evaluate(self) -> None:
+        """One period for every vehicle; ``x`` and ``s`` become the states at its end."""
+        self._eval()
+        if self._buf.ret() != 0:
+            raise RuntimeError("the compiled inner loop failed to evaluate")
+        self.x[:] = self._x_end
+        self.s[:] = self._s_end
 
 
 def _pad(a: np.ndarray, n: int) -> np.ndarray:
