@@ -43,6 +43,9 @@ def _parser() -> argparse.ArgumentParser:
     show = sub.add_parser("show", help="print a scenario fully resolved, as TOML")
     show.add_argument("scenario", help="bundled name or TOML path")
     show.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    poles = sub.add_parser("poles", help="closed-loop poles of each loop and the cascade's separation")
+    poles.add_argument("scenario", nargs="?", default="paper-nominal", help="bundled name or TOML path")
+    poles.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     return p
 
 
@@ -107,6 +110,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             return EXIT_OK
         if args.command == "show":
             sys.stdout.write(config.dumps(_load(args)))
+            return EXIT_OK
+        if args.command == "poles":
+            from .tuning import format_report
+
+            print(format_report(_load(args)))
             return EXIT_OK
         return _run(args)
     except GmtMpcError as exc:

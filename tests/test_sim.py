@@ -6,11 +6,9 @@ import numpy as np
 import pytest
 
 from gmt_mpc import config
-from gmt_mpc.control import attitude_step
 from gmt_mpc.metrics import WALL_TIME_FIELDS, summarise
-from gmt_mpc.models.quadrotor import rk4_step
 from gmt_mpc.qp import registry
-from gmt_mpc.sim import camera, exogenous, inner
+from gmt_mpc.sim import camera, exogenous
 from gmt_mpc.sim.loop import GUIDANCE_COLUMNS, simulate
 from tests import reference
 
@@ -95,40 +93,17 @@ def test_vehicles_share_exogenous_sequences_and_differ_only_in_altitude_law():
     assert s["vehicles"]["proposed"]["z_max"] > s["vehicles"]["fixed-altitude"]["z_max"]
 
 
-def test_inner_period_equals_step_by_step_composition():
-    """The compiled period == attitude_step + clip + RK4 called one control step at a time."""
-    sc = config.load("paper-nominal", ["duration_s=1", "rotational.alpha=0.5"])
-    params = sc.quadrotor
-    period = inner.period_function(sc, params)
-    step = attitude_step(params, inner.rotational_mpc(sc))
-    plant = rk4_step(params, 0.01)
-    from gmt_mpc.control import FeedbackLinearisation
-    from gmt_mpc.guidance import ReferenceFilter
-
-    fl = FeedbackLinearisation(params)
-    rng = np.random.default_rng(0)
-    x = np.zeros(12)
-    x[[0, 2, 4, 6, 7, 8, 10]] = [3.0, 0.4, -0.3, 0.05, 0.2, -0.04, 0.1]
-    s0 = np.array(inner.initial_state((0.02, -0.01, 0.0)))
-    cmd = np.array([0.8, -0.5, 0.3, 0.0])
-    W = rng.normal(size=(6, 10))
-    TP = rng.normal(size=(3, 10))
-    x_end, s_end, log = (np.array(o) for o in period(x, s0, cmd, W, TP))
-    ref = np.array(fl.attitude_reference(cmd[:3], x[10])).ravel()
-    raw = np.array([ref[0], ref[1], cmd[3]])
-    filters = [ReferenceFilter(0.5, 0.01, order=inner.FILTER_ORDER) for _ in range(3)]
-    for f, init in zip(filters, (0.02, -0.01, 0.0), strict=True):
-        f.x = np.full(inner.FILTER_ORDER, init)
-    xi, integral = x.copy(), np.zeros(3)
-    for k in range(10):
-        outs = [f.update(r) for f, r in zip(filters, raw, strict=True)]
-        eta_r, deta_r, ddeta_r = (np.array([o[j] for o in outs]) for j in range(3))
-        v_raw, integral = (np.array(o).ravel() for o in step(xi, integral, eta_r, deta_r, ddeta_r, cmd[2]))
-        np.testing.assert_allclose(log[12:16, k], v_raw, rtol=1e-10, atol=1e-12)
-        np.testing.assert_allclose(log[:12, k], xi, rtol=1e-10, atol=1e-12)
-        xi = np.array(plant(xi, np.clip(v_raw, 0, 1), W[:, k])).ravel()
-    np.testing.assert_allclose(x_end.ravel(), xi, rtol=1e-10, atol=1e-12)
-    np.testing.assert_allclose(s_end.ravel()[:3], integral, rtol=1e-10, atol=1e-12)
+@pytest.mark.parametrize("name", ["paper-nominal", "paper-accel-error"])
+def test_compiled_engine_equals_the_step_by_step_reference(name):
+    """One compiled call per period == attitude_step, clip, RK4 and footprint called step by step."""
+    sc = config.load(name, ["duration_s=6", "initial.xi=[1.0,0.0,0.5,0.0,0.5,0.0]", "rotational.alpha=0.5"])
+    a = simulate(sc, progress=False)
+    b = simulate(sc, progress=False, engine="reference")
+    assert a.steps == b.steps == 600
+    for v in a.vehicles:
+        np.testing.assert_allclose(a.vehicles[v].control, b.vehicles[v].control, rtol=1e-10, atol=1e-11)
+        ga, gb = (np.delete(r.vehicles[v].guidance, QP_US, 1) for r in (a, b))
+        np.testing.assert_allclose(ga, gb, rtol=1e-10, atol=1e-11)
 
 
 def test_camera_footprint_by_hand():

@@ -11,6 +11,7 @@ call, which is what makes the closed loop fast.
 from __future__ import annotations
 
 import casadi as ca
+import numpy as np
 
 from ..config import Scenario
 from ..control import FeedbackLinearisation, attitude_step
@@ -83,6 +84,45 @@ def period_function(scenario: Scenario, params: QuadrotorParams) -> ca.Function:
     s_end = ca.vertcat(integral, *filters)
     return ca.Function("inner_period", [x0, s0, cmd, w_seq, tp_seq], [x, s_end, ca.horzcat(*logs)],
                        ["x", "s", "cmd", "W", "TP"], ["x_end", "s_end", "log"])
+
+
+class ReferencePeriod:
+    """The same period as :func:`period_function`, evaluated step by step from Python.
+
+    Each control step calls :func:`~gmt_mpc.control.attitude_step`, the footprint and the RK4 plant as
+    separate CasADi Functions and runs the reference filters in numpy. It is the uncompiled baseline of
+    the closed-loop benchmark and an independent check of the compiled graph.
+    """
+
+    def __init__(self, scenario: Scenario, params: QuadrotorParams) -> None:
+        rates = scenario.rates
+        h = 1.0 / rates.control_hz
+        self.n, self.substeps = rates.steps_per_guidance, rates.plant_substeps
+        self.step_att = attitude_step(params, rotational_mpc(scenario))
+        self.plant = rk4_step(params, h / rates.plant_substeps)
+        self.view = footprint(scenario.camera)
+        self.fl = FeedbackLinearisation(params)
+        self.flt = ReferenceFilter(scenario.rotational.alpha, h, order=FILTER_ORDER)
+
+    def __call__(self, x: np.ndarray, s: np.ndarray, cmd: np.ndarray, W: np.ndarray, TP: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(x_end, s_end, log)`` as :func:`period_function` (``W``: (6, n), ``TP``: (3, n))."""
+        ref = np.array(self.fl.attitude_reference(cmd[:3], x[PSI])).ravel()
+        raw = np.array([ref[0], ref[1], cmd[3]])
+        integral = s[:3].copy()
+        filters = s[3:].reshape(3, FILTER_ORDER).copy()
+        log = np.zeros((len(LOG_ROWS), self.n))
+        for k in range(self.n):
+            outs = [self.flt.derivatives(filters[i], raw[i]) for i in range(3)]
+            eta_r, deta_r, ddeta_r = (np.array([o[j] for o in outs]) for j in range(3))
+            v_raw, integral = (np.array(o).ravel() for o in self.step_att(x, integral, eta_r, deta_r, ddeta_r,
+                                                                          cmd[2]))
+            saturated = float(v_raw.max() > 1 or v_raw.min() < 0)
+            log[:, k] = np.concatenate([x, v_raw, [saturated], np.array(self.view(x, TP[:, k])).ravel(), eta_r])
+            for _ in range(self.substeps):
+                x = np.array(self.plant(x, np.clip(v_raw, 0.0, 1.0), W[:, k])).ravel()
+            filters = filters @ self.flt.Ad.T + np.outer(raw, self.flt.Bd)
+        return x, np.concatenate([integral, filters.ravel()]), log
 
 
 def initial_state(eta_ref: tuple[float, float, float]) -> list[float]:

@@ -14,8 +14,10 @@ import sys
 import time
 from dataclasses import dataclass, field
 
+import casadi as ca
 import numpy as np
 
+from .. import _validate as v_
 from ..config import Scenario
 from ..guidance import ErrorBounds, ReferenceFilter, critical_region
 from ..models.error_dynamics import ErrorModel
@@ -23,7 +25,7 @@ from ..models.quadrotor import DX, DY, DZ, PHI, THETA, X, Y, Z
 from ..mpc import LinearMPC, parameter
 from ..qp import make_backend
 from .exogenous import Exogenous, generate
-from .inner import LOG_ROWS, initial_state, period_function
+from .inner import FILTER_ORDER, LOG_ROWS, ReferencePeriod, initial_state, period_function
 
 #: Columns of the per-guidance-step log of each vehicle.
 GUIDANCE_COLUMNS = ("t", "gamma", "lambda", "e_x", "e_y", "e_z", "de_x", "de_y", "de_z", "z_hat", "z_r_law",
@@ -171,13 +173,19 @@ def _diverged(x: np.ndarray, target: np.ndarray) -> bool:
     return max(abs(x[X] - target[2]), abs(x[Y] - target[4]), abs(x[Z] - target[0])) > DIVERGED_RANGE
 
 
-def simulate(scenario: Scenario, progress: bool | None = None) -> SimResult:
+ENGINES = ("compiled", "reference")
+
+
+def simulate(scenario: Scenario, progress: bool | None = None, engine: str = "compiled") -> SimResult:
     """Run the scenario's closed loop for every vehicle in ``scenario.vehicles``.
 
     Parameters
     ----------
     progress : bool, optional
         Show a progress bar; default: when stderr is a terminal.
+    engine : {"compiled", "reference"}
+        How the inner loop runs: one compiled CasADi call per guidance period for all vehicles (default),
+        or :class:`~gmt_mpc.sim.inner.ReferencePeriod`, step by step from Python (a baseline and a check).
 
     Returns
     -------
@@ -188,10 +196,8 @@ def simulate(scenario: Scenario, progress: bool | None = None) -> SimResult:
     scenario.validate()
     exo = generate(scenario)
     params = scenario.quadrotor
-    period = period_function(scenario, params)
     names = list(scenario.vehicles)
     nv = len(names)
-    mapped = period.map(nv) if nv > 1 else period
     mpc = translational_mpc(scenario)
     make_backend(scenario.translational.qp_solver, mpc.constraint_qp)  # fail early on an unknown name
     guid = [VehicleGuidance(scenario, name == "proposed", mpc) for name in names]
@@ -201,8 +207,11 @@ def simulate(scenario: Scenario, progress: bool | None = None) -> SimResult:
     ctrl = np.full((nv, n_c, len(LOG_ROWS)), np.nan)
     glog = np.full((nv, n_g, len(GUIDANCE_COLUMNS)), np.nan)
     x0 = np.array([*scenario.initial.xi, *scenario.initial.eta], dtype=float)
-    # Zero-copy buffers of the compiled period (column-major nonzeros = these C-ordered arrays).
-    io = _PeriodBuffers(mapped, nv, n)
+    if v_.choice("engine", engine, ENGINES) == "compiled":
+        period = period_function(scenario, params)
+        io: _PeriodBuffers | _ReferenceBuffers = _PeriodBuffers(period.map(nv) if nv > 1 else period, nv, n)
+    else:
+        io = _ReferenceBuffers(ReferencePeriod(scenario, params), nv, n)
     io.x[:] = x0
     io.s[:] = initial_state((x0[PHI], x0[THETA], x0[10]))
     result = SimResult(scenario, exo, {}, 0, 0.0)
@@ -251,7 +260,7 @@ class _PeriodBuffers:
     (copied from) an output.
     """
 
-    def __init__(self, fn, nv: int, n: int) -> None:  # noqa: ANN001 - a casadi.Function
+    def __init__(self, fn: ca.Function, nv: int, n: int) -> None:
         ns = fn.size1_in(1)
         self.x, self.s, self.cmd = np.zeros((nv, 12)), np.zeros((nv, ns)), np.zeros((nv, 4))
         self._w, self._tp = np.zeros((nv, n, 6)), np.zeros((nv, n, 3))
@@ -280,6 +289,21 @@ class _PeriodBuffers:
             raise RuntimeError("the compiled inner loop failed to evaluate")
         self.x[:] = self._x_end
         self.s[:] = self._s_end
+
+
+class _ReferenceBuffers:
+    """The interface of :class:`_PeriodBuffers` over :class:`~gmt_mpc.sim.inner.ReferencePeriod`."""
+
+    def __init__(self, period: ReferencePeriod, nv: int, n: int) -> None:
+        self.period = period
+        self.x, self.s, self.cmd = np.zeros((nv, 12)), np.zeros((nv, 3 + 3 * FILTER_ORDER)), np.zeros((nv, 4))
+        self.w, self.tp = np.zeros((n, 6)), np.zeros((n, 3))
+        self.log = np.zeros((nv, n, len(LOG_ROWS)))
+
+    def evaluate(self) -> None:
+        for v in range(self.x.shape[0]):
+            x, s, log = self.period(self.x[v], self.s[v], self.cmd[v], self.w.T, self.tp.T)
+            self.x[v], self.s[v], self.log[v] = x, s, log.T
 
 
 def _pad(a: np.ndarray, n: int) -> np.ndarray:
