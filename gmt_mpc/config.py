@@ -15,7 +15,7 @@ import math
 import tomllib
 import types
 import typing
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -25,7 +25,7 @@ import tomli_w
 from .errors import ConfigError, GmtMpcError
 from .models.quadrotor import QuadrotorParams
 from .mpc import RULES, horizon_steps
-from .qp.registry import available
+from .qp.registry import check
 
 DISCRETIZATIONS = ("euler", "exact")
 SENSOR_MODES = ("uniform", "bias", "none")
@@ -106,13 +106,17 @@ class Loop:
 class Translational(Loop):
     """The guidance loop's MPC, and how the altitude constraint (eq. 50) is solved."""
 
-    qp_solver: str = "exact"
+    qp_solver: str = "exact"  #: a backend name: "exact", "osqp", "qpsolvers:<name>", "casadi:<plugin>"
+    qp_settings: dict[str, float | int | str | bool] = field(default_factory=dict)  #: the solver's own options
     fallback_rule: str = "horizon"  #: "horizon" or "paper" (§4.2); see docs/paper-notes.md
 
     def validate(self, w: str, Ts: float) -> None:
         super().validate(w, Ts)
         _one_of(f"{w}.fallback_rule", self.fallback_rule, RULES)
-        _one_of(f"{w}.qp_solver", self.qp_solver, available())
+        try:
+            check(self.qp_solver)
+        except GmtMpcError as exc:
+            raise ConfigError(f"{w}.qp_solver: {exc}") from None
 
 
 @dataclass(frozen=True)
@@ -330,6 +334,11 @@ def _convert(value: Any, tp: Any, where: str) -> Any:
                 return _convert(value, arg, where)
         names = " or ".join(getattr(a, "__name__", str(a)) for a in args if a is not type(None))
         raise ConfigError(f"{where} ({value!r}) must be {names}")
+    if origin is dict:
+        if not isinstance(value, dict):
+            raise ConfigError(f"{where} ({value!r}) must be a table")
+        _, val_tp = typing.get_args(tp)
+        return {str(k): _convert(v, val_tp, f"{where}.{k}") for k, v in value.items()}
     if origin is tuple:
         args = typing.get_args(tp)
         if not isinstance(value, list | tuple):

@@ -11,7 +11,7 @@ import numpy as np
 
 from . import __version__
 from .sim.inner import LOG_ROWS
-from .sim.loop import GUIDANCE_COLUMNS, QP_FAILED, QP_INFEASIBLE, SimResult, VehicleLog
+from .sim.loop import GUIDANCE_COLUMNS, QP_FAILED, QP_INFEASIBLE, QP_INVALID, QP_LATE, SimResult, VehicleLog
 
 _C = {name: i for i, name in enumerate(LOG_ROWS)}
 _G = {name: i for i, name in enumerate(GUIDANCE_COLUMNS)}
@@ -31,8 +31,10 @@ def vehicle_summary(log: VehicleLog, t: np.ndarray) -> dict[str, Any]:
     are over guidance steps; ``max_abs_ex``, ``max_abs_ey`` and ``rms_exy`` over the measured errors
     (eq. 9). ``motor_min``/``motor_max`` are the commanded voltages before clipping to [0, 1], and
     ``saturated_steps`` counts the control steps where a command was outside it. ``fallback_count``
-    counts the QP calls (eq. 50), ``qp_failures`` those that were infeasible or whose backend failed, and
-    ``qp_solve_us`` their solve times.
+    counts the QP calls (eq. 50); ``qp_failures`` those that were not a validated optimum: infeasible
+    (``qp_infeasible``), the backend raised (``qp_backend_errors``), its answer failed validation
+    (``qp_invalid``) or it took longer than the guidance period (``qp_deadline_misses``); the last three
+    were replaced by the exact solver. ``qp_solve_us`` are the backend's solve times.
     """
     c, g = log.control, log.guidance
     in_view = c[:, _C["in_view"]] > 0.5
@@ -55,8 +57,11 @@ def vehicle_summary(log: VehicleLog, t: np.ndarray) -> dict[str, Any]:
         "motor_max": _num(np.max(motors, initial=-np.inf)),
         "saturated_steps": int(np.sum(c[:, _C["saturated"]] > 0.5)),
         "fallback_count": int(np.sum(qp_rows)),
-        "qp_failures": int(np.sum((status == QP_INFEASIBLE) | (status == QP_FAILED))),
+        "qp_failures": int(np.sum(status >= QP_INFEASIBLE)),
+        "qp_infeasible": int(np.sum(status == QP_INFEASIBLE)),
         "qp_backend_errors": int(np.sum(status == QP_FAILED)),
+        "qp_invalid": int(np.sum(status == QP_INVALID)),
+        "qp_deadline_misses": int(np.sum(status == QP_LATE)),
         "qp_solve_us": {
             "median": _num(float(np.median(qp_us))) if qp_us.size else None,
             "p99": _num(float(np.percentile(qp_us, 99))) if qp_us.size else None,

@@ -15,6 +15,8 @@ with the model's ``Ts``; the seconds must be a whole number of steps.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 
@@ -122,7 +124,7 @@ class LinearMPC:
         )
         self._first_pos = self.F[POSITION] + self.G[POSITION] @ self.gain  # e(k+1|k)[pos] under eq. 51
         self._pos_closed = self.F[pos] + self.G[pos] @ self.gain  # e(k+i|k)[pos] under eq. 51
-        self._backends: dict[str, Backend] = {}
+        self._backends: dict[tuple, Backend] = {}
 
     # -- closed form --------------------------------------------------------------------------------
     def solve(self, e: object) -> np.ndarray:
@@ -151,11 +153,12 @@ class LinearMPC:
         return (self.F @ _state(e) + self.G @ E).reshape(self.P, self.model.nx)
 
     # -- constrained ----------------------------------------------------------------------------------
-    def backend(self, solver: str = "exact") -> Backend:
-        """The QP backend ``solver`` for this MPC, built once and cached."""
-        if solver not in self._backends:
-            self._backends[solver] = make_backend(solver, self.constraint_qp)
-        return self._backends[solver]
+    def backend(self, solver: str = "exact", settings: Mapping[str, Any] | None = None) -> Backend:
+        """The QP backend ``solver`` for this MPC, built once per (name, settings) and cached."""
+        key = (solver, tuple(sorted((settings or {}).items())))
+        if key not in self._backends:
+            self._backends[key] = make_backend(solver, self.constraint_qp, settings)
+        return self._backends[key]
 
     def solve_constrained(self, e: object, lower: float, solver: str = "exact") -> QPResult:
         """Eq. (50) with ``e(k+i|k)[position] >= lower`` for ``i = 1..P`` (``lower = -epsilon``).

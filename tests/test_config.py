@@ -47,7 +47,7 @@ def test_defaults_are_the_papers_where_it_gives_them():
     (["rates.control_hz=0"], r"rates.control_hz \(0.0\) must be > 0"),
     (["duration_s=-1"], r"duration_s \(-1.0\) must be > 0"),
     (["camera.fov_deg=[45,60]"], r"camera.fov_deg .* breaks Assumption 2"),
-    (["translational.qp_solver=gurobi"], r"translational.qp_solver \('gurobi'\) must be one of .*'exact'"),
+    (["translational.qp_solver=gurobi"], r"translational.qp_solver: solver \('gurobi'\) is unknown; available: exact"),
     (["translational.discretization=tustin"], r"translational.discretization"),
     (["translational.P=0.25s"], r"translational.P .* whole number"),
     (["quadrotor.m=0"], r"quadrotor.m \(0.0\) must be > 0"),

@@ -87,7 +87,7 @@ def test_bad_state_and_solver():
             mpc.solve_constrained(bad, lower=-2.0)
     with pytest.raises(g.ParameterError, match="length 3"):
         mpc.solve([0, 0])
-    with pytest.raises(g.UnknownNameError, match=r"solver.*'exact'"):
+    with pytest.raises(g.UnknownNameError, match=r"solver \('gurobi'\) is unknown; available: exact"):
         mpc.solve_constrained([0, 0, 0], lower=-2.0, solver="gurobi")
     with pytest.raises(g.ParameterError, match="lower"):
         mpc.solve_constrained([0, 0, 0], lower=float("nan"))

@@ -1,6 +1,8 @@
 """The closed loop: the shipped scenarios' claims, the stored reference run, and the inner loop."""
 
+import dataclasses
 import math
+import time
 
 import numpy as np
 import pytest
@@ -139,22 +141,33 @@ def test_exogenous_sequences():
     assert np.all(bias.uav_error == bias.uav_error[0])
 
 
-def test_a_raising_backend_falls_back_to_exact_and_is_counted(monkeypatch):
-    class Broken:
-        name = "broken"
+class _Fault:
+    """A backend that raises, returns garbage, or is too slow, to check the closed loop's fallback."""
 
-        def __init__(self, qp):
-            pass
+    def __init__(self, qp, settings, kind):
+        from gmt_mpc.qp import ExactSolver
 
-        def solve(self, x):
+        self.name, self.kind, self.exact, self.build_s = f"fault-{kind}", kind, ExactSolver(qp), 0.0
+
+    def solve(self, x):
+        if self.kind == "raise":
             raise RuntimeError("backend crashed")
+        good = self.exact.solve(x)
+        if self.kind == "garbage":  # says "optimal", but u breaks the KKT conditions
+            return dataclasses.replace(good, u=good.u + 5.0)
+        time.sleep(0.12)  # longer than the 0.1 s guidance period
+        return good
 
-        solve_u = solve
+    solve_u = solve
 
-    monkeypatch.setitem(registry._FACTORIES, "broken", Broken)
-    _, s = summary("paper-nominal", *reference.OVERRIDES, "translational.qp_solver=broken")
+
+@pytest.mark.parametrize(("kind", "counter"), [("raise", "qp_backend_errors"), ("garbage", "qp_invalid"),
+                                                ("late", "qp_deadline_misses")])
+def test_a_faulty_backend_falls_back_to_exact_and_is_counted(monkeypatch, kind, counter):
+    monkeypatch.setitem(registry._CUSTOM, "faulty", lambda qp, settings: _Fault(qp, settings, kind))
+    _, s = summary("paper-nominal", *reference.OVERRIDES, "translational.qp_solver=faulty")
     _, ok = summary("paper-nominal", *reference.OVERRIDES)
     q1, q1_ok = s["vehicles"]["proposed"], ok["vehicles"]["proposed"]
-    assert q1["fallback_count"] > 0
-    assert q1["qp_backend_errors"] == q1["fallback_count"] == q1["qp_failures"]
+    assert q1["fallback_count"] == q1_ok["fallback_count"] > 0
+    assert q1[counter] == q1["fallback_count"] == q1["qp_failures"]
     assert q1["gamma_min"] == q1_ok["gamma_min"]  # the exact solver took over

@@ -1,8 +1,8 @@
 """QP data, results and backends for the constrained altitude problem (eq. 50)."""
 
 from .exact import ExactSolver, solve_qp
-from .problem import ParametricQP, QPData, QPResult
-from .registry import available, make_backend, register
+from .problem import ParametricQP, QPData, QPResult, validate
+from .registry import BackendUnavailableError, available, check, known, make_backend, register
 
-__all__ = ["ExactSolver", "ParametricQP", "QPData", "QPResult", "available", "make_backend", "register",
-           "solve_qp"]
+__all__ = ["BackendUnavailableError", "ExactSolver", "ParametricQP", "QPData", "QPResult", "available", "check",
+           "known", "make_backend", "register", "solve_qp", "validate"]

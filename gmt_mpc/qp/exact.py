@@ -18,6 +18,7 @@ Rows with no input in them (``C B = 0`` under Euler) are left out and reported; 
 
 from __future__ import annotations
 
+import time
 from itertools import combinations
 from math import comb
 
@@ -60,6 +61,7 @@ class ExactSolver:
     name = "exact"
 
     def __init__(self, qp: ParametricQP) -> None:
+        t0 = time.perf_counter()
         self.qp = qp
         self.kept = np.array(qp.kept, dtype=int)
         self.dropped = np.array(qp.dropped, dtype=int)
@@ -70,6 +72,7 @@ class ExactSolver:
         self.method = "enumeration" if self.n_candidates <= MAX_CANDIDATES else "nnls"
         if self.method == "enumeration":
             self._build_enumeration()
+        self.build_s = time.perf_counter() - t0
 
     # -- enumeration ------------------------------------------------------------------------------------
     def _build_enumeration(self) -> None:
@@ -119,7 +122,8 @@ class ExactSolver:
         kept = self.kept
         if kept.size == 0:  # nothing to constrain (and scipy's nnls crashes on an empty matrix)
             return ()
-        a, b = data.A[kept], data.b[kept]
+        norms = np.linalg.norm(data.A[kept], axis=1)
+        a, b = data.A[kept] / norms[:, None], data.b[kept] / norms  # unit rows: same set, better scaled
         # u = L^-T (z - L^-1 f): min ||z||  s.t.  A L^-T z <= b + A H^-1 f.
         l_inv_f = solve_triangular(self._chol, data.f, lower=True)
         g = solve_triangular(self._chol, a.T, lower=True).T  # A L^-T
@@ -129,7 +133,7 @@ class ExactSolver:
         rhs[-1] = 1.0
         w, _ = nnls(e, rhs, maxiter=50 * e.shape[1] + 100)
         r = e @ w - rhs
-        if abs(r[-1]) < 1e-14:
+        if abs(r[-1]) <= 1e-12:  # the residual vanishes only when the constraints are inconsistent
             return None
         z = -r[:-1] / r[-1]
         u = solve_triangular(self._chol.T, z - l_inv_f, lower=False)
@@ -174,7 +178,7 @@ class ExactSolver:
         slack = max(slack_dropped, slack_kept, 0.0)
         status = "optimal" if (feasible_kept and slack_dropped <= 0.0) else "infeasible"
         return QPResult(u=u, status=status, slack=slack, active=tuple(active), multipliers=lam,
-                        solver=self.name, dropped=qp.dropped)
+                        solver=self.name, dropped=qp.dropped, message=self.method)
 
     def _independent(self, rows: tuple[int, ...]) -> tuple[int, ...]:
         """A linearly independent subset of ``rows`` (greedy, in order)."""

@@ -10,7 +10,7 @@ with ``f = F_q x`` and ``b = B_q x`` linear in a parameter vector ``x`` (for the
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -62,38 +62,58 @@ class ParametricQP:
 
 @dataclass(frozen=True)
 class QPResult:
-    """What a backend returns.
+    """What a backend returns (one record for every backend).
 
     Attributes
     ----------
     u : numpy.ndarray
         The input sequence ``E`` (length N).
     status : str
-        ``"optimal"``: every constraint holds. ``"infeasible"``: some constraint cannot hold; ``u`` is
-        the optimum of the problem without the rows that cannot hold (for rows with no input in them this
-        is exactly the exact-penalty solution, since their violation does not depend on ``u``).
+        ``"optimal"``: solved and every constraint holds. ``"infeasible"``: some constraint cannot hold;
+        ``u`` is the optimum of the problem without the rows that cannot hold (for rows with no input in
+        them this is exactly the exact-penalty solution, since their violation does not depend on ``u``).
+        ``"failed"``: the backend reported a failure.
     slack : float
         Largest violation ``max(A u - b)`` over all rows, 0 when feasible.
     active : tuple of int
-        Rows of ``A`` that hold with equality at ``u`` (the active set used by the solver).
-    multipliers : numpy.ndarray
-        Lagrange multipliers, one per row of ``A`` (0 for inactive and dropped rows).
+        Rows of ``A`` that hold with equality at ``u``.
+    multipliers : numpy.ndarray or None
+        Lagrange multipliers, one per row of ``A`` (0 for inactive and dropped rows); None when the
+        backend gives none.
     solver : str
         Name of the backend (or ``"closed-form"`` for eq. (51)).
     dropped : tuple of int
         Rows left out because no input enters them.
+    iterations : int or None
+        The backend's iteration count, when it reports one.
+    message : str
+        The backend's own status text.
+    max_violation, primal_residual, kkt_residual : float or None
+        Filled in by :func:`validate`: the worst violation of the kept rows, its 2-norm, and the relative
+        KKT residual (stationarity, dual feasibility, complementarity).
+    validated : bool or None
+        Filled in by :func:`validate`: whether the answer passed the checks (None: not checked).
     """
 
     u: np.ndarray
     status: str
     slack: float
     active: tuple[int, ...]
-    multipliers: np.ndarray
+    multipliers: np.ndarray | None
     solver: str
     dropped: tuple[int, ...] = ()
+    iterations: int | None = None
+    message: str = ""
+    max_violation: float | None = None
+    primal_residual: float | None = None
+    kkt_residual: float | None = None
+    validated: bool | None = None
 
     def residuals(self, qp: QPData) -> dict[str, float]:
         """KKT residuals of ``u`` and ``multipliers`` for ``qp``, over the rows that were not dropped.
+
+        Without multipliers from the backend, they are estimated by non-negative least squares on the rows
+        that are active at ``u``.
 
         Returns
         -------
@@ -104,11 +124,51 @@ class QPResult:
         """
         keep = np.ones(qp.A.shape[0], dtype=bool)
         keep[list(self.dropped)] = False
-        a, b, lam = qp.A[keep], qp.b[keep], self.multipliers[keep]
+        a, b = qp.A[keep], qp.b[keep]
         g = a @ self.u - b
+        grad = qp.H @ self.u + qp.f
+        lam = _estimate_multipliers(a, g, grad, b) if self.multipliers is None else self.multipliers[keep]
         return {
-            "stationarity": float(np.max(np.abs(qp.H @ self.u + qp.f + a.T @ lam), initial=0.0)),
+            "stationarity": float(np.max(np.abs(grad + a.T @ lam), initial=0.0)),
             "primal": float(max(np.max(g, initial=0.0), 0.0)),
             "dual": float(max(-np.min(lam, initial=0.0), 0.0)),
             "complementarity": float(np.max(np.abs(lam * g), initial=0.0)),
         }
+
+
+def _estimate_multipliers(a: np.ndarray, g: np.ndarray, grad: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Multipliers >= 0 of the rows active at u that best cancel the gradient (scipy's NNLS)."""
+    from scipy.optimize import nnls
+
+    lam = np.zeros(a.shape[0])
+    act = np.flatnonzero(g >= -1e-7 * (1.0 + np.abs(b)))
+    if act.size:
+        lam[act] = nnls(a[act].T, -grad)[0]
+    return lam
+
+
+#: Default tolerance of :func:`validate` (the benchmark's success threshold).
+VALIDATION_TOL = 1e-6
+
+
+def validate(result: QPResult, qp: QPData, tol: float = VALIDATION_TOL) -> QPResult:
+    """Check an answer against the QP: constraint violation and KKT conditions, both relative to ``tol``.
+
+    An answer passes when its status is not ``"failed"``, ``u`` is finite, the kept rows hold to
+    ``tol (1 + |b|)`` and the KKT residual, relative to ``1 + |f| + |H u|``, is below ``tol``. Backends'
+    own statuses are not trusted: a "solved" that breaks these checks fails. The residuals are filled in
+    for a "failed" answer too, to tell a false alarm from a real failure.
+    """
+    if not np.all(np.isfinite(result.u)):
+        return replace(result, validated=False)
+    keep = np.ones(qp.A.shape[0], dtype=bool)
+    keep[list(result.dropped)] = False
+    viol = np.maximum(qp.A[keep] @ result.u - qp.b[keep], 0.0)
+    res = result.residuals(qp)
+    scale = 1.0 + float(np.max(np.abs(qp.f), initial=0.0)) + float(np.max(np.abs(qp.H @ result.u), initial=0.0))
+    kkt = max(res["stationarity"], res["dual"], res["complementarity"]) / scale
+    b_scale = 1.0 + float(np.max(np.abs(qp.b[keep]), initial=0.0))
+    worst = float(np.max(viol, initial=0.0))
+    ok = result.status != "failed" and worst <= tol * b_scale and kkt <= tol
+    return replace(result, max_violation=worst, primal_residual=float(np.linalg.norm(viol)), kkt_residual=kkt,
+                   validated=bool(ok))

@@ -1,47 +1,119 @@
-"""Registry of QP backends, by name.
+"""QP backends by name, one family per module (as qpsolvers does).
 
-A backend is a class built once from a :class:`~gmt_mpc.qp.problem.ParametricQP` whose ``solve(x)``
-returns a :class:`~gmt_mpc.qp.problem.QPResult` and ``solve_u(x)`` only the input sequence. Backends
-register a factory under a name (``"exact"``; the multi-backend layer adds names such as
-``"qpsolvers:daqp"`` or ``"osqp"``).
+Names: ``exact`` (ours), ``osqp`` (OSQP's own API, warm-started), ``qpsolvers:<solver>`` for each solver
+qpsolvers finds installed, ``casadi:<plugin>`` for each CasADi ``conic`` plugin that loads here. Every
+backend is built once from a :class:`~gmt_mpc.qp.problem.ParametricQP`; ``solve(x)`` returns a
+:class:`~gmt_mpc.qp.problem.QPResult` and ``solve_u(x)`` only the input sequence.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from typing import Protocol
+import difflib
+import functools
+from collections.abc import Callable, Mapping
+from typing import Any, Protocol
 
 import numpy as np
 
-from .. import _validate as v
+from ..errors import UnknownNameError
+from . import casadi_backend, qpsolvers_backend
 from .exact import ExactSolver
 from .problem import ParametricQP, QPResult
+
+EXTRA = "pip install 'gmt-mpc[backends]'"
 
 
 class Backend(Protocol):
     """What every QP backend provides."""
 
     name: str
+    build_s: float
 
     def solve(self, x: np.ndarray) -> QPResult: ...
 
     def solve_u(self, x: np.ndarray) -> np.ndarray: ...
 
 
-_FACTORIES: dict[str, Callable[[ParametricQP], Backend]] = {"exact": ExactSolver}
+class BackendUnavailableError(UnknownNameError):
+    """A known backend whose solver is not installed here (the message says how to install it)."""
 
 
-def register(name: str, factory: Callable[[ParametricQP], Backend]) -> None:
-    """Make ``factory`` available as backend ``name``."""
-    _FACTORIES[name] = factory
+Factory = Callable[[ParametricQP, Mapping[str, Any] | None], Backend]
+_CUSTOM: dict[str, Factory] = {}
+
+
+def register(name: str, factory: Factory) -> None:
+    """Make ``factory(qp, settings)`` available as backend ``name`` (for your own solvers and tests)."""
+    _CUSTOM[name] = factory
+
+
+@functools.cache
+def _casadi_installed() -> tuple[str, ...]:
+    return casadi_backend.installed()
+
+
+def _osqp_installed() -> bool:
+    try:
+        import osqp  # noqa: F401
+    except ImportError:
+        return False
+    return True
 
 
 def available() -> tuple[str, ...]:
-    """Names of the registered backends."""
-    return tuple(sorted(_FACTORIES))
+    """Every backend name usable here."""
+    names = ["exact", *(["osqp"] if _osqp_installed() else [])]
+    names += [f"qpsolvers:{s}" for s in qpsolvers_backend.installed()]
+    names += [f"casadi:{p}" for p in _casadi_installed()]
+    return (*names, *sorted(_CUSTOM))
 
 
-def make_backend(name: str, qp: ParametricQP) -> Backend:
-    """Build backend ``name`` for ``qp``; an unknown name raises listing the known ones."""
-    v.choice("solver", name, _FACTORIES)
-    return _FACTORIES[name](qp)
+def known() -> tuple[str, ...]:
+    """Every backend name gmt-mpc can drive, installed or not."""
+    names = ["exact", "osqp", *(f"qpsolvers:{s}" for s in qpsolvers_backend.known())]
+    return (*names, *(f"casadi:{p}" for p in casadi_backend.PLUGINS), *sorted(_CUSTOM))
+
+
+def check(name: object) -> str:
+    """``name`` if it is usable here; otherwise an error that lists the options or says what to install."""
+    if not isinstance(name, str):
+        raise UnknownNameError(f"solver ({name!r}) must be a backend name such as 'exact' or 'qpsolvers:daqp'")
+    if name == "exact" or name in _CUSTOM:
+        return name
+    family, _, solver = name.partition(":")
+    if name == "osqp":
+        if _osqp_installed():
+            return name
+        raise BackendUnavailableError(f"solver 'osqp' is not installed: {EXTRA}")
+    if family == "qpsolvers" and solver in qpsolvers_backend.known():
+        if solver in qpsolvers_backend.installed():
+            return name
+        pkg = qpsolvers_backend.PACKAGES.get(solver)
+        how = EXTRA if pkg else f"install the solver's Python package (qpsolvers backend {solver!r})"
+        raise BackendUnavailableError(f"solver {name!r} is known but not installed: {how}")
+    if family == "casadi" and solver in casadi_backend.PLUGINS:
+        if solver in _casadi_installed():
+            return name
+        raise BackendUnavailableError(f"solver {name!r} is known but its CasADi plugin does not load here "
+                                      "(it ships with CasADi's own builds; pip's casadi wheel may lack it)")
+    options = available()
+    near = difflib.get_close_matches(name, options, n=1)
+    hint = f" (did you mean {near[0]!r}?)" if near else ""
+    raise UnknownNameError(f"solver ({name!r}) is unknown{hint}; available: {', '.join(options)}")
+
+
+def make_backend(name: str, qp: ParametricQP, settings: Mapping[str, Any] | None = None) -> Backend:
+    """Build backend ``name`` for ``qp`` with solver ``settings`` (names as the solver spells them)."""
+    check(name)
+    if name in _CUSTOM:
+        return _CUSTOM[name](qp, settings)
+    if name == "exact":
+        return ExactSolver(qp)
+    if name == "osqp":
+        from .osqp_backend import OsqpBackend
+
+        return OsqpBackend(qp, settings)
+    family, _, solver = name.partition(":")
+    if family == "qpsolvers":
+        return qpsolvers_backend.QpsolversBackend(solver, qp, settings)
+    return casadi_backend.CasadiBackend(solver, qp, settings)

@@ -23,15 +23,16 @@ from ..guidance import ErrorBounds, ReferenceFilter, critical_region
 from ..models.error_dynamics import ErrorModel
 from ..models.quadrotor import DX, DY, DZ, PHI, THETA, X, Y, Z
 from ..mpc import LinearMPC, parameter
-from ..qp import make_backend
+from ..qp import validate
 from .exogenous import Exogenous, generate
 from .inner import FILTER_ORDER, LOG_ROWS, ReferencePeriod, initial_state, period_function
 
 #: Columns of the per-guidance-step log of each vehicle.
 GUIDANCE_COLUMNS = ("t", "gamma", "lambda", "e_x", "e_y", "e_z", "de_x", "de_y", "de_z", "z_hat", "z_r_law",
                     "z_r", "z_0", "fallback", "qp_status", "slack", "qp_us", "a_x", "a_y", "a_z")
-#: ``qp_status`` codes.
-QP_NONE, QP_OPTIMAL, QP_INFEASIBLE, QP_FAILED = 0, 1, 2, 3
+#: ``qp_status`` codes: no QP; optimal; infeasible (slack); the backend raised; its answer failed
+#: validation; it missed the guidance deadline. The last three fall back to the exact solver.
+QP_NONE, QP_OPTIMAL, QP_INFEASIBLE, QP_FAILED, QP_INVALID, QP_LATE = 0, 1, 2, 3, 4, 5
 #: Attitude beyond which the plant counts as diverged (the vehicle has flipped), rad.
 DIVERGED_TILT = math.pi / 2
 #: Distance from the target beyond which the plant counts as diverged, m.
@@ -67,8 +68,11 @@ class VehicleGuidance:
         self.lemma1 = g.z0_mode == "lemma1"
         self.dz0 = g.lemma1_margin_m if self.lemma1 else g.dz0_m
         self.rule = scenario.translational.fallback_rule
-        self.backend = mpc.backend(scenario.translational.qp_solver)
+        tr = scenario.translational
+        self.backend = mpc.backend(tr.qp_solver, tr.qp_settings)
         self.exact = mpc.backend("exact")
+        self.trusted = tr.qp_solver == "exact"  # exact by construction; every other answer is validated
+        self.deadline_us = 1e6 / scenario.rates.guidance_hz
         self.alpha = scenario.translational.alpha
         self.filter: ReferenceFilter | None = None
         self.ix = self.iy = self.iz = 0.0
@@ -122,7 +126,8 @@ class VehicleGuidance:
     def _constrained(self, ez_state: np.ndarray, lower: float) -> tuple[float, int, float, float]:
         """First move of the QP (eq. 50), its status code, slack and solve time in microseconds.
 
-        A backend that raises falls back to the exact solver and counts as a failure.
+        A backend that raises, whose answer fails :func:`~gmt_mpc.qp.validate`, or that takes longer than
+        the guidance period is replaced by the exact solver for this step, and the status says which.
         """
         x = parameter(ez_state, lower)
         t0 = time.perf_counter_ns()
@@ -132,9 +137,15 @@ class VehicleGuidance:
             res = None
         qp_us = (time.perf_counter_ns() - t0) / 1e3
         if res is None:
-            res = self.exact.solve(x)
-            return float(res.u[0]), QP_FAILED, res.slack, qp_us
-        return float(res.u[0]), QP_OPTIMAL if res.status == "optimal" else QP_INFEASIBLE, res.slack, qp_us
+            status = QP_FAILED
+        elif qp_us > self.deadline_us:
+            status = QP_LATE
+        elif not self.trusted and not validate(res, self.mpc.constraint_qp.instance(x)).validated:
+            status = QP_INVALID
+        else:
+            return float(res.u[0]), QP_OPTIMAL if res.status == "optimal" else QP_INFEASIBLE, res.slack, qp_us
+        res = self.exact.solve(x)
+        return float(res.u[0]), status, res.slack, qp_us
 
 
 @dataclass
@@ -199,7 +210,6 @@ def simulate(scenario: Scenario, progress: bool | None = None, engine: str = "co
     names = list(scenario.vehicles)
     nv = len(names)
     mpc = translational_mpc(scenario)
-    make_backend(scenario.translational.qp_solver, mpc.constraint_qp)  # fail early on an unknown name
     guid = [VehicleGuidance(scenario, name == "proposed", mpc) for name in names]
     n = scenario.rates.steps_per_guidance
     n_c = exo.w.shape[0]

@@ -1,0 +1,100 @@
+"""CasADi's ``conic`` plugins as backends ``casadi:<plugin>``, each one CasADi Function from x to u.
+
+``x = [e, lower]`` enters symbolically: ``f = F_q x`` and ``b = B_q x`` are part of the graph, so
+:attr:`CasadiBackend.function` maps the error state (and bound) straight to the input sequence and the
+multipliers. It is evaluated through a zero-copy ``FunctionBuffer``; the plugin's own success flag and
+iteration count come from the buffer's stats. A plugin that reports failure gives status ``"failed"``,
+with its answer kept, so that validation can tell a false alarm from a real failure.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from .base import Answer, ExternalBackend, silent_stdout
+from .problem import ParametricQP
+
+#: Plugins tried by :func:`installed` (hpipm needs the problem's structure, given below).
+PLUGINS = ("qpoases", "osqp", "daqp", "proxqp", "piqp", "highs", "qrqp", "ipqp", "hpipm", "superscs", "fatrop")
+
+#: Options that make each plugin quiet, and tight where its default misses 1e-6.
+QUIET: dict[str, dict[str, Any]] = {
+    "qpoases": {"printLevel": "none"},
+    "osqp": {"osqp": {"verbose": False, "eps_abs": 1e-9, "eps_rel": 1e-9, "polishing": True}},
+    "proxqp": {"proxqp": {"eps_abs": 1e-9}},
+    "qrqp": {"print_iter": False, "print_header": False, "print_info": False},
+    "ipqp": {"print_iter": False, "print_header": False, "print_info": False},
+    "highs": {"highs": {"output_flag": False}},
+    "superscs": {"superscs": {"verbose": 0, "eps": 1e-9}},
+    "fatrop": {"print_level": 0},
+}
+
+
+def _structure(plugin: str, n: int, m: int) -> dict[str, Any]:
+    """hpipm solves optimal-control QPs: this QP is one stage with ``n`` inputs and ``m`` constraints."""
+    if plugin == "hpipm":
+        return {"N": 1, "nx": [0, 0], "nu": [n, 0], "ng": [m, 0]}
+    return {}
+
+
+def installed() -> tuple[str, ...]:
+    """The plugins that load and solve a tiny QP here."""
+    out = []
+    h, a = ca.DM([[2.0, 0.0], [0.0, 2.0]]), ca.DM([[1.0, 1.0]])
+    with silent_stdout():
+        for plugin in PLUGINS:
+            try:
+                opts = {"print_time": False, "error_on_fail": True, **QUIET.get(plugin, {}),
+                        **_structure(plugin, 2, 1)}
+                solver = ca.conic("probe", plugin, {"h": h.sparsity(), "a": a.sparsity()}, opts)
+                solver(h=h, g=ca.DM([-2.0, -2.0]), a=a, lba=-ca.inf, uba=1.0)
+                out.append(plugin)
+            except Exception:  # a plugin that is missing or broken here is simply not offered
+                continue
+    return tuple(out)
+
+
+class CasadiBackend(ExternalBackend):
+    """One ``conic`` plugin. ``settings`` are the plugin's options (merged over :data:`QUIET`)."""
+
+    def __init__(self, plugin: str, qp: ParametricQP, settings: Mapping[str, Any] | None = None) -> None:
+        self.plugin = plugin
+        self.name = f"casadi:{plugin}"
+        super().__init__(qp, settings)
+
+    def _setup(self) -> None:
+        n, m = self.H.shape[0], self.A.shape[0]
+        h = ca.DM(self.H)
+        a = ca.DM(self.A) if m else ca.DM(1, n)
+        opts = {"print_time": False, "error_on_fail": False, **QUIET.get(self.plugin, {}),
+                **_structure(self.plugin, n, a.shape[0]), **self.settings}
+        with silent_stdout():
+            solver = ca.conic(self.plugin, self.plugin, {"h": h.sparsity(), "a": a.sparsity()}, opts)
+        x = ca.MX.sym("x", self._fq.shape[1])
+        uba = ca.mtimes(ca.DM(self._bq), x) if m else ca.inf
+        sol = solver(h=h, g=ca.mtimes(ca.DM(self._fq), x), a=a, lba=-ca.inf, uba=uba)
+        #: e (and the bound) -> (u, multipliers): the whole fallback QP as one CasADi Function.
+        self.function = ca.Function(f"qp_{self.plugin}", [x], [sol["x"], sol["lam_a"]], ["x"], ["u", "lam"])
+        self._x = np.zeros(x.shape[0])
+        self._u = np.zeros(n)
+        self._lam = np.zeros(a.shape[0])
+        self._m = m
+        self._buf, self._eval = self.function.buffer()
+        self._buf.set_arg(0, memoryview(self._x))
+        self._buf.set_res(0, memoryview(self._u))
+        self._buf.set_res(1, memoryview(self._lam))
+
+    def _solve(self, x: np.ndarray, f: np.ndarray, b: np.ndarray) -> Answer:
+        self._x[:] = x
+        self._eval()
+        stats = self._buf.stats()
+        ok = self._buf.ret() == 0 and bool(stats.get("success", False))
+        lam = self._lam.copy() if self._m else None
+        iterations = stats.get("iter_count")
+        message = str(stats.get("return_status", "success" if ok else "failed"))
+        known_iter = isinstance(iterations, int) and iterations >= 0  # plugins without a count give -1
+        return self._u.copy(), lam, ok, iterations if known_iter else None, message

@@ -1,0 +1,64 @@
+"""Every solver that ``qpsolvers`` finds installed, as backend ``qpsolvers:<name>``."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+
+from .base import Answer, ExternalBackend
+from .problem import ParametricQP
+
+try:  # qpsolvers is a core dependency, but keep the registry importable without it
+    import qpsolvers
+except ImportError:  # pragma: no cover - only without the dependency
+    qpsolvers = None
+
+#: qpsolvers names -> the PyPI package that provides the solver (installed by the ``backends`` extra).
+PACKAGES = {"clarabel": "clarabel", "cvxopt": "cvxopt", "daqp": "daqp", "ecos": "ecos", "highs": "highspy",
+            "osqp": "osqp", "piqp": "piqp", "proxqp": "proxsuite", "qpalm": "qpalm", "quadprog": "quadprog",
+            "scs": "scs"}
+
+
+def installed() -> tuple[str, ...]:
+    """qpsolvers' installed solvers."""
+    return tuple(sorted(qpsolvers.available_solvers)) if qpsolvers else ()
+
+
+def known() -> tuple[str, ...]:
+    """Every solver qpsolvers can drive, installed or not."""
+    if qpsolvers is None:
+        return tuple(PACKAGES)
+    import qpsolvers.solvers as mod
+
+    return tuple(sorted(n[: -len("_solve_problem")] for n in dir(mod) if n.endswith("_solve_problem")))
+
+
+class QpsolversBackend(ExternalBackend):
+    """``qpsolvers.solve_problem`` with one solver; dense matrices, no warm start."""
+
+    def __init__(self, solver: str, qp: ParametricQP, settings: Mapping[str, Any] | None = None) -> None:
+        self.solver = solver
+        self.name = f"qpsolvers:{solver}"
+        super().__init__(qp, settings)
+
+    def _setup(self) -> None:
+        # Sparse solvers get CSC matrices once (qpsolvers would convert, and warn, on every call).
+        if self.solver in qpsolvers.sparse_solvers and self.solver not in qpsolvers.dense_solvers:
+            self.H = sp.csc_matrix(self.H)
+            self.A = sp.csc_matrix(self.A)
+
+    def _solve(self, x: np.ndarray, f: np.ndarray, b: np.ndarray) -> Answer:
+        problem = qpsolvers.Problem(self.H, f, self.A, b) if self.kept.size else qpsolvers.Problem(self.H, f)
+        sol = qpsolvers.solve_problem(problem, solver=self.solver, **self.settings)
+        ok = bool(sol.found) and sol.x is not None
+        u = sol.x if sol.x is not None else np.full(self.H.shape[0], np.nan)
+        lam = sol.z if (ok and sol.z is not None and self.kept.size) else None
+        iterations = None
+        extras = getattr(sol, "extras", None) or {}
+        for key in ("iter", "iterations", "num_iter", "iters"):
+            if key in extras and isinstance(extras[key], int | np.integer):
+                iterations = int(extras[key])
+        return u, lam, ok, iterations, "found" if ok else "not found"
