@@ -43,6 +43,21 @@ def _parser() -> argparse.ArgumentParser:
     show = sub.add_parser("show", help="print a scenario fully resolved, as TOML")
     show.add_argument("scenario", help="bundled name or TOML path")
     show.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    bench = sub.add_parser("bench", help="benchmarks: QP backends, or backends driving the closed loop")
+    bsub = bench.add_subparsers(dest="bench", parser_class=_Parser, required=True)
+    bqp = bsub.add_parser("qp", help="every QP backend on recorded and random fallback QPs (eq. 50)")
+    bqp.add_argument("--json", help="write the results as JSON (and the ECDF plot beside it)")
+    bqp.add_argument("--quick", action="store_true", help="fewer instances (for CI)")
+    bqp.add_argument("--solvers", help="comma-separated backend names (default: all available)")
+    bqp.add_argument("--budget-us", type=float, default=1000.0, help="solve-time budget, microseconds")
+    start = bqp.add_mutually_exclusive_group()
+    start.add_argument("--warm", action="store_true", help="only warm starts (backends that can)")
+    start.add_argument("--cold", action="store_true", help="only cold starts (backends that can warm start)")
+    bqp.add_argument("--no-tight", action="store_true", help="skip the tight-tolerance profile")
+    bcl = bsub.add_parser("closed-loop", help="each backend drives the same scenario")
+    bcl.add_argument("scenario", nargs="?", default="paper-nominal")
+    bcl.add_argument("--solvers", help="comma-separated backend names (default: all available)")
+    bcl.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     poles = sub.add_parser("poles", help="closed-loop poles of each loop and the cascade's separation")
     poles.add_argument("scenario", nargs="?", default="paper-nominal", help="bundled name or TOML path")
     poles.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
@@ -79,6 +94,47 @@ def _run(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _solver_list(text: str | None) -> list[str] | None:
+    from .qp import check
+
+    if not text:
+        return None
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    for n in names:
+        check(n)
+    return names
+
+
+def _bench(args: argparse.Namespace) -> int:
+    from . import bench
+
+    solvers = _solver_list(args.solvers)
+    if args.bench == "closed-loop":
+        table = bench.closed_loop_benchmark(args.scenario, solvers, args.set)
+        print(bench.closed_loop_markdown(table))
+        if all(v == 0 for row in table.values() for k, v in row.items() if k.endswith("fallback_count")):
+            print("note: no QP was needed in this scenario; e.g. --set 'initial.xi=[1.0,0,0.5,0,0.5,0]' starts low")
+        return EXIT_OK
+    result = bench.qp_benchmark(solvers, quick=args.quick, budget_us=args.budget_us, warm=not args.cold,
+                                cold=not args.warm, tight=not args.no_tight)
+    print(bench.markdown(result))
+    overhead = bench.wrapper_overhead(repeat=2 if args.quick else 10)
+    print()
+    print(bench.overhead_markdown(overhead))
+    result["wrapper_overhead"] = overhead
+    if args.json:
+        from pathlib import Path
+
+        from .output import write_json
+
+        path = Path(args.json)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        bench.ecdf_png(result, path.with_suffix(".png"))
+        write_json(path, {k: v for k, v in result.items() if not k.startswith("_")})
+        print(f"wrote {path} and {path.with_suffix('.png')}")
+    return EXIT_OK
+
+
 def _print_summary(summary: dict, folder: object) -> None:
     print(f"{summary['scenario']} (seed {summary['seed']}): {summary['simulated_s']:.1f} s simulated in "
           f"{summary['sim_wall_s']:.2f} s (real-time factor {summary['realtime_factor']:.0f})")
@@ -111,6 +167,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command == "show":
             sys.stdout.write(config.dumps(_load(args)))
             return EXIT_OK
+        if args.command == "bench":
+            return _bench(args)
         if args.command == "poles":
             from .tuning import format_report
 

@@ -179,3 +179,19 @@ def test_parametric_qp_drops_only_zero_rows():
     qp = ParametricQP(H=np.eye(2), A=np.array([[0.0, 0.0], [1.0, 0.0], [1e-14, 0.0]]),
                       F_q=np.zeros((2, 1)), B_q=np.zeros((3, 1)))
     assert qp.dropped == (0, 2) and qp.kept == (1,)
+
+
+def test_nnls_path_on_badly_scaled_random_instances(monkeypatch):
+    """Lawson-Hanson's LDP loses digits when |h| >> |G|; the refinement must still end exact."""
+    monkeypatch.setattr(exact_mod, "MAX_CANDIDATES", 0)
+    rng = np.random.default_rng(11)
+    for _ in range(200):
+        Ts = float(rng.choice([0.005, 0.01, 0.1]))
+        P = int(rng.integers(2, 8))
+        N = int(rng.integers(1, min(P, 4) + 1))
+        mpc = g.LinearMPC(g.ErrorModel(Ts, str(rng.choice(["euler", "exact"]))), P=P, N=N,
+                          Q=rng.uniform(0, 100, 3), R=float(rng.uniform(0.1, 10)))
+        e = np.array([rng.uniform(-3, 0.5), rng.uniform(-3, 3), rng.uniform(-1, 1)])
+        lower = -float(rng.uniform(0.5, 2.5))
+        r = mpc.solve_constrained(e, lower)
+        np.testing.assert_allclose(r.u, quadprog_solution(mpc, e, lower), rtol=1e-7, atol=1e-7)

@@ -74,8 +74,8 @@ class ExternalBackend:
         self.dropped = np.array(qp.dropped, dtype=int)
         self.H = np.ascontiguousarray(qp.H)
         self.A = np.ascontiguousarray(qp.A[self.kept])
-        self._fq = qp.F_q
-        self._bq = qp.B_q[self.kept]
+        self._n = qp.H.shape[0]
+        self._fbq = np.vstack([qp.F_q, qp.B_q[self.kept]])  # [f; b] = _fbq x in one product
         self._dropped_violation = -qp.B_q[self.dropped]
         t0 = time.perf_counter()
         self._setup()
@@ -90,27 +90,39 @@ class ExternalBackend:
 
     def solve(self, x: np.ndarray) -> QPResult:
         """Solve for parameter ``x``; the answer is not validated here (see :func:`~gmt_mpc.qp.validate`)."""
-        f, b = self._fq @ x, self._bq @ x
+        fb = self._fbq @ x
+        f, b = fb[: self._n], fb[self._n :]
         if self._first:  # the first solve loads the library, and some print a banner then
             self._first = False
             with silent_stdout():
                 u, lam, ok, iterations, message = self._solve(x, f, b)
         else:
             u, lam, ok, iterations, message = self._solve(x, f, b)
-        u = np.asarray(u, dtype=float).reshape(-1)
-        m = self.qp.A.shape[0]
+        u = np.asarray(u, dtype=float)
+        if u.ndim != 1:
+            u = u.reshape(-1)
         multipliers = None
         if lam is not None:
-            multipliers = np.zeros(m)
-            multipliers[self.kept] = np.asarray(lam, dtype=float).reshape(-1)
-        g = self.A @ u - b if self.kept.size else np.zeros(0)
-        active = tuple(int(self.kept[i]) for i in np.flatnonzero(np.abs(g) <= ACTIVE_TOL * (1.0 + np.abs(b))))
-        slack_dropped = float(np.max(self._dropped_violation @ x, initial=0.0)) if self.dropped.size else 0.0
-        slack = max(slack_dropped, float(np.max(g, initial=0.0)), 0.0)
+            lam = np.asarray(lam, dtype=float).reshape(-1)
+            if self.dropped.size:
+                multipliers = np.zeros(self.qp.A.shape[0])
+                multipliers[self.kept] = lam
+            else:
+                multipliers = lam
+        slack = slack_dropped = 0.0
+        active: tuple[int, ...] = ()
+        if self.kept.size:
+            g = self.A @ u - b
+            active = tuple(self.kept[np.abs(g) <= ACTIVE_TOL * (1.0 + np.abs(b))].tolist())
+            slack = max(float(g.max()), 0.0)
+        if self.dropped.size:
+            slack_dropped = max(float((self._dropped_violation @ x).max()), 0.0)
+            slack = max(slack, slack_dropped)
         status = "failed" if not ok else ("infeasible" if slack_dropped > 0.0 else "optimal")
         return QPResult(u=u, status=status, slack=slack, active=active, multipliers=multipliers, solver=self.name,
                         dropped=self.qp.dropped, iterations=iterations, message=message)
 
     def solve_u(self, x: np.ndarray) -> np.ndarray:
-        """Only the input sequence."""
-        return self.solve(x).u
+        """Only the input sequence: the solver call and nothing else (no record, no checks)."""
+        fb = self._fbq @ x
+        return np.asarray(self._solve(x, fb[: self._n], fb[self._n :])[0], dtype=float)

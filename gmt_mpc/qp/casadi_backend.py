@@ -18,19 +18,18 @@ import numpy as np
 from .base import Answer, ExternalBackend, silent_stdout
 from .problem import ParametricQP
 
-#: Plugins tried by :func:`installed` (hpipm needs the problem's structure, given below).
-PLUGINS = ("qpoases", "osqp", "daqp", "proxqp", "piqp", "highs", "qrqp", "ipqp", "hpipm", "superscs", "fatrop")
+#: Plugins tried by :func:`installed` (hpipm needs the problem's structure, given below). fatrop also
+#: loads here, but as a conic it printed its matrices on every call and gave wrong answers: left out.
+PLUGINS = ("qpoases", "osqp", "daqp", "proxqp", "piqp", "highs", "qrqp", "ipqp", "hpipm", "superscs")
 
-#: Options that make each plugin quiet, and tight where its default misses 1e-6.
+#: Options that only make each plugin quiet (tolerances stay the plugin's own unless settings say otherwise).
 QUIET: dict[str, dict[str, Any]] = {
     "qpoases": {"printLevel": "none"},
-    "osqp": {"osqp": {"verbose": False, "eps_abs": 1e-9, "eps_rel": 1e-9, "polishing": True}},
-    "proxqp": {"proxqp": {"eps_abs": 1e-9}},
+    "osqp": {"osqp": {"verbose": False}},
     "qrqp": {"print_iter": False, "print_header": False, "print_info": False},
     "ipqp": {"print_iter": False, "print_header": False, "print_info": False},
     "highs": {"highs": {"output_flag": False}},
-    "superscs": {"superscs": {"verbose": 0, "eps": 1e-9}},
-    "fatrop": {"print_level": 0},
+    "superscs": {"superscs": {"verbose": 0}},
 }
 
 
@@ -59,7 +58,8 @@ def installed() -> tuple[str, ...]:
 
 
 class CasadiBackend(ExternalBackend):
-    """One ``conic`` plugin. ``settings`` are the plugin's options (merged over :data:`QUIET`)."""
+    """One ``conic`` plugin. ``settings`` are the plugin's options; a dict-valued option (the solver's own
+    table, e.g. ``{"osqp": {"eps_abs": 1e-9}}``) is merged into :data:`QUIET`'s."""
 
     def __init__(self, plugin: str, qp: ParametricQP, settings: Mapping[str, Any] | None = None) -> None:
         self.plugin = plugin
@@ -70,13 +70,16 @@ class CasadiBackend(ExternalBackend):
         n, m = self.H.shape[0], self.A.shape[0]
         h = ca.DM(self.H)
         a = ca.DM(self.A) if m else ca.DM(1, n)
-        opts = {"print_time": False, "error_on_fail": False, **QUIET.get(self.plugin, {}),
-                **_structure(self.plugin, n, a.shape[0]), **self.settings}
+        opts: dict[str, Any] = {"print_time": False, "error_on_fail": False, **QUIET.get(self.plugin, {}),
+                                **_structure(self.plugin, n, a.shape[0])}
+        for key, val in self.settings.items():
+            opts[key] = {**opts[key], **val} if isinstance(val, dict) and isinstance(opts.get(key), dict) else val
         with silent_stdout():
             solver = ca.conic(self.plugin, self.plugin, {"h": h.sparsity(), "a": a.sparsity()}, opts)
-        x = ca.MX.sym("x", self._fq.shape[1])
-        uba = ca.mtimes(ca.DM(self._bq), x) if m else ca.inf
-        sol = solver(h=h, g=ca.mtimes(ca.DM(self._fq), x), a=a, lba=-ca.inf, uba=uba)
+        fq, bq = self._fbq[:n], self._fbq[n:]
+        x = ca.MX.sym("x", fq.shape[1])
+        uba = ca.mtimes(ca.DM(bq), x) if m else ca.inf
+        sol = solver(h=h, g=ca.mtimes(ca.DM(fq), x), a=a, lba=-ca.inf, uba=uba)
         #: e (and the bound) -> (u, multipliers): the whole fallback QP as one CasADi Function.
         self.function = ca.Function(f"qp_{self.plugin}", [x], [sol["x"], sol["lam_a"]], ["x"], ["u", "lam"])
         self._x = np.zeros(x.shape[0])

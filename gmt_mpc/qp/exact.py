@@ -138,8 +138,33 @@ class ExactSolver:
         z = -r[:-1] / r[-1]
         u = solve_triangular(self._chol.T, z - l_inv_f, lower=False)
         viol = a @ u - b
-        tol = TOL * (1.0 + np.abs(b))
-        return tuple(int(kept[j]) for j in np.flatnonzero(viol >= -tol))
+        # LDP's z loses digits when |h| >> |G|; take the rows it finds near-active, then refine exactly.
+        guess = tuple(int(kept[j]) for j in np.flatnonzero(viol >= -1e-6 * (1.0 + np.abs(b))))
+        return self._refine(self._independent(guess), data)
+
+    def _refine(self, active: tuple[int, ...], data: QPData, max_iter: int = 100) -> tuple[int, ...]:
+        """Correct an active-set guess until the KKT conditions hold exactly (primal-dual active set).
+
+        Each round solves the equality-constrained KKT system of ``active``, then drops the most negative
+        multiplier, or else adds the most violated kept row; it stops when neither exists.
+        """
+        kept = self.kept
+        rows = list(active)
+        for _ in range(max_iter):
+            u_col, lam = _kkt_maps(data.H, data.A[rows], data.f[:, None], data.b[rows, None])
+            lam = lam[:, 0]
+            if lam.size and lam.min() < -TOL * (1.0 + np.abs(lam).max()):
+                rows.pop(int(lam.argmin()))
+                continue
+            viol = data.A[kept] @ u_col[:, 0] - data.b[kept]
+            worst = int(viol.argmax())
+            if viol[worst] > TOL * (1.0 + abs(data.b[kept][worst])) and kept[worst] not in rows:
+                candidate = [*rows, int(kept[worst])]
+                if np.linalg.matrix_rank(data.A[candidate]) == len(candidate):
+                    rows = candidate
+                    continue
+            break
+        return tuple(rows)
 
     # -- full result ------------------------------------------------------------------------------------
     def solve(self, x: np.ndarray) -> QPResult:
@@ -164,7 +189,7 @@ class ExactSolver:
             data = qp.instance(x)
             found = self._active_set_nnls(data)
             feasible_kept = found is not None
-            active = self._independent(found or ())
+            active = found or ()
             # Re-solve the KKT system of the active set found (exact to rounding).
             rows = list(active)
             u_col, lam_s = _kkt_maps(qp.H, qp.A[rows], data.f[:, None], data.b[rows, None])

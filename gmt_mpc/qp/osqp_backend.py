@@ -11,10 +11,9 @@ import scipy.sparse as sp
 from .base import Answer, ExternalBackend
 from .problem import ParametricQP
 
-#: Settings unless the caller overrides them: quiet, warm-started, polished, and tight enough to meet the
-#: 1e-6 validation (OSQP's own default of 1e-3 does not).
-DEFAULTS = {"verbose": False, "warm_starting": True, "polishing": True, "eps_abs": 1e-8, "eps_rel": 1e-8,
-            "max_iter": 10000}
+#: Settings unless the caller overrides them: quiet and warm-started; tolerances are OSQP's own (1e-3,
+#: which misses the 1e-6 validation: pass e.g. {"eps_abs": 1e-9, "eps_rel": 1e-9, "polishing": True}).
+DEFAULTS = {"verbose": False, "warm_starting": True}
 
 
 class OsqpBackend(ExternalBackend):
@@ -42,7 +41,7 @@ class OsqpBackend(ExternalBackend):
             self._solver.update(q=f, u=b)
         else:
             self._solver.update(q=f)
-        res = self._solver.solve()
+        res = self._solver.solve(raise_error=False)
         ok = res.info.status_val == self._solved
         lam = res.y if self._m else None
         return res.x, lam, ok, int(res.info.iter), str(res.info.status)

@@ -22,6 +22,10 @@ PACKAGES = {"clarabel": "clarabel", "cvxopt": "cvxopt", "daqp": "daqp", "ecos": 
             "scs": "scs"}
 
 
+#: Where the solvers' extras keep an iteration count.
+ITERATION_KEYS = ("iter", "iterations", "num_iter", "iters")
+
+
 def installed() -> tuple[str, ...]:
     """qpsolvers' installed solvers."""
     return tuple(sorted(qpsolvers.available_solvers)) if qpsolvers else ()
@@ -56,9 +60,6 @@ class QpsolversBackend(ExternalBackend):
         ok = bool(sol.found) and sol.x is not None
         u = sol.x if sol.x is not None else np.full(self.H.shape[0], np.nan)
         lam = sol.z if (ok and sol.z is not None and self.kept.size) else None
-        iterations = None
-        extras = getattr(sol, "extras", None) or {}
-        for key in ("iter", "iterations", "num_iter", "iters"):
-            if key in extras and isinstance(extras[key], int | np.integer):
-                iterations = int(extras[key])
+        iterations = next((int(v) for k, v in (sol.extras or {}).items()
+                           if k in ITERATION_KEYS and isinstance(v, int | np.integer)), None)
         return u, lam, ok, iterations, "found" if ok else "not found"

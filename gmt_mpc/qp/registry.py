@@ -1,6 +1,7 @@
 """QP backends by name, one family per module (as qpsolvers does).
 
-Names: ``exact`` (ours), ``osqp`` (OSQP's own API, warm-started), ``qpsolvers:<solver>`` for each solver
+Names: ``exact`` (ours), ``osqp`` (OSQP's own API, warm-started), ``daqp`` (DAQP's own API),
+``qpsolvers:<solver>`` for each solver
 qpsolvers finds installed, ``casadi:<plugin>`` for each CasADi ``conic`` plugin that loads here. Every
 backend is built once from a :class:`~gmt_mpc.qp.problem.ParametricQP`; ``solve(x)`` returns a
 :class:`~gmt_mpc.qp.problem.QPResult` and ``solve_u(x)`` only the input sequence.
@@ -10,12 +11,13 @@ from __future__ import annotations
 
 import difflib
 import functools
+import importlib
 from collections.abc import Callable, Mapping
 from typing import Any, Protocol
 
 import numpy as np
 
-from ..errors import UnknownNameError
+from ..errors import GmtMpcError, SolverError, UnknownNameError
 from . import casadi_backend, qpsolvers_backend
 from .exact import ExactSolver
 from .problem import ParametricQP, QPResult
@@ -52,17 +54,21 @@ def _casadi_installed() -> tuple[str, ...]:
     return casadi_backend.installed()
 
 
-def _osqp_installed() -> bool:
+def _importable(module: str) -> bool:
     try:
-        import osqp  # noqa: F401
+        __import__(module)
     except ImportError:
         return False
     return True
 
 
+#: Solvers driven through their own API: name -> (module to import, backend module, class).
+DIRECT = {"osqp": ("osqp", "osqp_backend", "OsqpBackend"), "daqp": ("daqp", "daqp_backend", "DaqpBackend")}
+
+
 def available() -> tuple[str, ...]:
     """Every backend name usable here."""
-    names = ["exact", *(["osqp"] if _osqp_installed() else [])]
+    names = ["exact", *(n for n, (mod, _, _) in DIRECT.items() if _importable(mod))]
     names += [f"qpsolvers:{s}" for s in qpsolvers_backend.installed()]
     names += [f"casadi:{p}" for p in _casadi_installed()]
     return (*names, *sorted(_CUSTOM))
@@ -70,7 +76,7 @@ def available() -> tuple[str, ...]:
 
 def known() -> tuple[str, ...]:
     """Every backend name gmt-mpc can drive, installed or not."""
-    names = ["exact", "osqp", *(f"qpsolvers:{s}" for s in qpsolvers_backend.known())]
+    names = ["exact", *DIRECT, *(f"qpsolvers:{s}" for s in qpsolvers_backend.known())]
     return (*names, *(f"casadi:{p}" for p in casadi_backend.PLUGINS), *sorted(_CUSTOM))
 
 
@@ -81,10 +87,10 @@ def check(name: object) -> str:
     if name == "exact" or name in _CUSTOM:
         return name
     family, _, solver = name.partition(":")
-    if name == "osqp":
-        if _osqp_installed():
+    if name in DIRECT:
+        if _importable(DIRECT[name][0]):
             return name
-        raise BackendUnavailableError(f"solver 'osqp' is not installed: {EXTRA}")
+        raise BackendUnavailableError(f"solver {name!r} is not installed: {EXTRA}")
     if family == "qpsolvers" and solver in qpsolvers_backend.known():
         if solver in qpsolvers_backend.installed():
             return name
@@ -105,14 +111,25 @@ def check(name: object) -> str:
 def make_backend(name: str, qp: ParametricQP, settings: Mapping[str, Any] | None = None) -> Backend:
     """Build backend ``name`` for ``qp`` with solver ``settings`` (names as the solver spells them)."""
     check(name)
+    try:
+        return _build(name, qp, settings)
+    except GmtMpcError:
+        raise
+    except Exception as exc:  # a solver that rejects its settings or the problem: one clear error
+        raise SolverError(f"solver {name!r} could not be set up (settings {dict(settings or {})}): "
+                          f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}") from exc
+
+
+def _build(name: str, qp: ParametricQP, settings: Mapping[str, Any] | None) -> Backend:
     if name in _CUSTOM:
         return _CUSTOM[name](qp, settings)
     if name == "exact":
+        if settings:
+            raise SolverError(f"solver 'exact' takes no settings (got {dict(settings)})")
         return ExactSolver(qp)
-    if name == "osqp":
-        from .osqp_backend import OsqpBackend
-
-        return OsqpBackend(qp, settings)
+    if name in DIRECT:
+        _, module, cls = DIRECT[name]
+        return getattr(importlib.import_module(f".{module}", __package__), cls)(qp, settings)
     family, _, solver = name.partition(":")
     if family == "qpsolvers":
         return qpsolvers_backend.QpsolversBackend(solver, qp, settings)

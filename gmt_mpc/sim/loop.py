@@ -76,6 +76,7 @@ class VehicleGuidance:
         self.alpha = scenario.translational.alpha
         self.filter: ReferenceFilter | None = None
         self.ix = self.iy = self.iz = 0.0
+        self.qp_calls: list[np.ndarray] = []  #: the parameter x = [e_z state, lower] of every QP call
         self.g = scenario.quadrotor.g
         lim = scenario.quadrotor.attitude_limits
         self.tan_phi, self.tan_theta = math.tan(min(lim[0], 1.5)), math.tan(min(lim[1], 1.5))
@@ -130,6 +131,7 @@ class VehicleGuidance:
         the guidance period is replaced by the exact solver for this step, and the status says which.
         """
         x = parameter(ez_state, lower)
+        self.qp_calls.append(x)
         t0 = time.perf_counter_ns()
         try:
             res = self.backend.solve(x)
@@ -169,6 +171,7 @@ class SimResult:
     diverged_vehicle: str | None = None
     interrupted: bool = False
     notes: list[str] = field(default_factory=list)
+    qp_calls: dict[str, np.ndarray] = field(default_factory=dict)  #: per vehicle, the x of every QP call
 
     @property
     def t(self) -> np.ndarray:
@@ -259,6 +262,7 @@ def simulate(scenario: Scenario, progress: bool | None = None, engine: str = "co
     n_gd = -(-done // n)
     result.steps = done
     result.vehicles = {name: VehicleLog(ctrl[v, :done], glog[v, :n_gd]) for v, name in enumerate(names)}
+    result.qp_calls = {name: np.array(guid[v].qp_calls).reshape(-1, 4) for v, name in enumerate(names)}
     return result
 
 

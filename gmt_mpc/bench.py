@@ -1,0 +1,365 @@
+"""Benchmarks of the QP backends on the fallback QPs of eq. (50), and of backends driving the closed loop.
+
+Times are measured here and printed; tests never assert on them. Instances come from two sources:
+
+* every QP call of real closed-loop runs of the bundled scenarios (started low, ``z = 1 m``, so that the
+  altitude constraint is needed), with the shipped tuning and with Table 2's (``paper-literal``);
+* seeded random error states, half of them with the closed form breaking the bound, for both
+  discretisations and two (P, N).
+
+Every answer is validated and compared with the exact solver's.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import config
+from .models.error_dynamics import ErrorModel
+from .mpc import LinearMPC
+from .qp import available, make_backend, validate
+from .qp.base import silent_stdout
+from .qp.problem import QPResult
+from .sim.loop import simulate, translational_mpc
+
+#: Tight solver settings, for the backends whose defaults miss 1e-6 (names as each solver spells them).
+TIGHT: dict[str, dict[str, Any]] = {
+    "osqp": {"eps_abs": 1e-9, "eps_rel": 1e-9, "polishing": True, "max_iter": 20000},
+    "qpsolvers:osqp": {"eps_abs": 1e-9, "eps_rel": 1e-9, "polishing": True, "max_iter": 20000},
+    "qpsolvers:proxqp": {"eps_abs": 1e-10, "eps_rel": 0.0},
+    "qpsolvers:qpalm": {"eps_abs": 1e-10, "eps_rel": 1e-10},
+    "qpsolvers:scs": {"eps_abs": 1e-10, "eps_rel": 1e-10},
+    "qpsolvers:ecos": {"abstol": 1e-10, "reltol": 1e-10, "feastol": 1e-10},
+    "qpsolvers:cvxopt": {"abstol": 1e-12, "reltol": 1e-12, "feastol": 1e-12},
+    "qpsolvers:clarabel": {"tol_gap_abs": 1e-12, "tol_gap_rel": 1e-12, "tol_feas": 1e-12},
+    "qpsolvers:piqp": {"eps_abs": 1e-12, "eps_rel": 1e-12},
+    "casadi:osqp": {"osqp": {"eps_abs": 1e-9, "eps_rel": 1e-9, "polishing": True}},
+    "casadi:proxqp": {"proxqp": {"eps_abs": 1e-10}},
+    "casadi:superscs": {"superscs": {"eps": 1e-10}},
+}
+#: Backends that warm-start from their previous answer, and the setting that turns it off.
+COLD = {"osqp": {"warm_starting": False}}
+SUCCESS_TOL = 1e-6
+SHIFT_US = 10.0  # shift of the shifted geometric mean, as qpbenchmark
+
+
+@dataclass(frozen=True)
+class InstanceSet:
+    """QPs of one MPC: its constraint QP and the parameters x = [e, lower] to solve it for."""
+
+    label: str
+    mpc: LinearMPC
+    xs: np.ndarray  # (n, 4)
+    source: str  # "recorded" or "random"
+
+
+def _mpc(disc: str, P: int, N: int, Q: Sequence[float], R: float) -> LinearMPC:
+    return LinearMPC(ErrorModel(0.1, disc), P, N, Q, R)
+
+
+def recorded(seeds: Sequence[int]) -> list[InstanceSet]:
+    """Every QP call of closed-loop runs of the bundled scenarios, started at z = 1 m."""
+    out = []
+    for name in ("paper-nominal", "paper-accel-error", "terrain", "paper-literal"):
+        xs = []
+        sc = None
+        for seed in seeds:
+            sc = config.load(name, [f"seed={seed}", "initial.xi=[1.0,0.0,0.5,0.0,0.5,0.0]", "duration_s=30"])
+            res = simulate(sc, progress=False)
+            xs += [calls for calls in res.qp_calls.values() if calls.size]
+        if xs and sc is not None:
+            mpc = translational_mpc(sc)
+            out.append(InstanceSet(f"{name} ({mpc.model.discretization}, P={mpc.P}, N={mpc.N})", mpc,
+                                   np.vstack(xs), "recorded"))
+    return out
+
+
+def random_sets(n: int, seed: int) -> list[InstanceSet]:
+    """Seeded random error states, half of them with the closed form breaking e_z >= -epsilon."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for disc in ("euler", "exact"):
+        for P, N, Q, R in ((3, 2, (500.0, 500.0, 1000.0), 1.0), (10, 3, (30.0, 10.0, 30.0), 1.0)):
+            mpc = _mpc(disc, P, N, Q, R)
+            active, inactive = [], []
+            while len(active) < n // 2 or len(inactive) < n - n // 2:
+                e = np.array([rng.uniform(-2.0, 0.5), rng.uniform(-3.0, 1.0), rng.uniform(-1.0, 1.0)])
+                lower = -rng.uniform(1.0, 3.0)
+                x = np.append(e, lower)
+                bucket = active if mpc.needs_qp(e, lower) else inactive
+                if len(bucket) < (n // 2 if bucket is active else n - n // 2):
+                    bucket.append(x)
+            out.append(InstanceSet(f"random ({disc}, P={P}, N={N})", mpc, np.array(active + inactive), "random"))
+    return out
+
+
+def _stats(t_us: np.ndarray) -> dict[str, float]:
+    return {"median_us": float(np.median(t_us)), "p95_us": float(np.percentile(t_us, 95)),
+            "p99_us": float(np.percentile(t_us, 99)), "max_us": float(np.max(t_us)),
+            "shgeom_us": float(np.exp(np.mean(np.log(t_us + SHIFT_US))) - SHIFT_US)}
+
+
+def _variants(solvers: Sequence[str], warm: bool, cold: bool, tight: bool) -> list[tuple[str, str, dict]]:
+    """(row label, backend name, settings) for each backend, start (warm/cold) and tolerance profile."""
+    rows = []
+    for name in solvers:
+        both = [("", {})] * warm + [("[cold]", COLD.get(name, {}))] * cold
+        starts = (both or [("", {})]) if name in COLD else [("", {})]
+        for suffix, start in starts:
+            rows.append((f"{name}{suffix}", name, dict(start)))
+            if tight and name in TIGHT:
+                rows.append((f"{name}{suffix}@tight", name, {**start, **TIGHT[name]}))
+    return rows
+
+
+def _solve_all(backend: Any, xs: np.ndarray) -> tuple[np.ndarray, list[QPResult | Exception]]:
+    """Time each solve; the solvers' printing and warnings are silenced (failures are counted instead)."""
+    with silent_stdout(), warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return _timed(backend, xs)
+
+
+def _timed(backend: Any, xs: np.ndarray) -> tuple[np.ndarray, list[QPResult | Exception]]:
+    times, results = np.zeros(len(xs)), []
+    for i, x in enumerate(xs):
+        t0 = time.perf_counter_ns()
+        try:
+            res: QPResult | Exception = backend.solve(x)
+        except Exception as exc:  # a backend that raises is a failure, never a crash of the benchmark
+            res = exc
+        times[i] = (time.perf_counter_ns() - t0) / 1e3
+        results.append(res)
+    return times, results
+
+
+def qp_benchmark(solvers: Sequence[str] | None = None, quick: bool = False, budget_us: float = 1000.0,
+                 warm: bool = True, cold: bool = True, tight: bool = True, seed: int = 0) -> dict[str, Any]:
+    """Solve every instance with every backend; the result has the JSON shape of ``gmt-mpc bench qp``.
+
+    Success of one solve: status as the exact solver's, the kept rows hold to 1e-6, and ``u`` agrees with
+    the exact solution to 1e-6 (absolute). ``within_budget`` is the fraction of solves under
+    ``budget_us``; ``deadline_misses`` counts solves over the guidance period (0.1 s).
+    """
+    names = list(solvers) if solvers else list(available())
+    sets = recorded([0] if quick else list(range(5))) + random_sets(100 if quick else 500, seed)
+    rows = _variants(names, warm, cold, tight)
+    acc: dict[str, dict[str, Any]] = {label: {"t": [], "ok": 0, "n": 0, "viol": 0.0, "dev": 0.0, "failures": 0,
+                                              "errors": [], "build_s": [], "solver": name}
+                                      for label, name, _ in rows}
+    deadline_us = 1e5
+    for iset in sets:
+        qp = iset.mpc.constraint_qp
+        exact = make_backend("exact", qp)
+        refs = [exact.solve(x) for x in iset.xs]
+        datas = [qp.instance(x) for x in iset.xs]
+        for label, name, settings in rows:
+            a = acc[label]
+            try:
+                backend = make_backend(name, qp, settings)
+            except Exception as exc:  # unusable with these settings: every instance fails
+                a["errors"].append(f"build: {exc}")
+                a["n"] += len(iset.xs)
+                a["failures"] += len(iset.xs)
+                continue
+            a["build_s"].append(backend.build_s)
+            times, results = _solve_all(backend, iset.xs)
+            a["t"].append(times)
+            for res, ref, data in zip(results, refs, datas, strict=True):
+                a["n"] += 1
+                if isinstance(res, Exception):
+                    a["failures"] += 1
+                    a["errors"].append(f"{type(res).__name__}: {res}")
+                    continue
+                checked = validate(res, data, SUCCESS_TOL)
+                dev = float(np.max(np.abs(res.u - ref.u))) if np.all(np.isfinite(res.u)) else math.inf
+                viol = checked.max_violation if checked.max_violation is not None else math.inf
+                a["viol"], a["dev"] = max(a["viol"], viol), max(a["dev"], dev)
+                good = res.status == ref.status and viol <= SUCCESS_TOL and dev <= SUCCESS_TOL
+                a["ok"] += good
+                a["failures"] += not good
+    out: dict[str, Any] = {"instances": int(sum(len(s.xs) for s in sets)), "reference": "exact",
+                           "budget_us": budget_us, "success_tol": SUCCESS_TOL,
+                           "sets": {s.label: {"source": s.source, "instances": len(s.xs),
+                                              "active_fraction": float(np.mean([s.mpc.needs_qp(x[:3], x[3])
+                                                                                for x in s.xs]))} for s in sets},
+                           "backends": {}}
+    for label, a in acc.items():
+        t = np.concatenate(a["t"]) if a["t"] else np.array([math.nan])
+        entry = {**_stats(t), "success_rate": a["ok"] / a["n"] if a["n"] else 0.0,
+                 "max_violation": _finite(a["viol"]), "max_deviation": _finite(a["dev"]), "failures": a["failures"],
+                 "within_budget": float(np.mean(t <= budget_us)), "deadline_misses": int(np.sum(t > deadline_us)),
+                 "build_ms": float(np.median(a["build_s"]) * 1e3) if a["build_s"] else None,
+                 "errors": sorted(set(a["errors"]))[:3]}
+        out["backends"][label] = entry
+    out["_times"] = {label: np.concatenate(a["t"]).tolist() for label, a in acc.items() if a["t"]}
+    return out
+
+
+def wrapper_overhead(repeat: int = 5, seed: int = 0) -> dict[str, dict[str, float]]:
+    """Median time of each wrapper against the solver's own API on the same QPs (P=3, N=2, exact ZOH).
+
+    ``own_us``: the solver's API on precomputed (H, f, A, b); ``solve_u_us``: our backend's ``solve_u``
+    (which also forms f and b from x); ``solve_us``: ``solve`` (the full record). Ratios are same-run.
+    """
+    import daqp
+    import osqp
+    import qpsolvers
+    import quadprog
+    import scipy.sparse as sp
+
+    iset = next(s for s in random_sets(200, seed) if s.label == "random (exact, P=3, N=2)")
+    qp = iset.mpc.constraint_qp
+    datas = [qp.instance(x) for x in iset.xs]
+    m = qp.A.shape[0]
+    lower, sense = np.full(m, -1e30), np.zeros(m, dtype=np.int32)
+    prob = osqp.OSQP()
+    prob.setup(P=sp.csc_matrix(np.triu(qp.H)), q=np.zeros(qp.H.shape[0]), A=sp.csc_matrix(qp.A),
+               l=np.full(m, -np.inf), u=np.full(m, np.inf), verbose=False)
+
+    def own_osqp(d: Any) -> Any:
+        prob.update(q=d.f, u=d.b)
+        return prob.solve()
+
+    own = {"daqp": lambda d: daqp.solve(d.H, d.f, d.A, d.b, lower, sense),
+           "qpsolvers:daqp": lambda d: qpsolvers.solve_problem(qpsolvers.Problem(d.H, d.f, d.A, d.b), solver="daqp"),
+           "qpsolvers:quadprog": lambda d: quadprog.solve_qp(d.H, -d.f, -d.A.T, -d.b, 0),
+           "osqp": own_osqp}
+    out = {}
+    for name, fn in own.items():
+        backend = make_backend(name, qp)
+        fn(datas[0]), backend.solve(iset.xs[0])
+        t_own = _median_us(fn, datas, repeat)
+        t_u = _median_us(backend.solve_u, iset.xs, repeat)
+        t_full = _median_us(backend.solve, iset.xs, repeat)
+        out[name] = {"own_us": t_own, "solve_u_us": t_u, "solve_us": t_full, "solve_u_overhead": t_u / t_own - 1,
+                     "solve_overhead": t_full / t_own - 1}
+    exact = make_backend("exact", qp)
+    out["exact"] = {"solve_u_us": _median_us(exact.solve_u, iset.xs, repeat),
+                    "solve_us": _median_us(exact.solve, iset.xs, repeat)}
+    return out
+
+
+def _median_us(fn: Any, args: Sequence[Any], repeat: int) -> float:
+    times = []
+    for _ in range(repeat):
+        for a in args:
+            t0 = time.perf_counter_ns()
+            fn(a)
+            times.append(time.perf_counter_ns() - t0)
+    return float(np.median(times) / 1e3)
+
+
+def overhead_markdown(table: dict[str, dict[str, float]]) -> str:
+    """The wrapper-overhead table."""
+    lines = ["| backend (P=3, N=2) | own API us | solve_u us | +% | solve us | +% |", "|---|---|---|---|---|---|"]
+    for name, r in table.items():
+        if "own_us" in r:
+            lines.append(f"| {name} | {r['own_us']:.2f} | {r['solve_u_us']:.2f} | {100 * r['solve_u_overhead']:.0f} | "
+                         f"{r['solve_us']:.2f} | {100 * r['solve_overhead']:.0f} |")
+        else:
+            lines.append(f"| {name} | - | {r['solve_u_us']:.2f} | - | {r['solve_us']:.2f} | - |")
+    daqp_own = table.get("qpsolvers:daqp", {}).get("own_us")
+    if daqp_own:
+        lines.append(f"\nexact solve_u vs qpsolvers daqp (own API), same run: "
+                     f"{daqp_own / table['exact']['solve_u_us']:.1f}x faster")
+    return "\n".join(lines)
+
+
+def _finite(v: float) -> float | None:
+    return float(v) if math.isfinite(v) else None
+
+
+def markdown(result: dict[str, Any]) -> str:
+    """The benchmark as a Markdown table, fastest median first, with same-run ratios to ``exact``."""
+    backends = result["backends"]
+    base = backends.get("exact", {}).get("median_us")
+    sets = ", ".join(f"{k}: {v['instances']}" for k, v in result["sets"].items())
+    lines = [f"{result['instances']} instances ({sets})",
+             f"reference: exact; success = same status, violation and deviation <= {result['success_tol']:g}; "
+             f"budget {result['budget_us']:g} us", "",
+             "| backend | median us | p95 | p99 | max | shgeom | x exact | success | max viol | max dev | "
+             "failures | in budget | build ms |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    def speed(item: tuple[str, dict]) -> float:
+        med = item[1]["median_us"]
+        return med if math.isfinite(med) else math.inf
+
+    for label, b in sorted(backends.items(), key=speed):
+        ratio = f"{b['median_us'] / base:.1f}" if base and math.isfinite(b["median_us"]) else "-"
+        lines.append(f"| {label} | {b['median_us']:.1f} | {b['p95_us']:.1f} | {b['p99_us']:.1f} | {b['max_us']:.0f} | "
+                     f"{b['shgeom_us']:.1f} | {ratio} | {b['success_rate']:.3f} | {_fmt(b['max_violation'])} | "
+                     f"{_fmt(b['max_deviation'])} | {b['failures']} | {b['within_budget']:.3f} | "
+                     f"{_fmt(b['build_ms'], '.2f')} |")
+    return "\n".join(lines)
+
+
+def _fmt(v: float | None, spec: str = ".1e") -> str:
+    return "-" if v is None else format(v, spec)
+
+
+def ecdf_png(result: dict[str, Any], path: Path) -> None:
+    """Solve-time ECDF per backend (log time axis)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(9, 5.5))
+    for label, t in sorted(result["_times"].items()):
+        ts = np.sort(np.asarray(t))
+        ax.step(ts, np.arange(1, ts.size + 1) / ts.size, where="post", lw=1, label=label)
+    ax.axvline(result["budget_us"], color="k", ls="--", lw=0.8, label="budget")
+    ax.set(xscale="log", xlabel="solve time (us)", ylabel="fraction of solves", title="QP backends: solve-time ECDF")
+    ax.legend(fontsize=6, ncol=2)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def closed_loop_benchmark(scenario: str = "paper-nominal", solvers: Sequence[str] | None = None,
+                          overrides: Sequence[str] = ()) -> dict[str, dict[str, Any]]:
+    """Each backend drives the same scenario: wall time, fallbacks, QP failures, gamma_min, retention."""
+    from .metrics import summarise
+
+    out = {}
+    for name in solvers or available():
+        sc = config.load(scenario, [*overrides, f'translational.qp_solver="{name}"'])
+        res = simulate(sc, progress=False)
+        s = summarise(res)
+        out[name] = {"wall_s": res.sim_wall_s, "diverged_at_s": s["diverged_at_s"],
+                     **{f"{v}.{k}": s["vehicles"][v][k] for v in s["vehicles"]
+                        for k in ("fallback_count", "qp_failures", "gamma_min", "fov_retention")}}
+    return out
+
+
+def same_outcome(table: dict[str, dict[str, Any]], reference: str = "exact") -> dict[str, bool]:
+    """For each backend with no QP failure: the same fallbacks, gamma_min (to 1e-6) and retention as exact."""
+    ref = table[reference]
+    out = {}
+    for name, row in table.items():
+        if any(v for k, v in row.items() if k.endswith("qp_failures")):
+            continue
+        out[name] = all(abs(row[k] - ref[k]) <= 1e-6 if k.endswith("gamma_min") else row[k] == ref[k]
+                        for k in row if k != "wall_s" and row[k] is not None and ref[k] is not None)
+    return out
+
+
+def closed_loop_markdown(table: dict[str, dict[str, Any]]) -> str:
+    """The closed-loop benchmark as a Markdown table, with the same-outcome check against exact."""
+    cols = [c for c in next(iter(table.values())) if c != "diverged_at_s"]
+    same = same_outcome(table) if "exact" in table else {}
+    lines = ["| backend | " + " | ".join(cols) + " | same outcome as exact |", "|---" * (len(cols) + 2) + "|"]
+    for name, row in table.items():
+        cells = " | ".join(f"{row[c]:.4g}" if isinstance(row[c], float) else str(row[c]) for c in cols)
+        verdict = {True: "yes", False: "NO"}.get(same.get(name), "- (QP failures)")
+        lines.append(f"| {name} | {cells} | {verdict} |")
+    return "\n".join(lines)
