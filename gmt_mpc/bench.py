@@ -48,6 +48,8 @@ TIGHT: dict[str, dict[str, Any]] = {
 #: Backends that warm-start from their previous answer, and the setting that turns it off.
 COLD = {"osqp": {"warm_starting": False}}
 SUCCESS_TOL = 1e-6
+#: Overrides that start 1 m up (gamma(0) < 0), so that the altitude QP is needed from the first steps.
+LOW_START = ("initial.xi=[1.0,0.0,0.5,0.0,0.5,0.0]", "initial.allow_below_eq19=true")
 SHIFT_US = 10.0  # shift of the shifted geometric mean, as qpbenchmark
 
 
@@ -72,7 +74,7 @@ def recorded(seeds: Sequence[int]) -> list[InstanceSet]:
         xs = []
         sc = None
         for seed in seeds:
-            sc = config.load(name, [f"seed={seed}", "initial.xi=[1.0,0.0,0.5,0.0,0.5,0.0]", "duration_s=30"])
+            sc = config.load(name, [f"seed={seed}", *LOW_START, "duration_s=30"])
             res = simulate(sc, progress=False)
             xs += [calls for calls in res.qp_calls.values() if calls.size]
         if xs and sc is not None:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import warnings
 from collections.abc import Sequence
 
 from . import __version__, config
@@ -113,7 +114,8 @@ def _bench(args: argparse.Namespace) -> int:
         table = bench.closed_loop_benchmark(args.scenario, solvers, args.set)
         print(bench.closed_loop_markdown(table))
         if all(v == 0 for row in table.values() for k, v in row.items() if k.endswith("fallback_count")):
-            print("note: no QP was needed in this scenario; e.g. --set 'initial.xi=[1.0,0,0.5,0,0.5,0]' starts low")
+            low = " ".join(f"--set '{o}'" for o in bench.LOW_START)
+            print(f"note: no QP was needed in this scenario; {low} starts low")
         return EXIT_OK
     result = bench.qp_benchmark(solvers, quick=args.quick, budget_us=args.budget_us, warm=not args.cold,
                                 cold=not args.warm, tight=not args.no_tight)
@@ -149,8 +151,20 @@ def _print_summary(summary: dict, folder: object) -> None:
     print(f"results: {folder}")
 
 
+def _warning_line(message: Warning | str, category: type[Warning], *_: object, **__: object) -> None:
+    """Warnings as one line each on stderr, once per text (validation runs more than once)."""
+    text = f"gmt-mpc: warning: {message}"
+    if text not in _SHOWN:
+        _SHOWN.add(text)
+        print(text, file=sys.stderr)
+
+
+_SHOWN: set[str] = set()
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``gmt-mpc`` console script."""
+    warnings.showwarning = _warning_line
     parser = _parser()
     try:
         args = parser.parse_args(argv)

@@ -15,6 +15,7 @@ import math
 import tomllib
 import types
 import typing
+import warnings
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -23,7 +24,9 @@ from typing import Any
 import tomli_w
 
 from .errors import ConfigError, GmtMpcError
+from .guidance import ErrorBounds, LemmaWarning, critical_region, z_reference
 from .models.quadrotor import QuadrotorParams
+from .models.target import Terrain
 from .mpc import RULES, horizon_steps
 from .qp.registry import check
 
@@ -166,8 +169,12 @@ class Sensors:
     accel_error_mode: str = "none"
     accel_error_mps2: tuple[float, float, float] = (-0.5, -0.4, 0.1)  #: (x, y, z), §5
     accel_error_period_s: float = 20.0
+    #: probability that a guidance step has no position fix (the guidance then holds the last one)
+    dropout_probability: float = 0.0
 
     def validate(self, w: str) -> None:
+        _rule(0.0 <= self.dropout_probability < 1.0,
+              f"{w}.dropout_probability ({self.dropout_probability}) must be in [0, 1)")
         _one_of(f"{w}.mode", self.mode, SENSOR_MODES)
         _nonnegative(f"{w}.uav_error_m", self.uav_error_m)
         _nonnegative(f"{w}.mt_error_m", self.mt_error_m)
@@ -230,6 +237,16 @@ class TerrainConfig:
         _nonnegative(f"{w}.amplitude_m", self.amplitude_m)
         _positive(f"{w}.wavelength_m", self.wavelength_m)
 
+    def build(self) -> Terrain:
+        """The :class:`~gmt_mpc.models.target.Terrain` this section describes."""
+        if self.kind == "hills":
+            hills = Terrain.hills(self.amplitude_m, self.wavelength_m)
+            if self.height_m == 0.0:
+                return hills
+            base = self.height_m
+            return Terrain(lambda x, y: base + hills.height(x, y), name="hills")
+        return Terrain.flat(self.height_m)
+
 
 @dataclass(frozen=True)
 class Channel:
@@ -271,6 +288,8 @@ class Initial:
 
     xi: tuple[float, float, float, float, float, float] = (2.0, 0.0, 0.5, 0.0, 0.5, 0.0)
     eta: tuple[float, float, float, float, float, float] = (0.0,) * 6
+    #: accept a start that breaks eq. (19) at k = 0 (gamma(0) <= 0), e.g. to exercise the QP fallback
+    allow_below_eq19: bool = False
 
 
 @dataclass(frozen=True)
@@ -307,7 +326,25 @@ class Scenario:
         self.rotational.validate("rotational", 1.0 / self.rates.control_hz)
         for name in ("guidance", "sensors", "camera", "target", "terrain", "disturbance"):
             getattr(self, name).validate(name)
+        self._check_start()
         return self
+
+    def _check_start(self) -> None:
+        """Eq. (19) at k = 0 with exact measurements, and Lemma 1's bound on z_0 (a warning)."""
+        g = self.guidance
+        L_C = critical_region(g.epsilon_m, ErrorBounds(g.bound_uav_m, g.bound_mt_m))
+        if g.z0_mode == "offset" and g.dz0_m < L_C:
+            warnings.warn(f"guidance.dz0_m ({g.dz0_m}) is below L_C ({L_C:.3g} m): z_0 breaks Lemma 1 "
+                          "(z_0 >= L_C + z_mt); the sufficient condition of Lemma 3 is then not guaranteed",
+                          LemmaWarning, stacklevel=3)
+        z, _, x, _, y, _ = self.initial.xi
+        xm, ym = self.target.position_m
+        z_mt = self.terrain.build()(xm, ym)
+        z_0 = z_mt + (L_C + g.lemma1_margin_m if g.z0_mode == "lemma1" else g.dz0_m)
+        gamma0 = z - z_reference(x - xm, y - ym, z_0) + g.epsilon_m
+        _rule(gamma0 > 0 or self.initial.allow_below_eq19,
+              f"initial.xi: z ({z}) breaks eq. (19) at k = 0: gamma(0) = e_z(0) + epsilon = {gamma0:.3g} m <= 0 "
+              "with exact measurements; start higher or set initial.allow_below_eq19 = true")
 
 
 # -- TOML <-> dataclasses -------------------------------------------------------------------------------

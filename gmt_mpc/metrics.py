@@ -34,7 +34,8 @@ def vehicle_summary(log: VehicleLog, t: np.ndarray) -> dict[str, Any]:
     counts the QP calls (eq. 50); ``qp_failures`` those that were not a validated optimum: infeasible
     (``qp_infeasible``), the backend raised (``qp_backend_errors``), its answer failed validation
     (``qp_invalid``) or it took longer than the guidance period (``qp_deadline_misses``); the last three
-    were replaced by the exact solver. ``qp_solve_us`` are the backend's solve times.
+    were replaced by the exact solver. ``qp_solve_us`` are the backend's solve times. ``sensor_holds``
+    counts the guidance steps that had no valid position fix and held the last one.
     """
     c, g = log.control, log.guidance
     in_view = c[:, _C["in_view"]] > 0.5
@@ -67,6 +68,7 @@ def vehicle_summary(log: VehicleLog, t: np.ndarray) -> dict[str, Any]:
             "p99": _num(float(np.percentile(qp_us, 99))) if qp_us.size else None,
             "max": _num(float(np.max(qp_us))) if qp_us.size else None,
         },
+        "sensor_holds": int(np.sum(g[:, _G["held"]] > 0.5)),
         "z_min": _num(np.min(g[:, _G["z_hat"]], initial=np.inf)),
         "z_max": _num(np.max(g[:, _G["z_hat"]], initial=-np.inf)),
     }
@@ -89,6 +91,7 @@ def summarise(result: SimResult) -> dict[str, Any]:
         "sim_wall_s": result.sim_wall_s,
         "realtime_factor": simulated / result.sim_wall_s if result.sim_wall_s > 0 else None,
         "qp_solver": sc.translational.qp_solver,
+        "qp_solver_version": backend_version(sc.translational.qp_solver),
         "vehicles": {name: vehicle_summary(log, result.t) for name, log in result.vehicles.items()},
         "versions": versions(),
     }
@@ -103,6 +106,20 @@ def versions() -> dict[str, str]:
         except metadata.PackageNotFoundError:
             out[pkg] = "not installed"
     return out
+
+
+def backend_version(name: str) -> str:
+    """Version of the package behind a QP backend name."""
+    from .qp.qpsolvers_backend import PACKAGES
+
+    family, _, solver = name.partition(":")
+    pkg = {"exact": "gmt-mpc", "osqp": "osqp", "daqp": "daqp", "casadi": "casadi"}.get(family)
+    if family == "qpsolvers":
+        pkg = PACKAGES.get(solver, solver)
+    try:
+        return metadata.version(pkg) if pkg else "unknown"
+    except metadata.PackageNotFoundError:
+        return "unknown"
 
 
 #: Fields that differ between two runs of the same scenario and seed.

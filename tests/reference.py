@@ -11,11 +11,12 @@ from pathlib import Path
 import numpy as np
 
 from gmt_mpc import config
+from gmt_mpc.bench import LOW_START
 from gmt_mpc.sim.loop import SimResult, simulate
 
 PATH = Path(__file__).parent / "data" / "reference_paper_nominal_8s.npz"
 #: Eight seconds of paper-nominal, with a QP fallback forced by a low start (z = 1 m: e_z(0) < -epsilon).
-OVERRIDES = ("duration_s=8.0", "seed=3", "initial.xi=[1.0,0.0,0.5,0.0,0.5,0.0]")
+OVERRIDES = ("duration_s=8.0", "seed=3", *LOW_START)
 
 
 def run() -> SimResult:

@@ -7,6 +7,7 @@ import pytest
 
 import gmt_mpc as g
 from gmt_mpc import bench, cli
+from gmt_mpc.bench import LOW_START
 from gmt_mpc.errors import SolverError
 from gmt_mpc.qp import BackendUnavailableError, available, check, make_backend, validate
 
@@ -118,7 +119,7 @@ def test_bench_qp_quick_json(tmp_path, capsys):
 
 
 def test_bench_closed_loop_same_outcome(capsys):
-    overrides = ["duration_s=8", "initial.xi=[1.0,0.0,0.5,0.0,0.5,0.0]"]
+    overrides = ["duration_s=8", *LOW_START]
     table = bench.closed_loop_benchmark("paper-nominal", ["exact", "daqp", "qpsolvers:quadprog"], overrides)
     assert table["exact"]["proposed.fallback_count"] > 0
     assert bench.same_outcome(table) == {"exact": True, "daqp": True, "qpsolvers:quadprog": True}

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from gmt_mpc import config
+from gmt_mpc.bench import LOW_START
 from gmt_mpc.metrics import WALL_TIME_FIELDS, summarise
 from gmt_mpc.qp import registry
 from gmt_mpc.sim import camera, exogenous
@@ -98,7 +99,7 @@ def test_vehicles_share_exogenous_sequences_and_differ_only_in_altitude_law():
 @pytest.mark.parametrize("name", ["paper-nominal", "paper-accel-error"])
 def test_compiled_engine_equals_the_step_by_step_reference(name):
     """One compiled call per period == attitude_step, clip, RK4 and footprint called step by step."""
-    sc = config.load(name, ["duration_s=6", "initial.xi=[1.0,0.0,0.5,0.0,0.5,0.0]", "rotational.alpha=0.5"])
+    sc = config.load(name, ["duration_s=6", *LOW_START, "rotational.alpha=0.5"])
     a = simulate(sc, progress=False)
     b = simulate(sc, progress=False, engine="reference")
     assert a.steps == b.steps == 600

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..config import Channel, Scenario, Sensors
-from ..models.target import TargetModel, Terrain
+from ..models.target import TargetModel
 
 
 @dataclass(frozen=True)
@@ -25,7 +25,7 @@ class Exogenous:
     target : (n_c + 1, 6) true target state ``[z, dz, x, dx, y, dy]``
     target_accel : (n_c + 1, 3) true target acceleration ``[a_x, a_y, a_z]``
     w : (n_c, 6) disturbances ``[w_z, w_x, w_y, w_phi, w_theta, w_psi]`` held over each control step
-    uav_error, mt_error : (n_g, 3) position measurement errors ``(x, y, z)``, m
+    uav_error, mt_error : (n_g, 3) position measurement errors ``(x, y, z)``, m; NaN where the fix is missing
     accel_error : (n_g, 3) target acceleration estimate errors ``(x, y, z)``, m/s^2
     """
 
@@ -36,18 +36,6 @@ class Exogenous:
     uav_error: np.ndarray
     mt_error: np.ndarray
     accel_error: np.ndarray
-
-
-def terrain_of(scenario: Scenario) -> Terrain:
-    """The scenario's terrain."""
-    cfg = scenario.terrain
-    if cfg.kind == "hills":
-        base = Terrain.hills(cfg.amplitude_m, cfg.wavelength_m)
-        if cfg.height_m == 0.0:
-            return base
-        h = cfg.height_m
-        return Terrain(lambda x, y: h + base.height(x, y), name="hills")
-    return Terrain.flat(cfg.height_m)
 
 
 def _channel(ch: Channel, t: np.ndarray) -> np.ndarray:
@@ -93,7 +81,7 @@ def generate(scenario: Scenario) -> Exogenous:
     vel = planar[0, [1, 3]] + np.vstack([np.zeros(2), np.cumsum(accel[:-1] * h, axis=0)])
     pos = planar[0, [0, 2]] + np.vstack([np.zeros(2), np.cumsum(vel[:-1] * h + 0.5 * accel[:-1] * h * h, axis=0)])
     planar[:, [0, 2]], planar[:, [1, 3]] = pos, vel
-    model = TargetModel(terrain_of(scenario))
+    model = TargetModel(scenario.terrain.build())
     full = model.full_state.map(n_c + 1)
     xi, az = full(planar.T, accel.T)
     target = np.array(xi).T
@@ -109,5 +97,9 @@ def generate(scenario: Scenario) -> Exogenous:
     uav_error = _errors(rng, s.mode, s.uav_error_m, n_g)
     mt_error = _errors(rng, s.mode, s.mt_error_m, n_g)
     accel_error = _accel_errors(rng, s, t_g)
+    if s.dropout_probability > 0.0:  # a missing fix: no position measurement of either vehicle
+        lost = rng.random(n_g) < s.dropout_probability
+        uav_error[lost] = np.nan
+        mt_error[lost] = np.nan
     return Exogenous(t=t, target=target, target_accel=target_accel, w=w, uav_error=uav_error,
                      mt_error=mt_error, accel_error=accel_error)

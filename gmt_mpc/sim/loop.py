@@ -29,7 +29,7 @@ from .inner import FILTER_ORDER, LOG_ROWS, ReferencePeriod, initial_state, perio
 
 #: Columns of the per-guidance-step log of each vehicle.
 GUIDANCE_COLUMNS = ("t", "gamma", "lambda", "e_x", "e_y", "e_z", "de_x", "de_y", "de_z", "z_hat", "z_r_law",
-                    "z_r", "z_0", "fallback", "qp_status", "slack", "qp_us", "a_x", "a_y", "a_z")
+                    "z_r", "z_0", "fallback", "qp_status", "slack", "qp_us", "a_x", "a_y", "a_z", "held")
 #: ``qp_status`` codes: no QP; optimal; infeasible (slack); the backend raised; its answer failed
 #: validation; it missed the guidance deadline. The last three fall back to the exact solver.
 QP_NONE, QP_OPTIMAL, QP_INFEASIBLE, QP_FAILED, QP_INVALID, QP_LATE = 0, 1, 2, 3, 4, 5
@@ -77,15 +77,28 @@ class VehicleGuidance:
         self.filter: ReferenceFilter | None = None
         self.ix = self.iy = self.iz = 0.0
         self.qp_calls: list[np.ndarray] = []  #: the parameter x = [e_z state, lower] of every QP call
+        self._fix: tuple[float, ...] | None = None  # the last valid position fix (z, x, y, z_mt, x_mt, y_mt)
         self.g = scenario.quadrotor.g
         lim = scenario.quadrotor.attitude_limits
         self.tan_phi, self.tan_theta = math.tan(min(lim[0], 1.5)), math.tan(min(lim[1], 1.5))
 
     def step(self, t: float, x: np.ndarray, target: np.ndarray, a_mt: np.ndarray, nu: np.ndarray,
              nm: np.ndarray, da: np.ndarray, row: np.ndarray) -> tuple[float, float, float]:
-        """Desired accelerations ``(a_x, a_y, a_z)`` (eq. 52); fills ``row`` (GUIDANCE_COLUMNS)."""
-        z_hat, x_hat, y_hat = x[Z] + nu[2], x[X] + nu[0], x[Y] + nu[1]
-        zm_hat, xm_hat, ym_hat = target[0] + nm[2], target[2] + nm[0], target[4] + nm[1]
+        """Desired accelerations ``(a_x, a_y, a_z)`` (eq. 52); fills ``row`` (GUIDANCE_COLUMNS).
+
+        A missing or non-finite position fix is replaced by the last valid one (before the first, by the
+        exact initial positions) and flagged in the ``held`` column.
+        """
+        fix = (x[Z] + nu[2], x[X] + nu[0], x[Y] + nu[1], target[0] + nm[2], target[2] + nm[0], target[4] + nm[1])
+        held = 0.0
+        if all(map(math.isfinite, fix)):
+            self._fix = fix
+        else:
+            held = 1.0
+            if self._fix is None:
+                self._fix = (x[Z], x[X], x[Y], target[0], target[2], target[4])
+            fix = self._fix
+        z_hat, x_hat, y_hat, zm_hat, xm_hat, ym_hat = fix
         e_x, e_y = x_hat - xm_hat, y_hat - ym_hat  # eq. (9)
         de_x, de_y = x[DX] - target[3], x[DY] - target[5]
         z_0 = (self.L_C + zm_hat + self.dz0) if self.lemma1 else (zm_hat + self.dz0)
@@ -121,7 +134,7 @@ class VehicleGuidance:
         gamma = z_hat - z_r_law + self.eps  # Lemma 3 with eq. (20)'s z_r
         lam = z_hat - z_0 + self.eps - 2.0 * small  # Lemma 4 with z_r = z_0
         row[:] = (t, gamma, lam, e_x, e_y, e_z, de_x, de_y, de_z, z_hat, z_r_law, z_r, z_0, fallback, status,
-                  slack, qp_us, a_x, a_y, a_z)
+                  slack, qp_us, a_x, a_y, a_z, held)
         return a_x, a_y, a_z
 
     def _constrained(self, ez_state: np.ndarray, lower: float) -> tuple[float, int, float, float]:
