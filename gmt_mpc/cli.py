@@ -194,6 +194,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise
         print(f"gmt-mpc: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    except KeyboardInterrupt:  # before the closed loop started (it handles Ctrl-C itself): nothing to keep
+        print("gmt-mpc: interrupted before any result was computed; nothing written", file=sys.stderr)
+        return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import casadi as ca
 import numpy as np
 
 from ..config import Channel, Scenario, Sensors
@@ -36,6 +37,21 @@ class Exogenous:
     uav_error: np.ndarray
     mt_error: np.ndarray
     accel_error: np.ndarray
+
+
+def _columns(fn: ca.Function, *rows: np.ndarray, chunk: int = 4096) -> list[np.ndarray]:
+    """``fn`` evaluated on each row of the inputs, through one fixed-size map (its cost does not grow)."""
+    n = rows[0].shape[0]
+    mapped = fn.map(min(chunk, n))
+    size = mapped.size2_in(0) // fn.size2_in(0)
+    outs: list[list[np.ndarray]] = [[] for _ in range(fn.n_out())]
+    for start in range(0, n, size):
+        part = [r[start:start + size] for r in rows]
+        pad = size - part[0].shape[0]
+        args = [np.vstack([p, np.repeat(p[-1:], pad, axis=0)]).T if pad else p.T for p in part]
+        for i, o in enumerate(mapped.call(args)):
+            outs[i].append(np.array(o).T[: size - pad])
+    return [np.vstack(o) for o in outs]
 
 
 def _channel(ch: Channel, t: np.ndarray) -> np.ndarray:
@@ -82,10 +98,8 @@ def generate(scenario: Scenario) -> Exogenous:
     pos = planar[0, [0, 2]] + np.vstack([np.zeros(2), np.cumsum(vel[:-1] * h + 0.5 * accel[:-1] * h * h, axis=0)])
     planar[:, [0, 2]], planar[:, [1, 3]] = pos, vel
     model = TargetModel(scenario.terrain.build())
-    full = model.full_state.map(n_c + 1)
-    xi, az = full(planar.T, accel.T)
-    target = np.array(xi).T
-    target_accel = np.column_stack([accel, np.array(az).ravel()])
+    target, az = _columns(model.full_state, planar, accel)
+    target_accel = np.column_stack([accel, az.ravel()])
     # Disturbances, held over each control step.
     d = scenario.disturbance
     tc = t[:-1]
