@@ -2,9 +2,17 @@
 
 Implements "Three-dimensional guidance and control for ground moving target tracking by a quadrotor"
 (Aeronautical Journal, 2021). See ``docs/paper-notes.md`` for every interpretation of the paper.
+
+The public API: the models and MPC (``ErrorModel``, ``LinearMPC``), scenarios (``load_scenario``,
+``Scenario``), the closed loop (``simulate``, ``summarise``), sweeps (``sweep``), and the modules
+``guidance``, ``control``, ``plots``, ``bench``, ``tuning`` and ``qp``.
 """
 
-from .errors import (
+__version__ = "0.1.0"
+
+from .config import Scenario  # noqa: E402
+from .config import load as load_scenario  # noqa: E402
+from .errors import (  # noqa: E402
     ConfigError,
     GmtMpcError,
     ParameterError,
@@ -13,11 +21,13 @@ from .errors import (
     SolverError,
     UnknownNameError,
 )
-from .models.error_dynamics import ErrorModel
-from .mpc import LinearMPC
-from .qp import QPResult
-
-__version__ = "0.1.0"
+from .metrics import summarise  # noqa: E402
+from .models.error_dynamics import ErrorModel  # noqa: E402
+from .mpc import LinearMPC  # noqa: E402
+from .qp import QPResult  # noqa: E402
+from .sim.loop import simulate  # noqa: E402
+from .sweep import sweep  # noqa: E402
 
 __all__ = ["ConfigError", "ErrorModel", "GmtMpcError", "LinearMPC", "ParameterError", "ParameterTypeError", "QPResult",
-           "SimulationError", "SolverError", "UnknownNameError", "__version__"]
+           "Scenario", "SimulationError", "SolverError", "UnknownNameError", "__version__", "load_scenario",
+           "simulate", "summarise", "sweep"]

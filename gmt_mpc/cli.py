@@ -12,7 +12,7 @@ import warnings
 from collections.abc import Sequence
 
 from . import __version__, config
-from .errors import GmtMpcError
+from .errors import ConfigError, GmtMpcError
 
 EXIT_OK, EXIT_DIVERGED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
@@ -59,6 +59,17 @@ def _parser() -> argparse.ArgumentParser:
     bcl.add_argument("scenario", nargs="?", default="paper-nominal")
     bcl.add_argument("--solvers", help="comma-separated backend names (default: all available)")
     bcl.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    sw = sub.add_parser("sweep", help="a grid of scenario values times seeds, locally or on a Dask cluster")
+    sw.add_argument("scenario", help="bundled name or TOML path")
+    sw.add_argument("--grid", action="append", default=[], metavar="KEY=V1,V2,...", help="repeatable")
+    sw.add_argument("--seeds", type=int, default=1, help="seeds 0..N-1 per grid point")
+    where = sw.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=int, help="local processes (default: the core count)")
+    where.add_argument("--dask", metavar="ADDRESS", help="a dask.distributed scheduler, e.g. tcp://host:8786")
+    sw.add_argument("--out", help="output folder (default: runs/sweep-<scenario>)")
+    sw.add_argument("--resume", action="store_true", help="skip the runs already in OUT/rows.jsonl")
+    sw.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="fixed overrides")
+    sw.add_argument("--quiet", action="store_true", help="no progress bar and no table")
     poles = sub.add_parser("poles", help="closed-loop poles of each loop and the cascade's separation")
     poles.add_argument("scenario", nargs="?", default="paper-nominal", help="bundled name or TOML path")
     poles.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
@@ -92,6 +103,29 @@ def _run(args: argparse.Namespace) -> int:
     if result.diverged_at_s is not None:
         print(f"gmt-mpc: {result.notes[-1]}; partial results in {folder}", file=sys.stderr)
         return EXIT_DIVERGED
+    return EXIT_OK
+
+
+def _sweep(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from .sweep import sweep
+
+    if not args.grid:
+        raise ConfigError("sweep needs at least one --grid KEY=V1,V2,...")
+    if args.workers is not None and args.workers < 1:
+        raise ConfigError(f"--workers ({args.workers}) must be >= 1")
+    out = Path(args.out) if args.out else Path("runs") / f"sweep-{Path(args.scenario).stem}"
+    res = sweep(args.scenario, args.grid, seeds=args.seeds, workers=args.workers, dask=args.dask, out=out,
+                resume=args.resume, overrides=args.set, progress=None if not args.quiet else False)
+    if not args.quiet:
+        cols = [c for c in ("vehicle", *res.aggregate.columns[2:]) if c in res.aggregate.columns]
+        print(res.aggregate[cols].to_string(index=False, float_format=lambda v: f"{v:.3g}"))
+        print(f"results: {out}" + (f" ({res.skipped} runs resumed)" if res.skipped else ""))
+    if res.interrupted:
+        print(f"gmt-mpc: interrupted; finished runs are in {out / 'rows.jsonl'} (--resume continues)",
+              file=sys.stderr)
+        return EXIT_INTERRUPTED
     return EXIT_OK
 
 
@@ -183,6 +217,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return EXIT_OK
         if args.command == "bench":
             return _bench(args)
+        if args.command == "sweep":
+            return _sweep(args)
         if args.command == "poles":
             from .tuning import format_report
 

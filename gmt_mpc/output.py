@@ -21,7 +21,7 @@ from .sim.loop import GUIDANCE_COLUMNS, SimResult
 STATE = STATE_NAMES
 
 
-def _atomic(path: Path, write: Callable[[Path], None]) -> None:
+def atomic_write(path: Path, write: Callable[[Path], None]) -> None:
     """Call ``write(tmp)`` on a temporary file next to ``path``, then rename it over ``path``."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix, dir=path.parent)
@@ -37,7 +37,7 @@ def _atomic(path: Path, write: Callable[[Path], None]) -> None:
 
 def write_text(path: Path, text: str) -> None:
     """Write ``text`` to ``path`` atomically."""
-    _atomic(path, lambda p: p.write_text(text, encoding="utf-8"))
+    atomic_write(path, lambda p: p.write_text(text, encoding="utf-8"))
 
 
 def write_json(path: Path, data: Any) -> None:
@@ -88,19 +88,19 @@ def write_run(result: SimResult, folder: Path, plots: bool = True) -> dict[str, 
     write_text(folder / "scenario.toml", config.dumps(result.scenario))
     cols, table = guidance_table(result)
     header = ",".join(cols)
-    _atomic(folder / "timeseries.csv",
+    atomic_write(folder / "timeseries.csv",
             lambda p: np.savetxt(p, table, delimiter=",", header=header, comments="", fmt="%.10g"))
     arrays: dict[str, np.ndarray] = {"t": result.t, "target": result.exo.target[: result.steps],
                                      "control_rows": np.array(LOG_ROWS), "guidance_columns": np.array(GUIDANCE_COLUMNS)}
     for name, log in result.vehicles.items():
         arrays[f"{name}.control"] = log.control
         arrays[f"{name}.guidance"] = log.guidance
-    _atomic(folder / "timeseries.npz", lambda p: np.savez_compressed(p, **arrays))
+    atomic_write(folder / "timeseries.npz", lambda p: np.savez_compressed(p, **arrays))
     summary = summarise(result)
     summary["files"] = ["scenario.toml", "timeseries.csv", "timeseries.npz"]
     if plots:
         from .plots import save_figures
 
-        summary["files"] += save_figures(result, folder, _atomic)
+        summary["files"] += save_figures(result, folder, atomic_write)
     write_json(folder / "summary.json", summary)
     return summary
