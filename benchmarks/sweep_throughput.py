@@ -9,7 +9,7 @@ import resource
 import tempfile
 import time
 
-from gmt_mpc.sweep import sweep
+from gmt_mpc.sweeps import sweep
 
 
 def main() -> None:

@@ -10,9 +10,9 @@ The public API: the models and MPC (``ErrorModel``, ``LinearMPC``), scenarios (`
 
 __version__ = "0.1.0"
 
-from .config import Scenario  # noqa: E402
-from .config import load as load_scenario  # noqa: E402
-from .errors import (  # noqa: E402
+from .config import Scenario
+from .config import load as load_scenario
+from .errors import (
     ConfigError,
     GmtMpcError,
     ParameterError,
@@ -21,12 +21,12 @@ from .errors import (  # noqa: E402
     SolverError,
     UnknownNameError,
 )
-from .metrics import summarise  # noqa: E402
-from .models.error_dynamics import ErrorModel  # noqa: E402
-from .mpc import LinearMPC  # noqa: E402
-from .qp import QPResult  # noqa: E402
-from .sim.loop import simulate  # noqa: E402
-from .sweep import sweep  # noqa: E402
+from .metrics import summarise
+from .models.error_dynamics import ErrorModel
+from .mpc import LinearMPC
+from .qp import QPResult
+from .sim.loop import simulate
+from .sweeps import sweep
 
 __all__ = ["ConfigError", "ErrorModel", "GmtMpcError", "LinearMPC", "ParameterError", "ParameterTypeError", "QPResult",
            "Scenario", "SimulationError", "SolverError", "UnknownNameError", "__version__", "load_scenario",

@@ -109,7 +109,7 @@ def _run(args: argparse.Namespace) -> int:
 def _sweep(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from .sweep import sweep
+    from .sweeps import sweep
 
     if not args.grid:
         raise ConfigError("sweep needs at least one --grid KEY=V1,V2,...")

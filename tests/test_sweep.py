@@ -5,9 +5,10 @@ import json
 import pandas as pd
 import pytest
 
-from gmt_mpc import cli, sweep as sweep_mod
+from gmt_mpc import cli
+from gmt_mpc import sweeps as sweep_mod
 from gmt_mpc.errors import ConfigError
-from gmt_mpc.sweep import WALL_FIELDS, parse_grid, sweep
+from gmt_mpc.sweeps import WALL_FIELDS, parse_grid, sweep
 
 GRID = {"translational.N": [2, 3]}
 FIXED = ["duration_s=10"]
