@@ -12,16 +12,18 @@ from __future__ import annotations
 import math
 import sys
 import time
+import warnings
 from dataclasses import dataclass, field
+from typing import Any
 
 import casadi as ca
 import numpy as np
 
 from .. import _validate as v_
 from ..config import Scenario
-from ..guidance import ErrorBounds, ReferenceFilter, critical_region
+from ..guidance import ErrorBounds, LemmaWarning, ReferenceFilter, critical_region
 from ..models.error_dynamics import ErrorModel
-from ..models.quadrotor import DX, DY, DZ, PHI, THETA, X, Y, Z
+from ..models.quadrotor import DX, DY, DZ, PHI, STATE_NAMES, THETA, X, Y, Z
 from ..mpc import LinearMPC, parameter
 from ..qp import validate
 from .exogenous import Exogenous, generate
@@ -191,6 +193,21 @@ class SimResult:
         """Control-step times of the logged steps, s."""
         return self.exo.t[: self.steps]
 
+    def guidance_frame(self, vehicle: str = "proposed") -> Any:
+        """One vehicle's guidance-rate log as a pandas DataFrame (columns: GUIDANCE_COLUMNS)."""
+        import pandas as pd
+
+        return pd.DataFrame(self.vehicles[vehicle].guidance, columns=list(GUIDANCE_COLUMNS))
+
+    def control_frame(self, vehicle: str = "proposed") -> Any:
+        """One vehicle's control-rate log as a DataFrame: time, state (by name), commands, camera."""
+        import pandas as pd
+
+        names = [*STATE_NAMES, *LOG_ROWS[12:]]
+        frame = pd.DataFrame(self.vehicles[vehicle].control, columns=names)
+        frame.insert(0, "t", self.t)
+        return frame
+
 
 def _diverged(x: np.ndarray, target: np.ndarray) -> bool:
     if not np.all(np.isfinite(x)):
@@ -220,7 +237,9 @@ def simulate(scenario: Scenario, progress: bool | None = None, engine: str = "co
         A diverged run stops at the divergence and an interrupted one (Ctrl-C) at the interruption; both
         keep their logs up to there.
     """
-    scenario.validate()
+    with warnings.catch_warnings():  # load_scenario has warned already
+        warnings.simplefilter("ignore", LemmaWarning)
+        scenario.validate()
     exo = generate(scenario)
     params = scenario.quadrotor
     names = list(scenario.vehicles)
