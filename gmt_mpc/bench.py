@@ -309,12 +309,10 @@ def _fmt(v: float | None, spec: str = ".1e") -> str:
 
 def ecdf_png(result: dict[str, Any], path: Path) -> None:
     """Solve-time ECDF per backend (log time axis)."""
-    import matplotlib
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(9, 5.5))
+    fig = Figure(figsize=(9, 5.5))
+    ax = fig.subplots()
     for label, t in sorted(result["_times"].items()):
         ts = np.sort(np.asarray(t))
         ax.step(ts, np.arange(1, ts.size + 1) / ts.size, where="post", lw=1, label=label)
@@ -324,7 +322,6 @@ def ecdf_png(result: dict[str, Any], path: Path) -> None:
     ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
 
 
 def closed_loop_benchmark(scenario: str = "paper-nominal", solvers: Sequence[str] | None = None,

@@ -1,19 +1,19 @@
-"""The paper's figures (Figs 4-14) and the camera-footprint view, one function per figure."""
+"""The paper's figures (Figs 4-14) and the camera-footprint view, one function per figure.
+
+Figures are made with pyplot, so that a notebook shows them; without a display matplotlib draws with Agg.
+"""
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")  # files only; no display needed
 import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.figure import Figure
 
 from .sim.inner import LOG_ROWS
-from .sim.loop import GUIDANCE_COLUMNS, SimResult
+from .sim.loop import GUIDANCE_COLUMNS, SimResult, VehicleLog
 
 _C = {n: i for i, n in enumerate(LOG_ROWS)}
 _G = {n: i for i, n in enumerate(GUIDANCE_COLUMNS)}
@@ -61,50 +61,47 @@ def planes(result: SimResult) -> Figure:
     return fig
 
 
-def positions(result: SimResult) -> Figure:
-    """Fig. 6: position components against time."""
-    fig, axes = _fig(3, 1, sharex=True)
-    t, tp = result.t, _target(result)
-    for ax, (label, row, col) in zip(axes, (("x", "x2", 0), ("y", "x4", 1), ("z", "x0", 2)), strict=True):
-        ax.plot(t, tp[:, col], "k-", lw=1, label="target")
+def _stacked(result: SimResult, title: str, ylabels: Sequence[str],
+             series: Callable[[VehicleLog, int], tuple[np.ndarray, np.ndarray]],
+             target: Callable[[int], np.ndarray] | None = None) -> Figure:
+    """One axis per ``ylabels`` entry, each with a line per vehicle (``series(log, axis) -> (t, y)``)
+    and, if given, the target's (``target(axis)`` against the control times)."""
+    fig, axes = _fig(len(ylabels), 1, sharex=True)
+    for i, (ax, ylabel) in enumerate(zip(axes, ylabels, strict=True)):
+        if target is not None:
+            ax.plot(result.t, target(i), "k-", lw=1, label="target")
         for name, log in result.vehicles.items():
-            ax.plot(t, log.control[:, _C[row]], lw=1, label=LABEL[name], **STYLE[name])
-        ax.set_ylabel(f"{label} (m)")
-    axes[0].set_title("Fig. 6: positions")
+            ax.plot(*series(log, i), lw=1, label=LABEL[name], **STYLE[name])
+        ax.set_ylabel(ylabel)
+        ax.grid(alpha=0.3)
+    axes[0].set_title(title)
     axes[0].legend(fontsize=7)
     axes[-1].set_xlabel("t (s)")
     return fig
+
+
+_POS_ROWS = ("x2", "x4", "x0")  # x, y, z in the control log
+
+
+def positions(result: SimResult) -> Figure:
+    """Fig. 6: position components against time."""
+    tp = _target(result)
+    return _stacked(result, "Fig. 6: positions", ("x (m)", "y (m)", "z (m)"),
+                    lambda log, i: (result.t, log.control[:, _C[_POS_ROWS[i]]]), target=lambda i: tp[:, i])
 
 
 def position_errors(result: SimResult) -> Figure:
     """Fig. 7: the measured tracking errors e_x, e_y, e_z (eq. 9)."""
-    fig, axes = _fig(3, 1, sharex=True)
-    for ax, col in zip(axes, ("e_x", "e_y", "e_z"), strict=True):
-        for name, log in result.vehicles.items():
-            g = log.guidance
-            ax.plot(g[:, 0], g[:, _G[col]], lw=1, label=LABEL[name], **STYLE[name])
-        ax.set_ylabel(f"{col} (m)")
-        ax.grid(alpha=0.3)
-    axes[0].set_title("Fig. 7: position tracking errors")
-    axes[0].legend(fontsize=7)
-    axes[-1].set_xlabel("t (s)")
-    return fig
+    cols = ("e_x", "e_y", "e_z")
+    return _stacked(result, "Fig. 7: position tracking errors", [f"{c} (m)" for c in cols],
+                    lambda log, i: (log.guidance[:, 0], log.guidance[:, _G[cols[i]]]))
 
 
 def attitude_errors(result: SimResult) -> Figure:
     """Fig. 8: attitude errors against the filtered references."""
-    fig, axes = _fig(3, 1, sharex=True)
-    t = result.t
-    for ax, (ang, ref) in zip(axes, (("x6", "phi_r"), ("x8", "theta_r"), ("x10", "psi_r")), strict=True):
-        for name, log in result.vehicles.items():
-            c = log.control
-            ax.plot(t, c[:, _C[ang]] - c[:, _C[ref]], lw=0.8, label=LABEL[name], **STYLE[name])
-        ax.set_ylabel(f"e_{ref[:-2]} (rad)")
-        ax.grid(alpha=0.3)
-    axes[0].set_title("Fig. 8: attitude tracking errors")
-    axes[0].legend(fontsize=7)
-    axes[-1].set_xlabel("t (s)")
-    return fig
+    pairs = (("x6", "phi_r"), ("x8", "theta_r"), ("x10", "psi_r"))
+    return _stacked(result, "Fig. 8: attitude tracking errors", ("e_phi (rad)", "e_theta (rad)", "e_psi (rad)"),
+                    lambda log, i: (result.t, log.control[:, _C[pairs[i][0]]] - log.control[:, _C[pairs[i][1]]]))
 
 
 def motors(result: SimResult) -> Figure:
@@ -159,17 +156,9 @@ def guidance_quantities(result: SimResult) -> Figure:
 
 def relative_distance(result: SimResult) -> Figure:
     """Fig. 12: true x and y distances between each vehicle and the target."""
-    fig, axes = _fig(2, 1, sharex=True)
     tp = _target(result)
-    for ax, (label, row, col) in zip(axes, (("x", "x2", 0), ("y", "x4", 1)), strict=True):
-        for name, log in result.vehicles.items():
-            ax.plot(result.t, log.control[:, _C[row]] - tp[:, col], lw=1, label=LABEL[name], **STYLE[name])
-        ax.set_ylabel(f"{label} - {label}_mt (m)")
-        ax.grid(alpha=0.3)
-    axes[0].set_title("Fig. 12: relative distance to the target")
-    axes[0].legend(fontsize=7)
-    axes[-1].set_xlabel("t (s)")
-    return fig
+    return _stacked(result, "Fig. 12: relative distance to the target", ("x - x_mt (m)", "y - y_mt (m)"),
+                    lambda log, i: (result.t, log.control[:, _C[_POS_ROWS[i]]] - tp[:, i]))
 
 
 def criteria(result: SimResult) -> Figure:

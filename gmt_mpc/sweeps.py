@@ -349,14 +349,12 @@ def _write(folder: Path, rows: Any, agg: Any, keys: Sequence[str], meta: dict[st
 
 def retention_png(agg: Any, keys: Sequence[str], path: Path) -> None:
     """Retention probability (with its Wilson interval) against the first swept key, per vehicle."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
 
     x_key, others = keys[0], list(keys[1:])
     vehicles = sorted(agg["vehicle"].unique())
-    fig, axes = plt.subplots(1, len(vehicles), figsize=(5 * len(vehicles), 4), squeeze=False, sharey=True)
+    fig = Figure(figsize=(5 * len(vehicles), 4))
+    axes = fig.subplots(1, len(vehicles), squeeze=False, sharey=True)
     for ax, vehicle in zip(axes.ravel(), vehicles, strict=True):
         sub = agg[agg["vehicle"] == vehicle]
         groups = sub.groupby(others) if others else [((), sub)]
@@ -374,7 +372,6 @@ def retention_png(agg: Any, keys: Sequence[str], path: Path) -> None:
     axes.ravel()[0].set_ylabel("P(target never lost), Wilson 95 %")
     fig.tight_layout()
     atomic_write(path, lambda p: fig.savefig(p, dpi=110, format="png"))
-    plt.close(fig)
 
 
 __all__ = ["METRICS", "WALL_FIELDS", "SweepResult", "aggregate", "parse_grid", "plan", "run_one", "sweep"]
