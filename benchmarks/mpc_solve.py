@@ -7,22 +7,11 @@ same QPs. Run: ``python benchmarks/mpc_solve.py [--repeat N]``.
 from __future__ import annotations
 
 import argparse
-import time
 
 import numpy as np
 
 import gmt_mpc as g
-
-
-def timings(fn, args, repeat: int) -> np.ndarray:
-    """Per-call times in microseconds, one call per argument, ``repeat`` passes."""
-    out = []
-    for _ in range(repeat):
-        for a in args:
-            t0 = time.perf_counter_ns()
-            fn(a)
-            out.append(time.perf_counter_ns() - t0)
-    return np.array(out) / 1e3
+from gmt_mpc.bench import call_times_us
 
 
 def main() -> None:
@@ -38,11 +27,11 @@ def main() -> None:
     active = np.mean([bool(solver.solve(x).active) for x in xs])
     gain = mpc.gain
     rows = {
-        "numpy gain product": timings(lambda e: gain @ e, states, args.repeat),
-        "mpc.solve (eq. 51)": timings(mpc.solve, states, args.repeat),
-        "exact solve_u (u only)": timings(solver.solve_u, xs, args.repeat),
-        "exact solve (QPResult)": timings(solver.solve, xs, args.repeat),
-        "mpc.solve_constrained": timings(lambda e: mpc.solve_constrained(e, -2.0), states, args.repeat),
+        "numpy gain product": call_times_us(lambda e: gain @ e, states, args.repeat),
+        "mpc.solve (eq. 51)": call_times_us(mpc.solve, states, args.repeat),
+        "exact solve_u (u only)": call_times_us(solver.solve_u, xs, args.repeat),
+        "exact solve (QPResult)": call_times_us(solver.solve, xs, args.repeat),
+        "mpc.solve_constrained": call_times_us(lambda e: mpc.solve_constrained(e, -2.0), states, args.repeat),
     }
     try:
         import qpsolvers
@@ -50,7 +39,7 @@ def main() -> None:
         if "daqp" in qpsolvers.available_solvers:
             qp = mpc.constraint_qp
             inst = [qp.instance(x) for x in xs]
-            rows["qpsolvers daqp (same QPs)"] = timings(
+            rows["qpsolvers daqp (same QPs)"] = call_times_us(
                 lambda d: qpsolvers.solve_qp(d.H, d.f, d.A[1:] if qp.dropped else d.A,
                                              d.b[1:] if qp.dropped else d.b, solver="daqp"), inst, args.repeat)
     except ImportError:

@@ -249,14 +249,19 @@ def wrapper_overhead(repeat: int = 5, seed: int = 0) -> dict[str, dict[str, floa
     return out
 
 
-def _median_us(fn: Any, args: Sequence[Any], repeat: int) -> float:
+def call_times_us(fn: Any, args: Sequence[Any], repeat: int) -> np.ndarray:
+    """Per-call wall times of ``fn(a)`` in microseconds, one call per argument, ``repeat`` passes."""
     times = []
     for _ in range(repeat):
         for a in args:
             t0 = time.perf_counter_ns()
             fn(a)
             times.append(time.perf_counter_ns() - t0)
-    return float(np.median(times) / 1e3)
+    return np.array(times) / 1e3
+
+
+def _median_us(fn: Any, args: Sequence[Any], repeat: int) -> float:
+    return float(np.median(call_times_us(fn, args, repeat)))
 
 
 def overhead_markdown(table: dict[str, dict[str, float]]) -> str:
