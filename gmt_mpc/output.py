@@ -95,7 +95,7 @@ def write_run(result: SimResult, folder: Path, plots: bool = True) -> dict[str, 
     for name, log in result.vehicles.items():
         arrays[f"{name}.control"] = log.control
         arrays[f"{name}.guidance"] = log.guidance
-    atomic_write(folder / "timeseries.npz", lambda p: np.savez_compressed(p, **arrays))
+    atomic_write(folder / "timeseries.npz", lambda p: np.savez(p, **arrays))  # float logs barely compress
     summary = summarise(result)
     summary["files"] = ["scenario.toml", "timeseries.csv", "timeseries.npz"]
     if plots:

@@ -116,17 +116,26 @@ def test_infeasible_qps_are_slackened_and_counted():
 
 
 def test_ctrl_c_keeps_partial_results(tmp_path):
-    out = tmp_path / "run"
-    proc = subprocess.Popen([sys.executable, "-m", "gmt_mpc.cli", "run", "--out", str(out), "--no-plots",
-                             "--quiet", "--set", "duration_s=15000"], stderr=subprocess.PIPE, text=True)
-    time.sleep(6.0)  # set-up takes ~2 s here, the whole loop ~11 s
-    assert proc.poll() is None, "the run ended before the interrupt"
-    proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130, err
-    assert "interrupted" in err and "Traceback" not in err
+    """SIGINT mid-run: exit 130, the partial time series and a summary saying so. A SIGINT that lands in
+    the set-up (a loaded machine) must end cleanly too; then it is tried again, later."""
+    for attempt, delay in enumerate((4.0, 8.0, 16.0)):
+        out = tmp_path / f"run{attempt}"
+        proc = subprocess.Popen([sys.executable, "-m", "gmt_mpc.cli", "run", "--out", str(out), "--no-plots",
+                                 "--quiet", "--set", "duration_s=3000", "--set", "rates.plant_substeps=20"],
+                                stderr=subprocess.PIPE, text=True)
+        time.sleep(delay)
+        assert proc.poll() is None, "the run ended before the interrupt"
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=120)
+        assert proc.returncode == 130, err
+        assert "interrupted" in err and "Traceback" not in err
+        if (out / "summary.json").exists():
+            break
+        assert "before any result was computed" in err  # interrupted during the set-up: nothing written
+    else:
+        pytest.fail("every interrupt landed before the closed loop started")
     s = json.loads((out / "summary.json").read_text())
     assert s["interrupted"] is True and s["complete"] is False
-    assert 0 < s["simulated_s"] < 15000
+    assert 0 < s["simulated_s"] < 3000
     rows = (out / "timeseries.csv").read_text().count("\n") - 1
     assert rows == math.ceil(s["simulated_s"] * 10) or rows == round(s["simulated_s"] * 10)
