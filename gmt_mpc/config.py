@@ -144,6 +144,16 @@ class Guidance:
     bound_uav_m: tuple[float, float, float] = (0.10, 0.15, 0.10)
     bound_mt_m: tuple[float, float, float] = (0.10, 0.15, 0.10)
 
+    @property
+    def critical_region_m(self) -> float:
+        """L_C of eq. (14)-(15) for these bounds."""
+        return critical_region(self.epsilon_m, ErrorBounds(self.bound_uav_m, self.bound_mt_m))
+
+    @property
+    def z0_above_target_m(self) -> float:
+        """z_0 - z_mt_hat: ``dz0_m`` (offset) or ``L_C + lemma1_margin_m`` (Lemma 1)."""
+        return self.critical_region_m + self.lemma1_margin_m if self.z0_mode == "lemma1" else self.dz0_m
+
     def validate(self, w: str) -> None:
         _rule(self.epsilon_m > 0, f"{w}.epsilon_m ({self.epsilon_m}) must be > 0 (eq. 14)")
         _one_of(f"{w}.z0_mode", self.z0_mode, Z0_MODES)
@@ -332,7 +342,7 @@ class Scenario:
     def _check_start(self) -> None:
         """Eq. (19) at k = 0 with exact measurements, and Lemma 1's bound on z_0 (a warning)."""
         g = self.guidance
-        L_C = critical_region(g.epsilon_m, ErrorBounds(g.bound_uav_m, g.bound_mt_m))
+        L_C = g.critical_region_m
         if g.z0_mode == "offset" and g.dz0_m < L_C:
             warnings.warn(f"guidance.dz0_m ({g.dz0_m}) is below L_C ({L_C:.3g} m): z_0 breaks Lemma 1 "
                           "(z_0 >= L_C + z_mt); the sufficient condition of Lemma 3 is then not guaranteed",
@@ -340,8 +350,7 @@ class Scenario:
         z, _, x, _, y, _ = self.initial.xi
         xm, ym = self.target.position_m
         z_mt = self.terrain.build()(xm, ym)
-        z_0 = z_mt + (L_C + g.lemma1_margin_m if g.z0_mode == "lemma1" else g.dz0_m)
-        gamma0 = z - z_reference(x - xm, y - ym, z_0) + g.epsilon_m
+        gamma0 = z - z_reference(x - xm, y - ym, z_mt + g.z0_above_target_m) + g.epsilon_m
         _rule(gamma0 > 0 or self.initial.allow_below_eq19,
               f"initial.xi: z ({z}) breaks eq. (19) at k = 0: gamma(0) = e_z(0) + epsilon = {gamma0:.3g} m <= 0 "
               "with exact measurements; start higher or set initial.allow_below_eq19 = true")

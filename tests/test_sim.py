@@ -172,3 +172,13 @@ def test_a_faulty_backend_falls_back_to_exact_and_is_counted(monkeypatch, kind, 
     assert q1["fallback_count"] == q1_ok["fallback_count"] > 0
     assert q1[counter] == q1["fallback_count"] == q1["qp_failures"]
     assert q1["gamma_min"] == q1_ok["gamma_min"]  # the exact solver took over
+
+
+def test_dataframe_accessors_name_the_columns():
+    res, _ = summary("paper-nominal", "duration_s=2")
+    g = res.guidance_frame("proposed")
+    c = res.control_frame("fixed-altitude")
+    assert list(g.columns) == list(GUIDANCE_COLUMNS) and len(g) == 20
+    assert c.columns[:4].tolist() == ["t", "z", "dz", "x"] and len(c) == 200
+    np.testing.assert_array_equal(c["z"].to_numpy(), res.vehicles["fixed-altitude"].control[:, 0])
+    np.testing.assert_array_equal(c["t"].to_numpy(), res.t)

@@ -21,7 +21,8 @@ import numpy as np
 
 from .. import _validate as v_
 from ..config import Scenario
-from ..guidance import ErrorBounds, LemmaWarning, ReferenceFilter, critical_region
+from ..errors import SimulationError
+from ..guidance import LemmaWarning, ReferenceFilter
 from ..models.error_dynamics import ErrorModel
 from ..models.quadrotor import DX, DY, DZ, PHI, STATE_NAMES, THETA, X, Y, Z
 from ..mpc import LinearMPC, parameter
@@ -60,22 +61,19 @@ class VehicleGuidance:
     """
 
     def __init__(self, scenario: Scenario, adjust: bool, mpc: LinearMPC) -> None:
-        g = scenario.guidance
+        tr = scenario.translational
         self.adjust = adjust
         self.mpc = mpc
         self.k = tuple(float(c) for c in mpc.gain[0])
         self.Ts = 1.0 / scenario.rates.guidance_hz
-        self.eps = g.epsilon_m
-        self.L_C = critical_region(g.epsilon_m, ErrorBounds(g.bound_uav_m, g.bound_mt_m))
-        self.lemma1 = g.z0_mode == "lemma1"
-        self.dz0 = g.lemma1_margin_m if self.lemma1 else g.dz0_m
-        self.rule = scenario.translational.fallback_rule
-        tr = scenario.translational
+        self.eps = scenario.guidance.epsilon_m
+        self.z0_above = scenario.guidance.z0_above_target_m  # z_0 = z_mt_hat + this (Lemma 1 or Table 3)
+        self.rule = tr.fallback_rule
         self.backend = mpc.backend(tr.qp_solver, tr.qp_settings)
         self.exact = mpc.backend("exact")
         self.trusted = tr.qp_solver == "exact"  # exact by construction; every other answer is validated
         self.deadline_us = 1e6 / scenario.rates.guidance_hz
-        self.alpha = scenario.translational.alpha
+        self.alpha = tr.alpha
         self.filter: ReferenceFilter | None = None
         self.ix = self.iy = self.iz = 0.0
         self.qp_calls: list[np.ndarray] = []  #: the parameter x = [e_z state, lower] of every QP call
@@ -103,12 +101,13 @@ class VehicleGuidance:
         z_hat, x_hat, y_hat, zm_hat, xm_hat, ym_hat = fix
         e_x, e_y = x_hat - xm_hat, y_hat - ym_hat  # eq. (9)
         de_x, de_y = x[DX] - target[3], x[DY] - target[5]
-        z_0 = (self.L_C + zm_hat + self.dz0) if self.lemma1 else (zm_hat + self.dz0)
+        z_0 = zm_hat + self.z0_above
         big, small = max(abs(e_x), abs(e_y)), min(abs(e_x), abs(e_y))
         z_r_law = 2.0 * big + z_0  # eq. (20)
+        law = z_r_law if self.adjust else z_0  # eq. (29) for the baseline
         if self.filter is None:
-            self.filter = ReferenceFilter(self.alpha, self.Ts, initial=z_r_law if self.adjust else z_0)
-        z_r, dz_r, ddz_r = self.filter.update(z_r_law if self.adjust else z_0)  # eq. (29) for the baseline
+            self.filter = ReferenceFilter(self.alpha, self.Ts, initial=law)
+        z_r, dz_r, ddz_r = self.filter.update(law)
         e_z, de_z = z_hat - z_r, x[DZ] - dz_r
         k0, k1, k2 = self.k
         u_x = k0 * e_x + k1 * de_x + k2 * self.ix  # eq. (51), first move
@@ -116,7 +115,7 @@ class VehicleGuidance:
         ez_state = np.array([e_z, de_z, self.iz])
         # Eq. (19) is about the law's z_r (eq. 20), the MPC tracks the filtered one: in the MPC's error
         # coordinates, z_hat - z_r_law >= -epsilon reads e_z >= -epsilon + (z_r_law - z_r).
-        lower = -self.eps + ((z_r_law if self.adjust else z_0) - z_r)
+        lower = -self.eps + (law - z_r)
         fallback, status, slack, qp_us = 0.0, QP_NONE, 0.0, 0.0
         if self.mpc.needs_qp(ez_state, lower, self.rule):
             fallback = 1.0
@@ -332,7 +331,7 @@ class _PeriodBuffers:
         """One period for every vehicle; ``x`` and ``s`` become the states at its end."""
         self._eval()
         if self._buf.ret() != 0:
-            raise RuntimeError("the compiled inner loop failed to evaluate")
+            raise SimulationError(f"the compiled inner loop failed to evaluate (CasADi code {self._buf.ret()})")
         self.x[:] = self._x_end
         self.s[:] = self._s_end
 
