@@ -334,7 +334,7 @@ def _bar(total: int, initial: int, progress: bool | None) -> Any:
         return None
     from tqdm import tqdm
 
-    return tqdm(total=total, initial=initial, unit="run", file=sys.stderr)
+    return tqdm(total=total, initial=initial, desc="sweep", unit=" runs", file=sys.stderr)
 
 
 def _write(folder: Path, rows: Any, agg: Any, keys: Sequence[str], meta: dict[str, Any]) -> None:

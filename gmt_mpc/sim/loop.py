@@ -365,4 +365,4 @@ def _progress_bar(total: int, progress: bool | None):
         return None
     from tqdm import tqdm
 
-    return tqdm(total=total, unit="guidance step", leave=False, file=sys.stderr)
+    return tqdm(total=total, desc="simulating", unit=" guidance steps", leave=False, file=sys.stderr)
