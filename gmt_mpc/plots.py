@@ -21,7 +21,7 @@ LABEL = {"proposed": "Quad1 (proposed, eq. 20)", "fixed-altitude": "Quad2 (fixed
 STYLE = {"proposed": {"color": "tab:blue"}, "fixed-altitude": {"color": "tab:orange"}}
 
 
-def _fig(rows: int = 1, cols: int = 1, height: float = 3.0, **kw) -> tuple[Figure, np.ndarray]:
+def _fig(rows: int = 1, cols: int = 1, height: float = 3.0, **kw: bool) -> tuple[Figure, np.ndarray]:
     fig, axes = plt.subplots(rows, cols, figsize=(9, height * rows), squeeze=False, **kw)
     return fig, axes.ravel()
 

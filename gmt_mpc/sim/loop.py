@@ -358,7 +358,7 @@ def _pad(a: np.ndarray, n: int) -> np.ndarray:
     return np.vstack([a, np.repeat(a[-1:], n - a.shape[0], axis=0)])
 
 
-def _progress_bar(total: int, progress: bool | None):
+def _progress_bar(total: int, progress: bool | None) -> Any:
     if progress is None:
         progress = sys.stderr.isatty()
     if not progress:
