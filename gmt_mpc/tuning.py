@@ -8,8 +8,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from .config import Scenario
-from .models.error_dynamics import ErrorModel
 from .mpc import LinearMPC
+from .sim.inner import rotational_mpc
+from .sim.loop import translational_mpc
 
 
 @dataclass(frozen=True)
@@ -63,10 +64,8 @@ def report(scenario: Scenario) -> dict[str, LoopPoles | float]:
     ``separation_fastest`` = rotational dominant |s| / translational fastest |s| (the conservative one).
     Both should be well above 1 for the cascade of §4 (attitude loop faster than the position loop).
     """
-    tr, rot = scenario.translational, scenario.rotational
-    t_mpc = LinearMPC(ErrorModel(1.0 / scenario.rates.guidance_hz, tr.discretization), tr.P, tr.N, tr.Q, tr.R)
-    r_mpc = LinearMPC(ErrorModel(1.0 / scenario.rates.control_hz, rot.discretization), rot.P, rot.N, rot.Q, rot.R)
-    t, r = loop_poles(t_mpc, tr.alpha), loop_poles(r_mpc, rot.alpha)
+    t = loop_poles(translational_mpc(scenario), scenario.translational.alpha)
+    r = loop_poles(rotational_mpc(scenario), scenario.rotational.alpha)
     return {"translational": t, "rotational": r,
             "separation_dominant": r.dominant_rad_s / t.dominant_rad_s,
             "separation_fastest": r.dominant_rad_s / t.fastest_rad_s}
