@@ -16,7 +16,7 @@ import math
 import time
 import warnings
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -24,10 +24,10 @@ import numpy as np
 
 from . import config
 from .models.error_dynamics import ErrorModel
-from .mpc import LinearMPC
+from .mpc import ConstrainedMPC, Layout, LinearMPC
 from .qp import available, make_backend, validate
 from .qp.base import silent_stdout
-from .qp.problem import QPResult
+from .qp.problem import QPResult, QPStatus
 from .sim.loop import simulate, translational_mpc
 
 #: Tight solver settings, for the backends whose defaults miss 1e-6 (names as each solver spells them).
@@ -59,8 +59,14 @@ class InstanceSet:
 
     label: str
     mpc: LinearMPC
-    xs: np.ndarray  # (n, 4)
+    xs: np.ndarray  # (n, parameters): [e, lower] or [e, lower, u_min, u_max]
     source: str  # "recorded" or "random"
+    layout: Layout = field(default_factory=lambda: Layout(lower=1))
+
+    @property
+    def loop(self) -> ConstrainedMPC:
+        """The MPC's constrained problem for this set's bound layout."""
+        return self.mpc.constrained(self.layout)
 
 
 def _mpc(disc: str, P: int, N: int, Q: Sequence[float], R: float) -> LinearMPC:
@@ -79,27 +85,37 @@ def recorded(seeds: Sequence[int]) -> list[InstanceSet]:
             xs += [calls for calls in res.qp_calls.values() if calls.size]
         if xs and sc is not None:
             mpc = translational_mpc(sc)
+            bounded = Layout(lower=1, u_min=1, u_max=1) if sc.translational.input_bounds else Layout(lower=1)
             out.append(InstanceSet(f"{name} ({mpc.model.discretization}, P={mpc.P}, N={mpc.N})", mpc,
-                                   np.vstack(xs), "recorded"))
+                                   np.vstack(xs), "recorded", bounded))
     return out
 
 
 def random_sets(n: int, seed: int) -> list[InstanceSet]:
-    """Seeded random error states, half of them with the closed form breaking e_z >= -epsilon."""
+    """Seeded random error states, half of them with the closed form breaking a bound.
+
+    For each discretisation and (P, N): the lower bound e_z >= -epsilon alone, and with input bounds
+    ``u_min <= E <= u_max`` (3 to 12 m/s^2 each way, so that some instances are softened).
+    """
     rng = np.random.default_rng(seed)
     out = []
     for disc in ("euler", "exact"):
         for P, N, Q, R in ((3, 2, (500.0, 500.0, 1000.0), 1.0), (10, 3, (30.0, 10.0, 30.0), 1.0)):
             mpc = _mpc(disc, P, N, Q, R)
-            active, inactive = [], []
-            while len(active) < n // 2 or len(inactive) < n - n // 2:
-                e = np.array([rng.uniform(-2.0, 0.5), rng.uniform(-3.0, 1.0), rng.uniform(-1.0, 1.0)])
-                lower = -rng.uniform(1.0, 3.0)
-                x = np.append(e, lower)
-                bucket = active if mpc.needs_qp(e, lower) else inactive
-                if len(bucket) < (n // 2 if bucket is active else n - n // 2):
-                    bucket.append(x)
-            out.append(InstanceSet(f"random ({disc}, P={P}, N={N})", mpc, np.array(active + inactive), "random"))
+            for layout in (Layout(lower=1), Layout(lower=1, u_min=1, u_max=1)):
+                loop = mpc.constrained(layout)
+                active: list[np.ndarray] = []
+                inactive: list[np.ndarray] = []
+                while len(active) < n // 2 or len(inactive) < n - n // 2:
+                    e = np.array([rng.uniform(-2.0, 0.5), rng.uniform(-3.0, 1.0), rng.uniform(-1.0, 1.0)])
+                    box = [-rng.uniform(3.0, 12.0), rng.uniform(3.0, 12.0)] if layout.u_max else []
+                    x = np.array([*e, -rng.uniform(1.0, 3.0), *box])
+                    bucket = active if loop.needs_qp(x) else inactive
+                    if len(bucket) < (n // 2 if bucket is active else n - n // 2):
+                        bucket.append(x)
+                kind = "random bounded" if layout.u_max else "random"
+                out.append(InstanceSet(f"{kind} ({disc}, P={P}, N={N})", mpc, np.array(active + inactive), "random",
+                                       layout))
     return out
 
 
@@ -158,7 +174,7 @@ def qp_benchmark(solvers: Sequence[str] | None = None, quick: bool = False, budg
                                       for label, name, _ in rows}
     deadline_us = 1e5
     for iset in sets:
-        qp = iset.mpc.constraint_qp
+        qp = iset.loop.qp
         exact = make_backend("exact", qp)
         refs = [exact.solve(x) for x in iset.xs]
         datas = [qp.instance(x) for x in iset.xs]
@@ -184,14 +200,16 @@ def qp_benchmark(solvers: Sequence[str] | None = None, quick: bool = False, budg
                 dev = float(np.max(np.abs(res.u - ref.u))) if np.all(np.isfinite(res.u)) else math.inf
                 viol = checked.max_violation if checked.max_violation is not None else math.inf
                 a["viol"], a["dev"] = max(a["viol"], viol), max(a["dev"], dev)
-                good = res.status == ref.status and viol <= SUCCESS_TOL and dev <= SUCCESS_TOL
+                # external backends get the hard QP: where it has no point (softened), "failed" is right
+                good = ((ref.status == QPStatus.SOFTENED and res.status == QPStatus.FAILED)
+                        or (res.status == ref.status and viol <= SUCCESS_TOL and dev <= SUCCESS_TOL))
                 a["ok"] += good
                 a["failures"] += not good
     out: dict[str, Any] = {"instances": int(sum(len(s.xs) for s in sets)), "reference": "exact",
                            "budget_us": budget_us, "success_tol": SUCCESS_TOL,
                            "sets": {s.label: {"source": s.source, "instances": len(s.xs),
-                                              "active_fraction": float(np.mean([s.mpc.needs_qp(x[:3], x[3])
-                                                                                for x in s.xs]))} for s in sets},
+                                              "active_fraction": float(np.mean([s.loop.needs_qp(x) for x in s.xs]))}
+                                    for s in sets},
                            "backends": {}}
     for label, a in acc.items():
         t = np.concatenate(a["t"]) if a["t"] else np.array([math.nan])

@@ -112,10 +112,21 @@ class Translational(Loop):
     qp_solver: str = "exact"  #: a backend name: "exact", "osqp", "qpsolvers:<name>", "casadi:<plugin>"
     qp_settings: dict[str, float | int | str | bool] = field(default_factory=dict)  #: the solver's own options
     fallback_rule: str = "horizon"  #: "horizon" or "paper" (§4.2); see docs/paper-notes.md
+    #: enforce eq. (50)'s input bounds E_min <= E <= E_max (false: the paper's "passive" assumption)
+    input_bounds: bool = True
+    #: the collective thrust k1 sum(v_i) the altitude loop may command, as fractions of its maximum 4 k1;
+    #: the rest is left to the attitude loop (docs/paper-notes.md, "Input bounds")
+    collective_range: tuple[float, float] = (0.2, 0.8)
+    #: the x-y loops may command up to this fraction of g tan(attitude limit)
+    tilt_fraction: float = 1.0
 
     def validate(self, w: str, Ts: float) -> None:
         super().validate(w, Ts)
         _one_of(f"{w}.fallback_rule", self.fallback_rule, RULES)
+        lo, hi = self.collective_range
+        _rule(0.0 <= lo < hi <= 1.0, f"{w}.collective_range ({list(self.collective_range)}) must satisfy "
+              "0 <= min < max <= 1 (fractions of the full collective thrust 4 k1)")
+        _rule(0.0 < self.tilt_fraction <= 1.0, f"{w}.tilt_fraction ({self.tilt_fraction}) must be in (0, 1]")
         try:
             check(self.qp_solver)
         except GmtMpcError as exc:

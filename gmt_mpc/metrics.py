@@ -10,12 +10,10 @@ from typing import Any
 import numpy as np
 
 from . import __version__
-from .sim.inner import LOG_ROWS
-from .sim.loop import GUIDANCE_COLUMNS, QP_FAILED, QP_INFEASIBLE, QP_INVALID, QP_LATE, SimResult, VehicleLog
+from .qp.problem import QPStatus
+from .sim.record import LOOPS, SimResult, VehicleLog
 
-_C = {name: i for i, name in enumerate(LOG_ROWS)}
-_G = {name: i for i, name in enumerate(GUIDANCE_COLUMNS)}
-_MOTORS = [_C[f"v{i}"] for i in range(1, 5)]
+_MOTORS = ("v1", "v2", "v3", "v4")
 
 
 def _num(x: float) -> float | None:
@@ -31,23 +29,27 @@ def vehicle_summary(log: VehicleLog, t: np.ndarray) -> dict[str, Any]:
     are over guidance steps; ``max_abs_ex``, ``max_abs_ey`` and ``rms_exy`` over the measured errors
     (eq. 9). ``motor_min``/``motor_max`` are the commanded voltages before clipping to [0, 1], and
     ``saturated_steps`` counts the control steps where a command was outside it. ``fallback_count``
-    counts the QP calls (eq. 50); ``qp_failures`` those that were not a validated optimum: infeasible
-    (``qp_infeasible``), the backend raised (``qp_backend_errors``), its answer failed validation
-    (``qp_invalid``) or it took longer than the guidance period (``qp_deadline_misses``); the last three
-    were replaced by the exact solver. ``qp_solve_us`` are the backend's solve times. ``sensor_holds``
-    counts the guidance steps that had no valid position fix and held the last one.
+    counts the altitude loop's QP calls (eq. 50); ``qp_softened`` those where no input within the input
+    bounds met the output bounds (the answer is then the least-violation one); ``qp_failures`` those whose
+    backend answer was replaced by the exact solver's: the backend failed or raised
+    (``qp_backend_errors``), its answer failed validation (``qp_invalid``) or it took longer than the
+    guidance period (``qp_deadline_misses``). ``qp_calls`` counts the QP calls of every loop (z, x, y)
+    and ``qp_outcomes`` their outcomes by status, over all loops. ``qp_solve_us`` are the altitude
+    backend's solve times.
+    ``sensor_holds`` counts the guidance steps that had no valid position fix and held the last one.
     """
-    c, g = log.control, log.guidance
-    in_view = c[:, _C["in_view"]] > 0.5
+    col = log.guidance_column
+    in_view = log.control_column("in_view") > 0.5
     lost = np.flatnonzero(~in_view)
-    qp_rows = g[:, _G["fallback"]] > 0.5
-    qp_us = g[qp_rows, _G["qp_us"]]
-    status = g[:, _G["qp_status"]]
-    exy = g[:, [_G["e_x"], _G["e_y"]]]
-    motors = c[:, _MOTORS]
+    qp_rows = col("fallback") > 0.5
+    qp_us = col("qp_us")[qp_rows]
+    z = log.qp_outcomes("z")
+    exy = np.column_stack([col("e_x"), col("e_y")])
+    motors = np.column_stack([log.control_column(m) for m in _MOTORS])
+    outcomes = {s: sum(log.qp_outcomes(loop)[s] for loop in LOOPS) for s in QPStatus if s != QPStatus.NONE}
     return {
-        "gamma_min": _num(np.min(g[:, _G["gamma"]], initial=np.inf)),
-        "lambda_min": _num(np.min(g[:, _G["lambda"]], initial=np.inf)),
+        "gamma_min": _num(np.min(col("gamma"), initial=np.inf)),
+        "lambda_min": _num(np.min(col("lambda"), initial=np.inf)),
         "fov_retention": _num(float(np.mean(in_view)) if in_view.size else math.nan),
         "first_loss_s": _num(float(t[lost[0]])) if lost.size else None,
         "lost_steps": int(lost.size),
@@ -56,21 +58,23 @@ def vehicle_summary(log: VehicleLog, t: np.ndarray) -> dict[str, Any]:
         "rms_exy": _num(float(np.sqrt(np.mean(np.sum(exy**2, axis=1)))) if exy.size else math.nan),
         "motor_min": _num(np.min(motors, initial=np.inf)),
         "motor_max": _num(np.max(motors, initial=-np.inf)),
-        "saturated_steps": int(np.sum(c[:, _C["saturated"]] > 0.5)),
+        "saturated_steps": int(np.sum(log.control_column("saturated") > 0.5)),
         "fallback_count": int(np.sum(qp_rows)),
-        "qp_failures": int(np.sum(status >= QP_INFEASIBLE)),
-        "qp_infeasible": int(np.sum(status == QP_INFEASIBLE)),
-        "qp_backend_errors": int(np.sum(status == QP_FAILED)),
-        "qp_invalid": int(np.sum(status == QP_INVALID)),
-        "qp_deadline_misses": int(np.sum(status == QP_LATE)),
+        "qp_failures": z[QPStatus.FAILED] + z[QPStatus.RAISED] + z[QPStatus.INVALID] + z[QPStatus.LATE],
+        "qp_softened": z[QPStatus.SOFTENED],
+        "qp_backend_errors": z[QPStatus.FAILED] + z[QPStatus.RAISED],
+        "qp_invalid": z[QPStatus.INVALID],
+        "qp_deadline_misses": z[QPStatus.LATE],
+        "qp_calls": {loop: len(col("t")) - log.qp_outcomes(loop)[QPStatus.NONE] for loop in LOOPS},
+        "qp_outcomes": {s.value: n for s, n in outcomes.items()},
         "qp_solve_us": {
             "median": _num(float(np.median(qp_us))) if qp_us.size else None,
             "p99": _num(float(np.percentile(qp_us, 99))) if qp_us.size else None,
             "max": _num(float(np.max(qp_us))) if qp_us.size else None,
         },
-        "sensor_holds": int(np.sum(g[:, _G["held"]] > 0.5)),
-        "z_min": _num(np.min(g[:, _G["z_hat"]], initial=np.inf)),
-        "z_max": _num(np.max(g[:, _G["z_hat"]], initial=-np.inf)),
+        "sensor_holds": int(np.sum(col("held") > 0.5)),
+        "z_min": _num(np.min(col("z_hat"), initial=np.inf)),
+        "z_max": _num(np.max(col("z_hat"), initial=-np.inf)),
     }
 
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -23,7 +24,8 @@ import numpy as np
 from . import _validate as v
 from .errors import ParameterError, ParameterTypeError
 from .models.error_dynamics import POSITION, ErrorModel, check_horizons
-from .qp import ParametricQP, QPResult, make_backend
+from .qp import ParametricQP, QPResult, QPStatus, make_backend
+from .qp.policy import Fallback
 from .qp.registry import Backend
 
 #: Decision rules of §4.2 for when to call the QP.
@@ -114,17 +116,9 @@ class LinearMPC:
         self.H = self.G.T @ qbar @ self.G + np.diag(self.R)
         self._fq = self.G.T @ qbar @ self.F  # f = _fq @ e
         self.gain = -np.linalg.solve(self.H, self._fq)
-        # Constraint rows e(k+i|k)[POSITION] >= lower, i = 1..P, as A E <= b with b = B_q [e; lower].
-        pos = np.arange(self.P) * model.nx + POSITION
-        self.constraint_qp = ParametricQP(
-            H=self.H,
-            A=-self.G[pos],
-            F_q=np.hstack([self._fq, np.zeros((self.N, 1))]),
-            B_q=np.hstack([self.F[pos], -np.ones((self.P, 1))]),
-        )
-        self._first_pos = self.F[POSITION] + self.G[POSITION] @ self.gain  # e(k+1|k)[pos] under eq. 51
-        self._pos_closed = self.F[pos] + self.G[pos] @ self.gain  # e(k+i|k)[pos] under eq. 51
-        self._backends: dict[tuple, Backend] = {}
+        self._pos = np.arange(self.P) * model.nx + POSITION  # rows of Y that are positions
+        self._qps: dict[Layout, ParametricQP] = {}
+        self._loops: dict[tuple, ConstrainedMPC] = {}
 
     # -- closed form --------------------------------------------------------------------------------
     def solve(self, e: object) -> np.ndarray:
@@ -152,62 +146,227 @@ class LinearMPC:
         E = v.finite_vector("E", E, self.N)
         return (self.F @ _state(e) + self.G @ E).reshape(self.P, self.model.nx)
 
-    # -- constrained ----------------------------------------------------------------------------------
-    def backend(self, solver: str = "exact", settings: Mapping[str, Any] | None = None) -> Backend:
-        """The QP backend ``solver`` for this MPC, built once per (name, settings) and cached."""
-        key = (solver, tuple(sorted((settings or {}).items())))
-        if key not in self._backends:
-            self._backends[key] = make_backend(solver, self.constraint_qp, settings)
-        return self._backends[key]
+    # -- constrained (eq. 50) ------------------------------------------------------------------------
+    def qp(self, layout: Layout) -> ParametricQP:
+        """The QP of eq. (50) for a bound layout, built once and cached (see :class:`Layout`)."""
+        if layout not in self._qps:
+            self._qps[layout] = _constraint_qp(self, layout)
+        return self._qps[layout]
 
-    def solve_constrained(self, e: object, lower: float, solver: str = "exact") -> QPResult:
-        """Eq. (50) with ``e(k+i|k)[position] >= lower`` for ``i = 1..P`` (``lower = -epsilon``).
+    @property
+    def constraint_qp(self) -> ParametricQP:
+        """The QP with the lower output bound only (the §4.2 problem), parameter ``x = [e, lower]``."""
+        return self.qp(Layout(lower=1))
 
-        Rows that no input enters (row 1 under Euler, since ``C B = 0``) are left out of the QP; if one
-        of them is violated the result has ``status == "infeasible"`` and a positive ``slack``. This
-        method never raises on an infeasible problem.
+    def backend(self, solver: str = "exact", settings: Mapping[str, Any] | None = None,
+                layout: Layout | None = None) -> Backend:
+        """The QP backend ``solver`` for a layout (default: lower bound only), built once and cached."""
+        return self.constrained(layout or Layout(lower=1), solver, settings).backend
+
+    def constrained(self, layout: Layout, solver: str = "exact", settings: Mapping[str, Any] | None = None,
+                    rule: str = "horizon", deadline_s: float = math.inf) -> ConstrainedMPC:
+        """The loop's eq. (50) for one bound layout with the §4.2 decision rule (cached)."""
+        key = (layout, solver, tuple(sorted((settings or {}).items())), rule, deadline_s)
+        if key not in self._loops:
+            self._loops[key] = ConstrainedMPC(self, layout, solver, settings, rule, deadline_s)
+        return self._loops[key]
+
+    def solve_constrained(self, e: object, lower: object = None, upper: object = None, u_min: object = None,
+                          u_max: object = None, solver: str = "exact") -> QPResult:
+        """Eq. (50): minimise eq. (49) subject to ``lower <= e(k+i|k)[position] <= upper`` (i = 1..P) and
+        ``u_min <= E <= u_max``.
+
+        Parameters
+        ----------
+        e : array_like, shape (3,)
+            The error state ``[e, de/dt, int e]``.
+        lower, upper : float or array_like of shape (P,), optional
+            Output bounds (soft), e.g. ``lower = -epsilon`` for eq. (19). None: no bound.
+        u_min, u_max : float or array_like of shape (N,), optional
+            Input bounds (hard), relative accelerations. None: no bound.
+        solver : str
+            A backend name (:func:`gmt_mpc.qp.available`).
+
+        Returns
+        -------
+        QPResult
+            ``u`` is always inside ``[u_min, u_max]``. ``status`` is ``"optimal"``, or ``"softened"`` when no
+            input in the box meets the output bounds: then ``u`` minimises their total violation first,
+            the cost second, and ``slack`` is the largest violation. Rows that no input enters (row 1
+            under Euler, since ``C B = 0``) are left out of the QP and count as violation. This method never
+            raises on an infeasible problem.
         """
-        return self.backend(solver).solve(parameter(_state(e), v.real("lower", lower)))
+        layout, values = self.bounds(lower, upper, u_min, u_max)
+        return self.constrained(layout, solver).backend.solve(np.concatenate([_state(e), values]))
 
-    def solve_with_fallback(self, e: object, lower: float, solver: str = "exact",
-                            rule: str = "horizon") -> QPResult:
-        """The decision rule of §4.2: eq. (51) first, the QP of eq. (50) only if it breaks the bound.
+    def solve_with_fallback(self, e: object, lower: object = None, upper: object = None, u_min: object = None,
+                            u_max: object = None, solver: str = "exact", rule: str = "horizon") -> QPResult:
+        """The decision rule of §4.2: eq. (51) when it meets every bound, the QP of eq. (50) otherwise.
 
         Parameters
         ----------
         rule : {"horizon", "paper"}
-            ``"paper"``: call the QP when ``e(k+1|k) + epsilon <= 0`` under the closed form, as printed.
-            Under Euler ``e(k+1|k)`` does not depend on the input, so that QP is then always infeasible in
-            its first row. ``"horizon"`` (default): call the QP when any of ``e(k+i|k)``, ``i = 1..P``,
-            breaks the bound.
+            ``"horizon"`` (default): call the QP when the closed form breaks any bound over the horizon.
+            ``"paper"``: as printed, only ``e(k+1|k)`` (and the first input) are checked. Under Euler
+            ``e(k+1|k)`` does not depend on the input, so that QP is then always infeasible in its first row.
+
+        Returns
+        -------
+        QPResult
+            From the closed form (``solver == "closed-form"``, status ``"none"``) or from the QP.
         """
-        x = _state(e)
-        lower = v.real("lower", lower)
-        if not self.needs_qp(x, lower, v.choice("rule", rule, RULES)):
-            return QPResult(u=self.gain @ x, status="optimal", slack=0.0, active=(), multipliers=np.zeros(self.P),
-                            solver="closed-form", dropped=self.constraint_qp.dropped)
-        return self.backend(solver).solve(parameter(x, lower))
+        layout, values = self.bounds(lower, upper, u_min, u_max)
+        loop = self.constrained(layout, solver, rule=v.choice("rule", rule, RULES))
+        return loop.solve(np.concatenate([_state(e), values]))
 
     def needs_qp(self, e: np.ndarray, lower: float, rule: str = "horizon") -> bool:
-        """Whether the closed form breaks ``e(k+i|k)[position] > lower`` (§4.2; see :meth:`solve_with_fallback`).
+        """Whether the closed form breaks ``e(k+i|k)[position] > lower`` (§4.2, lower bound only)."""
+        return self.constrained(Layout(lower=1), rule=rule).needs_qp(parameter(e, lower))
 
-        ``e`` must already be a validated float vector of length 3 (this is the closed loop's hot path).
-        """
-        if rule == "paper":
-            return not float(self._first_pos @ e) > lower
-        return not float(np.min(self._pos_closed @ e)) > lower
+    def bounds(self, lower: object = None, upper: object = None, u_min: object = None, u_max: object = None
+               ) -> tuple[Layout, np.ndarray]:
+        """The layout and the stacked values of a set of bounds, validated (see :meth:`solve_constrained`)."""
+        parts = [_bound(name, val, size) for name, val, size in
+                 (("lower", lower, self.P), ("upper", upper, self.P), ("u_min", u_min, self.N),
+                  ("u_max", u_max, self.N))]
+        lo, hi = parts[2], parts[3]
+        if lo.size and hi.size and np.any(np.broadcast_to(lo, (self.N,)) > np.broadcast_to(hi, (self.N,))):
+            raise ParameterError(f"u_min ({lo.tolist()}) must be <= u_max ({hi.tolist()})")
+        return Layout(*(p.size for p in parts)), np.concatenate(parts)
 
     def __repr__(self) -> str:
         return (f"LinearMPC({self.model!r}, P={self.P}, N={self.N}, Q={np.diag(self.Q).tolist()}, "
                 f"R={self.R.tolist()})")
 
 
+@dataclass(frozen=True)
+class Layout:
+    """Which bounds of eq. (50) a QP has, and how many values each takes.
+
+    Each field is 0 (no bound), 1 (one value for every row) or the horizon (``P`` for the output bounds,
+    ``N`` for the input bounds: one value per row). The QP's parameter is ``x = [e, lower, upper, u_min,
+    u_max]`` with the values present, in that order; its rows are ``lower`` (P), ``upper`` (P), ``u_min``
+    (N), ``u_max`` (N), the input rows hard.
+    """
+
+    lower: int = 0
+    upper: int = 0
+    u_min: int = 0
+    u_max: int = 0
+
+
 def parameter(e: np.ndarray, lower: float) -> np.ndarray:
-    """The QP parameter ``[e, lower]``."""
+    """The parameter ``[e, lower]`` of :attr:`LinearMPC.constraint_qp`."""
     x = np.empty(4)
     x[:3] = e
     x[3] = lower
     return x
+
+
+def _bound(name: str, value: object, size: int) -> np.ndarray:
+    """A bound as an empty array (None), one value, or ``size`` values; finite."""
+    if value is None:
+        return np.empty(0)
+    if isinstance(value, bool):
+        raise ParameterTypeError(f"{name} ({value!r}) must be a number, {size} numbers or None")
+    if np.ndim(value) == 0:
+        return np.array([v.real(name, value)])
+    arr = v.finite_vector(name, value, size)
+    return arr
+
+
+def _constraint_qp(mpc: LinearMPC, layout: Layout) -> ParametricQP:
+    """Rows ``A E <= B_q x`` of eq. (50) for ``layout``; ``f = F_q x``."""
+    G_pos, F_pos = mpc.G[mpc._pos], mpc.F[mpc._pos]
+    eye_n = np.eye(mpc.N)
+    blocks = [  # (A rows, e -> b, sign of the bound's value in b, rows)
+        ("lower", -G_pos, F_pos, -1.0, mpc.P), ("upper", G_pos, -F_pos, 1.0, mpc.P),
+        ("u_min", -eye_n, np.zeros((mpc.N, 3)), -1.0, mpc.N), ("u_max", eye_n, np.zeros((mpc.N, 3)), 1.0, mpc.N),
+    ]
+    n_par = 3 + sum(getattr(layout, name) for name, *_ in blocks)
+    a_rows, b_rows, hard = [], [], []
+    col = 3
+    for name, a, b_e, sign, rows in blocks:
+        size = getattr(layout, name)
+        if not size:
+            continue
+        b = np.zeros((rows, n_par))
+        b[:, :3] = b_e
+        b[:, col:col + size] = sign * (np.ones((rows, 1)) if size == 1 else np.eye(rows))
+        if name.startswith("u_"):
+            hard.extend(range(sum(r.shape[0] for r in a_rows), sum(r.shape[0] for r in a_rows) + rows))
+        a_rows.append(a)
+        b_rows.append(b)
+        col += size
+    f_q = np.hstack([mpc._fq, np.zeros((mpc.N, n_par - 3))])
+    a_all = np.vstack(a_rows) if a_rows else np.zeros((0, mpc.N))
+    b_all = np.vstack(b_rows) if b_rows else np.zeros((0, n_par))
+    return ParametricQP(H=mpc.H, A=a_all, F_q=f_q, B_q=b_all, hard=tuple(hard))
+
+
+class ConstrainedMPC:
+    """One loop's eq. (50) for a fixed bound layout: the §4.2 decision rule and the QP's fallback policy.
+
+    Parameters
+    ----------
+    mpc : LinearMPC
+    layout : Layout
+    solver : str
+        The backend; its answers are validated and, when they fail, replaced by the exact solver's
+        (:class:`~gmt_mpc.qp.policy.Fallback`).
+    settings : mapping, optional
+        The backend's own options.
+    rule : {"horizon", "paper"}
+        See :meth:`LinearMPC.solve_with_fallback`.
+    deadline_s : float
+        An answer later than this counts as late and is replaced.
+    """
+
+    def __init__(self, mpc: LinearMPC, layout: Layout, solver: str = "exact",
+                 settings: Mapping[str, Any] | None = None, rule: str = "horizon",
+                 deadline_s: float = math.inf) -> None:
+        self.mpc = mpc
+        self.layout = layout
+        self.qp = mpc.qp(layout)
+        self.exact = make_backend("exact", self.qp)
+        self.backend = self.exact if solver == "exact" and not settings else make_backend(solver, self.qp, settings)
+        self.policy = Fallback(self.qp, self.backend, self.exact, deadline_s * 1e6)
+        # Closed form: E = K x with K = [gain, 0]; it meets row i iff (A K - B_q)_i x < 0.
+        k = np.hstack([mpc.gain, np.zeros((mpc.N, self.qp.F_q.shape[1] - 3))])
+        check = self.qp.A @ k - self.qp.B_q
+        if rule == "paper":  # e(k+1|k) and the first input only
+            first = [i for i, row in enumerate(_row_steps(mpc, layout)) if row == 0]
+            check = check[first]
+        self._check = check
+        self._k = k
+
+    def solve(self, x: np.ndarray) -> QPResult:
+        """The closed form if it meets every checked bound, else the QP (through the fallback policy)."""
+        if not self.needs_qp(x):
+            return QPResult(u=self._k @ x, status=QPStatus.NONE, slack=0.0, active=(),
+                            multipliers=np.zeros(self.qp.A.shape[0]), solver="closed-form",
+                            dropped=self.qp.dropped)
+        return self.policy.solve(x)[0]
+
+    def needs_qp(self, x: np.ndarray) -> bool:
+        """Whether the closed form (eq. 51) breaks a checked bound for parameter ``x`` (§4.2)."""
+        return bool(self._check.shape[0]) and float(np.max(self._check @ x)) >= 0.0
+
+    def first_move(self, x: np.ndarray) -> tuple[float, QPStatus, float, float]:
+        """``(e_a(k), outcome, slack, QP time in us)``: the closed loop's call (outcome NONE: no QP)."""
+        if not self.needs_qp(x):
+            return float(self._k[0] @ x), QPStatus.NONE, 0.0, 0.0
+        res, outcome, us = self.policy.solve(x)
+        return float(res.u[0]), outcome, res.slack, us
+
+
+def _row_steps(mpc: LinearMPC, layout: Layout) -> list[int]:
+    """The prediction (or control) step of each row of the layout's QP, from 0."""
+    steps: list[int] = []
+    for name, rows in (("lower", mpc.P), ("upper", mpc.P), ("u_min", mpc.N), ("u_max", mpc.N)):
+        if getattr(layout, name):
+            steps.extend(range(rows))
+    return steps
 
 
 def _state(e: object) -> np.ndarray:

@@ -14,9 +14,8 @@ import numpy as np
 from . import config
 from .errors import GmtMpcError
 from .metrics import summarise
-from .models.quadrotor import STATE_NAMES
-from .sim.inner import LOG_ROWS
-from .sim.loop import GUIDANCE_COLUMNS, SimResult
+from .models.quadrotor import STATE_NAMES, X, Y, Z
+from .sim.record import CONTROL_COLUMNS, GUIDANCE_COLUMNS, SimResult
 
 STATE = STATE_NAMES
 
@@ -68,12 +67,12 @@ def guidance_table(result: SimResult) -> tuple[list[str], np.ndarray]:
     n = result.scenario.rates.steps_per_guidance
     idx = np.arange(0, result.steps, n)
     cols = ["t", "target_x", "target_y", "target_z"]
-    parts = [result.exo.t[idx][:, None], result.exo.target[idx][:, [2, 4, 0]]]
+    parts = [result.exo.t[idx][:, None], result.exo.target[idx][:, [X, Y, Z]]]
     for name, log in result.vehicles.items():
         cols += [f"{name}.{s}" for s in STATE] + [f"{name}.{c}" for c in GUIDANCE_COLUMNS[1:]]
         cols.append(f"{name}.in_view")
-        in_view = log.control[idx, LOG_ROWS.index("in_view")][:, None]
-        parts += [log.control[idx, :12], log.guidance[: idx.size, 1:], in_view]
+        state = np.column_stack([log.control_column(s)[idx] for s in STATE])
+        parts += [state, log.guidance[: idx.size, 1:], log.control_column("in_view")[idx][:, None]]
     return cols, np.hstack(parts)
 
 
@@ -91,7 +90,8 @@ def write_run(result: SimResult, folder: Path, plots: bool = True) -> dict[str, 
     atomic_write(folder / "timeseries.csv",
             lambda p: np.savetxt(p, table, delimiter=",", header=header, comments="", fmt="%.10g"))
     arrays: dict[str, np.ndarray] = {"t": result.t, "target": result.exo.target[: result.steps],
-                                     "control_rows": np.array(LOG_ROWS), "guidance_columns": np.array(GUIDANCE_COLUMNS)}
+                                     "control_rows": np.array(CONTROL_COLUMNS),
+                                     "guidance_columns": np.array(GUIDANCE_COLUMNS)}
     for name, log in result.vehicles.items():
         arrays[f"{name}.control"] = log.control
         arrays[f"{name}.guidance"] = log.guidance

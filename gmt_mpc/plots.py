@@ -12,11 +12,9 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.figure import Figure
 
-from .sim.inner import LOG_ROWS
-from .sim.loop import GUIDANCE_COLUMNS, SimResult, VehicleLog
+from .models.quadrotor import X, Y, Z
+from .sim.record import SimResult, VehicleLog
 
-_C = {n: i for i, n in enumerate(LOG_ROWS)}
-_G = {n: i for i, n in enumerate(GUIDANCE_COLUMNS)}
 LABEL = {"proposed": "Quad1 (proposed, eq. 20)", "fixed-altitude": "Quad2 (fixed altitude, eq. 29)"}
 STYLE = {"proposed": {"color": "tab:blue"}, "fixed-altitude": {"color": "tab:orange"}}
 
@@ -28,7 +26,7 @@ def _fig(rows: int = 1, cols: int = 1, height: float = 3.0, **kw: bool) -> tuple
 
 def _target(result: SimResult) -> np.ndarray:
     """True target positions ``[x, y, z]`` at the logged control steps."""
-    return result.exo.target[: result.steps][:, [2, 4, 0]]
+    return result.exo.target[: result.steps][:, [X, Y, Z]]
 
 
 def trajectories_3d(result: SimResult) -> Figure:
@@ -38,8 +36,8 @@ def trajectories_3d(result: SimResult) -> Figure:
     tp = _target(result)
     ax.plot(tp[:, 0], tp[:, 1], tp[:, 2], "k-", lw=1, label="target")
     for name, log in result.vehicles.items():
-        c = log.control
-        ax.plot(c[:, _C["x2"]], c[:, _C["x4"]], c[:, _C["x0"]], lw=1, label=LABEL[name], **STYLE[name])
+        c = log.control_column
+        ax.plot(c("x"), c("y"), c("z"), lw=1, label=LABEL[name], **STYLE[name])
     ax.set(xlabel="x (m)", ylabel="y (m)", zlabel="z (m)", title="Fig. 4: 3-D trajectories")
     ax.legend(fontsize=8)
     return fig
@@ -52,9 +50,9 @@ def planes(result: SimResult) -> Figure:
     a.plot(tp[:, 0], tp[:, 1], "k-", lw=1, label="target")
     b.plot(tp[:, 0], tp[:, 2], "k-", lw=1, label="target")
     for name, log in result.vehicles.items():
-        c = log.control
-        a.plot(c[:, _C["x2"]], c[:, _C["x4"]], lw=1, label=LABEL[name], **STYLE[name])
-        b.plot(c[:, _C["x2"]], c[:, _C["x0"]], lw=1, label=LABEL[name], **STYLE[name])
+        c = log.control_column
+        a.plot(c("x"), c("y"), lw=1, label=LABEL[name], **STYLE[name])
+        b.plot(c("x"), c("z"), lw=1, label=LABEL[name], **STYLE[name])
     a.set(xlabel="x (m)", ylabel="y (m)", title="Fig. 5: x-y plane")
     b.set(xlabel="x (m)", ylabel="z (m)", title="x-z plane")
     a.legend(fontsize=7)
@@ -80,28 +78,28 @@ def _stacked(result: SimResult, title: str, ylabels: Sequence[str],
     return fig
 
 
-_POS_ROWS = ("x2", "x4", "x0")  # x, y, z in the control log
+_POS_ROWS = ("x", "y", "z")  # x, y, z in the control log
 
 
 def positions(result: SimResult) -> Figure:
     """Fig. 6: position components against time."""
     tp = _target(result)
     return _stacked(result, "Fig. 6: positions", ("x (m)", "y (m)", "z (m)"),
-                    lambda log, i: (result.t, log.control[:, _C[_POS_ROWS[i]]]), target=lambda i: tp[:, i])
+                    lambda log, i: (result.t, log.control_column(_POS_ROWS[i])), target=lambda i: tp[:, i])
 
 
 def position_errors(result: SimResult) -> Figure:
     """Fig. 7: the measured tracking errors e_x, e_y, e_z (eq. 9)."""
     cols = ("e_x", "e_y", "e_z")
     return _stacked(result, "Fig. 7: position tracking errors", [f"{c} (m)" for c in cols],
-                    lambda log, i: (log.guidance[:, 0], log.guidance[:, _G[cols[i]]]))
+                    lambda log, i: (log.guidance_column("t"), log.guidance_column(cols[i])))
 
 
 def attitude_errors(result: SimResult) -> Figure:
     """Fig. 8: attitude errors against the filtered references."""
-    pairs = (("x6", "phi_r"), ("x8", "theta_r"), ("x10", "psi_r"))
+    pairs = (("phi", "phi_r"), ("theta", "theta_r"), ("psi", "psi_r"))
     return _stacked(result, "Fig. 8: attitude tracking errors", ("e_phi (rad)", "e_theta (rad)", "e_psi (rad)"),
-                    lambda log, i: (result.t, log.control[:, _C[pairs[i][0]]] - log.control[:, _C[pairs[i][1]]]))
+                    lambda log, i: (result.t, log.control_column(pairs[i][0]) - log.control_column(pairs[i][1])))
 
 
 def motors(result: SimResult) -> Figure:
@@ -109,9 +107,9 @@ def motors(result: SimResult) -> Figure:
     names = list(result.vehicles)
     fig, axes = _fig(len(names), 1, sharex=True)
     for ax, name in zip(axes, names, strict=True):
-        c = result.vehicles[name].control
+        c = result.vehicles[name].control_column
         for i in range(1, 5):
-            ax.plot(result.t, c[:, _C[f"v{i}"]], lw=0.6, label=f"v{i}")
+            ax.plot(result.t, c(f"v{i}"), lw=0.6, label=f"v{i}")
         ax.axhspan(0, 1, color="g", alpha=0.06)
         ax.axhline(0, color="k", lw=0.5)
         ax.axhline(1, color="k", lw=0.5)
@@ -125,8 +123,8 @@ def gamma(result: SimResult) -> Figure:
     """Fig. 10: gamma = e_z + epsilon (Lemma 3); positive keeps the target in view."""
     fig, (ax,) = _fig(1, 1)
     for name, log in result.vehicles.items():
-        g = log.guidance
-        ax.plot(g[:, 0], g[:, _G["gamma"]], lw=1, label=LABEL[name], **STYLE[name])
+        g = log.guidance_column
+        ax.plot(g("t"), g("gamma"), lw=1, label=LABEL[name], **STYLE[name])
     ax.axhline(0, color="r", lw=0.8)
     ax.set(xlabel="t (s)", ylabel="gamma (m)", title="Fig. 10: gamma = e_z + epsilon (z_r of eq. 20)")
     ax.legend(fontsize=7)
@@ -136,19 +134,19 @@ def gamma(result: SimResult) -> Figure:
 def guidance_quantities(result: SimResult) -> Figure:
     """Fig. 11: what the altitude law sees: |e_x|, |e_y|, z_mt, the law's z_r, the filtered z_r, and z."""
     name = "proposed" if "proposed" in result.vehicles else next(iter(result.vehicles))
-    g = result.vehicles[name].guidance
+    g = result.vehicles[name].guidance_column
     n = result.scenario.rates.steps_per_guidance
-    zmt = result.exo.target[: result.steps : n, 0][: g.shape[0]]
+    zmt = result.exo.target[: result.steps : n, Z][: g("t").size]
     fig, (a, b) = _fig(2, 1, sharex=True)
-    a.plot(g[:, 0], np.abs(g[:, _G["e_x"]]), lw=0.8, label="|e_x|")
-    a.plot(g[:, 0], np.abs(g[:, _G["e_y"]]), lw=0.8, label="|e_y|")
+    a.plot(g("t"), np.abs(g("e_x")), lw=0.8, label="|e_x|")
+    a.plot(g("t"), np.abs(g("e_y")), lw=0.8, label="|e_y|")
     a.set(ylabel="m", title=f"Fig. 11: guidance quantities, {LABEL[name]}")
     a.legend(fontsize=7)
-    b.plot(g[:, 0], zmt, "k-", lw=1, label="z_mt (true)")
-    b.plot(g[:, 0], g[:, _G["z_0"]], lw=0.8, label="z_0")
-    b.plot(g[:, 0], g[:, _G["z_r_law"]], lw=0.6, label="z_r, eq. 20")
-    b.plot(g[:, 0], g[:, _G["z_r"]], lw=1, label="z_r filtered")
-    b.plot(g[:, 0], g[:, _G["z_hat"]], lw=1, label="z (measured)")
+    b.plot(g("t"), zmt, "k-", lw=1, label="z_mt (true)")
+    b.plot(g("t"), g("z_0"), lw=0.8, label="z_0")
+    b.plot(g("t"), g("z_r_law"), lw=0.6, label="z_r, eq. 20")
+    b.plot(g("t"), g("z_r"), lw=1, label="z_r filtered")
+    b.plot(g("t"), g("z_hat"), lw=1, label="z (measured)")
     b.set(xlabel="t (s)", ylabel="m")
     b.legend(fontsize=7, ncol=3)
     return fig
@@ -158,7 +156,7 @@ def relative_distance(result: SimResult) -> Figure:
     """Fig. 12: true x and y distances between each vehicle and the target."""
     tp = _target(result)
     return _stacked(result, "Fig. 12: relative distance to the target", ("x - x_mt (m)", "y - y_mt (m)"),
-                    lambda log, i: (result.t, log.control[:, _C[_POS_ROWS[i]]] - tp[:, i]))
+                    lambda log, i: (result.t, log.control_column(_POS_ROWS[i]) - tp[:, i]))
 
 
 def criteria(result: SimResult) -> Figure:
@@ -166,8 +164,8 @@ def criteria(result: SimResult) -> Figure:
     fig, (ax,) = _fig(1, 1)
     for name, log in result.vehicles.items():
         col = "gamma" if name == "proposed" else "lambda"
-        g = log.guidance
-        ax.plot(g[:, 0], g[:, _G[col]], lw=1, label=f"{col}, {LABEL[name]}", **STYLE[name])
+        g = log.guidance_column
+        ax.plot(g("t"), g(col), lw=1, label=f"{col}, {LABEL[name]}", **STYLE[name])
     ax.axhline(0, color="r", lw=0.8)
     ax.set(xlabel="t (s)", ylabel="m", title="Fig. 13: gamma > 0 keeps the target; lambda < 0 indicates its loss")
     ax.legend(fontsize=7)
@@ -178,9 +176,9 @@ def altitudes(result: SimResult) -> Figure:
     """Fig. 14: reference and actual altitudes of Quad1 and Quad2."""
     fig, (ax,) = _fig(1, 1)
     for name, log in result.vehicles.items():
-        g = log.guidance
-        ax.plot(g[:, 0], g[:, _G["z_r"]], "--", lw=1, label=f"z_r, {LABEL[name]}", **STYLE[name])
-        ax.plot(result.t, log.control[:, _C["x0"]], lw=1, label=f"z, {LABEL[name]}", **STYLE[name])
+        g = log.guidance_column
+        ax.plot(g("t"), g("z_r"), "--", lw=1, label=f"z_r, {LABEL[name]}", **STYLE[name])
+        ax.plot(result.t, log.control_column("z"), lw=1, label=f"z, {LABEL[name]}", **STYLE[name])
     ax.set(xlabel="t (s)", ylabel="z (m)", title="Fig. 14: reference and actual altitudes")
     ax.legend(fontsize=7)
     return fig
@@ -191,10 +189,10 @@ def footprint(result: SimResult) -> Figure:
     names = list(result.vehicles)
     fig, axes = _fig(len(names), 1, sharex=True)
     for ax, name in zip(axes, names, strict=True):
-        c = result.vehicles[name].control
-        ax.plot(result.t, c[:, _C["c_x"]], lw=0.8, label="c_x (body x)")
-        ax.plot(result.t, c[:, _C["c_y"]], lw=0.8, label="c_y (body y)")
-        lost = c[:, _C["in_view"]] < 0.5
+        c = result.vehicles[name].control_column
+        ax.plot(result.t, c("c_x"), lw=0.8, label="c_x (body x)")
+        ax.plot(result.t, c("c_y"), lw=0.8, label="c_y (body y)")
+        lost = c("in_view") < 0.5
         if lost.any():
             ax.fill_between(result.t, -1.5, 1.5, where=lost, color="r", alpha=0.15, label="target out of view")
         ax.axhline(1, color="k", lw=0.6)

@@ -15,8 +15,9 @@ from gmt_mpc.bench import LOW_START
 from gmt_mpc.sim.loop import SimResult, simulate
 
 PATH = Path(__file__).parent / "data" / "reference_paper_nominal_8s.npz"
-#: Eight seconds of paper-nominal, with a QP fallback forced by a low start (z = 1 m: e_z(0) < -epsilon).
-OVERRIDES = ("duration_s=8.0", "seed=3", *LOW_START)
+#: Eight seconds of paper-nominal, with a QP fallback forced by a low start (z = 1 m: e_z(0) < -epsilon),
+#: without eq. (50)'s input bounds (the file predates them; its columns are the first ones of today's logs).
+OVERRIDES = ("duration_s=8.0", "seed=3", *LOW_START, "translational.input_bounds=false")
 
 
 def run() -> SimResult:

@@ -33,7 +33,7 @@ def cost(data, u):
 def test_instances_are_what_they_say():
     for mpc, x, kind in instances():
         r = make_backend("exact", mpc.constraint_qp).solve(np.array(x))
-        assert r.status == ("infeasible" if kind == "infeasible" else "optimal")
+        assert r.status == ("softened" if kind == "infeasible" else "optimal")
         assert bool(r.active) == (kind != "inactive")
 
 

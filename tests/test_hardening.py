@@ -111,7 +111,7 @@ def test_infeasible_qps_are_slackened_and_counted():
     sc = config.load("paper-nominal", ["duration_s=10", *LOW_START, "translational.discretization=euler"])
     s = summarise(simulate(sc, progress=False))
     q1 = s["vehicles"]["proposed"]
-    assert q1["qp_infeasible"] > 0 and q1["qp_failures"] >= q1["qp_infeasible"]
+    assert q1["qp_softened"] > 0 and q1["qp_failures"] == 0
     assert s["complete"] and q1["gamma_min"] < 0 < q1["fov_retention"]
 
 

@@ -100,7 +100,7 @@ def test_euler_first_row_is_dropped_and_reported():
     assert mpc.constraint_qp.dropped == (0,)
     # e(k+1|k) = e + Ts de = -2.5 < -2: no input can fix row 0
     r = mpc.solve_constrained([-2.5, 0.0, 0.0], lower=-2.0)
-    assert r.status == "infeasible"
+    assert r.status == "softened"
     assert r.slack == pytest.approx(0.5, abs=1e-12)
     assert np.all(positions(mpc, np.array([-2.5, 0, 0]), r.u)[1:] >= -2.0 - 1e-12)
     exact = g.LinearMPC(g.ErrorModel(0.1, "exact"), P=3, N=2, Q=[500, 500, 1000], R=1.0)
@@ -141,7 +141,7 @@ def test_generic_infeasible_qp_reports_and_does_not_raise(method_cap, monkeypatc
     monkeypatch.setattr(exact_mod, "MAX_CANDIDATES", method_cap)
     # u <= -1 and u >= 1 cannot both hold
     r = solve_qp(np.eye(1), np.zeros(1), np.array([[1.0], [-1.0]]), np.array([-1.0, -1.0]))
-    assert r.status == "infeasible"
+    assert r.status == "softened"
     assert r.slack > 0.0
     assert np.isfinite(r.u).all()
 

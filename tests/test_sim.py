@@ -80,7 +80,7 @@ def test_stored_reference_run():
     now = reference.arrays(reference.run())
     assert set(stored.files) == set(now)
     for key in stored.files:
-        a, b = stored[key], now[key]
+        a, b = stored[key], now[key][:, : stored[key].shape[1]]  # columns added since are appended
         if key.endswith(".guidance"):
             a, b = np.delete(a, QP_US, 1), np.delete(b, QP_US, 1)
         np.testing.assert_allclose(b, a, rtol=1e-9, atol=1e-9, err_msg=key)

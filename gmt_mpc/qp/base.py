@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from .problem import ParametricQP, QPResult
+from .problem import ParametricQP, QPResult, QPStatus
 
 #: What ``_solve`` returns: u, the kept rows' multipliers (or None), success, iterations, message.
 Answer = tuple[np.ndarray, np.ndarray | None, bool, int | None, str]
@@ -118,7 +118,12 @@ class ExternalBackend:
         if self.dropped.size:
             slack_dropped = max(float((self._dropped_violation @ x).max()), 0.0)
             slack = max(slack, slack_dropped)
-        status = "failed" if not ok else ("infeasible" if slack_dropped > 0.0 else "optimal")
+        if not ok:
+            status = QPStatus.FAILED
+        elif slack_dropped > 0.0:
+            status = QPStatus.SOFTENED
+        else:
+            status = QPStatus.OPTIMAL
         return QPResult(u=u, status=status, slack=slack, active=active, multipliers=multipliers, solver=self.name,
                         dropped=self.qp.dropped, iterations=iterations, message=message)
 

@@ -10,7 +10,16 @@ Two exact methods, both ending in a solve of the equality-constrained KKT system
   negative value is the optimum. Used while the number of candidates is small (``P = 3, N = 2``: 4 or 7).
 * **LDP / NNLS** (Lawson & Hanson, *Solving Least Squares Problems*, ch. 23), for large horizons: the QP
   is turned into a least-distance problem solved by ``scipy.optimize.nnls``; the active set it finds is
-  then re-solved exactly.
+  then re-solved exactly, and checked; a guess that fails the KKT check is finished by a primal active-set
+  method (Nocedal & Wright, *Numerical Optimization*, alg. 16.3).
+
+When no input inside the hard rows (input bounds) meets every soft row (output bounds), the answer is
+the lexicographic one (status ``"softened"``): first the least total violation ``V*`` of the soft rows, a
+linear program (``scipy.optimize.linprog``, HiGHS), then the least cost among the inputs whose violation
+is ``V*``. That set is ``{E in the hard rows: sum_i max(0, A_i E - b_i) <= V*}``, the intersection of the
+half-spaces ``sum_{i in S} (A_i E - b_i) <= V*`` over every subset ``S`` of the soft rows; the solver adds
+the one violated at the current answer (a cutting plane) and re-solves exactly until none is, which takes
+at most one round per distinct ``S``.
 
 Rows with no input in them (``C B = 0`` under Euler) are left out and reported; see
 :class:`~gmt_mpc.qp.problem.QPResult`.
@@ -24,9 +33,9 @@ from math import comb
 
 import numpy as np
 from scipy.linalg import solve_triangular
-from scipy.optimize import nnls
+from scipy.optimize import linprog, nnls
 
-from .problem import ParametricQP, QPData, QPResult
+from .problem import ParametricQP, QPData, QPResult, QPStatus
 
 #: Above this many candidate active sets the solver uses the LDP/NNLS method.
 MAX_CANDIDATES = 4096
@@ -113,7 +122,9 @@ class ExactSolver:
     def solve_u(self, x: np.ndarray) -> np.ndarray:
         """Only the optimal input sequence for parameter ``x`` (the fast path of the closed loop)."""
         if self.method == "enumeration":
-            return self._u_maps[self._pick(x)[0]] @ x
+            i, worst = self._pick(x)
+            if worst >= -TOL:
+                return self._u_maps[i] @ x
         return self.solve(x).u
 
     # -- nnls -------------------------------------------------------------------------------------------
@@ -173,12 +184,16 @@ class ExactSolver:
         Returns
         -------
         QPResult
-            ``status`` is ``"optimal"`` or ``"infeasible"``; ``slack`` is the largest violation.
+            ``status`` is ``"optimal"``, ``"softened"`` (see the module docstring) or, only if the hard rows
+            themselves cannot hold or an iteration limit is hit, ``"failed"``; ``slack`` is the largest
+            violation of a soft row.
         """
         qp = self.qp
         x = np.asarray(x, dtype=float)
         m = qp.A.shape[0]
         lam = np.zeros(m)
+        data = qp.instance(x)
+        ok = True
         if self.method == "enumeration":
             i, worst = self._pick(x)
             active = self._sets[i]
@@ -186,7 +201,6 @@ class ExactSolver:
             u = self._u_maps[i] @ x
             lam[self._set_rows[i]] = self._lam_maps[i] @ x
         else:
-            data = qp.instance(x)
             found = self._active_set_nnls(data)
             feasible_kept = found is not None
             active = found or ()
@@ -195,15 +209,68 @@ class ExactSolver:
             u_col, lam_s = _kkt_maps(qp.H, qp.A[rows], data.f[:, None], data.b[rows, None])
             u = u_col[:, 0]
             lam[rows] = lam_s[:, 0]
+            if feasible_kept and not _kkt_holds(data, self.kept, u, lam):
+                u, lam_k, ok = primal_active_set(data.H, data.f, data.A[self.kept], data.b[self.kept], u)
+                lam[:] = 0.0
+                lam[self.kept] = lam_k
+                active = tuple(int(r) for r in self.kept[lam_k > 0])
+        if not feasible_kept:
+            u, lam, ok = self._soften(data)
+            active = ()
         # Rows with no input: their violation is -b_j, whatever u is.
         slack_dropped = float(np.max(self._dropped_violation @ x, initial=0.0)) if self.dropped.size else 0.0
-        slack_kept = 0.0
-        if not feasible_kept:
-            slack_kept = float(np.max(qp.A[self.kept] @ u - qp.B_q[self.kept] @ x, initial=0.0))
-        slack = max(slack_dropped, slack_kept, 0.0)
-        status = "optimal" if (feasible_kept and slack_dropped <= 0.0) else "infeasible"
+        soft = list(qp.soft)
+        slack = max(slack_dropped, float(np.max(data.A[soft] @ u - data.b[soft], initial=0.0)), 0.0)
+        if not ok:
+            status = QPStatus.FAILED
+        elif feasible_kept and slack_dropped <= 0.0:
+            status, slack = QPStatus.OPTIMAL, 0.0
+        else:
+            status = QPStatus.SOFTENED
         return QPResult(u=u, status=status, slack=slack, active=tuple(active), multipliers=lam,
                         solver=self.name, dropped=qp.dropped, message=self.method)
+
+    # -- soft rows --------------------------------------------------------------------------------------
+    def _soften(self, data: QPData) -> tuple[np.ndarray, np.ndarray, bool]:
+        """The lexicographic answer when the kept rows cannot all hold: ``(u, multipliers, ok)``.
+
+        ``multipliers`` are those of the hard rows in the last cutting-plane QP (0 for soft rows).
+        """
+        n = data.H.shape[0]
+        hard = np.array(data.hard, dtype=int)
+        soft = np.array([i for i in self.kept if i not in set(data.hard)], dtype=int)
+        a_s, b_s, a_h, b_h = data.A[soft], data.b[soft], data.A[hard], data.b[hard]
+        u = _least_violation(a_s, b_s, a_h, b_h, n)
+        lam = np.zeros(data.A.shape[0])
+        if u is None:
+            return np.full(n, np.nan), lam, False
+        u = self._clip_to_bounds(u, data)
+        violation = np.maximum(a_s @ u - b_s, 0.0)
+        v_star = float(violation.sum())
+        start = u
+        cut_a: list[np.ndarray] = []
+        cut_b: list[float] = []
+        ok = True
+        for _ in range(soft.size + 1):
+            u, lam_all, ok = primal_active_set(data.H, data.f, np.vstack([a_h, *cut_a]) if cut_a else a_h,
+                                               np.concatenate([b_h, cut_b]), start)
+            viol = a_s @ u - b_s
+            broken = viol > 0.0
+            if float(viol[broken].sum()) <= v_star + TOL * (1.0 + v_star) or not ok:
+                break
+            cut_a.append(a_s[broken].sum(axis=0))
+            cut_b.append(v_star + float(b_s[broken].sum()))
+        lam[hard] = lam_all[: hard.size]
+        return u, lam, ok
+
+    def _clip_to_bounds(self, u: np.ndarray, data: QPData) -> np.ndarray:
+        """``u`` moved inside the hard simple-bound rows (an LP answer may miss them by its tolerance)."""
+        u = u.copy()
+        hard = set(data.hard)
+        for row, var, sign in self.qp.bounds:
+            if row in hard:
+                u[var] = min(u[var], data.b[row]) if sign > 0 else max(u[var], -data.b[row])
+        return u
 
     def _independent(self, rows: tuple[int, ...]) -> tuple[int, ...]:
         """A linearly independent subset of ``rows`` (greedy, in order)."""
@@ -214,10 +281,79 @@ class ExactSolver:
         return tuple(out)
 
 
-def solve_qp(H: np.ndarray, f: np.ndarray, A: np.ndarray, b: np.ndarray) -> QPResult:
-    """Solve one QP ``min 1/2 u'Hu + f'u  s.t.  A u <= b`` exactly (a convenience for single instances)."""
+def solve_qp(H: np.ndarray, f: np.ndarray, A: np.ndarray, b: np.ndarray, hard: tuple[int, ...] = ()) -> QPResult:
+    """Solve one QP ``min 1/2 u'Hu + f'u  s.t.  A u <= b`` exactly (a convenience for single instances).
+
+    ``hard`` rows must hold; the others are soft (see the module docstring).
+    """
     f = np.asarray(f, dtype=float)
     b = np.asarray(b, dtype=float)
     qp = ParametricQP(H=np.asarray(H, dtype=float), A=np.asarray(A, dtype=float).reshape(-1, f.size),
-                      F_q=f[:, None], B_q=b[:, None])
+                      F_q=f[:, None], B_q=b[:, None], hard=tuple(hard))
     return ExactSolver(qp).solve(np.ones(1))
+
+
+def _least_violation(a_s: np.ndarray, b_s: np.ndarray, a_h: np.ndarray, b_h: np.ndarray, n: int
+                     ) -> np.ndarray | None:
+    """An input inside ``a_h u <= b_h`` of least ``sum max(0, a_s u - b_s)`` (an LP); None if there is none."""
+    ns, nh = a_s.shape[0], a_h.shape[0]
+    a_ub = np.block([[a_s, -np.eye(ns)], [a_h, np.zeros((nh, ns))]])
+    res = linprog(np.r_[np.zeros(n), np.ones(ns)], A_ub=a_ub, b_ub=np.r_[b_s, b_h],
+                  bounds=[(None, None)] * n + [(0.0, None)] * ns, method="highs",
+                  options={"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10})
+    return res.x[:n] if res.status == 0 else None
+
+
+def _kkt_holds(data: QPData, kept: np.ndarray, u: np.ndarray, lam: np.ndarray) -> bool:
+    """Whether ``u``, ``lam`` meet the KKT conditions of the kept rows to :data:`TOL` (relative)."""
+    a, b, l_k = data.A[kept], data.b[kept], lam[kept]
+    g = a @ u - b
+    grad = data.H @ u + data.f
+    scale = 1.0 + float(np.max(np.abs(data.f), initial=0.0)) + float(np.max(np.abs(data.H @ u), initial=0.0))
+    return bool(np.all(g <= TOL * (1.0 + np.abs(b))) and np.all(l_k >= -TOL * scale)
+                and np.max(np.abs(grad + a.T @ l_k), initial=0.0) <= TOL * scale
+                and np.max(np.abs(l_k * g), initial=0.0) <= TOL * scale * (1.0 + float(np.max(np.abs(b), initial=0.0))))
+
+
+def primal_active_set(H: np.ndarray, f: np.ndarray, A: np.ndarray, b: np.ndarray, u: np.ndarray,
+                      max_iter: int | None = None) -> tuple[np.ndarray, np.ndarray, bool]:
+    """``min 1/2 u'Hu + f'u  s.t.  A u <= b`` from a feasible ``u`` (Nocedal & Wright, alg. 16.3).
+
+    Returns ``(u, multipliers, converged)``. Rows that ``u`` meets to within :data:`TOL` start active.
+    Each iteration solves the equality-constrained step on the working set, then either moves to the
+    first blocking row (and adds it) or, at a stationary point, drops the most negative multiplier.
+    """
+    m, n = A.shape
+    u = np.asarray(u, dtype=float).copy()
+    working: list[int] = []
+    for i in np.flatnonzero(A @ u - b >= -TOL * (1.0 + np.abs(b))):
+        if np.linalg.matrix_rank(A[[*working, int(i)]]) == len(working) + 1 and len(working) < n:
+            working.append(int(i))
+    lam_full = np.zeros(m)
+    for _ in range(max_iter or 20 * (m + n) + 50):
+        k = len(working)
+        kkt = np.zeros((n + k, n + k))
+        kkt[:n, :n] = H
+        kkt[:n, n:] = A[working].T
+        kkt[n:, :n] = A[working]
+        sol = np.linalg.solve(kkt, np.r_[-(H @ u + f), np.zeros(k)])
+        p, lam = sol[:n], sol[n:]
+        if np.max(np.abs(p), initial=0.0) <= TOL * (1.0 + np.max(np.abs(u), initial=0.0)):
+            if k == 0 or lam.min() >= -TOL * (1.0 + np.abs(lam).max()):
+                lam_full[:] = 0.0
+                lam_full[working] = lam
+                return u, lam_full, True
+            working.pop(int(lam.argmin()))
+            continue
+        ap = A @ p
+        alpha, block = 1.0, None
+        for i in np.flatnonzero(ap > TOL * np.linalg.norm(A, axis=1) * np.linalg.norm(p)):
+            if int(i) in working:
+                continue
+            step = max(b[i] - A[i] @ u, 0.0) / ap[i]
+            if step < alpha:
+                alpha, block = step, int(i)
+        u = u + alpha * p
+        if block is not None:
+            working.append(block)
+    return u, lam_full, False

@@ -1,18 +1,53 @@
 """QP data and the result record shared by every backend.
 
-The fallback problem of eq. (50) is written in the form
+The constrained problem of eq. (50) is written in the form
 
     minimise 1/2 E^T H E + f^T E   subject to   A E <= b,
 
-with ``f = F_q x`` and ``b = B_q x`` linear in a parameter vector ``x`` (for the MPC, ``x = [e(k), lower]``).
-``H`` and ``A`` do not depend on the parameter, which lets a backend set up once and solve many times.
+with ``f = F_q x`` and ``b = B_q x`` linear in a parameter vector ``x`` (for the MPC, ``x = [e(k)`` and the
+bounds ``]``). ``H`` and ``A`` do not depend on the parameter, which lets a backend set up once and solve many
+times. Rows are *soft* (output bounds, eq. 50's ``Y_min <= Y <= Y_max``) or *hard* (input bounds,
+``E_min <= E <= E_max``): when no input meets every row, the answer minimises the total violation of the
+soft rows inside the hard ones, then the cost (see :class:`QPResult`, status ``"softened"``).
 """
 
 from __future__ import annotations
 
+import enum
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+
+
+class QPStatus(enum.StrEnum):
+    """What happened to one QP: the one vocabulary of results, logs and summaries.
+
+    The first four are outcomes of a solve; the last three are what the closed loop's fallback policy
+    records when it replaced a backend's answer by the exact solver's (:mod:`gmt_mpc.qp.policy`).
+    ``code`` is the integer stored in numeric logs.
+    """
+
+    NONE = "none"  #: no QP was needed (the closed form met every bound)
+    OPTIMAL = "optimal"  #: solved, every row holds
+    SOFTENED = "softened"  #: no input meets the soft rows: least total violation, then least cost
+    FAILED = "failed"  #: the backend reported a failure
+    RAISED = "raised"  #: the backend raised; replaced by exact
+    INVALID = "invalid"  #: the backend's answer failed validation; replaced by exact
+    LATE = "late"  #: the backend missed the deadline; replaced by exact
+
+    @property
+    def code(self) -> int:
+        """Position in the enum, the value stored in numeric logs."""
+        return _CODES[self]
+
+    @classmethod
+    def from_code(cls, code: float) -> QPStatus:
+        """The status stored as ``code`` in a numeric log."""
+        return _MEMBERS[int(code)]
+
+
+_MEMBERS = tuple(QPStatus)
+_CODES = {s: i for i, s in enumerate(_MEMBERS)}
 
 #: Rows of ``A`` whose largest entry is below this (relative to ``max |A|``) have no input in them.
 ZERO_ROW_TOL = 1e-12
@@ -26,29 +61,55 @@ class QPData:
     f: np.ndarray
     A: np.ndarray
     b: np.ndarray
+    hard: tuple[int, ...] = ()
 
 
 @dataclass(frozen=True)
 class ParametricQP:
     """A family of QPs with fixed ``H``, ``A`` and ``f = F_q x``, ``b = B_q x``.
 
+    Parameters
+    ----------
+    H, A, F_q, B_q : numpy.ndarray
+        ``(n, n)``, ``(m, n)``, ``(n, p)``, ``(m, p)`` for ``n`` inputs, ``m`` rows, ``p`` parameters.
+    hard : tuple of int
+        Rows that must hold (input bounds); every other row is soft (output bounds). Default: none.
+
     Attributes
     ----------
     dropped : tuple of int
         Rows of ``A`` with no input in them (all entries ~0). They cannot be changed by the input, so
         backends leave them out; a violated one is reported as slack (see :class:`QPResult`).
+    bounds : tuple of (int, int, float)
+        ``(row, variable, sign)`` for each row that is a simple bound ``sign * E[variable] <= b[row]``
+        (one nonzero entry, of magnitude 1), for backends that take bounds as bounds.
     """
 
     H: np.ndarray
     A: np.ndarray
     F_q: np.ndarray
     B_q: np.ndarray
+    hard: tuple[int, ...] = ()
     dropped: tuple[int, ...] = field(init=False)
+    bounds: tuple[tuple[int, int, float], ...] = field(init=False)
 
     def __post_init__(self) -> None:
         scale = max(float(np.max(np.abs(self.A), initial=0.0)), 1.0)
         zero = np.max(np.abs(self.A), axis=1, initial=0.0) <= ZERO_ROW_TOL * scale
+        if any(zero[i] for i in self.hard):
+            raise ValueError("a hard row must hold at least one input")
         object.__setattr__(self, "dropped", tuple(int(i) for i in np.flatnonzero(zero)))
+        simple = []
+        for i, row in enumerate(self.A):
+            nz = np.flatnonzero(row)
+            if nz.size == 1 and abs(row[nz[0]]) == 1.0:
+                simple.append((i, int(nz[0]), float(row[nz[0]])))
+        object.__setattr__(self, "bounds", tuple(simple))
+
+    @property
+    def soft(self) -> tuple[int, ...]:
+        """Rows that may be violated when nothing else is possible (output bounds)."""
+        return tuple(i for i in range(self.A.shape[0]) if i not in self.hard)
 
     @property
     def kept(self) -> tuple[int, ...]:
@@ -57,7 +118,7 @@ class ParametricQP:
 
     def instance(self, x: np.ndarray) -> QPData:
         """The QP for parameter ``x``."""
-        return QPData(self.H, self.F_q @ x, self.A, self.B_q @ x)
+        return QPData(self.H, self.F_q @ x, self.A, self.B_q @ x, self.hard)
 
 
 @dataclass(frozen=True)
@@ -68,13 +129,14 @@ class QPResult:
     ----------
     u : numpy.ndarray
         The input sequence ``E`` (length N).
-    status : str
-        ``"optimal"``: solved and every constraint holds. ``"infeasible"``: some constraint cannot hold;
-        ``u`` is the optimum of the problem without the rows that cannot hold (for rows with no input in
-        them this is exactly the exact-penalty solution, since their violation does not depend on ``u``).
-        ``"failed"``: the backend reported a failure.
+    status : QPStatus
+        A ``str`` enum: ``"optimal"``: solved and every row holds. ``"softened"``: no input inside the hard
+        rows meets every soft row; ``u`` minimises the total violation ``sum max(0, A_i u - b_i)`` of the
+        soft rows (an exact L1 penalty), then the cost, over the hard rows. Rows with no input in them
+        (dropped) count in that total, and since their violation does not depend on ``u`` they change
+        nothing else. ``"failed"``: the backend reported a failure.
     slack : float
-        Largest violation ``max(A u - b)`` over all rows, 0 when feasible.
+        Largest violation ``max(A u - b)`` over the soft rows (dropped ones included), 0 when optimal.
     active : tuple of int
         Rows of ``A`` that hold with equality at ``u``.
     multipliers : numpy.ndarray or None
@@ -96,7 +158,7 @@ class QPResult:
     """
 
     u: np.ndarray
-    status: str
+    status: QPStatus
     slack: float
     active: tuple[int, ...]
     multipliers: np.ndarray | None
@@ -157,10 +219,17 @@ def validate(result: QPResult, qp: QPData, tol: float = VALIDATION_TOL) -> QPRes
     An answer passes when its status is not ``"failed"``, ``u`` is finite, the kept rows hold to
     ``tol (1 + |b|)`` and the KKT residual, relative to ``1 + |f| + |H u|``, is below ``tol``. Backends'
     own statuses are not trusted: a "solved" that breaks these checks fails. The residuals are filled in
-    for a "failed" answer too, to tell a false alarm from a real failure.
+    for a "failed" answer too, to tell a false alarm from a real failure. A ``"softened"`` answer breaks
+    soft rows on purpose; it passes when ``u`` is finite and the hard rows hold (its optimality is that of
+    a lexicographic problem, checked by the exact solver's tests, not by the KKT conditions of this QP).
     """
     if not np.all(np.isfinite(result.u)):
         return replace(result, validated=False)
+    if result.status == QPStatus.SOFTENED:
+        hard = list(qp.hard)
+        worst = float(np.max(qp.A[hard] @ result.u - qp.b[hard], initial=0.0))
+        b_scale = 1.0 + float(np.max(np.abs(qp.b[hard]), initial=0.0))
+        return replace(result, max_violation=max(worst, 0.0), validated=bool(worst <= tol * b_scale))
     keep = np.ones(qp.A.shape[0], dtype=bool)
     keep[list(result.dropped)] = False
     viol = np.maximum(qp.A[keep] @ result.u - qp.b[keep], 0.0)

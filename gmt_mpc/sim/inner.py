@@ -20,11 +20,7 @@ from ..models.error_dynamics import ErrorModel
 from ..models.quadrotor import PSI, QuadrotorParams, rk4_step
 from ..mpc import LinearMPC
 from .camera import footprint
-
-#: Rows of the per-control-step log: state, commanded voltages (before clipping to [0, 1]), saturation
-#: flag, camera, filtered references.
-LOG_ROWS = (*(f"x{i}" for i in range(12)), "v1", "v2", "v3", "v4", "saturated", "in_view", "c_x", "c_y",
-            "phi_r", "theta_r", "psi_r")
+from .record import CONTROL_COLUMNS
 
 #: Order of the attitude reference filter (3: d2eta_r without feed-through of the raw reference).
 FILTER_ORDER = 3
@@ -48,7 +44,8 @@ def period_function(scenario: Scenario, params: QuadrotorParams) -> ca.Function:
     ``(x[12], s[state_size()], cmd[4] = [a_x, a_y, a_z, psi_r], W[6, n], TP[3, n]) -> (x_end, s_end, LOG[23, n])``
 
     with ``n`` control steps per guidance period, ``W`` the disturbances and ``TP`` the true target
-    positions ``[x_mt, y_mt, z_mt]`` at each control step. ``LOG`` rows are :data:`LOG_ROWS`, logged at
+    positions ``[x_mt, y_mt, z_mt]`` at each control step. ``LOG`` rows are
+    :data:`~gmt_mpc.sim.record.CONTROL_COLUMNS`, logged at
     the start of each step (the state) and over it (the voltages).
     """
     rates = scenario.rates
@@ -111,7 +108,7 @@ class ReferencePeriod:
         raw = np.array([ref[0], ref[1], cmd[3]])
         integral = s[:3].copy()
         filters = s[3:].reshape(3, FILTER_ORDER).copy()
-        log = np.zeros((len(LOG_ROWS), self.n))
+        log = np.zeros((len(CONTROL_COLUMNS), self.n))
         for k in range(self.n):
             outs = [self.flt.derivatives(filters[i], raw[i]) for i in range(3)]
             eta_r, deta_r, ddeta_r = (np.array([o[j] for o in outs]) for j in range(3))

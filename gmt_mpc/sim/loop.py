@@ -1,8 +1,8 @@
 """The multi-rate closed loop (§5): guidance at ``rates.guidance_hz``, the compiled inner loop in between.
 
 At each guidance step every vehicle measures (eq. 9-10), computes its altitude reference (eq. 20 for
-``proposed``, eq. 29 for ``fixed-altitude``) through the reference filter, runs the translational MPC
-(eq. 51, with the QP of eq. 50 for the altitude when the closed form breaks e_z >= -epsilon) and forms the
+``proposed``, eq. 29 for ``fixed-altitude``) through the reference filter, runs the translational MPCs
+(eq. 51, or the QP of eq. 50 when the closed form breaks a bound: §4.2's rule, generalised) and forms the
 desired accelerations (eq. 52). The inner loop then runs one guidance period for all vehicles in one call.
 The vehicles share the target, disturbance and sensor sequences.
 """
@@ -13,29 +13,26 @@ import math
 import sys
 import time
 import warnings
-from dataclasses import dataclass, field
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
 from .. import _validate as v_
+from .. import guidance
 from ..config import Scenario
 from ..errors import SimulationError
 from ..guidance import LemmaWarning, ReferenceFilter
 from ..models.error_dynamics import ErrorModel
-from ..models.quadrotor import DX, DY, DZ, PHI, STATE_NAMES, THETA, X, Y, Z
-from ..mpc import LinearMPC, parameter
-from ..qp import validate
-from .exogenous import Exogenous, generate
-from .inner import FILTER_ORDER, LOG_ROWS, ReferencePeriod, initial_state, period_function
+from ..models.quadrotor import DX, DY, DZ, PHI, PSI, THETA, X, Y, Z
+from ..mpc import ConstrainedMPC, Layout, LinearMPC
+from ..qp.problem import QPStatus
+from .exogenous import generate
+from .inner import FILTER_ORDER, ReferencePeriod, initial_state, period_function
+from .record import CONTROL_COLUMNS, GUIDANCE_COLUMNS, SimResult, VehicleLog, guidance_row, status_code
 
-#: Columns of the per-guidance-step log of each vehicle.
-GUIDANCE_COLUMNS = ("t", "gamma", "lambda", "e_x", "e_y", "e_z", "de_x", "de_y", "de_z", "z_hat", "z_r_law",
-                    "z_r", "z_0", "fallback", "qp_status", "slack", "qp_us", "a_x", "a_y", "a_z", "held")
-#: ``qp_status`` codes: no QP; optimal; infeasible (slack); the backend raised; its answer failed
-#: validation; it missed the guidance deadline. The last three fall back to the exact solver.
-QP_NONE, QP_OPTIMAL, QP_INFEASIBLE, QP_FAILED, QP_INVALID, QP_LATE = 0, 1, 2, 3, 4, 5
+__all__ = ["GUIDANCE_COLUMNS", "SimResult", "VehicleLog", "simulate"]
+
 #: Attitude beyond which the plant counts as diverged (the vehicle has flipped), rad.
 DIVERGED_TILT = math.pi / 2
 #: Distance from the target beyond which the plant counts as diverged, m.
@@ -57,72 +54,99 @@ class VehicleGuidance:
     adjust : bool
         True for the proposed law (eq. 20), False for the fixed-altitude baseline (eq. 29).
     mpc : LinearMPC
-        The translational MPC.
+        The translational MPC (the same for the three axes).
+
+    Notes
+    -----
+    The loops' bounds (docs/paper-notes.md, "Input bounds"): the altitude loop's output bound is
+    eq. (19), ``e_z >= -epsilon`` for eq. (20)'s z_r; with ``translational.input_bounds`` its relative
+    acceleration ``e_a`` is kept where the collective thrust stays in ``collective_range`` (given the x-y
+    commands of the same step, since eq. 54 uses the thrust magnitude), and the x-y loops' where the tilt
+    stays within ``tilt_fraction * g tan(limit)``; the feed-forward terms of eq. (52) are subtracted.
     """
 
     def __init__(self, scenario: Scenario, adjust: bool, mpc: LinearMPC) -> None:
         tr = scenario.translational
         self.adjust = adjust
-        self.mpc = mpc
-        self.k = tuple(float(c) for c in mpc.gain[0])
         self.Ts = 1.0 / scenario.rates.guidance_hz
         self.eps = scenario.guidance.epsilon_m
         self.z0_above = scenario.guidance.z0_above_target_m  # z_0 = z_mt_hat + this (Lemma 1 or Table 3)
-        self.rule = tr.fallback_rule
-        self.backend = mpc.backend(tr.qp_solver, tr.qp_settings)
-        self.exact = mpc.backend("exact")
-        self.trusted = tr.qp_solver == "exact"  # exact by construction; every other answer is validated
-        self.deadline_us = 1e6 / scenario.rates.guidance_hz
         self.alpha = tr.alpha
         self.filter: ReferenceFilter | None = None
         self.ix = self.iy = self.iz = 0.0
-        self.qp_calls: list[np.ndarray] = []  #: the parameter x = [e_z state, lower] of every QP call
+        self.qp_calls: list[np.ndarray] = []  #: the parameter x of every altitude QP call
         self._fix: tuple[float, ...] | None = None  # the last valid position fix (z, x, y, z_mt, x_mt, y_mt)
-        self.g = scenario.quadrotor.g
-        lim = scenario.quadrotor.attitude_limits
+        q = scenario.quadrotor
+        self.g = q.g
+        lim = q.attitude_limits
         self.tan_phi, self.tan_theta = math.tan(min(lim[0], 1.5)), math.tan(min(lim[1], 1.5))
+        self.bounded = tr.input_bounds
+        full = 4.0 * q.k1 / q.m  # the largest thrust acceleration, m/s^2
+        self.thrust_min, self.thrust_max = (c * full for c in tr.collective_range)
+        self.a_x_max = tr.tilt_fraction * q.g * self.tan_theta
+        self.a_y_max = tr.tilt_fraction * q.g * self.tan_phi
+        deadline = 1.0 / scenario.rates.guidance_hz
+        inputs = 1 if self.bounded else 0
+        self.z_loop: ConstrainedMPC = mpc.constrained(Layout(lower=1, u_min=inputs, u_max=inputs), tr.qp_solver,
+                                                      tr.qp_settings, tr.fallback_rule, deadline)
+        self.xy_loop: ConstrainedMPC = mpc.constrained(Layout(u_min=inputs, u_max=inputs), tr.qp_solver,
+                                                       tr.qp_settings, tr.fallback_rule, deadline)
+
+    def _measure(self, x: np.ndarray, target: np.ndarray, nu: np.ndarray, nm: np.ndarray
+                 ) -> tuple[tuple[float, ...], bool]:
+        """The position fix (eq. 10), or the last valid one when it is missing (flagged ``held``).
+
+        The target state has the translational layout of the quadrotor's (``Z, DZ, X, DX, Y, DY``).
+        """
+        fix = (x[Z] + nu[2], x[X] + nu[0], x[Y] + nu[1], target[Z] + nm[2], target[X] + nm[0], target[Y] + nm[1])
+        if all(map(math.isfinite, fix)):
+            self._fix = fix
+            return fix, False
+        if self._fix is None:  # before the first fix: the exact initial positions
+            self._fix = (x[Z], x[X], x[Y], target[Z], target[X], target[Y])
+        return self._fix, True
+
+    def _axis(self, e: float, de: float, integral: float, feed: float, a_max: float
+              ) -> tuple[float, QPStatus, float, float]:
+        """One x-y loop: ``(e_a, outcome, u_min, u_max)`` with ``|feed + e_a| <= a_max`` when bounded."""
+        if not self.bounded:
+            u, status, _, _ = self.xy_loop.first_move(np.array([e, de, integral]))
+            return u, status, math.nan, math.nan
+        lo, hi = -a_max - feed, a_max - feed
+        u, status, _, _ = self.xy_loop.first_move(np.array([e, de, integral, lo, hi]))
+        return u, status, lo, hi
 
     def step(self, t: float, x: np.ndarray, target: np.ndarray, a_mt: np.ndarray, nu: np.ndarray,
              nm: np.ndarray, da: np.ndarray, row: np.ndarray) -> tuple[float, float, float]:
-        """Desired accelerations ``(a_x, a_y, a_z)`` (eq. 52); fills ``row`` (GUIDANCE_COLUMNS).
-
-        A missing or non-finite position fix is replaced by the last valid one (before the first, by the
-        exact initial positions) and flagged in the ``held`` column.
-        """
-        fix = (x[Z] + nu[2], x[X] + nu[0], x[Y] + nu[1], target[0] + nm[2], target[2] + nm[0], target[4] + nm[1])
-        held = 0.0
-        if all(map(math.isfinite, fix)):
-            self._fix = fix
-        else:
-            held = 1.0
-            if self._fix is None:
-                self._fix = (x[Z], x[X], x[Y], target[0], target[2], target[4])
-            fix = self._fix
-        z_hat, x_hat, y_hat, zm_hat, xm_hat, ym_hat = fix
+        """Desired accelerations ``(a_x, a_y, a_z)`` (eq. 52); fills the guidance-log ``row``."""
+        (z_hat, x_hat, y_hat, zm_hat, xm_hat, ym_hat), held = self._measure(x, target, nu, nm)
         e_x, e_y = x_hat - xm_hat, y_hat - ym_hat  # eq. (9)
-        de_x, de_y = x[DX] - target[3], x[DY] - target[5]
+        de_x, de_y = x[DX] - target[DX], x[DY] - target[DY]
         z_0 = zm_hat + self.z0_above
-        big, small = max(abs(e_x), abs(e_y)), min(abs(e_x), abs(e_y))
-        z_r_law = 2.0 * big + z_0  # eq. (20)
-        law = z_r_law if self.adjust else z_0  # eq. (29) for the baseline
+        z_r_law = guidance.z_reference(e_x, e_y, z_0)  # eq. (20)
+        law = guidance.z_reference(e_x, e_y, z_0, adjust=self.adjust)  # eq. (29) for the baseline
         if self.filter is None:
             self.filter = ReferenceFilter(self.alpha, self.Ts, initial=law)
         z_r, dz_r, ddz_r = self.filter.update(law)
         e_z, de_z = z_hat - z_r, x[DZ] - dz_r
-        k0, k1, k2 = self.k
-        u_x = k0 * e_x + k1 * de_x + k2 * self.ix  # eq. (51), first move
-        u_y = k0 * e_y + k1 * de_y + k2 * self.iy
-        ez_state = np.array([e_z, de_z, self.iz])
+        feed_x, feed_y = a_mt[0] + da[0], a_mt[1] + da[1]  # eq. (52), (53)
+        u_x, st_x, lo_x, hi_x = self._axis(e_x, de_x, self.ix, feed_x, self.a_x_max)
+        u_y, st_y, lo_y, hi_y = self._axis(e_y, de_y, self.iy, feed_y, self.a_y_max)
+        a_x, a_y = feed_x + u_x, feed_y + u_y
         # Eq. (19) is about the law's z_r (eq. 20), the MPC tracks the filtered one: in the MPC's error
         # coordinates, z_hat - z_r_law >= -epsilon reads e_z >= -epsilon + (z_r_law - z_r).
         lower = -self.eps + (law - z_r)
-        fallback, status, slack, qp_us = 0.0, QP_NONE, 0.0, 0.0
-        if self.mpc.needs_qp(ez_state, lower, self.rule):
-            fallback = 1.0
-            u_z, status, slack, qp_us = self._constrained(ez_state, lower)
+        if self.bounded:  # the thrust magnitude |a + g e_z| of eq. (54) within the collective range
+            lateral = a_x * a_x + a_y * a_y
+            lo_z = math.sqrt(max(self.thrust_min**2 - lateral, 0.0)) - self.g - ddz_r
+            hi_z = math.sqrt(max(self.thrust_max**2 - lateral, 0.0)) - self.g - ddz_r
+            xz = np.array([e_z, de_z, self.iz, lower, lo_z, hi_z])
         else:
-            u_z = k0 * e_z + k1 * de_z + k2 * self.iz
-        a_x, a_y = a_mt[0] + da[0] + u_x, a_mt[1] + da[1] + u_y  # eq. (52), (53)
+            lo_z = hi_z = math.nan
+            xz = np.array([e_z, de_z, self.iz, lower])
+        u_z, st_z, slack, qp_us = self.z_loop.first_move(xz)
+        if st_z != QPStatus.NONE:
+            self.qp_calls.append(xz)
         a_z = ddz_r + u_z
         # Anti-windup (the paper is silent): an axis whose command asks for more tilt than the attitude
         # limit allows does not integrate, so a saturated burst does not wind the integral up.
@@ -132,80 +156,15 @@ class VehicleGuidance:
         if abs(a_y) <= self.tan_phi * lift:
             self.iy += self.Ts * e_y
         self.iz += self.Ts * e_z
-        gamma = z_hat - z_r_law + self.eps  # Lemma 3 with eq. (20)'s z_r
-        lam = z_hat - z_0 + self.eps - 2.0 * small  # Lemma 4 with z_r = z_0
-        row[:] = (t, gamma, lam, e_x, e_y, e_z, de_x, de_y, de_z, z_hat, z_r_law, z_r, z_0, fallback, status,
-                  slack, qp_us, a_x, a_y, a_z, held)
+        guidance_row(row, t=t, gamma=guidance.gamma(z_hat - z_r_law, self.eps),  # Lemma 3 with eq. (20)'s z_r
+                     # Lemma 4 with z_r = z_0
+                     **{"lambda": guidance.lam(z_hat - z_0, e_x, e_y, self.eps)},
+                     e_x=e_x, e_y=e_y, e_z=e_z, de_x=de_x, de_y=de_y, de_z=de_z, z_hat=z_hat, z_r_law=z_r_law,
+                     z_r=z_r, z_0=z_0, fallback=float(st_z != QPStatus.NONE), qp_status=status_code(st_z),
+                     slack=slack, qp_us=qp_us, a_x=a_x, a_y=a_y, a_z=a_z, held=float(held),
+                     qp_status_x=status_code(st_x), qp_status_y=status_code(st_y), u_min_z=lo_z, u_max_z=hi_z,
+                     u_min_x=lo_x, u_max_x=hi_x, u_min_y=lo_y, u_max_y=hi_y)
         return a_x, a_y, a_z
-
-    def _constrained(self, ez_state: np.ndarray, lower: float) -> tuple[float, int, float, float]:
-        """First move of the QP (eq. 50), its status code, slack and solve time in microseconds.
-
-        A backend that raises, whose answer fails :func:`~gmt_mpc.qp.validate`, or that takes longer than
-        the guidance period is replaced by the exact solver for this step, and the status says which.
-        """
-        x = parameter(ez_state, lower)
-        self.qp_calls.append(x)
-        t0 = time.perf_counter_ns()
-        try:
-            res = self.backend.solve(x)
-        except Exception:  # any backend error is reported, never a crash of the run
-            res = None
-        qp_us = (time.perf_counter_ns() - t0) / 1e3
-        if res is None:
-            status = QP_FAILED
-        elif qp_us > self.deadline_us:
-            status = QP_LATE
-        elif not self.trusted and not validate(res, self.mpc.constraint_qp.instance(x)).validated:
-            status = QP_INVALID
-        else:
-            return float(res.u[0]), QP_OPTIMAL if res.status == "optimal" else QP_INFEASIBLE, res.slack, qp_us
-        res = self.exact.solve(x)
-        return float(res.u[0]), status, res.slack, qp_us
-
-
-@dataclass
-class VehicleLog:
-    """The logs of one vehicle: control rate (LOG_ROWS) and guidance rate (GUIDANCE_COLUMNS)."""
-
-    control: np.ndarray
-    guidance: np.ndarray
-
-
-@dataclass
-class SimResult:
-    """A closed-loop run. Logs are truncated to what was computed."""
-
-    scenario: Scenario
-    exo: Exogenous
-    vehicles: dict[str, VehicleLog]
-    steps: int  #: control steps computed
-    sim_wall_s: float
-    diverged_at_s: float | None = None
-    diverged_vehicle: str | None = None
-    interrupted: bool = False
-    notes: list[str] = field(default_factory=list)
-    qp_calls: dict[str, np.ndarray] = field(default_factory=dict)  #: per vehicle, the x of every QP call
-
-    @property
-    def t(self) -> np.ndarray:
-        """Control-step times of the logged steps, s."""
-        return self.exo.t[: self.steps]
-
-    def guidance_frame(self, vehicle: str = "proposed") -> Any:
-        """One vehicle's guidance-rate log as a pandas DataFrame (columns: GUIDANCE_COLUMNS)."""
-        import pandas as pd
-
-        return pd.DataFrame(self.vehicles[vehicle].guidance, columns=list(GUIDANCE_COLUMNS))
-
-    def control_frame(self, vehicle: str = "proposed") -> Any:
-        """One vehicle's control-rate log as a DataFrame: time, state (by name), commands, camera."""
-        import pandas as pd
-
-        names = [*STATE_NAMES, *LOG_ROWS[12:]]
-        frame = pd.DataFrame(self.vehicles[vehicle].control, columns=names)
-        frame.insert(0, "t", self.t)
-        return frame
 
 
 def _diverged(x: np.ndarray, target: np.ndarray) -> bool:
@@ -213,7 +172,7 @@ def _diverged(x: np.ndarray, target: np.ndarray) -> bool:
         return True
     if abs(x[PHI]) > DIVERGED_TILT or abs(x[THETA]) > DIVERGED_TILT:
         return True
-    return max(abs(x[X] - target[2]), abs(x[Y] - target[4]), abs(x[Z] - target[0])) > DIVERGED_RANGE
+    return max(abs(x[X] - target[X]), abs(x[Y] - target[Y]), abs(x[Z] - target[Z])) > DIVERGED_RANGE
 
 
 ENGINES = ("compiled", "reference")
@@ -248,7 +207,7 @@ def simulate(scenario: Scenario, progress: bool | None = None, engine: str = "co
     n = scenario.rates.steps_per_guidance
     n_c = exo.w.shape[0]
     n_g = exo.uav_error.shape[0]
-    ctrl = np.full((nv, n_c, len(LOG_ROWS)), np.nan)
+    ctrl = np.full((nv, n_c, len(CONTROL_COLUMNS)), np.nan)
     glog = np.full((nv, n_g, len(GUIDANCE_COLUMNS)), np.nan)
     x0 = np.array([*scenario.initial.xi, *scenario.initial.eta], dtype=float)
     if v_.choice("engine", engine, ENGINES) == "compiled":
@@ -257,7 +216,7 @@ def simulate(scenario: Scenario, progress: bool | None = None, engine: str = "co
     else:
         io = _ReferenceBuffers(ReferencePeriod(scenario, params), nv, n)
     io.x[:] = x0
-    io.s[:] = initial_state((x0[PHI], x0[THETA], x0[10]))
+    io.s[:] = initial_state((x0[PHI], x0[THETA], x0[PSI]))
     result = SimResult(scenario, exo, {}, 0, 0.0)
     bar = _progress_bar(n_g, progress)
     t_start = time.perf_counter()
@@ -271,7 +230,7 @@ def simulate(scenario: Scenario, progress: bool | None = None, engine: str = "co
                 io.cmd[v, :3] = guid[v].step(t, io.x[v], exo.target[k0], exo.target_accel[k0], exo.uav_error[j],
                                              exo.mt_error[j], exo.accel_error[j], glog[v, j])
             io.w[:] = _pad(exo.w[k0:k1], n)
-            io.tp[:] = _pad(exo.target[k0:k1][:, [2, 4, 0]], n)
+            io.tp[:] = _pad(exo.target[k0:k1][:, [X, Y, Z]], n)
             io.evaluate()
             ctrl[:, k0:k1] = io.log[:, : k1 - k0]
             done = k1
@@ -293,7 +252,8 @@ def simulate(scenario: Scenario, progress: bool | None = None, engine: str = "co
     n_gd = -(-done // n)
     result.steps = done
     result.vehicles = {name: VehicleLog(ctrl[v, :done], glog[v, :n_gd]) for v, name in enumerate(names)}
-    result.qp_calls = {name: np.array(guid[v].qp_calls).reshape(-1, 4) for v, name in enumerate(names)}
+    width = 6 if scenario.translational.input_bounds else 4
+    result.qp_calls = {name: np.array(guid[v].qp_calls).reshape(-1, width) for v, name in enumerate(names)}
     return result
 
 
@@ -343,7 +303,7 @@ class _ReferenceBuffers:
         self.period = period
         self.x, self.s, self.cmd = np.zeros((nv, 12)), np.zeros((nv, 3 + 3 * FILTER_ORDER)), np.zeros((nv, 4))
         self.w, self.tp = np.zeros((n, 6)), np.zeros((n, 3))
-        self.log = np.zeros((nv, n, len(LOG_ROWS)))
+        self.log = np.zeros((nv, n, len(CONTROL_COLUMNS)))
 
     def evaluate(self) -> None:
         for v in range(self.x.shape[0]):

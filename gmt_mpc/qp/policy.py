@@ -1,0 +1,65 @@
+"""The fallback policy of the closed loop: a backend's answer is used only if it can be trusted.
+
+A backend that raises, whose answer fails :func:`~gmt_mpc.qp.problem.validate`, that reports a failure,
+or that takes longer than the deadline (the guidance period) is replaced by the exact solver for that
+solve, and the outcome says which (:class:`~gmt_mpc.qp.problem.QPStatus`). External backends get the hard
+QP; when it has no feasible point they report a failure and the exact solver gives the softened answer.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from .problem import ParametricQP, QPResult, QPStatus, validate
+from .registry import Backend
+
+
+class Fallback:
+    """Solve with ``backend``; replace an answer that cannot be trusted by ``exact``'s.
+
+    Parameters
+    ----------
+    qp : ParametricQP
+    backend, exact : Backend
+        The chosen backend, and the exact solver of the same QP (they may be the same object).
+    deadline_us : float
+        An answer that takes longer than this, in microseconds, counts as late.
+    """
+
+    def __init__(self, qp: ParametricQP, backend: Backend, exact: Backend, deadline_us: float = np.inf) -> None:
+        self.qp = qp
+        self.backend = backend
+        self.exact = exact
+        self.trusted = backend is exact  # exact by construction; every other answer is validated
+        self.deadline_us = deadline_us
+
+    def solve(self, x: np.ndarray) -> tuple[QPResult, QPStatus, float]:
+        """``(result, outcome, backend time in us)`` for parameter ``x``.
+
+        ``outcome`` is the result's status when the backend's answer is used, else RAISED, LATE, INVALID
+        or FAILED (the backend said it failed), and ``result`` is then the exact solver's.
+        """
+        t0 = time.perf_counter_ns()
+        try:
+            res: QPResult | None = self.backend.solve(x)
+        except Exception:  # any backend error is reported, never a crash of the run
+            res = None
+        us = (time.perf_counter_ns() - t0) / 1e3
+        if res is None:
+            outcome = QPStatus.RAISED
+        elif us > self.deadline_us:
+            outcome = QPStatus.LATE
+        elif self.trusted:
+            return res, res.status, us
+        elif res.status == QPStatus.FAILED:
+            outcome = QPStatus.FAILED
+        elif not validate(res, self.qp.instance(x)).validated:
+            outcome = QPStatus.INVALID
+        else:
+            return res, res.status, us
+        exact = self.exact.solve(x)
+        if outcome == QPStatus.FAILED and exact.status == QPStatus.SOFTENED:
+            outcome = QPStatus.SOFTENED  # the backend was right: the hard QP has no feasible point
+        return exact, outcome, us
