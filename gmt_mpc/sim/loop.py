@@ -136,10 +136,15 @@ class VehicleGuidance:
         # Eq. (19) is about the law's z_r (eq. 20), the MPC tracks the filtered one: in the MPC's error
         # coordinates, z_hat - z_r_law >= -epsilon reads e_z >= -epsilon + (z_r_law - z_r).
         lower = -self.eps + (law - z_r)
-        if self.bounded:  # the thrust magnitude |a + g e_z| of eq. (54) within the collective range
+        if self.bounded:
+            # The thrust magnitude |a + g e_z| of eq. (54) within the collective range, and enough lift
+            # for this step's x-y commands within the tilt limits (tan(theta) = a_x / (g + a_z)): the x-y
+            # loops come first, since losing them loses the target.
             lateral = a_x * a_x + a_y * a_y
-            lo_z = math.sqrt(max(self.thrust_min**2 - lateral, 0.0)) - self.g - ddz_r
-            hi_z = math.sqrt(max(self.thrust_max**2 - lateral, 0.0)) - self.g - ddz_r
+            hi = math.sqrt(max(self.thrust_max**2 - lateral, 0.0)) - self.g
+            lo = max(math.sqrt(max(self.thrust_min**2 - lateral, 0.0)),
+                     abs(a_x) / self.tan_theta, abs(a_y) / self.tan_phi) - self.g
+            lo_z, hi_z = min(lo, hi) - ddz_r, hi - ddz_r
             xz = np.array([e_z, de_z, self.iz, lower, lo_z, hi_z])
         else:
             lo_z = hi_z = math.nan
