@@ -73,3 +73,27 @@ def choice(name: str, value: object, options: Iterable[str]) -> str:
         hint = f" (did you mean {near[0]!r}?)" if near else ""
         raise UnknownNameError(f"{name} ({value!r}) must be one of {', '.join(map(repr, opts))}{hint}")
     return value
+
+
+def horizon_steps(name: str, value: object, Ts: float) -> int:
+    """A horizon in steps from ``int`` steps or ``"<seconds>s"``.
+
+    Examples
+    --------
+    >>> horizon_steps("P", "0.3s", 0.1)
+    3
+    """
+    if isinstance(value, str):
+        text = value.strip()
+        if not text.endswith("s"):
+            raise ParameterError(f"{name} ({value!r}) must be an integer number of steps or seconds like '3s'")
+        try:
+            seconds = float(text[:-1])
+        except ValueError as exc:
+            raise ParameterError(f"{name} ({value!r}) must be an integer number of steps or seconds like '3s'"
+                                 ) from exc
+        steps = seconds / Ts
+        if not math.isfinite(steps) or abs(steps - round(steps)) > 1e-9 * max(1.0, abs(steps)):
+            raise ParameterError(f"{name} ({value!r}) must be a whole number of sampling periods Ts ({Ts} s)")
+        return integer(name, round(steps), minimum=1)
+    return integer(name, value, minimum=1)

@@ -7,6 +7,7 @@ shows it), 130 interrupted (the partial results are written).
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 import warnings
 from collections.abc import Sequence
@@ -15,6 +16,15 @@ from . import __version__, config
 from .errors import ConfigError, GmtMpcError
 
 EXIT_OK, EXIT_DIVERGED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+#: The flag that sets each library parameter that messages name (the library never names a flag).
+FLAGS = {"overrides": "--set", "grid": "--grid", "seeds": "--seeds", "out": "--out", "dask": "--dask"}
+#: A parameter name at the start of a message (or of a message it wraps), or ``pass <switch>=True``.
+_PARAMETER = re.compile(rf"(?:^|(?<=: ))({'|'.join(FLAGS)})(?=[ :])|pass (resume|force)=True")
+
+
+def _flags(message: str) -> str:
+    """A library message as the command line says it: parameter names replaced by their flags."""
+    return _PARAMETER.sub(lambda m: FLAGS[m[1]] if m[1] else f"use --{m[2]}", message)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -84,12 +94,14 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _load(args: argparse.Namespace) -> config.Scenario:
+    from .build import load
+
     overrides = list(args.set)
     if getattr(args, "seed", None) is not None:
         overrides.append(f"seed={args.seed}")
     if getattr(args, "qp_solver", None):
         overrides.append(f'translational.qp_solver="{args.qp_solver}"')
-    return config.load(args.scenario, overrides)
+    return load(args.scenario, overrides)
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -99,7 +111,7 @@ def _run(args: argparse.Namespace) -> int:
     scenario = _load(args)
     folder, note = run_folder(args.out, scenario, args.force)
     if note and not args.quiet:
-        print(f"note: {note}", file=sys.stderr)
+        print(f"note: {_flags(note)}", file=sys.stderr)
     result = simulate(scenario, progress=None if not args.quiet else False)
     summary = write_run(result, folder, plots=not args.no_plots)
     if not args.quiet:
@@ -235,7 +247,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except GmtMpcError as exc:
         if args.debug:
             raise
-        print(f"gmt-mpc: error: {exc}", file=sys.stderr)
+        print(f"gmt-mpc: error: {_flags(str(exc))}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:  # before the closed loop started (it handles Ctrl-C itself): nothing to keep
         print("gmt-mpc: interrupted before any result was computed; nothing written", file=sys.stderr)

@@ -2,7 +2,8 @@
 
 Every error gmt-mpc raises on purpose derives from :class:`GmtMpcError`, so a caller (and the CLI) can
 catch one type. Bad values are also :class:`ValueError`, bad types also :class:`TypeError`, so code that
-expects the built-in types keeps working.
+expects the built-in types keeps working. The one warning class, :class:`LemmaWarning`, is here too.
+Messages name the library's parameters (``overrides``, ``resume=True``); the CLI names its flags.
 """
 
 from __future__ import annotations
@@ -20,6 +21,18 @@ class ParameterTypeError(GmtMpcError, TypeError):
     """A parameter has the wrong type."""
 
 
+class FieldError(ParameterError):
+    """A field of a parameter record breaks a rule: the message is ``"<record>.<field> <rule>"``.
+
+    ``field`` and ``rule`` are kept apart so that a loader that knows the record by another name (the
+    scenario section ``quadrotor`` for ``QuadrotorParams``) can name the field its own way.
+    """
+
+    def __init__(self, record: str, field: str, rule: str) -> None:
+        super().__init__(f"{record}.{field} {rule}")
+        self.record, self.field, self.rule = record, field, rule
+
+
 class UnknownNameError(ParameterError):
     """A name (discretisation, solver, terrain, ...) that is not one of the known choices."""
 
@@ -34,3 +47,7 @@ class ConfigError(ParameterError):
 
 class SimulationError(GmtMpcError):
     """The closed loop could not run (not a divergence, which is reported in the summary)."""
+
+
+class LemmaWarning(UserWarning):
+    """A choice breaks a sufficient condition of the paper (Lemma 1's bound on z_0)."""

@@ -15,10 +15,7 @@ import numpy as np
 import scipy.linalg
 
 from . import _validate as v
-
-
-class LemmaWarning(UserWarning):
-    """A choice breaks a sufficient condition of the paper (Lemma 1's bound on z_0)."""
+from .errors import LemmaWarning
 
 
 @dataclass(frozen=True)

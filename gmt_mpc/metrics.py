@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from . import __version__
+from ._version import __version__
 from .sim.inner import LOG_ROWS
 from .sim.loop import GUIDANCE_COLUMNS, QP_FAILED, QP_INFEASIBLE, QP_INVALID, QP_LATE, SimResult, VehicleLog
 

@@ -14,44 +14,18 @@ with the model's ``Ts``; the seconds must be a whole number of steps.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
 from . import _validate as v
+from ._validate import horizon_steps
+from .choices import RULES
 from .errors import ParameterError, ParameterTypeError
 from .models.error_dynamics import POSITION, ErrorModel, check_horizons
 from .qp import ParametricQP, QPResult, make_backend
 from .qp.registry import Backend
-
-#: Decision rules of §4.2 for when to call the QP.
-RULES = ("horizon", "paper")
-
-
-def horizon_steps(name: str, value: object, Ts: float) -> int:
-    """A horizon in steps from ``int`` steps or ``"<seconds>s"``.
-
-    Examples
-    --------
-    >>> horizon_steps("P", "0.3s", 0.1)
-    3
-    """
-    if isinstance(value, str):
-        text = value.strip()
-        if not text.endswith("s"):
-            raise ParameterError(f"{name} ({value!r}) must be an integer number of steps or seconds like '3s'")
-        try:
-            seconds = float(text[:-1])
-        except ValueError as exc:
-            raise ParameterError(f"{name} ({value!r}) must be an integer number of steps or seconds like '3s'"
-                                 ) from exc
-        steps = seconds / Ts
-        if not math.isfinite(steps) or abs(steps - round(steps)) > 1e-9 * max(1.0, abs(steps)):
-            raise ParameterError(f"{name} ({value!r}) must be a whole number of sampling periods Ts ({Ts} s)")
-        return v.integer(name, round(steps), minimum=1)
-    return v.integer(name, value, minimum=1)
 
 
 def _weights(Q: object, R: object, N: int) -> tuple[np.ndarray, np.ndarray]:

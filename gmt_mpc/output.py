@@ -53,13 +53,13 @@ def run_folder(out: str | Path | None, scenario: config.Scenario, force: bool = 
     """
     base = Path(out) if out is not None else Path("runs") / f"{scenario.name}-seed{scenario.seed}"
     if base.exists() and not base.is_dir():
-        raise GmtMpcError(f"--out {str(base)!r} exists and is not a folder")
+        raise GmtMpcError(f"out {str(base)!r} exists and is not a folder")
     if force or not base.exists() or not any(base.iterdir()):
         return base, None
     i = 2
     while (cand := base.with_name(f"{base.name}-{i}")).exists():
         i += 1
-    return cand, f"{base} exists; writing to {cand} instead (use --force to overwrite)"
+    return cand, f"{base} exists; writing to {cand} instead (pass force=True to overwrite)"
 
 
 def guidance_table(result: SimResult) -> tuple[list[str], np.ndarray]:

@@ -20,7 +20,8 @@ from typing import Any
 
 import numpy as np
 
-from . import config
+from .build import load
+from .config import assignment, parse_grid
 from .errors import ConfigError, GmtMpcError
 from .output import atomic_write, write_json, write_text
 
@@ -30,56 +31,6 @@ METRICS = ("gamma_min", "lambda_min", "fov_retention", "first_loss_s", "max_abs_
 #: Row fields that depend on the machine, not on the run (left out when comparing sweeps).
 WALL_FIELDS = ("sim_wall_s", "qp_solve_us_median")
 ROWS_FILE = "rows.jsonl"
-
-
-def parse_grid(specs: Sequence[str]) -> dict[str, list[Any]]:
-    """``["translational.N=2,3", ...]`` -> ``{"translational.N": [2, 3]}``; values are TOML scalars.
-
-    Raises ConfigError naming the spec for a missing ``=``, an empty value list, or a repeated key.
-    """
-    grid: dict[str, list[Any]] = {}
-    for spec in specs:
-        key, sep, text = spec.partition("=")
-        key = key.strip()
-        if not sep or not key or not text.strip():
-            raise ConfigError(f"--grid {spec!r} must look like KEY=V1,V2,... e.g. translational.N=2,3")
-        if key in grid:
-            raise ConfigError(f"--grid {key} is given twice")
-        grid[key] = [_scalar(key, v.strip()) for v in _split(text)]
-    return grid
-
-
-def _split(text: str) -> list[str]:
-    """Comma-separated values; brackets keep their commas (``Q=[1,2,3],[4,5,6]``)."""
-    out, depth, cur = [], 0, ""
-    for ch in text:
-        depth += ch in "[{"
-        depth -= ch in "]}"
-        if ch == "," and depth == 0:
-            out.append(cur)
-            cur = ""
-        else:
-            cur += ch
-    return [*out, cur]
-
-
-def _scalar(key: str, text: str) -> Any:
-    import tomllib
-
-    if not text:
-        raise ConfigError(f"--grid {key}: empty value")
-    try:
-        return tomllib.loads(f"v = {text}")["v"]
-    except tomllib.TOMLDecodeError:
-        if any(c in text for c in "[]{}\"'="):
-            raise ConfigError(f"--grid {key}: cannot parse value {text!r} as TOML") from None
-        return text
-
-
-def _assignment(key: str, value: Any) -> str:
-    import tomli_w
-
-    return f"{key}={tomli_w.dumps({'v': value})[4:].strip()}"
 
 
 @dataclass(frozen=True)
@@ -95,7 +46,7 @@ class Run:
         return f"{self.point}-{self.seed}"
 
     def overrides(self, base: Sequence[str]) -> list[str]:
-        return [*base, *(_assignment(k, v) for k, v in self.values), f"seed={self.seed}"]
+        return [*base, *(assignment(k, v) for k, v in self.values), f"seed={self.seed}"]
 
 
 def plan(scenario: str | Path, grid: Mapping[str, Sequence[Any]], seeds: int | Sequence[int],
@@ -103,16 +54,16 @@ def plan(scenario: str | Path, grid: Mapping[str, Sequence[Any]], seeds: int | S
     """Every (grid point, seed), each grid point validated up front (a bad value fails before any run)."""
     seed_list = list(range(seeds)) if isinstance(seeds, int) else list(seeds)
     if not seed_list:
-        raise ConfigError("--seeds must be at least 1")
+        raise ConfigError("seeds must be at least 1")
     keys = list(grid)
     runs = []
     for point, combo in enumerate(itertools.product(*(grid[k] for k in keys))):
         values = tuple(zip(keys, combo, strict=True))
         probe = Run(point, values, seed_list[0])
         try:
-            config.load(scenario, probe.overrides(overrides))
+            load(scenario, probe.overrides(overrides))
         except ConfigError as exc:
-            raise ConfigError(f"--grid {', '.join(f'{k}={v!r}' for k, v in values)}: {exc}") from None
+            raise ConfigError(f"grid {', '.join(f'{k}={v!r}' for k, v in values)}: {exc}") from None
         runs += [Run(point, values, s) for s in seed_list]
     return runs
 
@@ -128,7 +79,7 @@ def run_one(scenario: str, overrides: Sequence[str], run: Run) -> list[dict[str,
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            sc = config.load(scenario, run.overrides(overrides))
+            sc = load(scenario, run.overrides(overrides))
             s = summarise(simulate(sc, progress=False))
     except Exception as exc:  # a failed run is a row with its error, never the end of the sweep
         return [{**base, "vehicle": None, "error": f"{type(exc).__name__}: {exc}"}]
@@ -171,7 +122,7 @@ def _dask(scenario: str, overrides: Sequence[str], runs: Sequence[Run], address:
     try:
         from distributed import Client, as_completed
     except ImportError as exc:
-        raise ConfigError("--dask needs dask.distributed: pip install 'gmt-mpc[sweep]'") from exc
+        raise ConfigError("dask needs dask.distributed: pip install 'gmt-mpc[sweep]'") from exc
     try:
         client = Client(address, timeout=10)
     except (OSError, TimeoutError, ValueError) as exc:
@@ -269,7 +220,7 @@ def sweep(scenario: str | Path = "paper-nominal", grid: Mapping[str, Sequence[An
     rows_path = folder / ROWS_FILE if folder else None
     if folder:
         if folder.exists() and any(folder.iterdir()) and not resume:
-            raise ConfigError(f"--out {str(folder)!r} is not empty; use --resume to continue that sweep")
+            raise ConfigError(f"out {str(folder)!r} is not empty; pass resume=True to continue that sweep")
         folder.mkdir(parents=True, exist_ok=True)
     done_rows = _read_rows(rows_path) if (rows_path and resume) else []
     done = {r["run_id"] for r in done_rows}

@@ -7,10 +7,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .build import rotational_mpc, translational_mpc
 from .config import Scenario
 from .mpc import LinearMPC
-from .sim.inner import rotational_mpc
-from .sim.loop import translational_mpc
 
 
 @dataclass(frozen=True)

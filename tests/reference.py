@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 
 from gmt_mpc import config
-from gmt_mpc.bench import LOW_START
 from gmt_mpc.sim.loop import SimResult, simulate
+from tests.conftest import LOW_START
 
 PATH = Path(__file__).parent / "data" / "reference_paper_nominal_8s.npz"
 #: Eight seconds of paper-nominal, with a QP fallback forced by a low start (z = 1 m: e_z(0) < -epsilon).

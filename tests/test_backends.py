@@ -7,9 +7,9 @@ import pytest
 
 import gmt_mpc as g
 from gmt_mpc import bench, cli
-from gmt_mpc.bench import LOW_START
 from gmt_mpc.errors import SolverError
 from gmt_mpc.qp import BackendUnavailableError, available, check, make_backend, validate
+from tests.conftest import LOW_START
 
 #: Backends that must be exact to 1e-6 on these instances (at bench.TIGHT settings where listed).
 ACCURATE = ["exact", "daqp", "osqp", "qpsolvers:daqp", "qpsolvers:quadprog", "qpsolvers:piqp",

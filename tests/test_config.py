@@ -4,7 +4,7 @@ import dataclasses
 
 import pytest
 
-from gmt_mpc import config
+from gmt_mpc import build, config
 from gmt_mpc.errors import ConfigError
 
 BUNDLED = ("paper-nominal", "paper-accel-error", "terrain", "paper-literal")
@@ -58,7 +58,7 @@ def test_defaults_are_the_papers_where_it_gives_them():
 ])
 def test_rules_name_the_key(overrides, match):
     with pytest.raises(ConfigError, match=match):
-        config.load("paper-nominal", overrides)
+        build.load("paper-nominal", overrides)  # the schema's rules and the physics' (the solver check)
 
 
 def test_assumption2_override():
@@ -92,8 +92,8 @@ def test_bad_sources(tmp_path):
 
 
 @pytest.mark.parametrize(("assignment", "match"), [
-    ("translational.NN=2", r"--set: unknown key translational.NN \(did you mean translational.N\?\)"),
-    ("nosuch.key=1", "--set: unknown key nosuch.key"),
+    ("translational.NN=2", r"overrides: unknown key translational.NN \(did you mean translational.N\?\)"),
+    ("nosuch.key=1", "overrides: unknown key nosuch.key"),
     ("translational=2", "translational .* must be a table"),
     ("translational.Q=[1,2", "cannot parse value"),
     ("no-equals-sign", "must look like KEY=VALUE"),

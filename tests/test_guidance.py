@@ -10,6 +10,7 @@ from hypothesis import strategies as st
 
 import gmt_mpc as g
 from gmt_mpc import guidance as gd
+from gmt_mpc.errors import LemmaWarning
 
 TABLE3 = gd.ErrorBounds(uav=(0.10, 0.15, 0.10), mt=(0.10, 0.15, 0.10))
 EPS = 2.0
@@ -23,7 +24,7 @@ def test_table3_regions():
 
 def test_table3_initial_condition():
     L_C = gd.critical_region(EPS, TABLE3)
-    with pytest.warns(gd.LemmaWarning, match="Lemma 1"):
+    with pytest.warns(LemmaWarning, match="Lemma 1"):
         z0 = gd.z0_offset(0.0, 2.8, L_C)
     assert z0 == pytest.approx(2.8)
     # xi(0) = [200 0 50 0 50 0] cm: z = 2 m, x = y = 0.5 m, target at the origin
@@ -41,7 +42,7 @@ def test_lemma1_z0_and_no_warning_when_it_holds(recwarn):
     assert gd.z0_lemma1(1.5, L_C) == pytest.approx(4.5)
     assert gd.z0_lemma1(1.5, L_C, margin=0.5) == pytest.approx(5.0)
     gd.z0_offset(1.5, 3.2, L_C)
-    assert not [w for w in recwarn if issubclass(w.category, gd.LemmaWarning)]
+    assert not [w for w in recwarn if issubclass(w.category, LemmaWarning)]
 
 
 def test_trusted_region_and_footprint():

@@ -14,11 +14,11 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from gmt_mpc import config
-from gmt_mpc.bench import LOW_START
-from gmt_mpc.errors import ConfigError
+from gmt_mpc import build, config
+from gmt_mpc.errors import ConfigError, LemmaWarning
 from gmt_mpc.metrics import summarise
 from gmt_mpc.sim.loop import GUIDANCE_COLUMNS, simulate
+from tests.conftest import LOW_START
 
 BASES = [config.read(name) for name in ("paper-nominal", "paper-accel-error", "terrain", "paper-literal")]
 KEYS = [  # every (section, key) of the schema, for mutations that hit real keys
@@ -58,7 +58,7 @@ def test_fuzzed_scenarios_load_or_raise_config_error(data):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         try:
-            sc = config.from_dict(data)
+            sc = build.check(config.from_dict(data))
         except ConfigError as exc:
             assert str(exc) and "\n" not in str(exc)
             return
@@ -78,17 +78,15 @@ def test_fuzzed_scenarios_load_or_raise_config_error(data):
 ])
 def test_more_rules_name_the_key(overrides, match):
     with pytest.raises(ConfigError, match=match):
-        config.load("paper-nominal", overrides)
+        build.load("paper-nominal", overrides)
 
 
 def test_lemma1_warning_names_the_key():
-    from gmt_mpc.guidance import LemmaWarning
-
     with pytest.warns(LemmaWarning, match=r"guidance.dz0_m \(2.8\) is below L_C \(3 m\)"):
-        config.load("paper-nominal")
+        build.load("paper-nominal")
     with warnings.catch_warnings():
         warnings.simplefilter("error", LemmaWarning)
-        config.load("paper-nominal", ["guidance.z0_mode=lemma1"])  # Lemma 1 holds: no warning
+        build.load("paper-nominal", ["guidance.z0_mode=lemma1"])  # Lemma 1 holds: no warning
 
 
 def test_sensor_dropouts_hold_the_last_fix():

@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 
 from gmt_mpc import config
-from gmt_mpc.bench import LOW_START
 from gmt_mpc.metrics import WALL_TIME_FIELDS, summarise
 from gmt_mpc.qp import registry
 from gmt_mpc.sim import camera, exogenous
 from gmt_mpc.sim.loop import GUIDANCE_COLUMNS, simulate
 from tests import reference
+from tests.conftest import LOW_START
 
 QP_US = GUIDANCE_COLUMNS.index("qp_us")
 

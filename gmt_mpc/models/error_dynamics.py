@@ -16,9 +16,8 @@ import casadi as ca
 import numpy as np
 
 from .. import _validate as v
+from ..choices import DISCRETIZATIONS
 from ..errors import ParameterError
-
-DISCRETIZATIONS = ("euler", "exact")
 
 #: Indices in the error state ``[e, de/dt, int e]``.
 POSITION, RATE, INTEGRAL = 0, 1, 2

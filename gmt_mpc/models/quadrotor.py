@@ -18,6 +18,7 @@ import casadi as ca
 import numpy as np
 
 from .. import _validate as v
+from ..errors import FieldError
 
 #: Indices of the state vector.
 Z, DZ, X, DX, Y, DY, PHI, DPHI, THETA, DTHETA, PSI, DPSI = range(12)
@@ -29,6 +30,15 @@ MIXING = np.array([[-1.0, 0.0, 1.0, 0.0],
                    [-1.0, 1.0, -1.0, 1.0],
                    [1.0, 1.0, 1.0, 1.0]])
 MIXING_INV = np.linalg.inv(MIXING)
+
+
+_RECORD = "QuadrotorParams"
+
+
+def _rule(field: str, ok: bool, rule: str) -> None:
+    """Raise a :class:`~gmt_mpc.errors.FieldError` of ``QuadrotorParams.<field>`` unless ``ok``."""
+    if not ok:
+        raise FieldError(_RECORD, field, rule)
 
 
 @dataclass(frozen=True)
@@ -76,17 +86,18 @@ class QuadrotorParams:
     attitude_limits: tuple[float, float, float] = (math.pi / 4, math.pi / 4, math.pi)
 
     def __post_init__(self) -> None:
-        for name in ("Ixx", "Iyy", "Izz", "l", "m", "g", "k1", "c_yaw", "T_pwm"):
-            v.positive(f"QuadrotorParams.{name}", getattr(self, name))
-        for name in ("J_r", "h0", "h1"):
-            v.nonnegative(f"QuadrotorParams.{name}", getattr(self, name))
-        if 4.0 * self.k1 <= self.m * self.g:
-            raise v.ParameterError(f"QuadrotorParams.k1 ({self.k1}) must exceed m g / 4 ({self.m * self.g / 4}) "
-                                   "so that the motors can lift the vehicle")
-        if len(self.attitude_limits) != 3:
-            raise v.ParameterError("QuadrotorParams.attitude_limits must have 3 values (phi, theta, psi)")
+        for name in ("Ixx", "Iyy", "Izz", "l", "m", "g", "k1", "c_yaw", "T_pwm", "J_r", "h0", "h1"):
+            value = getattr(self, name)
+            if name in ("J_r", "h0", "h1"):
+                _rule(name, v.real(f"{_RECORD}.{name}", value) >= 0, f"({value!r}) must be >= 0")
+            else:
+                _rule(name, v.real(f"{_RECORD}.{name}", value) > 0, f"({value!r}) must be > 0")
+        _rule("k1", 4.0 * self.k1 > self.m * self.g,
+              f"({self.k1}) must exceed m g / 4 ({self.m * self.g / 4}) so that the motors can lift the vehicle")
+        _rule("attitude_limits", len(self.attitude_limits) == 3, "must have 3 values (phi, theta, psi)")
         for name, lim in zip(("phi", "theta", "psi"), self.attitude_limits, strict=True):
-            v.positive(f"QuadrotorParams.attitude_limits.{name}", lim)
+            _rule(f"attitude_limits.{name}", v.real(f"{_RECORD}.attitude_limits.{name}", lim) > 0,
+                  f"({lim!r}) must be > 0")
 
     # Coefficients of eq. (1), with the paper's names.
     @property

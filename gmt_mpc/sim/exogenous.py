@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from ..build import terrain
 from ..config import Channel, Scenario, Sensors
 from ..models.target import TargetModel
 
@@ -97,7 +98,7 @@ def generate(scenario: Scenario) -> Exogenous:
     vel = planar[0, [1, 3]] + np.vstack([np.zeros(2), np.cumsum(accel[:-1] * h, axis=0)])
     pos = planar[0, [0, 2]] + np.vstack([np.zeros(2), np.cumsum(vel[:-1] * h + 0.5 * accel[:-1] * h * h, axis=0)])
     planar[:, [0, 2]], planar[:, [1, 3]] = pos, vel
-    model = TargetModel(scenario.terrain.build())
+    model = TargetModel(terrain(scenario))
     target, az = _columns(model.full_state, planar, accel)
     target_accel = np.column_stack([accel, az.ravel()])
     # Disturbances, held over each control step.

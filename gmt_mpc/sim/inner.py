@@ -13,12 +13,11 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from ..build import rotational_mpc
 from ..config import Scenario
 from ..control import FeedbackLinearisation, attitude_step
 from ..guidance import ReferenceFilter
-from ..models.error_dynamics import ErrorModel
 from ..models.quadrotor import PSI, QuadrotorParams, rk4_step
-from ..mpc import LinearMPC
 from .camera import footprint
 
 #: Rows of the per-control-step log: state, commanded voltages (before clipping to [0, 1]), saturation
@@ -28,13 +27,6 @@ LOG_ROWS = (*(f"x{i}" for i in range(12)), "v1", "v2", "v3", "v4", "saturated", 
 
 #: Order of the attitude reference filter (3: d2eta_r without feed-through of the raw reference).
 FILTER_ORDER = 3
-
-
-def rotational_mpc(scenario: Scenario) -> LinearMPC:
-    """The attitude loop's MPC from the scenario."""
-    rot = scenario.rotational
-    model = ErrorModel(1.0 / scenario.rates.control_hz, rot.discretization)
-    return LinearMPC(model, rot.P, rot.N, rot.Q, rot.R)
 
 
 def state_size() -> int:

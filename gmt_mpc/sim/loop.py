@@ -20,10 +20,10 @@ import casadi as ca
 import numpy as np
 
 from .. import _validate as v_
+from ..build import check, translational_mpc, z0_above_target_m
 from ..config import Scenario
-from ..errors import SimulationError
-from ..guidance import LemmaWarning, ReferenceFilter
-from ..models.error_dynamics import ErrorModel
+from ..errors import LemmaWarning, SimulationError
+from ..guidance import ReferenceFilter
 from ..models.quadrotor import DX, DY, DZ, PHI, STATE_NAMES, THETA, X, Y, Z
 from ..mpc import LinearMPC, parameter
 from ..qp import validate
@@ -40,12 +40,6 @@ QP_NONE, QP_OPTIMAL, QP_INFEASIBLE, QP_FAILED, QP_INVALID, QP_LATE = 0, 1, 2, 3,
 DIVERGED_TILT = math.pi / 2
 #: Distance from the target beyond which the plant counts as diverged, m.
 DIVERGED_RANGE = 1e4
-
-
-def translational_mpc(scenario: Scenario) -> LinearMPC:
-    """The guidance loop's MPC from the scenario (shared by the x, y and z axes, Table 2)."""
-    tr = scenario.translational
-    return LinearMPC(ErrorModel(1.0 / scenario.rates.guidance_hz, tr.discretization), tr.P, tr.N, tr.Q, tr.R)
 
 
 class VehicleGuidance:
@@ -67,7 +61,7 @@ class VehicleGuidance:
         self.k = tuple(float(c) for c in mpc.gain[0])
         self.Ts = 1.0 / scenario.rates.guidance_hz
         self.eps = scenario.guidance.epsilon_m
-        self.z0_above = scenario.guidance.z0_above_target_m  # z_0 = z_mt_hat + this (Lemma 1 or Table 3)
+        self.z0_above = z0_above_target_m(scenario)  # z_0 = z_mt_hat + this (Lemma 1 or Table 3)
         self.rule = tr.fallback_rule
         self.backend = mpc.backend(tr.qp_solver, tr.qp_settings)
         self.exact = mpc.backend("exact")
@@ -238,7 +232,7 @@ def simulate(scenario: Scenario, progress: bool | None = None, engine: str = "co
     """
     with warnings.catch_warnings():  # load_scenario has warned already
         warnings.simplefilter("ignore", LemmaWarning)
-        scenario.validate()
+        check(scenario)
     exo = generate(scenario)
     params = scenario.quadrotor
     names = list(scenario.vehicles)

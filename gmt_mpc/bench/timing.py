@@ -1,13 +1,7 @@
-"""Benchmarks of the QP backends on the fallback QPs of eq. (50), and of backends driving the closed loop.
+"""Timing and scoring of the QP backends on the instance sets, against the exact solver.
 
-Times are measured here and printed; tests never assert on them. Instances come from two sources:
-
-* every QP call of real closed-loop runs of the bundled scenarios (started low, ``z = 1 m``, so that the
-  altitude constraint is needed), with the shipped tuning and with Table 2's (``paper-literal``);
-* seeded random error states, half of them with the closed form breaking the bound, for both
-  discretisations and two (P, N).
-
-Every answer is validated and compared with the exact solver's.
+Times are measured here and reported; tests never assert on them. Every answer is validated and
+compared with the exact solver's.
 """
 
 from __future__ import annotations
@@ -16,19 +10,14 @@ import math
 import time
 import warnings
 from collections.abc import Sequence
-from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from . import config
-from .models.error_dynamics import ErrorModel
-from .mpc import LinearMPC
-from .qp import available, make_backend, validate
-from .qp.base import silent_stdout
-from .qp.problem import QPResult
-from .sim.loop import simulate, translational_mpc
+from ..qp import available, make_backend, validate
+from ..qp.base import silent_stdout
+from ..qp.problem import QPResult
+from .instances import random_sets, recorded
 
 #: Tight solver settings, for the backends whose defaults miss 1e-6 (names as each solver spells them).
 TIGHT: dict[str, dict[str, Any]] = {
@@ -48,59 +37,7 @@ TIGHT: dict[str, dict[str, Any]] = {
 #: Backends that warm-start from their previous answer, and the setting that turns it off.
 COLD = {"osqp": {"warm_starting": False}}
 SUCCESS_TOL = 1e-6
-#: Overrides that start 1 m up (gamma(0) < 0), so that the altitude QP is needed from the first steps.
-LOW_START = ("initial.xi=[1.0,0.0,0.5,0.0,0.5,0.0]", "initial.allow_below_eq19=true")
 SHIFT_US = 10.0  # shift of the shifted geometric mean, as qpbenchmark
-
-
-@dataclass(frozen=True)
-class InstanceSet:
-    """QPs of one MPC: its constraint QP and the parameters x = [e, lower] to solve it for."""
-
-    label: str
-    mpc: LinearMPC
-    xs: np.ndarray  # (n, 4)
-    source: str  # "recorded" or "random"
-
-
-def _mpc(disc: str, P: int, N: int, Q: Sequence[float], R: float) -> LinearMPC:
-    return LinearMPC(ErrorModel(0.1, disc), P, N, Q, R)
-
-
-def recorded(seeds: Sequence[int]) -> list[InstanceSet]:
-    """Every QP call of closed-loop runs of the bundled scenarios, started at z = 1 m."""
-    out = []
-    for name in ("paper-nominal", "paper-accel-error", "terrain", "paper-literal"):
-        xs = []
-        sc = None
-        for seed in seeds:
-            sc = config.load(name, [f"seed={seed}", *LOW_START, "duration_s=30"])
-            res = simulate(sc, progress=False)
-            xs += [calls for calls in res.qp_calls.values() if calls.size]
-        if xs and sc is not None:
-            mpc = translational_mpc(sc)
-            out.append(InstanceSet(f"{name} ({mpc.model.discretization}, P={mpc.P}, N={mpc.N})", mpc,
-                                   np.vstack(xs), "recorded"))
-    return out
-
-
-def random_sets(n: int, seed: int) -> list[InstanceSet]:
-    """Seeded random error states, half of them with the closed form breaking e_z >= -epsilon."""
-    rng = np.random.default_rng(seed)
-    out = []
-    for disc in ("euler", "exact"):
-        for P, N, Q, R in ((3, 2, (500.0, 500.0, 1000.0), 1.0), (10, 3, (30.0, 10.0, 30.0), 1.0)):
-            mpc = _mpc(disc, P, N, Q, R)
-            active, inactive = [], []
-            while len(active) < n // 2 or len(inactive) < n - n // 2:
-                e = np.array([rng.uniform(-2.0, 0.5), rng.uniform(-3.0, 1.0), rng.uniform(-1.0, 1.0)])
-                lower = -rng.uniform(1.0, 3.0)
-                x = np.append(e, lower)
-                bucket = active if mpc.needs_qp(e, lower) else inactive
-                if len(bucket) < (n // 2 if bucket is active else n - n // 2):
-                    bucket.append(x)
-            out.append(InstanceSet(f"random ({disc}, P={P}, N={N})", mpc, np.array(active + inactive), "random"))
-    return out
 
 
 def _stats(t_us: np.ndarray) -> dict[str, float]:
@@ -264,106 +201,5 @@ def _median_us(fn: Any, args: Sequence[Any], repeat: int) -> float:
     return float(np.median(call_times_us(fn, args, repeat)))
 
 
-def overhead_markdown(table: dict[str, dict[str, float]]) -> str:
-    """The wrapper-overhead table."""
-    lines = ["| backend (P=3, N=2) | own API us | solve_u us | +% | solve us | +% |", "|---|---|---|---|---|---|"]
-    for name, r in table.items():
-        if "own_us" in r:
-            lines.append(f"| {name} | {r['own_us']:.2f} | {r['solve_u_us']:.2f} | {100 * r['solve_u_overhead']:.0f} | "
-                         f"{r['solve_us']:.2f} | {100 * r['solve_overhead']:.0f} |")
-        else:
-            lines.append(f"| {name} | - | {r['solve_u_us']:.2f} | - | {r['solve_us']:.2f} | - |")
-    daqp_own = table.get("qpsolvers:daqp", {}).get("own_us")
-    if daqp_own:
-        lines.append(f"\nexact solve_u vs qpsolvers daqp (own API), same run: "
-                     f"{daqp_own / table['exact']['solve_u_us']:.1f}x faster")
-    return "\n".join(lines)
-
-
 def _finite(v: float) -> float | None:
     return float(v) if math.isfinite(v) else None
-
-
-def markdown(result: dict[str, Any]) -> str:
-    """The benchmark as a Markdown table, fastest median first, with same-run ratios to ``exact``."""
-    backends = result["backends"]
-    base = backends.get("exact", {}).get("median_us")
-    sets = ", ".join(f"{k}: {v['instances']}" for k, v in result["sets"].items())
-    lines = [f"{result['instances']} instances ({sets})",
-             f"reference: exact; success = same status, violation and deviation <= {result['success_tol']:g}; "
-             f"budget {result['budget_us']:g} us", "",
-             "| backend | median us | p95 | p99 | max | shgeom | x exact | success | max viol | max dev | "
-             "failures | in budget | build ms |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
-    def speed(item: tuple[str, dict]) -> float:
-        med = item[1]["median_us"]
-        return med if math.isfinite(med) else math.inf
-
-    for label, b in sorted(backends.items(), key=speed):
-        ratio = f"{b['median_us'] / base:.1f}" if base and math.isfinite(b["median_us"]) else "-"
-        lines.append(f"| {label} | {b['median_us']:.1f} | {b['p95_us']:.1f} | {b['p99_us']:.1f} | {b['max_us']:.0f} | "
-                     f"{b['shgeom_us']:.1f} | {ratio} | {b['success_rate']:.3f} | {_fmt(b['max_violation'])} | "
-                     f"{_fmt(b['max_deviation'])} | {b['failures']} | {b['within_budget']:.3f} | "
-                     f"{_fmt(b['build_ms'], '.2f')} |")
-    return "\n".join(lines)
-
-
-def _fmt(v: float | None, spec: str = ".1e") -> str:
-    return "-" if v is None else format(v, spec)
-
-
-def ecdf_png(result: dict[str, Any], path: Path) -> None:
-    """Solve-time ECDF per backend (log time axis)."""
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(9, 5.5))
-    ax = fig.subplots()
-    for label, t in sorted(result["_times"].items()):
-        ts = np.sort(np.asarray(t))
-        ax.step(ts, np.arange(1, ts.size + 1) / ts.size, where="post", lw=1, label=label)
-    ax.axvline(result["budget_us"], color="k", ls="--", lw=0.8, label="budget")
-    ax.set(xscale="log", xlabel="solve time (us)", ylabel="fraction of solves", title="QP backends: solve-time ECDF")
-    ax.legend(fontsize=6, ncol=2)
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-
-
-def closed_loop_benchmark(scenario: str = "paper-nominal", solvers: Sequence[str] | None = None,
-                          overrides: Sequence[str] = ()) -> dict[str, dict[str, Any]]:
-    """Each backend drives the same scenario: wall time, fallbacks, QP failures, gamma_min, retention."""
-    from .metrics import summarise
-
-    out = {}
-    for name in solvers or available():
-        sc = config.load(scenario, [*overrides, f'translational.qp_solver="{name}"'])
-        res = simulate(sc, progress=False)
-        s = summarise(res)
-        out[name] = {"wall_s": res.sim_wall_s, "diverged_at_s": s["diverged_at_s"],
-                     **{f"{v}.{k}": s["vehicles"][v][k] for v in s["vehicles"]
-                        for k in ("fallback_count", "qp_failures", "gamma_min", "fov_retention")}}
-    return out
-
-
-def same_outcome(table: dict[str, dict[str, Any]], reference: str = "exact") -> dict[str, bool]:
-    """For each backend with no QP failure: the same fallbacks, gamma_min (to 1e-6) and retention as exact."""
-    ref = table[reference]
-    out = {}
-    for name, row in table.items():
-        if any(v for k, v in row.items() if k.endswith("qp_failures")):
-            continue
-        out[name] = all(abs(row[k] - ref[k]) <= 1e-6 if k.endswith("gamma_min") else row[k] == ref[k]
-                        for k in row if k != "wall_s" and row[k] is not None and ref[k] is not None)
-    return out
-
-
-def closed_loop_markdown(table: dict[str, dict[str, Any]]) -> str:
-    """The closed-loop benchmark as a Markdown table, with the same-outcome check against exact."""
-    cols = [c for c in next(iter(table.values())) if c != "diverged_at_s"]
-    same = same_outcome(table) if "exact" in table else {}
-    lines = ["| backend | " + " | ".join(cols) + " | same outcome as exact |", "|---" * (len(cols) + 2) + "|"]
-    for name, row in table.items():
-        cells = " | ".join(f"{row[c]:.4g}" if isinstance(row[c], float) else str(row[c]) for c in cols)
-        verdict = {True: "yes", False: "NO"}.get(same.get(name), "- (QP failures)")
-        lines.append(f"| {name} | {cells} | {verdict} |")
-    return "\n".join(lines)

@@ -1,0 +1,49 @@
+"""Each QP backend driving the same closed loop: wall time and outcome, against the exact solver's."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+from ..build import load
+from ..metrics import summarise
+from ..qp import available
+from ..sim.loop import simulate
+
+
+def closed_loop_benchmark(scenario: str = "paper-nominal", solvers: Sequence[str] | None = None,
+                          overrides: Sequence[str] = ()) -> dict[str, dict[str, Any]]:
+    """Each backend drives the same scenario: wall time, fallbacks, QP failures, gamma_min, retention."""
+    out = {}
+    for name in solvers or available():
+        sc = load(scenario, [*overrides, f'translational.qp_solver="{name}"'])
+        res = simulate(sc, progress=False)
+        s = summarise(res)
+        out[name] = {"wall_s": res.sim_wall_s, "diverged_at_s": s["diverged_at_s"],
+                     **{f"{v}.{k}": s["vehicles"][v][k] for v in s["vehicles"]
+                        for k in ("fallback_count", "qp_failures", "gamma_min", "fov_retention")}}
+    return out
+
+
+def same_outcome(table: dict[str, dict[str, Any]], reference: str = "exact") -> dict[str, bool]:
+    """For each backend with no QP failure: the same fallbacks, gamma_min (to 1e-6) and retention as exact."""
+    ref = table[reference]
+    out = {}
+    for name, row in table.items():
+        if any(v for k, v in row.items() if k.endswith("qp_failures")):
+            continue
+        out[name] = all(abs(row[k] - ref[k]) <= 1e-6 if k.endswith("gamma_min") else row[k] == ref[k]
+                        for k in row if k != "wall_s" and row[k] is not None and ref[k] is not None)
+    return out
+
+
+def closed_loop_markdown(table: dict[str, dict[str, Any]]) -> str:
+    """The closed-loop benchmark as a Markdown table, with the same-outcome check against exact."""
+    cols = [c for c in next(iter(table.values())) if c != "diverged_at_s"]
+    same = same_outcome(table) if "exact" in table else {}
+    lines = ["| backend | " + " | ".join(cols) + " | same outcome as exact |", "|---" * (len(cols) + 2) + "|"]
+    for name, row in table.items():
+        cells = " | ".join(f"{row[c]:.4g}" if isinstance(row[c], float) else str(row[c]) for c in cols)
+        verdict = {True: "yes", False: "NO"}.get(same.get(name), "- (QP failures)")
+        lines.append(f"| {name} | {cells} | {verdict} |")
+    return "\n".join(lines)

@@ -1,0 +1,101 @@
+"""From a scenario (data) to the objects it describes, and the scenario rules that need the physics.
+
+The layer between :mod:`gmt_mpc.config` (pure data) and the simulator: the MPCs of both loops, the
+terrain, the critical region and z_0 of §3, and :func:`check`, which adds eq. (19) at the start, Lemma 1's
+bound (a warning) and the availability of the QP solver to the schema's own rules.
+"""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+from typing import Any
+
+from . import config
+from .config import Scenario
+from .errors import ConfigError, GmtMpcError, LemmaWarning
+from .guidance import ErrorBounds, critical_region, z_reference
+from .models.error_dynamics import ErrorModel
+from .models.target import Terrain
+from .mpc import LinearMPC
+from .qp.registry import check as check_solver
+
+
+def translational_mpc(scenario: Scenario) -> LinearMPC:
+    """The guidance loop's MPC from the scenario (shared by the x, y and z axes, Table 2)."""
+    tr = scenario.translational
+    return LinearMPC(ErrorModel(1.0 / scenario.rates.guidance_hz, tr.discretization), tr.P, tr.N, tr.Q, tr.R)
+
+
+def rotational_mpc(scenario: Scenario) -> LinearMPC:
+    """The attitude loop's MPC from the scenario."""
+    rot = scenario.rotational
+    model = ErrorModel(1.0 / scenario.rates.control_hz, rot.discretization)
+    return LinearMPC(model, rot.P, rot.N, rot.Q, rot.R)
+
+
+def terrain(scenario: Scenario) -> Terrain:
+    """The :class:`~gmt_mpc.models.target.Terrain` of the scenario's ``terrain`` section."""
+    t = scenario.terrain
+    if t.kind == "hills":
+        hills = Terrain.hills(t.amplitude_m, t.wavelength_m)
+        if t.height_m == 0.0:
+            return hills
+        base = t.height_m
+        return Terrain(lambda x, y: base + hills.height(x, y), name="hills")
+    return Terrain.flat(t.height_m)
+
+
+def critical_region_m(scenario: Scenario) -> float:
+    """L_C of eq. (14)-(15) for the scenario's guidance bounds."""
+    g = scenario.guidance
+    return critical_region(g.epsilon_m, ErrorBounds(g.bound_uav_m, g.bound_mt_m))
+
+
+def z0_above_target_m(scenario: Scenario) -> float:
+    """z_0 - z_mt_hat: ``dz0_m`` (offset) or ``L_C + lemma1_margin_m`` (Lemma 1)."""
+    g = scenario.guidance
+    return critical_region_m(scenario) + g.lemma1_margin_m if g.z0_mode == "lemma1" else g.dz0_m
+
+
+def check(scenario: Scenario) -> Scenario:
+    """Every rule: the schema's, the solver being usable here, Lemma 1 (a warning) and eq. (19) at k = 0.
+
+    Returns ``scenario`` so that calls chain; raises :class:`~gmt_mpc.errors.ConfigError` naming the key.
+    """
+    scenario.validate()
+    try:
+        check_solver(scenario.translational.qp_solver)
+    except GmtMpcError as exc:
+        raise ConfigError(f"translational.qp_solver: {exc}") from None
+    g = scenario.guidance
+    L_C = critical_region_m(scenario)
+    if g.z0_mode == "offset" and g.dz0_m < L_C:
+        warnings.warn(f"guidance.dz0_m ({g.dz0_m}) is below L_C ({L_C:.3g} m): z_0 breaks Lemma 1 "
+                      "(z_0 >= L_C + z_mt); the sufficient condition of Lemma 3 is then not guaranteed",
+                      LemmaWarning, stacklevel=2)
+    z, _, x, _, y, _ = scenario.initial.xi
+    xm, ym = scenario.target.position_m
+    z_mt = terrain(scenario)(xm, ym)
+    gamma0 = z - z_reference(x - xm, y - ym, z_mt + z0_above_target_m(scenario)) + g.epsilon_m
+    if not (gamma0 > 0 or scenario.initial.allow_below_eq19):
+        raise ConfigError(f"initial.xi: z ({z}) breaks eq. (19) at k = 0: gamma(0) = e_z(0) + epsilon = "
+                          f"{gamma0:.3g} m <= 0 with exact measurements; start higher or set "
+                          "initial.allow_below_eq19 = true")
+    return scenario
+
+
+def load(source: str | Path = "paper-nominal", overrides: tuple[str, ...] | list[str] = (),
+         **changes: Any) -> Scenario:
+    """:func:`gmt_mpc.config.load`, then :func:`check`: a scenario ready to simulate.
+
+    Parameters
+    ----------
+    source : str or path
+        A bundled scenario name (``gmt_mpc.config.bundled()``) or a TOML file.
+    overrides : sequence of str
+        ``"section.key=value"`` assignments (the CLI's ``--set``).
+    **changes
+        Top-level fields to replace (``seed=3``, ``duration_s=20.0``).
+    """
+    return check(config.load(source, overrides, **changes))

@@ -1,0 +1,6 @@
+"""Named choices that both the scenario schema and the library accept (a leaf: imports nothing)."""
+
+#: Discretisations of the error model (eq. 47): forward Euler, or exact zero-order hold.
+DISCRETIZATIONS = ("euler", "exact")
+#: Decision rules of §4.2 for when to call the QP.
+RULES = ("horizon", "paper")

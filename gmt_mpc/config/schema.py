@@ -1,0 +1,212 @@
+"""The scenario schema: typed frozen dataclasses, one per section, and the rules each obeys.
+
+Every parameter is one field with a default, a unit (in its name or docstring) and a rule. ``validate``
+raises a :class:`~gmt_mpc.errors.ConfigError` whose message names the key, e.g.
+``translational.N (5) must be <= translational.P (3)``. This is data only: the rules that need the
+physics (eq. 19, Lemma 1, the installed solvers) live in :mod:`gmt_mpc.build`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from .._validate import horizon_steps
+from ..choices import DISCRETIZATIONS, RULES
+from ..errors import ConfigError, ParameterError
+from ..models.quadrotor import QuadrotorParams
+from .rules import nonnegative, one_of, positive, rule
+from .world import Disturbance, Target, TerrainConfig
+
+SENSOR_MODES = ("uniform", "bias", "none")
+ACCEL_ERROR_MODES = ("none", "bias", "uniform", "sine")
+Z0_MODES = ("offset", "lemma1")
+VEHICLES = ("proposed", "fixed-altitude")
+
+
+@dataclass(frozen=True)
+class Rates:
+    """Loop rates. The guidance period must be a whole number of control periods."""
+
+    control_hz: float = 100.0  #: attitude loop (T_eta = 0.01 s, Table 2)
+    guidance_hz: float = 10.0  #: guidance / translational loop (T_xi = 0.1 s)
+    plant_substeps: int = 1  #: RK4 steps of the plant per control period
+
+    def validate(self, w: str) -> None:
+        positive(f"{w}.control_hz", self.control_hz)
+        positive(f"{w}.guidance_hz", self.guidance_hz)
+        rule(self.plant_substeps >= 1, f"{w}.plant_substeps ({self.plant_substeps}) must be >= 1")
+        ratio = self.control_hz / self.guidance_hz
+        rule(abs(ratio - round(ratio)) < 1e-9 and round(ratio) >= 1,
+              f"{w}.guidance_hz ({self.guidance_hz}): the guidance period must be a whole multiple of the "
+              f"control period 1/{w}.control_hz ({self.control_hz})")
+
+    @property
+    def steps_per_guidance(self) -> int:
+        return round(self.control_hz / self.guidance_hz)
+
+
+@dataclass(frozen=True)
+class Loop:
+    """MPC tuning of one loop (a Table 2 column). Horizons in steps, or seconds as ``"0.3s"``."""
+
+    P: int | str = 10
+    N: int | str = 3
+    Q: tuple[float, float, float] = (30.0, 10.0, 30.0)  #: weights on [e, de/dt, int e]
+    R: float = 1.0
+    alpha: float = 0.7  #: discrete pole of the reference filter, in (0, 1)
+    discretization: str = "exact"
+
+    def validate(self, w: str, Ts: float) -> None:
+        one_of(f"{w}.discretization", self.discretization, DISCRETIZATIONS)
+        try:
+            P, N = horizon_steps(f"{w}.P", self.P, Ts), horizon_steps(f"{w}.N", self.N, Ts)
+        except ParameterError as exc:
+            raise ConfigError(str(exc)) from None
+        rule(N <= P, f"{w}.N ({self.N}) must be <= {w}.P ({self.P})")
+        nonnegative(f"{w}.Q", self.Q)
+        rule(self.R > 0, f"{w}.R ({self.R}) must be > 0 (eq. 49)")
+        rule(0 < self.alpha < 1, f"{w}.alpha ({self.alpha}) must be in (0, 1)")
+
+
+@dataclass(frozen=True)
+class Translational(Loop):
+    """The guidance loop's MPC, and how the altitude constraint (eq. 50) is solved."""
+
+    qp_solver: str = "exact"  #: a backend name: "exact", "osqp", "qpsolvers:<name>", "casadi:<plugin>"
+    qp_settings: dict[str, float | int | str | bool] = field(default_factory=dict)  #: the solver's own options
+    fallback_rule: str = "horizon"  #: "horizon" or "paper" (§4.2); see docs/paper-notes.md
+
+    def validate(self, w: str, Ts: float) -> None:
+        super().validate(w, Ts)
+        one_of(f"{w}.fallback_rule", self.fallback_rule, RULES)
+
+
+@dataclass(frozen=True)
+class Rotational(Loop):
+    """The attitude loop's MPC (eq. 55)."""
+
+    P: int | str = 20
+    N: int | str = 5
+    Q: tuple[float, float, float] = (1e4, 10.0, 1e3)
+    R: float = 0.1
+    alpha: float = 0.8
+
+
+@dataclass(frozen=True)
+class Guidance:
+    """§3: the critical region and z_0. Bounds in metres, ``(x, y, z)``."""
+
+    epsilon_m: float = 2.0
+    z0_mode: str = "offset"  #: "offset": z_0 = z_mt_hat + dz0_m (Table 3); "lemma1": z_0 = L_C + z_mt_hat + margin
+    dz0_m: float = 2.8
+    lemma1_margin_m: float = 0.0
+    bound_uav_m: tuple[float, float, float] = (0.10, 0.15, 0.10)
+    bound_mt_m: tuple[float, float, float] = (0.10, 0.15, 0.10)
+
+    def validate(self, w: str) -> None:
+        rule(self.epsilon_m > 0, f"{w}.epsilon_m ({self.epsilon_m}) must be > 0 (eq. 14)")
+        one_of(f"{w}.z0_mode", self.z0_mode, Z0_MODES)
+        positive(f"{w}.dz0_m", self.dz0_m)
+        nonnegative(f"{w}.lemma1_margin_m", self.lemma1_margin_m)
+        nonnegative(f"{w}.bound_uav_m", self.bound_uav_m)
+        nonnegative(f"{w}.bound_mt_m", self.bound_mt_m)
+
+
+@dataclass(frozen=True)
+class Sensors:
+    """Measurement errors (eq. 10) and target-acceleration estimate errors (eq. 53).
+
+    ``mode``: "uniform" draws each error uniformly within its bound at every guidance step, "bias" draws
+    one constant per run, "none" measures exactly. ``accel_error_mode``: "bias" adds ``accel_error_mps2``
+    as printed in §5, "uniform" draws uniformly within ``+-|accel_error_mps2|`` every step, "sine" uses
+    ``accel_error_mps2 * sin(2 pi t / accel_error_period_s)``.
+    """
+
+    mode: str = "uniform"
+    uav_error_m: tuple[float, float, float] = (0.10, 0.15, 0.10)
+    mt_error_m: tuple[float, float, float] = (0.10, 0.15, 0.10)
+    accel_error_mode: str = "none"
+    accel_error_mps2: tuple[float, float, float] = (-0.5, -0.4, 0.1)  #: (x, y, z), §5
+    accel_error_period_s: float = 20.0
+    #: probability that a guidance step has no position fix (the guidance then holds the last one)
+    dropout_probability: float = 0.0
+
+    def validate(self, w: str) -> None:
+        rule(0.0 <= self.dropout_probability < 1.0,
+              f"{w}.dropout_probability ({self.dropout_probability}) must be in [0, 1)")
+        one_of(f"{w}.mode", self.mode, SENSOR_MODES)
+        nonnegative(f"{w}.uav_error_m", self.uav_error_m)
+        nonnegative(f"{w}.mt_error_m", self.mt_error_m)
+        one_of(f"{w}.accel_error_mode", self.accel_error_mode, ACCEL_ERROR_MODES)
+        positive(f"{w}.accel_error_period_s", self.accel_error_period_s)
+
+
+@dataclass(frozen=True)
+class Camera:
+    """A downward, gimbal-stabilised camera (Assumption 1) that yaws with the body.
+
+    ``fov_deg`` are the full angles along the body x and y axes. Assumption 2 (footprint side >= height)
+    needs both >= 2 atan(1/2) = 53.13 degrees.
+    """
+
+    fov_deg: tuple[float, float] = (60.0, 60.0)
+    allow_narrow: bool = False  #: accept angles that break Assumption 2
+
+    def validate(self, w: str) -> None:
+        for val in self.fov_deg:
+            rule(0 < val < 180, f"{w}.fov_deg ({self.fov_deg}) must be in (0, 180)")
+            rule(self.allow_narrow or 2 * math.tan(math.radians(val) / 2) >= 1.0,
+                  f"{w}.fov_deg ({self.fov_deg}) breaks Assumption 2 (full angle >= 53.13 deg so that the "
+                  f"footprint is at least the height); set {w}.allow_narrow = true to accept it")
+
+
+@dataclass(frozen=True)
+class Initial:
+    """Initial state: ``xi = [z, dz, x, dx, y, dy]`` (m, m/s), ``eta = [phi, dphi, theta, dtheta, psi, dpsi]``."""
+
+    xi: tuple[float, float, float, float, float, float] = (2.0, 0.0, 0.5, 0.0, 0.5, 0.0)
+    eta: tuple[float, float, float, float, float, float] = (0.0,) * 6
+    #: accept a start that breaks eq. (19) at k = 0 (gamma(0) <= 0), e.g. to exercise the QP fallback
+    allow_below_eq19: bool = False
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A whole closed-loop scenario."""
+
+    name: str = "custom"
+    description: str = ""
+    seed: int = 0
+    duration_s: float = 250.0
+    vehicles: tuple[str, ...] = VEHICLES
+    rates: Rates = Rates()
+    quadrotor: QuadrotorParams = QuadrotorParams()
+    translational: Translational = Translational()
+    rotational: Rotational = Rotational()
+    guidance: Guidance = Guidance()
+    sensors: Sensors = Sensors()
+    camera: Camera = Camera()
+    target: Target = Target()
+    terrain: TerrainConfig = TerrainConfig()
+    disturbance: Disturbance = Disturbance()
+    initial: Initial = Initial()
+
+    def validate(self) -> Scenario:
+        """Check every rule of the data; returns ``self`` so that calls chain.
+
+        The rules that need the physics (eq. 19 at the start, Lemma 1, the solver being installed) are
+        :func:`gmt_mpc.build.check`'s.
+        """
+        positive("duration_s", self.duration_s)
+        rule(self.seed >= 0, f"seed ({self.seed}) must be >= 0")
+        rule(len(self.vehicles) >= 1, "vehicles must name at least one of 'proposed', 'fixed-altitude'")
+        for veh in self.vehicles:
+            one_of("vehicles", veh, VEHICLES)
+        rule(len(set(self.vehicles)) == len(self.vehicles), f"vehicles ({self.vehicles}) has a repeat")
+        self.rates.validate("rates")
+        self.translational.validate("translational", 1.0 / self.rates.guidance_hz)
+        self.rotational.validate("rotational", 1.0 / self.rates.control_hz)
+        for name in ("guidance", "sensors", "camera", "target", "terrain", "disturbance"):
+            getattr(self, name).validate(name)
+        return self
