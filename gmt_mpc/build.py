@@ -91,11 +91,7 @@ def load(source: str | Path = "paper-nominal", overrides: tuple[str, ...] | list
 
     Parameters
     ----------
-    source : str or path
-        A bundled scenario name (``gmt_mpc.config.bundled()``) or a TOML file.
-    overrides : sequence of str
-        ``"section.key=value"`` assignments (the CLI's ``--set``).
-    **changes
-        Top-level fields to replace (``seed=3``, ``duration_s=20.0``).
+    source, overrides, **changes
+        As :func:`gmt_mpc.config.load`.
     """
     return check(config.load(source, overrides, **changes))

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from .._validate import horizon_steps
 from ..choices import DISCRETIZATIONS, RULES
 from ..errors import ConfigError, ParameterError
-from ..models.quadrotor import QuadrotorParams
+from ..models.params import QuadrotorParams
 from .rules import nonnegative, one_of, positive, rule
 from .world import Disturbance, Target, TerrainConfig
 
