@@ -1,6 +1,8 @@
 """Scenario loading, validation rules, overrides and the TOML round trip."""
 
 import dataclasses
+import subprocess
+import sys
 
 import pytest
 
@@ -116,3 +118,20 @@ def test_scenario_is_immutable():
     sc = config.load("paper-nominal")
     with pytest.raises(dataclasses.FrozenInstanceError):
         sc.seed = 3
+
+
+def test_loading_a_scenario_imports_no_solver_and_no_model():
+    code = ("import sys, gmt_mpc.config as c; c.load('paper-nominal'); "
+            "print(sorted(m for m in sys.modules if m.split('.')[0] in ('casadi', 'qpsolvers', 'osqp', 'daqp') "
+            "or m.startswith(('gmt_mpc.qp', 'gmt_mpc.mpc', 'gmt_mpc.guidance', 'gmt_mpc.build', 'gmt_mpc.sim'))))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"
+
+
+def test_the_physics_rules_are_builds():
+    """config.load checks the data; build.check adds eq. (19) at the start and the solver being installed."""
+    low = config.load("paper-nominal", ["initial.xi=[1.0,0,0.5,0,0.5,0]"])
+    with pytest.raises(ConfigError, match=r"initial.xi: z \(1.0\) breaks eq. \(19\)"):
+        build.check(low)
+    assert build.check(config.load("paper-nominal")) == config.load("paper-nominal")
+    assert build.z0_above_target_m(config.load("paper-nominal", ["guidance.z0_mode=lemma1"])) == pytest.approx(3.0)

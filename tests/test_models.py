@@ -69,8 +69,9 @@ def test_duty_cycle_eq4():
 @pytest.mark.parametrize(("kwargs", "match"), [({"m": 0.0}, "m"), ({"k1": 1.0}, "k1"), ({"Ixx": -1}, "Ixx"),
                                                 ({"attitude_limits": (1.0, 1.0)}, "attitude_limits")])
 def test_bad_quadrotor_params(kwargs, match):
-    with pytest.raises(g.ParameterError, match=match):
+    with pytest.raises(g.ParameterError, match=match) as exc:
         qm.QuadrotorParams(**kwargs)
+    assert exc.value.field == match  # a loader names the field by its own key (quadrotor.m)
 
 
 @given(s=st.tuples(st.floats(-50, 50), st.floats(-5, 5), st.floats(-50, 50), st.floats(-5, 5)),

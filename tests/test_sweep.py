@@ -116,3 +116,16 @@ def test_parse_grid_values():
     assert g == {"translational.Q": [[1, 2, 3], [4, 5, 6]], "terrain.kind": ["flat", "hills"], "seed": [1]}
     with pytest.raises(ConfigError, match="given twice"):
         parse_grid(["seed=1", "seed=2"])
+
+
+def test_library_errors_name_parameters_and_the_cli_names_flags(capsys, tmp_path):
+    (tmp_path / "o").mkdir()
+    (tmp_path / "o" / "x").write_text("")
+    with pytest.raises(ConfigError, match=r"^out '.*' is not empty; pass resume=True to continue") as exc:
+        sweep("paper-nominal", ["seed=1"], out=tmp_path / "o", overrides=["duration_s=2"], workers=1)
+    assert "--" not in str(exc.value)
+    with pytest.raises(ConfigError, match=r"^grid translational.N: cannot parse value"):
+        parse_grid(["translational.N=2,[3"])
+    code = cli.main(["sweep", "paper-nominal", "--grid", "seed=1", "--out", str(tmp_path / "o"), "--quiet"])
+    assert code == 2
+    assert "error: --out '" in (err := capsys.readouterr().err) and "use --resume to continue" in err

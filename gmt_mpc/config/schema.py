@@ -95,7 +95,11 @@ class Rotational(Loop):
 
 @dataclass(frozen=True)
 class Guidance:
-    """§3: the critical region and z_0. Bounds in metres, ``(x, y, z)``."""
+    """§3: the critical region and z_0. Bounds in metres, ``(x, y, z)``.
+
+    L_C and z_0 follow from these in :func:`gmt_mpc.build.critical_region_m` and
+    :func:`gmt_mpc.build.z0_above_target_m`.
+    """
 
     epsilon_m: float = 2.0
     z0_mode: str = "offset"  #: "offset": z_0 = z_mt_hat + dz0_m (Table 3); "lemma1": z_0 = L_C + z_mt_hat + margin

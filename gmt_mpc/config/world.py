@@ -34,7 +34,10 @@ class Target:
 
 @dataclass(frozen=True)
 class TerrainConfig:
-    """Ground under the target: "flat" at ``height_m``, or "hills" (see ``Terrain.hills``)."""
+    """Ground under the target: "flat" at ``height_m``, or "hills" (see ``Terrain.hills``).
+
+    :func:`gmt_mpc.build.terrain` builds the :class:`~gmt_mpc.models.target.Terrain`.
+    """
 
     kind: str = "flat"
     height_m: float = 0.0
