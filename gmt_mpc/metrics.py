@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from . import __version__
+from ._version import __version__
 from .qp.problem import QPStatus
 from .sim.record import LOOPS, SimResult, VehicleLog
 

@@ -13,24 +13,16 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from ..build import rotational_mpc
 from ..config import Scenario
 from ..control import FeedbackLinearisation, attitude_step
 from ..guidance import ReferenceFilter
-from ..models.error_dynamics import ErrorModel
 from ..models.quadrotor import PSI, QuadrotorParams, rk4_step
-from ..mpc import LinearMPC
 from .camera import footprint
 from .record import CONTROL_COLUMNS
 
 #: Order of the attitude reference filter (3: d2eta_r without feed-through of the raw reference).
 FILTER_ORDER = 3
-
-
-def rotational_mpc(scenario: Scenario) -> LinearMPC:
-    """The attitude loop's MPC from the scenario."""
-    rot = scenario.rotational
-    model = ErrorModel(1.0 / scenario.rates.control_hz, rot.discretization)
-    return LinearMPC(model, rot.P, rot.N, rot.Q, rot.R)
 
 
 def state_size() -> int:

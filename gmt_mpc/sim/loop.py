@@ -20,10 +20,10 @@ import numpy as np
 
 from .. import _validate as v_
 from .. import guidance
+from ..build import check, translational_mpc, z0_above_target_m
 from ..config import Scenario
-from ..errors import SimulationError
-from ..guidance import LemmaWarning, ReferenceFilter
-from ..models.error_dynamics import ErrorModel
+from ..errors import LemmaWarning, SimulationError
+from ..guidance import ReferenceFilter
 from ..models.quadrotor import DX, DY, DZ, PHI, PSI, THETA, X, Y, Z
 from ..mpc import ConstrainedMPC, Layout, LinearMPC
 from ..qp.problem import QPStatus
@@ -31,18 +31,12 @@ from .exogenous import generate
 from .inner import FILTER_ORDER, ReferencePeriod, initial_state, period_function
 from .record import CONTROL_COLUMNS, GUIDANCE_COLUMNS, SimResult, VehicleLog, guidance_row, status_code
 
-__all__ = ["GUIDANCE_COLUMNS", "SimResult", "VehicleLog", "simulate"]
+__all__ = ["GUIDANCE_COLUMNS", "SimResult", "VehicleLog", "simulate", "translational_mpc"]
 
 #: Attitude beyond which the plant counts as diverged (the vehicle has flipped), rad.
 DIVERGED_TILT = math.pi / 2
 #: Distance from the target beyond which the plant counts as diverged, m.
 DIVERGED_RANGE = 1e4
-
-
-def translational_mpc(scenario: Scenario) -> LinearMPC:
-    """The guidance loop's MPC from the scenario (shared by the x, y and z axes, Table 2)."""
-    tr = scenario.translational
-    return LinearMPC(ErrorModel(1.0 / scenario.rates.guidance_hz, tr.discretization), tr.P, tr.N, tr.Q, tr.R)
 
 
 class VehicleGuidance:
@@ -70,7 +64,7 @@ class VehicleGuidance:
         self.adjust = adjust
         self.Ts = 1.0 / scenario.rates.guidance_hz
         self.eps = scenario.guidance.epsilon_m
-        self.z0_above = scenario.guidance.z0_above_target_m  # z_0 = z_mt_hat + this (Lemma 1 or Table 3)
+        self.z0_above = z0_above_target_m(scenario)  # z_0 = z_mt_hat + this (Lemma 1 or Table 3)
         self.alpha = tr.alpha
         self.filter: ReferenceFilter | None = None
         self.ix = self.iy = self.iz = 0.0
@@ -202,7 +196,7 @@ def simulate(scenario: Scenario, progress: bool | None = None, engine: str = "co
     """
     with warnings.catch_warnings():  # load_scenario has warned already
         warnings.simplefilter("ignore", LemmaWarning)
-        scenario.validate()
+        check(scenario)
     exo = generate(scenario)
     params = scenario.quadrotor
     names = list(scenario.vehicles)
