@@ -14,6 +14,8 @@ def test_readme_python_example_runs():
     exec(compile(blocks[0], "README.md", "exec"), namespace)
     r = namespace["r"]
     assert r.status == "optimal" and r.active == (1,) and r.dropped == (0,)
+    s = namespace["s"]
+    assert s.status == "softened" and list(s.u) == [9.0, 9.0] and abs(s.slack - 0.17) < 1e-12
     assert namespace["L_C"] == 3.0
 
 

@@ -182,3 +182,25 @@ def test_dataframe_accessors_name_the_columns():
     assert c.columns[:4].tolist() == ["t", "z", "dz", "x"] and len(c) == 200
     np.testing.assert_array_equal(c["z"].to_numpy(), res.vehicles["fixed-altitude"].control[:, 0])
     np.testing.assert_array_equal(c["t"].to_numpy(), res.t)
+
+
+def test_constrained_scenario_binds_and_quad1_keeps_the_target():
+    """The bundled scenario where eq. (50)'s bounds bind (seed 0): the altitude QP runs on >= 5 % of the
+    guidance steps, its input bounds hold, Quad1 keeps the target without motor saturation, Quad2 does not."""
+    result, s = summary("constrained")
+    q1, q2 = s["vehicles"]["proposed"], s["vehicles"]["fixed-altitude"]
+    steps = result.vehicles["proposed"].guidance.shape[0]
+    assert q1["fallback_count"] >= 0.05 * steps and q1["qp_softened"] > 0 and q1["qp_failures"] == 0
+    assert q1["fov_retention"] == 1.0 and q1["saturated_steps"] == 0
+    assert q2["fov_retention"] < 1.0
+    log = result.vehicles["proposed"]
+    q, tr = result.scenario.quadrotor, result.scenario.translational
+    a_x, a_y, a_z = (log.guidance_column(c) for c in ("a_x", "a_y", "a_z"))
+    # x-y: the tilt authority g tan(limit) (eq. 54 at a_z = 0), by hand from the scenario
+    assert np.max(np.abs(a_x)) <= q.g * np.tan(q.attitude_limits[1]) * (1 + 1e-9)
+    assert np.max(np.abs(a_y)) <= q.g * np.tan(q.attitude_limits[0]) * (1 + 1e-9)
+    # altitude: the thrust magnitude |a + g e_z| of eq. (54) inside the collective range of 4 k1 / m
+    thrust = np.sqrt(a_x**2 + a_y**2 + (q.g + a_z) ** 2)
+    full = 4 * q.k1 / q.m
+    assert np.max(thrust) <= tr.collective_range[1] * full * (1 + 1e-9)
+    assert np.min(thrust) >= tr.collective_range[0] * full * (1 - 1e-9)
