@@ -209,7 +209,12 @@ class ExactSolver:
             u_col, lam_s = _kkt_maps(qp.H, qp.A[rows], data.f[:, None], data.b[rows, None])
             u = u_col[:, 0]
             lam[rows] = lam_s[:, 0]
-            if feasible_kept and not _kkt_holds(data, self.kept, u, lam):
+            # LDP's infeasibility test misses nearly inconsistent rows: a kept row that the answer breaks
+            # sends it to the soft phase, which finds the least violation exactly.
+            if feasible_kept and np.any(data.A[self.kept] @ u - data.b[self.kept]
+                                        > TOL * (1.0 + np.abs(data.b[self.kept]))):
+                feasible_kept = False
+            elif feasible_kept and not _kkt_holds(data, self.kept, u, lam):
                 u, lam_k, ok = primal_active_set(data.H, data.f, data.A[self.kept], data.b[self.kept], u)
                 lam[:] = 0.0
                 lam[self.kept] = lam_k
@@ -217,6 +222,9 @@ class ExactSolver:
         if not feasible_kept:
             u, lam, ok = self._soften(data)
             active = ()
+            soft_kept = [i for i in self.kept if i not in set(qp.hard)]
+            scale = 1.0 + float(np.max(np.abs(data.b[soft_kept]), initial=0.0))
+            feasible_kept = float(np.max(data.A[soft_kept] @ u - data.b[soft_kept], initial=0.0)) <= TOL * scale
         # Rows with no input: their violation is -b_j, whatever u is.
         slack_dropped = float(np.max(self._dropped_violation @ x, initial=0.0)) if self.dropped.size else 0.0
         soft = list(qp.soft)
