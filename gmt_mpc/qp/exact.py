@@ -19,7 +19,7 @@ linear program (``scipy.optimize.linprog``, HiGHS), then the least cost among th
 is ``V*``. That set is ``{E in the hard rows: sum_i max(0, A_i E - b_i) <= V*}``, the intersection of the
 half-spaces ``sum_{i in S} (A_i E - b_i) <= V*`` over every subset ``S`` of the soft rows; the solver adds
 the one violated at the current answer (a cutting plane) and re-solves exactly until none is, which takes
-at most one round per distinct ``S``.
+at most one round per distinct ``S`` (capped at :data:`MAX_CUTS`; past it the status is ``"failed"``).
 
 Rows with no input in them (``C B = 0`` under Euler) are left out and reported; see
 :class:`~gmt_mpc.qp.problem.QPResult`.
@@ -42,6 +42,9 @@ MAX_CANDIDATES = 4096
 
 #: Relative tolerance of the feasibility and sign checks.
 TOL = 1e-9
+
+#: Most cutting planes of the soft phase; an answer not settled by then is reported as failed.
+MAX_CUTS = 500
 
 
 def _kkt_maps(h: np.ndarray, a_s: np.ndarray, fq: np.ndarray, bq_s: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -225,6 +228,7 @@ class ExactSolver:
             soft_kept = [i for i in self.kept if i not in set(qp.hard)]
             scale = 1.0 + float(np.max(np.abs(data.b[soft_kept]), initial=0.0))
             feasible_kept = float(np.max(data.A[soft_kept] @ u - data.b[soft_kept], initial=0.0)) <= TOL * scale
+        u = self._clip_to_bounds(u, data)  # inside the hard bounds exactly, not to rounding
         # Rows with no input: their violation is -b_j, whatever u is.
         slack_dropped = float(np.max(self._dropped_violation @ x, initial=0.0)) if self.dropped.size else 0.0
         soft = list(qp.soft)
@@ -258,14 +262,22 @@ class ExactSolver:
         start = u
         cut_a: list[np.ndarray] = []
         cut_b: list[float] = []
-        ok = True
-        for _ in range(soft.size + 1):
-            u, lam_all, ok = primal_active_set(data.H, data.f, np.vstack([a_h, *cut_a]) if cut_a else a_h,
-                                               np.concatenate([b_h, cut_b]), start)
+        seen: set[bytes] = set()
+        ok = False
+        # the cuts hold to TOL relative to their right-hand sides V* + sum(b_S): the same scale here
+        tol = TOL * (1.0 + v_star + float(np.abs(b_s).sum()))
+        for _ in range(MAX_CUTS):
+            u, lam_all, solved = primal_active_set(data.H, data.f, np.vstack([a_h, *cut_a]) if cut_a else a_h,
+                                                   np.concatenate([b_h, cut_b]), start)
             viol = a_s @ u - b_s
             broken = viol > 0.0
-            if float(viol[broken].sum()) <= v_star + TOL * (1.0 + v_star) or not ok:
+            key = np.packbits(broken).tobytes()
+            if solved and float(viol[broken].sum()) <= v_star + tol:
+                ok = True
                 break
+            if not solved or key in seen:  # no progress: report a failure rather than a wrong answer
+                break
+            seen.add(key)
             cut_a.append(a_s[broken].sum(axis=0))
             cut_b.append(v_star + float(b_s[broken].sum()))
         lam[hard] = lam_all[: hard.size]

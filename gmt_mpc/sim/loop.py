@@ -37,6 +37,8 @@ __all__ = ["GUIDANCE_COLUMNS", "SimResult", "VehicleLog", "simulate", "translati
 DIVERGED_TILT = math.pi / 2
 #: Distance from the target beyond which the plant counts as diverged, m.
 DIVERGED_RANGE = 1e4
+#: Relative margin within which a tilt command at the limit counts as not saturated (anti-windup).
+SATURATION_TOL = 1e-9
 
 
 class VehicleGuidance:
@@ -148,8 +150,10 @@ class VehicleGuidance:
             self.qp_calls.append(xz)
         a_z = ddz_r + u_z
         # Anti-windup (the paper is silent): an axis whose command asks for more tilt than the attitude
-        # limit allows does not integrate, so a saturated burst does not wind the integral up.
-        lift = max(self.g + a_z, 1e-6)
+        # limit allows does not integrate, so a saturated burst does not wind the integral up. A command at
+        # the limit itself is not saturated (the altitude bound's lift floor puts it exactly there; without
+        # the tolerance, rounding would decide).
+        lift = max(self.g + a_z, 1e-6) * (1.0 + SATURATION_TOL)
         if abs(a_x) <= self.tan_theta * lift:
             self.ix += self.Ts * e_x
         if abs(a_y) <= self.tan_phi * lift:
