@@ -7,14 +7,13 @@ bound (a warning) and the availability of the QP solver to the schema's own rule
 
 from __future__ import annotations
 
-import warnings
 from pathlib import Path
 from typing import Any
 
 from . import config
 from .config import Scenario
-from .errors import ConfigError, GmtMpcError, LemmaWarning
-from .guidance import ErrorBounds, critical_region, z_reference
+from .errors import ConfigError, GmtMpcError
+from .guidance import ErrorBounds, critical_region, gamma, z0_lemma1, z0_offset, z_reference
 from .models.error_dynamics import ErrorModel
 from .models.target import Terrain
 from .mpc import LinearMPC
@@ -52,10 +51,30 @@ def critical_region_m(scenario: Scenario) -> float:
     return critical_region(g.epsilon_m, ErrorBounds(g.bound_uav_m, g.bound_mt_m))
 
 
-def z0_above_target_m(scenario: Scenario) -> float:
-    """z_0 - z_mt_hat: ``dz0_m`` (offset) or ``L_C + lemma1_margin_m`` (Lemma 1)."""
+def z0_above_target_m(scenario: Scenario, warn: bool = False) -> float:
+    """``z_0 - z_mt_hat`` of the scenario: Lemma 1's bound or Table 3's offset.
+
+    ``guidance.z0_mode = "lemma1"`` gives :func:`~gmt_mpc.guidance.z0_lemma1` (``L_C + lemma1_margin_m``),
+    ``"offset"`` gives :func:`~gmt_mpc.guidance.z0_offset` (``dz0_m``), both at ``z_mt_hat = 0``.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario.
+    warn : bool
+        Warn with :class:`~gmt_mpc.errors.LemmaWarning`, naming ``guidance.dz0_m``, when the offset breaks
+        Lemma 1.
+
+    Returns
+    -------
+    float
+        The height of ``z_0`` above the measured target, m.
+    """
     g = scenario.guidance
-    return critical_region_m(scenario) + g.lemma1_margin_m if g.z0_mode == "lemma1" else g.dz0_m
+    L_C = critical_region_m(scenario)
+    if g.z0_mode == "lemma1":
+        return z0_lemma1(0.0, L_C, g.lemma1_margin_m)
+    return z0_offset(0.0, g.dz0_m, L_C, warn=warn, name="guidance.dz0_m")
 
 
 def check(scenario: Scenario) -> Scenario:
@@ -69,15 +88,11 @@ def check(scenario: Scenario) -> Scenario:
     except GmtMpcError as exc:
         raise ConfigError(f"translational.qp_solver: {exc}") from None
     g = scenario.guidance
-    L_C = critical_region_m(scenario)
-    if g.z0_mode == "offset" and g.dz0_m < L_C:
-        warnings.warn(f"guidance.dz0_m ({g.dz0_m}) is below L_C ({L_C:.3g} m): z_0 breaks Lemma 1 "
-                      "(z_0 >= L_C + z_mt); the sufficient condition of Lemma 3 is then not guaranteed",
-                      LemmaWarning, stacklevel=2)
+    z0_above = z0_above_target_m(scenario, warn=True)
     z, _, x, _, y, _ = scenario.initial.xi
     xm, ym = scenario.target.position_m
     z_mt = terrain(scenario)(xm, ym)
-    gamma0 = z - z_reference(x - xm, y - ym, z_mt + z0_above_target_m(scenario)) + g.epsilon_m
+    gamma0 = gamma(z - z_reference(x - xm, y - ym, z_mt + z0_above), g.epsilon_m)  # eq. (19)
     if not (gamma0 > 0 or scenario.initial.allow_below_eq19):
         raise ConfigError(f"initial.xi: z ({z}) breaks eq. (19) at k = 0: gamma(0) = e_z(0) + epsilon = "
                           f"{gamma0:.3g} m <= 0 with exact measurements; start higher or set "

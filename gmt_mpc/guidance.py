@@ -78,20 +78,54 @@ def footprint_side(z_hat: float, z_0: float, L_C: float) -> float:
 
 
 def z0_lemma1(z_mt_hat: float, L_C: float, margin: float = 0.0) -> float:
-    """The lowest altitude Lemma 1 allows: ``z_0 = L_C + z_mt_hat (+ margin)``."""
+    """The lowest altitude Lemma 1 allows: ``z_0 = L_C + z_mt_hat (+ margin)``.
+
+    Parameters
+    ----------
+    z_mt_hat : float
+        Measured target altitude, m.
+    L_C : float
+        Side of the critical region, eq. (14)-(15), m.
+    margin : float
+        Extra height above Lemma 1's bound, m, >= 0.
+
+    Returns
+    -------
+    float
+        ``z_0``, m.
+    """
     return L_C + z_mt_hat + v.nonnegative("margin", margin)
 
 
-def z0_offset(z_mt_hat: float, dz0: float, L_C: float, warn: bool = True) -> float:
+def z0_offset(z_mt_hat: float, dz0: float, L_C: float, warn: bool = True, name: str = "dz0") -> float:
     """``z_0 = z_mt_hat + dz0``, a fixed offset above the target (Table 3's Delta z0).
 
-    Warns with :class:`LemmaWarning` when ``dz0 < L_C``, which breaks Lemma 1 (Table 3: dz0 = 2.8 m but
-    L_C = 3.0 m).
+    This is the one place that checks Lemma 1 (``z_0 >= L_C + z_mt``) for an offset: it warns with
+    :class:`~gmt_mpc.errors.LemmaWarning` when ``dz0 < L_C`` (Table 3: dz0 = 2.8 m but L_C = 3.0 m), and
+    Lemma 3's sufficient condition, eq. (19), is then not guaranteed.
+
+    Parameters
+    ----------
+    z_mt_hat : float
+        Measured target altitude, m.
+    dz0 : float
+        Offset of ``z_0`` above the target, m.
+    L_C : float
+        Side of the critical region, eq. (14)-(15), m.
+    warn : bool
+        Warn when the offset breaks Lemma 1.
+    name : str
+        What the messages call ``dz0`` (a scenario passes its key, ``"guidance.dz0_m"``).
+
+    Returns
+    -------
+    float
+        ``z_0``, m.
     """
-    dz0 = v.real("dz0", dz0)
+    dz0 = v.real(name, dz0)
     if warn and dz0 < L_C:
-        warnings.warn(f"dz0 ({dz0} m) is below L_C ({L_C} m): z_0 breaks Lemma 1 (z_0 >= L_C + z_mt)",
-                      LemmaWarning, stacklevel=2)
+        warnings.warn(f"{name} ({dz0}) is below L_C ({L_C:.3g} m): z_0 breaks Lemma 1 (z_0 >= L_C + z_mt); "
+                      "the sufficient condition of Lemma 3 is then not guaranteed", LemmaWarning, stacklevel=2)
     return z_mt_hat + dz0
 
 

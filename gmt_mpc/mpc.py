@@ -14,6 +14,7 @@ with the model's ``Ts``; the seconds must be a whole number of steps.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -141,7 +142,7 @@ class LinearMPC:
     def constrained(self, layout: Layout, solver: str = "exact", settings: Mapping[str, Any] | None = None,
                     rule: str = "horizon", deadline_s: float = math.inf) -> ConstrainedMPC:
         """The loop's eq. (50) for one bound layout with the §4.2 decision rule (cached)."""
-        key = (layout, solver, tuple(sorted((settings or {}).items())), rule, deadline_s)
+        key = (layout, solver, tuple(sorted(settings.items())) if settings else (), rule, deadline_s)
         if key not in self._loops:
             self._loops[key] = ConstrainedMPC(self, layout, solver, settings, rule, deadline_s)
         return self._loops[key]
@@ -171,8 +172,14 @@ class LinearMPC:
             under Euler, since ``C B = 0``) are left out of the QP and count as violation. This method never
             raises on an infeasible problem.
         """
-        layout, values = self.bounds(lower, upper, u_min, u_max)
-        return self.constrained(layout, solver).backend.solve(np.concatenate([_state(e), values]))
+        if type(lower) is float and upper is None and u_min is None and u_max is None and lower - lower == 0:
+            layout, x = _layout(1, 0, 0, 0), parameter(_state(e), lower)  # §4.2's problem, the common call
+        else:
+            layout, values = self.bounds(lower, upper, u_min, u_max)
+            x = np.empty(3 + values.size)
+            x[:3] = _state(e)
+            x[3:] = values
+        return self.constrained(layout, solver).backend.solve(x)
 
     def solve_with_fallback(self, e: object, lower: object = None, upper: object = None, u_min: object = None,
                             u_max: object = None, solver: str = "exact", rule: str = "horizon") -> QPResult:
@@ -201,13 +208,28 @@ class LinearMPC:
     def bounds(self, lower: object = None, upper: object = None, u_min: object = None, u_max: object = None
                ) -> tuple[Layout, np.ndarray]:
         """The layout and the stacked values of a set of bounds, validated (see :meth:`solve_constrained`)."""
-        parts = [_bound(name, val, size) for name, val, size in
-                 (("lower", lower, self.P), ("upper", upper, self.P), ("u_min", u_min, self.N),
-                  ("u_max", u_max, self.N))]
-        lo, hi = parts[2], parts[3]
-        if lo.size and hi.size and np.any(np.broadcast_to(lo, (self.N,)) > np.broadcast_to(hi, (self.N,))):
-            raise ParameterError(f"u_min ({lo.tolist()}) must be <= u_max ({hi.tolist()})")
-        return Layout(*(p.size for p in parts)), np.concatenate(parts)
+        sizes: list[int] = []
+        vals: list[float] = []
+        for name, val, size in (("lower", lower, self.P), ("upper", upper, self.P), ("u_min", u_min, self.N),
+                                ("u_max", u_max, self.N)):
+            if val is None:
+                sizes.append(0)
+            elif type(val) is float or type(val) is int:  # the common case, without numpy
+                if val - val != 0:
+                    raise ParameterError(f"{name} ({val!r}) must be finite")
+                sizes.append(1)
+                vals.append(float(val))
+            else:
+                arr = _bound(name, val, size)
+                sizes.append(arr.size)
+                vals.extend(arr.tolist())
+        if sizes[2] and sizes[3]:
+            lo = vals[sum(sizes[:2]): sum(sizes[:3])]
+            hi = vals[sum(sizes[:3]):]
+            if any(a > b for a, b in zip(lo * (self.N if len(lo) == 1 else 1), hi * (self.N if len(hi) == 1 else 1),
+                                         strict=True)):
+                raise ParameterError(f"u_min ({lo}) must be <= u_max ({hi})")
+        return _layout(*sizes), np.array(vals)
 
     def __repr__(self) -> str:
         return (f"LinearMPC({self.model!r}, P={self.P}, N={self.N}, Q={np.diag(self.Q).tolist()}, "
@@ -238,10 +260,14 @@ def parameter(e: np.ndarray, lower: float) -> np.ndarray:
     return x
 
 
+@functools.cache
+def _layout(*sizes: int) -> Layout:
+    """One Layout object per shape (built once: the hot path hashes it)."""
+    return Layout(*sizes)
+
+
 def _bound(name: str, value: object, size: int) -> np.ndarray:
-    """A bound as an empty array (None), one value, or ``size`` values; finite."""
-    if value is None:
-        return np.empty(0)
+    """A bound given as anything but None or a Python float/int: one value, or ``size`` values; finite."""
     if isinstance(value, bool):
         raise ParameterTypeError(f"{name} ({value!r}) must be a number, {size} numbers or None")
     if np.ndim(value) == 0:

@@ -8,7 +8,9 @@ import pytest
 import gmt_mpc as g
 from gmt_mpc import bench, cli
 from gmt_mpc.errors import SolverError
-from gmt_mpc.qp import BackendUnavailableError, available, check, make_backend, validate
+from gmt_mpc.mpc import Layout
+from gmt_mpc.qp import BackendUnavailableError, ParametricQP, available, check, make_backend, validate
+from gmt_mpc.qp.base import ExternalBackend
 from tests.conftest import LOW_START
 
 #: Backends that must be exact to 1e-6 on these instances (at bench.TIGHT settings where listed).
@@ -69,6 +71,115 @@ def test_accurate_backends_agree_with_exact(name):
         assert res.status == ref.status
         np.testing.assert_allclose(res.u, ref.u, rtol=1e-5, atol=1e-6, err_msg=f"{name} {kind}")
         assert res.slack == pytest.approx(ref.slack, abs=1e-9)
+
+
+def bounded_instances(layout, count=20, seed=0):
+    """(qp, xs): eq. (50) with an output bound and input bounds, and random parameters ``[e, lower, u_min
+    (, u_max)]``: most of them have an input bound active at the optimum."""
+    mpc = g.LinearMPC(g.ErrorModel(0.1, "exact"), P=10, N=3, Q=[30, 10, 30], R=1.0)
+    qp = mpc.constrained(layout).qp
+    rng = np.random.default_rng(seed)
+    xs = []
+    for _ in range(count):
+        bounds = [-rng.uniform(0.0, 3.0), -rng.uniform(0.2, 3.0)] + [rng.uniform(0.2, 3.0)] * layout.u_max
+        xs.append(np.r_[rng.normal(size=3) * [1.5, 2.0, 0.5], bounds])
+    return qp, xs
+
+
+#: Both input bounds (a full box), and only the lower one (``ub = +inf`` for every input).
+BOX_LAYOUTS = [Layout(lower=1, u_min=1, u_max=1), Layout(lower=1, u_min=1)]
+
+
+@pytest.mark.parametrize("name", [n for n in ACCURATE if n != "exact"])
+@pytest.mark.parametrize("layout", BOX_LAYOUTS, ids=["box", "lower-only"])
+def test_backends_with_input_bounds_agree_with_exact(name, layout):
+    """Bounds passed as bounds: the answer validates, matches exact, and its multipliers (mapped back to
+    the bound rows) satisfy the KKT conditions."""
+    if name not in available():
+        pytest.skip(f"{name} is not installed here")
+    qp, xs = bounded_instances(layout)
+    ref_backend, backend = make_backend("exact", qp), make_backend(name, qp, bench.TIGHT.get(name))
+    hard_active = 0
+    for x in xs:
+        ref = ref_backend.solve(x)
+        if ref.status != "optimal":
+            continue
+        hard_active += bool(set(ref.active) & set(qp.hard))
+        data = qp.instance(x)
+        res = backend.solve(x)
+        checked = validate(res, data)
+        assert checked.validated, (name, x, checked)
+        np.testing.assert_allclose(res.u, ref.u, rtol=0, atol=1e-6, err_msg=f"{name} {x}")
+        assert res.multipliers is not None and res.multipliers.shape == (qp.A.shape[0],)
+        scale = 1.0 + np.abs(data.f).max() + np.abs(data.H @ res.u).max()
+        r = res.residuals(data)
+        for key in ("stationarity", "dual", "complementarity"):
+            assert r[key] <= 1e-6 * scale, (name, key, r)
+    assert hard_active >= 5  # the instances do exercise the bounds
+
+
+def _external(name, qp):
+    backend = make_backend(name, qp, bench.TIGHT.get(name))
+    assert isinstance(backend, ExternalBackend)
+    return backend
+
+
+@pytest.mark.parametrize("name", [n for n in available() if n != "exact"])
+def test_backends_receive_bounds_as_bounds(name):
+    """Every external backend holds only the non-bound kept rows as rows; the solver gets the rest as bounds."""
+    qp, _ = bounded_instances(BOX_LAYOUTS[0], count=0)
+    backend = _external(name, qp)
+    bound_rows = {row for row, _, _ in qp.bounds}
+    general = [i for i in qp.kept if i not in bound_rows]
+    n = qp.H.shape[0]
+    assert len(bound_rows) == 2 * n and len(general) == 10
+    assert backend.general.size == len(general) and backend.A_general.shape == (len(general), n)
+    np.testing.assert_array_equal(backend.kept[backend.general], general)
+    family = name.partition(":")[0]
+    if name == "daqp":
+        assert backend._a.shape[0] == len(general) and backend._upper.size == n + len(general)
+    elif name == "osqp":
+        assert backend._m == len(general) + n  # each input's two bound rows merged into one l <= u_j <= u
+    elif family == "qpsolvers":
+        assert backend._G.shape[0] == len(general)
+    elif family == "casadi":
+        assert backend._lam.size == len(general) and backend.function.size1_in(0) == qp.B_q.shape[1]
+
+
+def test_box_takes_the_tighter_of_repeated_bound_rows():
+    """Two upper bounds on u0 and a lower one given twice: the tighter holds and gets the multiplier."""
+    H = np.array([[2.0, 0.5], [0.5, 1.0]])
+    A = np.array([[1.0, 0.0], [1.0, 0.0], [0.0, -1.0], [0.0, -1.0], [1.0, 1.0]])
+    qp = ParametricQP(H=H, A=A, F_q=np.hstack([np.eye(2), np.zeros((2, 5))]),
+                      B_q=np.hstack([np.zeros((5, 2)), np.eye(5)]), hard=(0, 1, 2, 3))
+    x = np.array([-4.0, 4.0, 1.0, 0.5, -1.0, -2.0, 5.0])  # u0 <= 1, u0 <= 0.5, -u1 <= -1, -u1 <= -2
+    if "daqp" not in available():
+        pytest.skip("daqp is not installed here")
+    backend = _external("daqp", qp)
+    b = qp.B_q[backend.kept] @ x
+    lb, ub = backend.box(b)
+    np.testing.assert_array_equal(lb, [-np.inf, 2.0])
+    np.testing.assert_array_equal(ub, [0.5, np.inf])
+    lam = backend.kept_multipliers(b, np.array([0.0]), np.array([3.0, -4.0]))
+    np.testing.assert_array_equal(lam, [0.0, 3.0, 0.0, 4.0, 0.0])
+    ref = make_backend("exact", qp).solve(x)
+    for name in [n for n in ACCURATE if n != "exact" and n in available()]:
+        res = make_backend(name, qp, bench.TIGHT.get(name)).solve(x)
+        data = qp.instance(x)
+        assert validate(res, data).validated, name
+        np.testing.assert_allclose(res.u, ref.u, atol=1e-6, err_msg=name)
+        assert res.multipliers[[0, 2]] == pytest.approx([0.0, 0.0], abs=1e-9), name  # the looser rows
+
+
+@pytest.mark.parametrize("name", ["osqp", "daqp", "casadi:qpoases", "qpsolvers:quadprog"])
+def test_crossed_bounds_fail(name):
+    """``u_min > u_max`` (possible for a ParametricQP used directly): failed, not "solved" nor raised."""
+    if name not in available():
+        pytest.skip(f"{name} is not installed here")
+    qp, _ = bounded_instances(BOX_LAYOUTS[0], count=0)
+    res = make_backend(name, qp).solve(np.array([0.5, 0.0, 0.0, -1.0, 1.0, 0.5]))
+    assert res.status == "failed"
+    assert not validate(res, qp.instance(np.array([0.5, 0.0, 0.0, -1.0, 1.0, 0.5]))).validated
 
 
 def test_wrong_answers_and_false_alarms_are_caught():

@@ -3,11 +3,12 @@
 import dataclasses
 import subprocess
 import sys
+import warnings
 
 import pytest
 
 from gmt_mpc import build, config
-from gmt_mpc.errors import ConfigError
+from gmt_mpc.errors import ConfigError, LemmaWarning
 
 BUNDLED = ("paper-nominal", "paper-accel-error", "terrain", "paper-literal")
 
@@ -134,4 +135,20 @@ def test_the_physics_rules_are_builds():
     with pytest.raises(ConfigError, match=r"initial.xi: z \(1.0\) breaks eq. \(19\)"):
         build.check(low)
     assert build.check(config.load("paper-nominal")) == config.load("paper-nominal")
-    assert build.z0_above_target_m(config.load("paper-nominal", ["guidance.z0_mode=lemma1"])) == pytest.approx(3.0)
+    lemma1 = config.load("paper-nominal", ["guidance.z0_mode=lemma1", "guidance.lemma1_margin_m=0.25"])
+    assert build.z0_above_target_m(lemma1) == pytest.approx(3.25)  # Lemma 1: L_C + margin
+
+
+def test_z0_above_target_is_the_guidance_law():
+    """build's z_0 is guidance.z0_offset / z0_lemma1 (one definition); it warns only when asked."""
+    from gmt_mpc import guidance
+
+    nominal = config.load("paper-nominal")
+    L_C = build.critical_region_m(nominal)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", LemmaWarning)
+        assert build.z0_above_target_m(nominal) == guidance.z0_offset(0.0, 2.8, L_C, warn=False) == 2.8
+    with pytest.warns(LemmaWarning, match=r"guidance.dz0_m \(2.8\)"):
+        build.z0_above_target_m(nominal, warn=True)
+    lemma1 = config.load("paper-nominal", ["guidance.z0_mode=lemma1"])
+    assert build.z0_above_target_m(lemma1, warn=True) == guidance.z0_lemma1(0.0, L_C, 0.0) == pytest.approx(3.0)

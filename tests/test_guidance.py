@@ -24,7 +24,7 @@ def test_table3_regions():
 
 def test_table3_initial_condition():
     L_C = gd.critical_region(EPS, TABLE3)
-    with pytest.warns(LemmaWarning, match="Lemma 1"):
+    with pytest.warns(LemmaWarning, match=r"^dz0 \(2.8\) is below L_C \(3 m\): z_0 breaks Lemma 1"):
         z0 = gd.z0_offset(0.0, 2.8, L_C)
     assert z0 == pytest.approx(2.8)
     # xi(0) = [200 0 50 0 50 0] cm: z = 2 m, x = y = 0.5 m, target at the origin
@@ -42,7 +42,17 @@ def test_lemma1_z0_and_no_warning_when_it_holds(recwarn):
     assert gd.z0_lemma1(1.5, L_C) == pytest.approx(4.5)
     assert gd.z0_lemma1(1.5, L_C, margin=0.5) == pytest.approx(5.0)
     gd.z0_offset(1.5, 3.2, L_C)
+    assert gd.z0_offset(1.5, 2.8, L_C, warn=False) == pytest.approx(4.3)
     assert not [w for w in recwarn if issubclass(w.category, LemmaWarning)]
+
+
+def test_lemma1_warning_reports_the_given_name():
+    """One check and one message; a scenario passes its key (build.check relies on this)."""
+    with pytest.warns(LemmaWarning, match=r"^guidance.dz0_m \(2.8\) is below L_C \(3 m\)") as record:
+        gd.z0_offset(0.0, 2.8, 3.0, name="guidance.dz0_m")
+    assert len(record) == 1
+    with pytest.raises(g.ParameterError, match=r"guidance\.dz0_m"):
+        gd.z0_offset(0.0, float("nan"), 3.0, name="guidance.dz0_m")
 
 
 def test_trusted_region_and_footprint():

@@ -10,8 +10,10 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 import gmt_mpc as g
+from gmt_mpc import build, config
 from gmt_mpc.models import quadrotor as qm
 from gmt_mpc.models.target import TargetModel, Terrain
+from gmt_mpc.sim import exogenous
 
 P = qm.QuadrotorParams()
 
@@ -114,7 +116,30 @@ def test_bad_terrain():
         Terrain(lambda x, y: ca.vertcat(x, y), name="vector")
 
 
-def test_target_exact_step():
-    t = TargetModel()
-    s = t.step([0.0, 1.0, 0.0, -1.0], [2.0, 0.0], 0.5)
-    np.testing.assert_allclose(s, [0.75, 2.0, -0.5, -1.0])
+@pytest.mark.parametrize("ground", ["kind=flat", "kind=hills"])
+def test_simulated_target_is_the_exact_double_integrator(ground):
+    """exogenous.generate's target against eq. (8) solved by hand for two constant-acceleration pieces."""
+    sc = config.load("paper-nominal", [
+        "duration_s=3", "target.position_m=[1.0,-2.0]", "target.velocity_mps=[0.5,1.0]",
+        "target.segments=[{start_s=0.0,accel_mps2=[0.4,-0.2]},{start_s=1.5,accel_mps2=[-0.3,0.6]}]",
+        f"terrain.{ground}", "terrain.height_m=1.5"])
+    exo = exogenous.generate(sc)
+    t = exo.t
+    first, tau = t <= 1.5 + 1e-9, t - 1.5
+    # 0 <= t <= 1.5 s: p = p0 + v0 t + a t^2 / 2 with a = (0.4, -0.2); at 1.5 s p = (2.2, -0.725), v = (1.1, 0.7)
+    # then a = (-0.3, 0.6) from there
+    x = np.where(first, 1.0 + 0.5 * t + 0.2 * t**2, 2.2 + 1.1 * tau - 0.15 * tau**2)
+    dx = np.where(first, 0.5 + 0.4 * t, 1.1 - 0.3 * tau)
+    y = np.where(first, -2.0 + t - 0.1 * t**2, -0.725 + 0.7 * tau + 0.3 * tau**2)
+    dy = np.where(first, 1.0 - 0.2 * t, 0.7 + 0.6 * tau)
+    np.testing.assert_allclose(exo.target[:, 2:], np.column_stack([x, dx, y, dy]), rtol=0, atol=1e-9)
+    np.testing.assert_allclose(exo.target[-1, 2:], [3.5125, 0.65, 1.0, 1.6], rtol=0, atol=1e-9)  # t = 3 s
+    accel = np.where(t[:, None] < 1.5 - 1e-9, [0.4, -0.2], [-0.3, 0.6])  # a segment's accel from start_s on
+    np.testing.assert_allclose(exo.target_accel[:, :2], accel)
+    ground_height = build.terrain(sc)
+    heights = [ground_height(a, b) for a, b in zip(x[::50], y[::50], strict=True)]
+    np.testing.assert_allclose(exo.target[::50, 0], heights)  # z_mt = h(x, y)
+    if ground == "kind=flat":
+        np.testing.assert_allclose(exo.target[:, 0], 1.5)
+        np.testing.assert_allclose(exo.target[:, 1], 0.0)
+        np.testing.assert_allclose(exo.target_accel[:, 2], 0.0)

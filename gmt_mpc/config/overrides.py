@@ -34,8 +34,17 @@ def parse_value(param: str, key: str, text: str) -> Any:
 
 
 def assignment(key: str, value: Any) -> str:
-    """The ``KEY=VALUE`` override that :func:`parse_value` reads back as ``value``."""
-    return f"{key}={tomli_w.dumps({'v': value})[4:].strip()}"
+    """The ``KEY=VALUE`` override that :func:`parse_value` reads back as ``value`` (tables inline)."""
+    return f"{key}={inline(value)}"
+
+
+def inline(value: Any) -> str:
+    """``value`` as one line of TOML: tables and arrays of tables inline (tomli_w writes them as sections)."""
+    if isinstance(value, dict):
+        return "{" + ", ".join(f"{k} = {inline(v)}" for k, v in value.items()) + "}"
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(inline(v) for v in value) + "]"
+    return tomli_w.dumps({"v": value})[4:].strip()
 
 
 def apply_override(data: dict[str, Any], override: str) -> None:

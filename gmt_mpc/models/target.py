@@ -70,15 +70,19 @@ class TargetModel:
     """The target of eq. (8) on a terrain.
 
     Planar state ``s = [x, dx, y, dy]``, input ``a = [a_x, a_y]``. :attr:`full_state` returns the paper's
-    ``xi_mt = [z, dz, x, dx, y, dy]`` and ``a_z^mt``.
+    ``xi_mt = [z, dz, x, dx, y, dy]`` and ``a_z^mt``. The planar double integrator itself is advanced
+    exactly, for the whole run at once, by :func:`gmt_mpc.sim.exogenous.generate`.
+
+    Parameters
+    ----------
+    terrain : Terrain, optional
+        The ground ``z_mt = h(x, y)``; flat at 0 m by default.
     """
 
     def __init__(self, terrain: Terrain | None = None) -> None:
         self.terrain = terrain or Terrain.flat()
         s = ca.SX.sym("s", 4)
         a = ca.SX.sym("a", 2)
-        self.dynamics = ca.Function("target", [s, a], [ca.vertcat(s[1], a[0], s[3], a[1])],
-                                    ["s", "a"], ["ds"])
         pos, vel = ca.vertcat(s[0], s[2]), ca.vertcat(s[1], s[3])
         h = self.terrain.height(pos[0], pos[1])
         grad = self.terrain.gradient(pos[0], pos[1])
@@ -88,10 +92,3 @@ class TargetModel:
         self.full_state = ca.Function("target_full", [s, a],
                                       [ca.vertcat(h, dz, s[0], s[1], s[2], s[3]), az],
                                       ["s", "a"], ["xi_mt", "az"])
-
-    def step(self, s: np.ndarray, a: np.ndarray, h: float) -> np.ndarray:
-        """Exact step of the planar double integrator over ``h`` s with ``a`` held."""
-        s = np.asarray(s, dtype=float)
-        ax, ay = a
-        return np.array([s[0] + h * s[1] + 0.5 * h * h * ax, s[1] + h * ax,
-                         s[2] + h * s[3] + 0.5 * h * h * ay, s[3] + h * ay])

@@ -3,6 +3,12 @@
 A backend subclasses :class:`ExternalBackend` and implements ``_setup()`` (once, timed as ``build_s``)
 and ``_solve(x, f, b)`` for ``min 1/2 u'Hu + f'u  s.t.  A_kept u <= b``, returning ``(u, lam, ok, iterations,
 message)``. Rows with no input in them are left out as the exact solver does, and reported as slack.
+
+The kept rows are split once into *bound rows* (``sign * u[j] <= b``, :attr:`ParametricQP.bounds`) and
+*general rows*: a backend whose solver takes bounds passes :attr:`ExternalBackend.A_general` with
+``b[general]`` as rows and :meth:`ExternalBackend.box` as ``lb <= u <= ub``, then maps the solver's signed
+box multipliers back to the bound rows with :meth:`ExternalBackend.kept_multipliers`. ``lam`` is always in
+the kept rows' order.
 """
 
 from __future__ import annotations
@@ -62,6 +68,12 @@ class ExternalBackend:
         Set-up time, seconds, measured once.
     warm : bool
         Whether the backend warm-starts from its previous answer.
+    A : numpy.ndarray
+        The kept rows of ``qp.A`` (bound rows included), in the order of ``b`` and of ``lam`` in ``_solve``.
+    general, bound_rows : numpy.ndarray
+        Positions in the kept rows of the general rows and of the simple-bound rows.
+    A_general : numpy.ndarray
+        ``A[general]``: what a backend that takes bounds passes as rows (with ``b[general]``).
     """
 
     name = "external"
@@ -77,10 +89,129 @@ class ExternalBackend:
         self._n = qp.H.shape[0]
         self._fbq = np.vstack([qp.F_q, qp.B_q[self.kept]])  # [f; b] = _fbq x in one product
         self._dropped_violation = -qp.B_q[self.dropped]
+        self._split_bounds(qp)
         t0 = time.perf_counter()
         self._setup()
         self.build_s = time.perf_counter() - t0
         self._first = True
+
+    def _split_bounds(self, qp: ParametricQP) -> None:
+        """Split the kept rows into simple bounds and general rows (see :meth:`box`)."""
+        position = {int(row): i for i, row in enumerate(self.kept)}
+        bound = [(position[row], var, sign) for row, var, sign in qp.bounds if row in position]
+        is_bound = np.zeros(self.kept.size, dtype=bool)
+        is_bound[[p for p, _, _ in bound]] = True
+        self.general = np.flatnonzero(~is_bound)
+        self.bound_rows = np.array([p for p, _, _ in bound], dtype=int)
+        self.A_general = np.ascontiguousarray(self.A[self.general])
+        upper = np.array([(p, var) for p, var, sign in bound if sign > 0], dtype=int).reshape(-1, 2)
+        lower = np.array([(p, var) for p, var, sign in bound if sign < 0], dtype=int).reshape(-1, 2)
+        self._up_rows, self._up_vars = upper[:, 0], upper[:, 1]
+        self._lo_rows, self._lo_vars = lower[:, 0], lower[:, 1]
+        # Two rows bounding one variable on one side: the tighter holds, and takes the multiplier.
+        self._repeated = (np.unique(self._up_vars).size < self._up_vars.size
+                          or np.unique(self._lo_vars).size < self._lo_vars.size)
+        # The fast path (no repeats): [lb; ub] = sign * b[take], then the absent ones set to -+inf ...
+        n = self._n
+        take, sign = np.zeros(2 * n, dtype=int), np.ones(2 * n)
+        take[self._lo_vars], sign[:n] = self._lo_rows, -1.0
+        take[n + self._up_vars] = self._up_rows
+        present = np.zeros(2 * n, dtype=bool)
+        present[self._lo_vars] = present[n + self._up_vars] = True
+        self._box_take, self._box_sign = take, sign
+        self._box_absent = np.flatnonzero(~present)
+        self._box_fill = np.where(self._box_absent < n, -np.inf, np.inf)
+        # ... and the kept rows' multipliers = [lam_general; max(z, 0); max(-z, 0)][source].
+        source = np.zeros(self.kept.size, dtype=int)
+        source[self.general] = np.arange(self.general.size)
+        source[self._up_rows] = self.general.size + self._up_vars
+        source[self._lo_rows] = self.general.size + n + self._lo_vars
+        self._lam_source = source
+
+    @property
+    def has_bounds(self) -> bool:
+        """Whether any kept row is a simple bound."""
+        return self.bound_rows.size > 0
+
+    def box(self, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The simple bounds ``lb <= u <= ub`` (length n, +-inf where absent) for the kept rows' ``b``.
+
+        Parameters
+        ----------
+        b : numpy.ndarray
+            Right-hand sides of the kept rows (the ``b`` of ``_solve``).
+
+        Returns
+        -------
+        lb, ub : numpy.ndarray
+            The tightest bound on each input from its bound rows (new arrays each call; they may be two
+            halves of one buffer).
+        """
+        if self._repeated:
+            lb = np.full(self._n, -np.inf)
+            ub = np.full(self._n, np.inf)
+            np.minimum.at(ub, self._up_vars, b[self._up_rows])
+            np.maximum.at(lb, self._lo_vars, -b[self._lo_rows])
+            return lb, ub
+        both = b.take(self._box_take)
+        both *= self._box_sign
+        if self._box_absent.size:
+            both[self._box_absent] = self._box_fill
+        return both[: self._n], both[self._n :]
+
+    def crossed(self, b: np.ndarray) -> bool:
+        """Whether some input's lower bound exceeds its upper one (no input meets the bound rows).
+
+        For solvers that would raise on, or wrongly report as solved, a box with ``lb > ub``.
+        """
+        if not (self._up_rows.size and self._lo_rows.size):
+            return False
+        lb, ub = self.box(b)
+        return bool(np.any(lb > ub))
+
+    def failure(self, message: str) -> Answer:
+        """The answer of a solve that was not attempted: NaN inputs, no multipliers, failed."""
+        return np.full(self._n, np.nan), None, False, None, message
+
+    def kept_multipliers(self, b: np.ndarray, lam_general: np.ndarray | None, z_box: np.ndarray | None
+                         ) -> np.ndarray:
+        """Multipliers of the kept rows from the general rows' and the signed box multipliers.
+
+        Parameters
+        ----------
+        b : numpy.ndarray
+            Right-hand sides of the kept rows (to tell which of repeated bound rows is the tight one).
+        lam_general : numpy.ndarray or None
+            One multiplier ``>= 0`` per general row (None: no general rows).
+        z_box : numpy.ndarray or None
+            One signed multiplier per input: ``> 0`` when its upper bound is active, ``< 0`` for the lower
+            (stationarity ``H u + f + A_general' lam + z_box = 0``). None: no bounds.
+
+        Returns
+        -------
+        numpy.ndarray
+            The upper-bound row (``sign = +1``) gets ``max(z, 0)``, the lower-bound row ``max(-z, 0)``.
+        """
+        z = None if z_box is None or not self.has_bounds else np.asarray(z_box, dtype=float).reshape(-1)
+        if z is not None and not self._repeated:
+            general = (np.zeros(self.general.size) if lam_general is None
+                       else np.asarray(lam_general, dtype=float).reshape(-1))
+            return np.concatenate((general, np.maximum(z, 0.0), np.maximum(-z, 0.0))).take(self._lam_source)
+        lam = np.zeros(self.kept.size)
+        if lam_general is not None and self.general.size:
+            lam[self.general] = np.asarray(lam_general, dtype=float).reshape(-1)
+        if z is None:
+            return lam
+        up, lo = np.maximum(z, 0.0), np.maximum(-z, 0.0)
+        lb, ub = self.box(b)
+        for rows, vars_, bound, value, side in ((self._up_rows, self._up_vars, ub, up, 1.0),
+                                                (self._lo_rows, self._lo_vars, lb, lo, -1.0)):
+            taken = np.zeros(self._n, dtype=bool)
+            for row, var in zip(rows, vars_, strict=True):
+                if not taken[var] and side * b[row] == bound[var]:
+                    lam[row] = value[var]
+                    taken[var] = True
+        return lam
 
     def _setup(self) -> None:
         """Build what can be built once (factorisations, solver objects)."""

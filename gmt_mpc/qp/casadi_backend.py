@@ -67,9 +67,9 @@ class CasadiBackend(ExternalBackend):
         super().__init__(qp, settings)
 
     def _setup(self) -> None:
-        n, m = self.H.shape[0], self.A.shape[0]
+        n, m = self.H.shape[0], self.general.size
         h = ca.DM(self.H)
-        a = ca.DM(self.A) if m else ca.DM(1, n)
+        a = ca.DM(self.A_general) if m else ca.DM(1, n)
         opts: dict[str, Any] = {"print_time": False, "error_on_fail": False, **QUIET.get(self.plugin, {}),
                                 **_structure(self.plugin, n, a.shape[0])}
         for key, val in self.settings.items():
@@ -78,25 +78,46 @@ class CasadiBackend(ExternalBackend):
             solver = ca.conic(self.plugin, self.plugin, {"h": h.sparsity(), "a": a.sparsity()}, opts)
         fq, bq = self._fbq[:n], self._fbq[n:]
         x = ca.MX.sym("x", fq.shape[1])
-        uba = ca.mtimes(ca.DM(bq), x) if m else ca.inf
-        sol = solver(h=h, g=ca.mtimes(ca.DM(fq), x), a=a, lba=-ca.inf, uba=uba)
-        #: e (and the bound) -> (u, multipliers): the whole fallback QP as one CasADi Function.
-        self.function = ca.Function(f"qp_{self.plugin}", [x], [sol["x"], sol["lam_a"]], ["x"], ["u", "lam"])
+        b = ca.mtimes(ca.DM(bq), x)  # the kept rows' b
+        uba = b[self.general.tolist()] if m else ca.inf
+        lbx, ubx = self._symbolic_box(b)
+        sol = solver(h=h, g=ca.mtimes(ca.DM(fq), x), a=a, lba=-ca.inf, uba=uba, lbx=lbx, ubx=ubx)
+        #: e (and the bounds) -> (u, multipliers of the general rows, signed multipliers of the bounds).
+        self.function = ca.Function(f"qp_{self.plugin}", [x], [sol["x"], sol["lam_a"], sol["lam_x"]], ["x"],
+                                    ["u", "lam", "lam_x"])
         self._x = np.zeros(x.shape[0])
         self._u = np.zeros(n)
         self._lam = np.zeros(a.shape[0])
+        self._lam_x = np.zeros(n)
         self._m = m
         self._buf, self._eval = self.function.buffer()
         self._buf.set_arg(0, memoryview(self._x))
         self._buf.set_res(0, memoryview(self._u))
         self._buf.set_res(1, memoryview(self._lam))
+        self._buf.set_res(2, memoryview(self._lam_x))
+
+    def _symbolic_box(self, b: ca.MX) -> tuple[ca.MX | float, ca.MX | float]:
+        """``lbx``, ``ubx`` from the bound rows of ``b`` (the tighter of two rows on one side; +-inf if none)."""
+        if not self.has_bounds:
+            return -ca.inf, ca.inf
+        lower: list[Any] = [-ca.inf] * self._n
+        upper: list[Any] = [ca.inf] * self._n
+        for row, var in zip(self._up_rows.tolist(), self._up_vars.tolist(), strict=True):
+            upper[var] = b[row] if isinstance(upper[var], float) else ca.fmin(upper[var], b[row])
+        for row, var in zip(self._lo_rows.tolist(), self._lo_vars.tolist(), strict=True):
+            lower[var] = -b[row] if isinstance(lower[var], float) else ca.fmax(lower[var], -b[row])
+        return ca.vertcat(*lower), ca.vertcat(*upper)
 
     def _solve(self, x: np.ndarray, f: np.ndarray, b: np.ndarray) -> Answer:
+        if self.crossed(b):  # conic raises on lbx > ubx; as rows it was an infeasible QP
+            return self.failure("crossed bounds (lbx > ubx)")
         self._x[:] = x
         self._eval()
         stats = self._buf.stats()
         ok = self._buf.ret() == 0 and bool(stats.get("success", False))
-        lam = self._lam.copy() if self._m else None
+        lam = None
+        if self.kept.size:
+            lam = self.kept_multipliers(b, self._lam if self._m else None, self._lam_x if self.has_bounds else None)
         iterations = stats.get("iter_count")
         message = str(stats.get("return_status", "success" if ok else "failed"))
         known_iter = isinstance(iterations, int) and iterations >= 0  # plugins without a count give -1

@@ -81,6 +81,17 @@ class ExactSolver:
         n, k = qp.H.shape[0], self.kept.size
         self.n_candidates = sum(comb(k, j) for j in range(min(n, k) + 1))
         self._dropped_violation = -qp.B_q[self.dropped]  # A_j = 0, so A_j u - b_j = -B_q,j x
+        hard = set(qp.hard)
+        self._soft = np.array(qp.soft, dtype=int)
+        self._soft_kept = np.array([i for i in qp.kept if i not in hard], dtype=int)
+        # Hard simple bounds, for clipping an answer into them exactly: u[var] <= B_q[row] x (upper), or >=
+        # -B_q[row] x (lower).
+        upper = [(r, j) for r, j, sign in qp.bounds if r in hard and sign > 0]
+        lower = [(r, j) for r, j, sign in qp.bounds if r in hard and sign < 0]
+        self._upper_vars = np.array([j for _, j in upper], dtype=int)
+        self._upper_map = qp.B_q[[r for r, _ in upper]]
+        self._lower_vars = np.array([j for _, j in lower], dtype=int)
+        self._lower_map = -qp.B_q[[r for r, _ in lower]]
         self.method = "enumeration" if self.n_candidates <= MAX_CANDIDATES else "nnls"
         if self.method == "enumeration":
             self._build_enumeration()
@@ -193,54 +204,67 @@ class ExactSolver:
         """
         qp = self.qp
         x = np.asarray(x, dtype=float)
-        m = qp.A.shape[0]
-        lam = np.zeros(m)
-        data = qp.instance(x)
+        lam = np.zeros(qp.A.shape[0])
         ok = True
         if self.method == "enumeration":
             i, worst = self._pick(x)
-            active = self._sets[i]
-            feasible_kept = worst >= -TOL
-            u = self._u_maps[i] @ x
-            lam[self._set_rows[i]] = self._lam_maps[i] @ x
-        else:
-            found = self._active_set_nnls(data)
-            feasible_kept = found is not None
-            active = found or ()
-            # Re-solve the KKT system of the active set found (exact to rounding).
-            rows = list(active)
-            u_col, lam_s = _kkt_maps(qp.H, qp.A[rows], data.f[:, None], data.b[rows, None])
-            u = u_col[:, 0]
-            lam[rows] = lam_s[:, 0]
-            # LDP's infeasibility test misses nearly inconsistent rows: a kept row that the answer breaks
-            # sends it to the soft phase, which finds the least violation exactly.
-            if feasible_kept and np.any(data.A[self.kept] @ u - data.b[self.kept]
-                                        > TOL * (1.0 + np.abs(data.b[self.kept]))):
-                feasible_kept = False
-            elif feasible_kept and not _kkt_holds(data, self.kept, u, lam):
-                u, lam_k, ok = primal_active_set(data.H, data.f, data.A[self.kept], data.b[self.kept], u)
-                lam[:] = 0.0
-                lam[self.kept] = lam_k
-                active = tuple(int(r) for r in self.kept[lam_k > 0])
-        if not feasible_kept:
+            if worst >= -TOL:  # every kept row holds: this candidate is the optimum (the fast path)
+                lam[self._set_rows[i]] = self._lam_maps[i] @ x
+                return self._result(self._clip(self._u_maps[i] @ x, x), x, lam, self._sets[i], True, True, None)
+            data = qp.instance(x)
+            u, lam, ok = self._soften(data)
+            return self._result(self._clip(u, x), x, lam, (), False, ok, data)
+        data = qp.instance(x)
+        found = self._active_set_nnls(data)
+        active = found or ()
+        # Re-solve the KKT system of the active set found (exact to rounding), then check it: LDP's
+        # infeasibility test misses nearly inconsistent rows, and its active set may be a guess.
+        rows = list(active)
+        u_col, lam_s = _kkt_maps(qp.H, qp.A[rows], data.f[:, None], data.b[rows, None])
+        u = u_col[:, 0]
+        lam[rows] = lam_s[:, 0]
+        feasible = found is not None and _kkt_holds(data, self.kept, u, lam)
+        if found is not None and not feasible and _rows_hold(data, self.kept, u):
+            u, lam_k, ok = primal_active_set(data.H, data.f, data.A[self.kept], data.b[self.kept], u)
+            lam[:] = 0.0
+            lam[self.kept] = lam_k
+            active, feasible = tuple(int(r) for r in self.kept[lam_k > 0]), True
+        if not feasible:  # a kept row that the answer breaks: the soft phase finds the least violation
             u, lam, ok = self._soften(data)
             active = ()
-            soft_kept = [i for i in self.kept if i not in set(qp.hard)]
-            scale = 1.0 + float(np.max(np.abs(data.b[soft_kept]), initial=0.0))
-            feasible_kept = float(np.max(data.A[soft_kept] @ u - data.b[soft_kept], initial=0.0)) <= TOL * scale
-        u = self._clip_to_bounds(u, data)  # inside the hard bounds exactly, not to rounding
+        return self._result(self._clip(u, x), x, lam, active, feasible, ok, data)
+
+    def _result(self, u: np.ndarray, x: np.ndarray, lam: np.ndarray, active: tuple[int, ...], feasible: bool,
+                ok: bool, data: QPData | None) -> QPResult:
+        """The record: ``feasible`` says the kept rows were found to hold (else the soft phase answered)."""
+        qp = self.qp
         # Rows with no input: their violation is -b_j, whatever u is.
-        slack_dropped = float(np.max(self._dropped_violation @ x, initial=0.0)) if self.dropped.size else 0.0
-        soft = list(qp.soft)
-        slack = max(slack_dropped, float(np.max(data.A[soft] @ u - data.b[soft], initial=0.0)), 0.0)
+        dropped = float(np.max(self._dropped_violation @ x, initial=0.0)) if self.dropped.size else 0.0
+        slack = dropped
+        if not feasible:
+            data = data or qp.instance(x)
+            soft_kept = self._soft_kept
+            g = data.A[soft_kept] @ u - data.b[soft_kept]
+            scale = 1.0 + float(np.max(np.abs(data.b[soft_kept]), initial=0.0))
+            kept_slack = float(np.max(g, initial=0.0))
+            feasible = kept_slack <= TOL * scale
+            slack = max(slack, kept_slack)
         if not ok:
             status = QPStatus.FAILED
-        elif feasible_kept and slack_dropped <= 0.0:
+        elif feasible and dropped <= 0.0:
             status, slack = QPStatus.OPTIMAL, 0.0
         else:
             status = QPStatus.SOFTENED
-        return QPResult(u=u, status=status, slack=slack, active=tuple(active), multipliers=lam,
+        return QPResult(u=u, status=status, slack=max(slack, 0.0), active=tuple(active), multipliers=lam,
                         solver=self.name, dropped=qp.dropped, message=self.method)
+
+    def _clip(self, u: np.ndarray, x: np.ndarray) -> np.ndarray:
+        """``u`` inside the hard simple bounds exactly (an answer may miss them by rounding)."""
+        if self._upper_vars.size:
+            u[self._upper_vars] = np.minimum(u[self._upper_vars], self._upper_map @ x)
+        if self._lower_vars.size:
+            u[self._lower_vars] = np.maximum(u[self._lower_vars], self._lower_map @ x)
+        return u
 
     # -- soft rows --------------------------------------------------------------------------------------
     def _soften(self, data: QPData) -> tuple[np.ndarray, np.ndarray, bool]:
@@ -256,7 +280,7 @@ class ExactSolver:
         lam = np.zeros(data.A.shape[0])
         if u is None:
             return np.full(n, np.nan), lam, False
-        u = self._clip_to_bounds(u, data)
+        u = _clip_rows(u, data, self.qp.bounds)
         violation = np.maximum(a_s @ u - b_s, 0.0)
         v_star = float(violation.sum())
         start = u
@@ -282,15 +306,6 @@ class ExactSolver:
             cut_b.append(v_star + float(b_s[broken].sum()))
         lam[hard] = lam_all[: hard.size]
         return u, lam, ok
-
-    def _clip_to_bounds(self, u: np.ndarray, data: QPData) -> np.ndarray:
-        """``u`` moved inside the hard simple-bound rows (an LP answer may miss them by its tolerance)."""
-        u = u.copy()
-        hard = set(data.hard)
-        for row, var, sign in self.qp.bounds:
-            if row in hard:
-                u[var] = min(u[var], data.b[row]) if sign > 0 else max(u[var], -data.b[row])
-        return u
 
     def _independent(self, rows: tuple[int, ...]) -> tuple[int, ...]:
         """A linearly independent subset of ``rows`` (greedy, in order)."""
@@ -322,6 +337,21 @@ def _least_violation(a_s: np.ndarray, b_s: np.ndarray, a_h: np.ndarray, b_h: np.
                   bounds=[(None, None)] * n + [(0.0, None)] * ns, method="highs",
                   options={"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10})
     return res.x[:n] if res.status == 0 else None
+
+
+def _clip_rows(u: np.ndarray, data: QPData, bounds: tuple[tuple[int, int, float], ...]) -> np.ndarray:
+    """``u`` moved inside the hard simple-bound rows of ``data`` (an LP answer may miss them by its tolerance)."""
+    u = u.copy()
+    hard = set(data.hard)
+    for row, var, sign in bounds:
+        if row in hard:
+            u[var] = min(u[var], data.b[row]) if sign > 0 else max(u[var], -data.b[row])
+    return u
+
+
+def _rows_hold(data: QPData, kept: np.ndarray, u: np.ndarray) -> bool:
+    """Whether ``u`` meets the kept rows to :data:`TOL` (relative)."""
+    return bool(np.all(data.A[kept] @ u - data.b[kept] <= TOL * (1.0 + np.abs(data.b[kept]))))
 
 
 def _kkt_holds(data: QPData, kept: np.ndarray, u: np.ndarray, lam: np.ndarray) -> bool:

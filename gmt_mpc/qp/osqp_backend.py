@@ -17,7 +17,12 @@ DEFAULTS = {"verbose": False, "warm_starting": True}
 
 
 class OsqpBackend(ExternalBackend):
-    """OSQP's own API. ``settings`` override :data:`DEFAULTS`; ``warm_starting=False`` solves cold."""
+    """OSQP's own API. ``settings`` override :data:`DEFAULTS`; ``warm_starting=False`` solves cold.
+
+    OSQP's constraints are ``l <= A u <= u``: the general rows have ``l = -inf``, and each input with bound
+    rows gets one row ``lb_j <= u_j <= ub_j`` (its lower and upper bound rows merged). OSQP's ``y`` is
+    ``>= 0`` on the general rows and signed on the merged ones (``> 0``: upper bound active, ``< 0``: lower).
+    """
 
     name = "osqp"
 
@@ -28,20 +33,40 @@ class OsqpBackend(ExternalBackend):
         import osqp
 
         self.warm = bool(self.settings.get("warm_starting", True))
-        n, m = self.H.shape[0], self.A.shape[0]
-        a = self.A if m else np.zeros((1, n))  # OSQP needs a constraint row; a zero row with u = +inf
-        self._m = m
+        n, mg = self.H.shape[0], self.general.size
+        #: Inputs with a bound row, one merged OSQP row each (after the general rows).
+        self.bounded = np.unique(np.concatenate([self._up_vars, self._lo_vars]))
+        a = np.vstack([self.A_general, np.eye(n)[self.bounded]])
+        if not a.shape[0]:  # OSQP needs a constraint row; a zero row with u = +inf
+            a = np.zeros((1, n))
+        self._m = mg + self.bounded.size
+        self._l = np.full(a.shape[0], -np.inf)
+        self._u = np.full(a.shape[0], np.inf)
         self._solver = osqp.OSQP()
-        self._solver.setup(P=sp.csc_matrix(np.triu(self.H)), q=np.zeros(n), A=sp.csc_matrix(a),
-                           l=np.full(a.shape[0], -np.inf), u=np.full(a.shape[0], np.inf), **self.settings)
+        self._solver.setup(P=sp.csc_matrix(np.triu(self.H)), q=np.zeros(n), A=sp.csc_matrix(a), l=self._l.copy(),
+                           u=self._u.copy(), **self.settings)
         self._solved = osqp.SolverStatus.OSQP_SOLVED
 
     def _solve(self, x: np.ndarray, f: np.ndarray, b: np.ndarray) -> Answer:
+        mg = self.general.size
         if self._m:
-            self._solver.update(q=f, u=b)
+            self._u[:mg] = b[self.general]
+            if self.bounded.size:
+                lb, ub = self.box(b)
+                if np.any(lb > ub):  # OSQP would call l > u solved
+                    return self.failure("crossed bounds (lb > ub)")
+                self._l[mg:] = lb[self.bounded]
+                self._u[mg:] = ub[self.bounded]
+                self._solver.update(q=f, l=self._l, u=self._u)
+            else:
+                self._solver.update(q=f, u=self._u)
         else:
             self._solver.update(q=f)
         res = self._solver.solve(raise_error=False)
         ok = res.info.status_val == self._solved
-        lam = res.y if self._m else None
+        lam = None
+        if self._m:
+            z_box = np.zeros(self.H.shape[0])
+            z_box[self.bounded] = res.y[mg:]
+            lam = self.kept_multipliers(b, res.y[:mg], z_box)
         return res.x, lam, ok, int(res.info.iter), str(res.info.status)

@@ -40,14 +40,8 @@ class QPStatus(enum.StrEnum):
         """Position in the enum, the value stored in numeric logs."""
         return _CODES[self]
 
-    @classmethod
-    def from_code(cls, code: float) -> QPStatus:
-        """The status stored as ``code`` in a numeric log."""
-        return _MEMBERS[int(code)]
 
-
-_MEMBERS = tuple(QPStatus)
-_CODES = {s: i for i, s in enumerate(_MEMBERS)}
+_CODES = {s: i for i, s in enumerate(QPStatus)}
 
 #: Rows of ``A`` whose largest entry is below this (relative to ``max |A|``) have no input in them.
 ZERO_ROW_TOL = 1e-12

@@ -41,7 +41,12 @@ def known() -> tuple[str, ...]:
 
 
 class QpsolversBackend(ExternalBackend):
-    """``qpsolvers.solve_problem`` with one solver; dense matrices, no warm start."""
+    """``qpsolvers.solve_problem`` with one solver; dense matrices, no warm start.
+
+    Simple-bound rows go in as ``lb``/``ub`` (qpsolvers passes them to solvers that take bounds and turns
+    them into rows for the others), the other kept rows as ``G u <= h``. The multipliers come back as
+    ``sol.z`` (``G``'s, ``>= 0``) and ``sol.z_box`` (signed: ``> 0`` upper bound active, ``< 0`` lower).
+    """
 
     def __init__(self, solver: str, qp: ParametricQP, settings: Mapping[str, Any] | None = None) -> None:
         self.solver = solver
@@ -49,17 +54,29 @@ class QpsolversBackend(ExternalBackend):
         super().__init__(qp, settings)
 
     def _setup(self) -> None:
+        self._G: np.ndarray | sp.csc_matrix | None = self.A_general if self.general.size else None
         # Sparse solvers get CSC matrices once (qpsolvers would convert, and warn, on every call).
         if self.solver in qpsolvers.sparse_solvers and self.solver not in qpsolvers.dense_solvers:
             self.H = sp.csc_matrix(self.H)
-            self.A = sp.csc_matrix(self.A)
+            if self._G is not None:
+                self._G = sp.csc_matrix(self._G)
+        self._has_lb, self._has_ub = self._lo_rows.size > 0, self._up_rows.size > 0
 
     def _solve(self, x: np.ndarray, f: np.ndarray, b: np.ndarray) -> Answer:
-        problem = qpsolvers.Problem(self.H, f, self.A, b) if self.kept.size else qpsolvers.Problem(self.H, f)
+        h = b[self.general] if self._G is not None else None
+        lb = ub = None
+        if self.has_bounds:
+            lb, ub = self.box(b)
+            lb, ub = (lb if self._has_lb else None), (ub if self._has_ub else None)
+        problem = qpsolvers.Problem(self.H, f, self._G, h, lb=lb, ub=ub)
         sol = qpsolvers.solve_problem(problem, solver=self.solver, **self.settings)
         ok = bool(sol.found) and sol.x is not None
         u = sol.x if sol.x is not None else np.full(self.H.shape[0], np.nan)
-        lam = sol.z if (ok and sol.z is not None and self.kept.size) else None
+        lam = None
+        if ok and self.kept.size and (self._G is None or sol.z is not None) and (
+                not self.has_bounds or sol.z_box is not None):
+            lam = self.kept_multipliers(b, sol.z if self._G is not None else None,
+                                        sol.z_box if self.has_bounds else None)
         iterations = next((int(v) for k, v in (sol.extras or {}).items()
                            if k in ITERATION_KEYS and isinstance(v, int | np.integer)), None)
         return u, lam, ok, iterations, "found" if ok else "not found"

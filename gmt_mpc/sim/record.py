@@ -47,11 +47,6 @@ def guidance_row(row: np.ndarray, **values: float) -> None:
     row[:] = [values[name] for name in GUIDANCE_COLUMNS]
 
 
-def control_index(name: str) -> int:
-    """Position of a control-log column (for code that builds the log, e.g. the compiled inner loop)."""
-    return _C_INDEX[name]
-
-
 def status_code(status: QPStatus) -> float:
     """The number stored in the log for a QP outcome."""
     return float(status.code)
