@@ -37,6 +37,10 @@ class UnknownNameError(ParameterError):
     """A name (discretisation, solver, terrain, ...) that is not one of the known choices."""
 
 
+class BackendUnavailableError(UnknownNameError):
+    """A known QP backend whose solver is not installed here (the message says how to install it)."""
+
+
 class SolverError(GmtMpcError):
     """A QP backend failed in a way that cannot be reported as a status."""
 

@@ -33,6 +33,15 @@ Answer = tuple[np.ndarray, np.ndarray | None, bool, int | None, str]
 ACTIVE_TOL = 1e-7
 
 
+def importable(module: str) -> bool:
+    """Whether ``module`` imports here (a solver's guarded import)."""
+    try:
+        __import__(module)
+    except ImportError:
+        return False
+    return True
+
+
 @contextlib.contextmanager
 def silent_stdout() -> Iterator[None]:
     """Silence stdout: some solvers print banners from C/C++ (qpOASES, HiGHS).

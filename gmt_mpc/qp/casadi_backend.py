@@ -9,6 +9,7 @@ with its answer kept, so that validation can tell a false alarm from a real fail
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Mapping
 from typing import Any
 
@@ -40,8 +41,19 @@ def _structure(plugin: str, n: int, m: int) -> dict[str, Any]:
     return {}
 
 
+def known() -> tuple[str, ...]:
+    """Every plugin this family can drive, loadable here or not."""
+    return PLUGINS
+
+
+def missing(solver: str) -> str:
+    """Why a known plugin is not offered here."""
+    return "its CasADi plugin does not load here (it ships with CasADi's own builds; pip's casadi wheel may lack it)"
+
+
+@functools.cache
 def installed() -> tuple[str, ...]:
-    """The plugins that load and solve a tiny QP here."""
+    """The plugins that load and solve a tiny QP here (probed once per process)."""
     out = []
     h, a = ca.DM([[2.0, 0.0], [0.0, 2.0]]), ca.DM([[1.0, 1.0]])
     with silent_stdout():
@@ -122,3 +134,9 @@ class CasadiBackend(ExternalBackend):
         message = str(stats.get("return_status", "success" if ok else "failed"))
         known_iter = isinstance(iterations, int) and iterations >= 0  # plugins without a count give -1
         return self._u.copy(), lam, ok, iterations if known_iter else None, message
+
+
+# -- the family interface (the same in every backend module; see gmt_mpc.qp.registry) ------------------
+def make(solver: str, qp: ParametricQP, settings: Mapping[str, Any] | None) -> CasadiBackend:
+    """The backend ``casadi:<solver>`` for ``qp``."""
+    return CasadiBackend(solver, qp, settings)

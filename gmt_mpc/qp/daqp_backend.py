@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from typing import Any
+
 import numpy as np
 
-from .base import Answer, ExternalBackend
+from .base import Answer, ExternalBackend, importable
+from .problem import ParametricQP
 
 #: DAQP's exit flags that mean solved (1: optimal, 2: soft optimal).
 SOLVED = (1, 2)
@@ -53,3 +57,19 @@ class DaqpBackend(ExternalBackend):
             z = np.asarray(info["lam"], dtype=float)
             lam = self.kept_multipliers(b, z[nb:], z[:nb] if nb else None)
         return u, lam, flag in SOLVED, int(info["iterations"]), f"exitflag {flag}"
+
+
+# -- the family interface (the same in every backend module; see gmt_mpc.qp.registry) ------------------
+def installed() -> tuple[str, ...]:
+    """``("",)`` when DAQP is installed (a one-solver family: the backend is named ``daqp``)."""
+    return ("",) if importable("daqp") else ()
+
+
+def known() -> tuple[str, ...]:
+    """The solvers of this family, installed or not."""
+    return ("",)
+
+
+def make(solver: str, qp: ParametricQP, settings: Mapping[str, Any] | None) -> DaqpBackend:
+    """The backend for ``qp``; DAQP takes no settings here."""
+    return DaqpBackend(qp, settings)

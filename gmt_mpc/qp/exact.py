@@ -28,13 +28,16 @@ Rows with no input in them (``C B = 0`` under Euler) are left out and reported; 
 from __future__ import annotations
 
 import time
+from collections.abc import Mapping
 from itertools import combinations
 from math import comb
+from typing import Any
 
 import numpy as np
 from scipy.linalg import solve_triangular
 from scipy.optimize import linprog, nnls
 
+from ..errors import SolverError
 from .problem import ParametricQP, QPData, QPResult, QPStatus
 
 #: Above this many candidate active sets the solver uses the LDP/NNLS method.
@@ -407,3 +410,21 @@ def primal_active_set(H: np.ndarray, f: np.ndarray, A: np.ndarray, b: np.ndarray
         if block is not None:
             working.append(block)
     return u, lam_full, False
+
+
+# -- the family interface (the same in every backend module; see gmt_mpc.qp.registry) ------------------
+def installed() -> tuple[str, ...]:
+    """``("",)``: the exact solver is always here (a one-solver family named ``exact``)."""
+    return ("",)
+
+
+def known() -> tuple[str, ...]:
+    """The solvers of this family."""
+    return ("",)
+
+
+def make(solver: str, qp: ParametricQP, settings: Mapping[str, Any] | None) -> ExactSolver:
+    """The exact solver for ``qp``; it takes no settings."""
+    if settings:
+        raise SolverError(f"solver 'exact' takes no settings (got {dict(settings)})")
+    return ExactSolver(qp)

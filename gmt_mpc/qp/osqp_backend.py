@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-from .base import Answer, ExternalBackend
+from .base import Answer, ExternalBackend, importable
 from .problem import ParametricQP
 
 #: Settings unless the caller overrides them: quiet and warm-started; tolerances are OSQP's own (1e-3,
@@ -70,3 +70,19 @@ class OsqpBackend(ExternalBackend):
             z_box[self.bounded] = res.y[mg:]
             lam = self.kept_multipliers(b, res.y[:mg], z_box)
         return res.x, lam, ok, int(res.info.iter), str(res.info.status)
+
+
+# -- the family interface (the same in every backend module; see gmt_mpc.qp.registry) ------------------
+def installed() -> tuple[str, ...]:
+    """``("",)`` when OSQP is installed (a one-solver family: the backend is named ``osqp``)."""
+    return ("",) if importable("osqp") else ()
+
+
+def known() -> tuple[str, ...]:
+    """The solvers of this family, installed or not."""
+    return ("",)
+
+
+def make(solver: str, qp: ParametricQP, settings: Mapping[str, Any] | None) -> OsqpBackend:
+    """The backend for ``qp`` with OSQP ``settings`` over :data:`DEFAULTS`."""
+    return OsqpBackend(qp, settings)

@@ -80,3 +80,16 @@ class QpsolversBackend(ExternalBackend):
         iterations = next((int(v) for k, v in (sol.extras or {}).items()
                            if k in ITERATION_KEYS and isinstance(v, int | np.integer)), None)
         return u, lam, ok, iterations, "found" if ok else "not found"
+
+
+# -- the family interface (the same in every backend module; see gmt_mpc.qp.registry) ------------------
+def missing(solver: str) -> str:
+    """How to install a known solver that is not installed here."""
+    if solver in PACKAGES:
+        return "pip install 'gmt-mpc[backends]'"
+    return f"install the solver's Python package (qpsolvers backend {solver!r})"
+
+
+def make(solver: str, qp: ParametricQP, settings: Mapping[str, Any] | None) -> QpsolversBackend:
+    """The backend ``qpsolvers:<solver>`` for ``qp``."""
+    return QpsolversBackend(solver, qp, settings)
