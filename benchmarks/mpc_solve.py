@@ -51,8 +51,10 @@ def main() -> None:
     for name, t in rows.items():
         print(f"{name:28s} {np.median(t):10.2f} {np.percentile(t, 99):9.2f} {np.median(t) / base:7.1f}")
     if "qpsolvers daqp (same QPs)" in rows:
-        ratio = np.median(rows["qpsolvers daqp (same QPs)"]) / np.median(rows["exact solve_u (u only)"])
-        print(f"daqp / exact solve_u median ratio: {ratio:.1f}x")
+        daqp = np.median(rows["qpsolvers daqp (same QPs)"])
+        print(f"qpsolvers daqp / exact solve_u: {daqp / np.median(rows['exact solve_u (u only)']):.1f}x; "
+              f"qpsolvers daqp / exact solve (full record): {daqp / np.median(rows['exact solve (QPResult)']):.1f}x "
+              "(qpsolvers' wrapper included; DAQP's own API is in `gmt-mpc bench qp`'s overhead table)")
 
 
 if __name__ == "__main__":

@@ -20,7 +20,10 @@ def real(name: str, value: object) -> float:
     """Return ``value`` as a finite float, or raise naming ``name``."""
     if isinstance(value, bool) or not isinstance(value, Real | np.floating | np.integer):
         raise ParameterTypeError(f"{name} ({value!r}) must be a real number")
-    out = float(value)
+    try:
+        out = float(value)
+    except OverflowError:
+        out = math.inf
     if not math.isfinite(out):
         raise ParameterError(f"{name} ({value!r}) must be finite")
     return out

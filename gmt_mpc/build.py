@@ -87,6 +87,13 @@ def check(scenario: Scenario) -> Scenario:
         check_solver(scenario.translational.qp_solver)
     except GmtMpcError as exc:
         raise ConfigError(f"translational.qp_solver: {exc}") from None
+    tr, q = scenario.translational, scenario.quadrotor
+    hover = q.m * q.g / (4.0 * q.k1)
+    lo, hi = tr.collective_range
+    if tr.input_bounds and not lo < hover < hi:
+        raise ConfigError(f"translational.collective_range ({list(tr.collective_range)}) must contain the hover "
+                          f"fraction m g / (4 k1) = {hover:.3g} (quadrotor.m, quadrotor.k1): outside it the "
+                          "altitude bounds (eq. 50) cannot hold the vehicle up or let it down")
     g = scenario.guidance
     z0_above = z0_above_target_m(scenario, warn=True)
     z, _, x, _, y, _ = scenario.initial.xi

@@ -14,6 +14,8 @@ from .qp.problem import QPStatus
 from .sim.record import LOOPS, SimResult, VehicleLog
 
 _MOTORS = ("v1", "v2", "v3", "v4")
+#: Outcomes where the backend's answer was replaced by the exact solver's.
+REPLACED = (QPStatus.FAILED, QPStatus.RAISED, QPStatus.INVALID, QPStatus.LATE)
 
 
 def _num(x: float) -> float | None:
@@ -30,11 +32,11 @@ def vehicle_summary(log: VehicleLog, t: np.ndarray) -> dict[str, Any]:
     (eq. 9). ``motor_min``/``motor_max`` are the commanded voltages before clipping to [0, 1], and
     ``saturated_steps`` counts the control steps where a command was outside it. ``fallback_count``
     counts the altitude loop's QP calls (eq. 50); ``qp_softened`` those where no input within the input
-    bounds met the output bounds (the answer is then the least-violation one); ``qp_failures`` those whose
-    backend answer was replaced by the exact solver's: the backend failed or raised
-    (``qp_backend_errors``), its answer failed validation (``qp_invalid``) or it took longer than the
-    guidance period (``qp_deadline_misses``). ``qp_calls`` counts the QP calls of every loop (z, x, y)
-    and ``qp_outcomes`` their outcomes by status, over all loops. ``qp_solve_us`` are the altitude
+    bounds met the output bounds (the answer is then the least-violation one). ``qp_failures`` counts the
+    QP calls of every loop (z, x, y) whose backend answer was replaced by the exact solver's: the backend
+    failed or raised (``qp_backend_errors``), its answer failed validation (``qp_invalid``) or it took
+    longer than the guidance period (``qp_deadline_misses``). ``qp_calls`` counts the QP calls of each
+    loop and ``qp_outcomes`` their outcomes by status, per loop. ``qp_solve_us`` are the altitude
     backend's solve times.
     ``sensor_holds`` counts the guidance steps that had no valid position fix and held the last one.
     """
@@ -44,9 +46,14 @@ def vehicle_summary(log: VehicleLog, t: np.ndarray) -> dict[str, Any]:
     qp_rows = col("fallback") > 0.5
     qp_us = col("qp_us")[qp_rows]
     z = log.qp_outcomes("z")
+    per_loop = [log.qp_outcomes(loop) for loop in LOOPS]
+
+    def every(*statuses: QPStatus) -> int:
+        """QP calls of any loop (z, x, y) with one of these outcomes."""
+        return sum(o[s] for o in per_loop for s in statuses)
+
     exy = np.column_stack([col("e_x"), col("e_y")])
     motors = np.column_stack([log.control_column(m) for m in _MOTORS])
-    outcomes = {s: sum(log.qp_outcomes(loop)[s] for loop in LOOPS) for s in QPStatus if s != QPStatus.NONE}
     return {
         "gamma_min": _num(np.min(col("gamma"), initial=np.inf)),
         "lambda_min": _num(np.min(col("lambda"), initial=np.inf)),
@@ -60,13 +67,14 @@ def vehicle_summary(log: VehicleLog, t: np.ndarray) -> dict[str, Any]:
         "motor_max": _num(np.max(motors, initial=-np.inf)),
         "saturated_steps": int(np.sum(log.control_column("saturated") > 0.5)),
         "fallback_count": int(np.sum(qp_rows)),
-        "qp_failures": z[QPStatus.FAILED] + z[QPStatus.RAISED] + z[QPStatus.INVALID] + z[QPStatus.LATE],
+        "qp_failures": every(*REPLACED),
         "qp_softened": z[QPStatus.SOFTENED],
-        "qp_backend_errors": z[QPStatus.FAILED] + z[QPStatus.RAISED],
-        "qp_invalid": z[QPStatus.INVALID],
-        "qp_deadline_misses": z[QPStatus.LATE],
+        "qp_backend_errors": every(QPStatus.FAILED, QPStatus.RAISED),
+        "qp_invalid": every(QPStatus.INVALID),
+        "qp_deadline_misses": every(QPStatus.LATE),
         "qp_calls": {loop: len(col("t")) - log.qp_outcomes(loop)[QPStatus.NONE] for loop in LOOPS},
-        "qp_outcomes": {s.value: n for s, n in outcomes.items()},
+        "qp_outcomes": {loop: {s.value: n for s, n in log.qp_outcomes(loop).items() if s != QPStatus.NONE}
+                        for loop in LOOPS},
         "qp_solve_us": {
             "median": _num(float(np.median(qp_us))) if qp_us.size else None,
             "p99": _num(float(np.percentile(qp_us, 99))) if qp_us.size else None,

@@ -166,11 +166,15 @@ class LinearMPC:
         Returns
         -------
         QPResult
-            ``u`` is always inside ``[u_min, u_max]``. ``status`` is ``"optimal"``, or ``"softened"`` when no
-            input in the box meets the output bounds: then ``u`` minimises their total violation first,
-            the cost second, and ``slack`` is the largest violation. Rows that no input enters (row 1
-            under Euler, since ``C B = 0``) are left out of the QP and count as violation. This method never
-            raises on an infeasible problem.
+            ``u`` is inside ``[u_min, u_max]``. ``status`` is ``"optimal"``, or ``"softened"`` when no input in
+            the box meets the output bounds: then ``u`` minimises their total violation first, the cost
+            second, and ``slack`` is the largest violation. Rows that no input enters (row 1 under Euler,
+            since ``C B = 0``) are left out of the QP and count as violation. ``"failed"`` only if the
+            least-violation linear program fails (bounds so large that HiGHS cannot scale them, ~1e20): ``u``
+            is then clipped into the box. An answer of another backend is validated and, if it fails, raises
+            or is wrong, replaced by the exact solver's (``solver`` says who answered); its raw answer is
+            ``mpc.constrained(layout, solver).backend.solve(x)``. This method never raises on an
+            infeasible problem.
         """
         if type(lower) is float and upper is None and u_min is None and u_max is None and lower - lower == 0:
             layout, x = _layout(1, 0, 0, 0), parameter(_state(e), lower)  # §4.2's problem, the common call
@@ -179,7 +183,7 @@ class LinearMPC:
             x = np.empty(3 + values.size)
             x[:3] = _state(e)
             x[3:] = values
-        return self.constrained(layout, solver).backend.solve(x)
+        return self.constrained(layout, solver).policy.solve(x)[0]
 
     def solve_with_fallback(self, e: object, lower: object = None, upper: object = None, u_min: object = None,
                             u_max: object = None, solver: str = "exact", rule: str = "horizon") -> QPResult:
@@ -215,10 +219,8 @@ class LinearMPC:
             if val is None:
                 sizes.append(0)
             elif type(val) is float or type(val) is int:  # the common case, without numpy
-                if val - val != 0:
-                    raise ParameterError(f"{name} ({val!r}) must be finite")
                 sizes.append(1)
-                vals.append(float(val))
+                vals.append(v.real(name, val))
             else:
                 arr = _bound(name, val, size)
                 sizes.append(arr.size)
@@ -268,12 +270,15 @@ def _layout(*sizes: int) -> Layout:
 
 def _bound(name: str, value: object, size: int) -> np.ndarray:
     """A bound given as anything but None or a Python float/int: one value, or ``size`` values; finite."""
-    if isinstance(value, bool):
+    if isinstance(value, bool) or (isinstance(value, list | tuple) and any(isinstance(b, bool) for b in value)) \
+            or getattr(getattr(value, "dtype", None), "kind", "") == "b":
         raise ParameterTypeError(f"{name} ({value!r}) must be a number, {size} numbers or None")
     if np.ndim(value) == 0:
-        return np.array([v.real(name, value)])
-    arr = v.finite_vector(name, value, size)
-    return arr
+        try:
+            return np.array([v.real(name, float(value))])  # type: ignore[arg-type]
+        except (TypeError, ValueError) as exc:
+            raise ParameterTypeError(f"{name} ({value!r}) must be a number, {size} numbers or None") from exc
+    return v.finite_vector(name, value, size)
 
 
 def _constraint_qp(mpc: LinearMPC, layout: Layout) -> ParametricQP:
@@ -372,10 +377,14 @@ def _row_steps(mpc: LinearMPC, layout: Layout) -> list[int]:
 
 def _state(e: object) -> np.ndarray:
     """The error state as a finite float vector of length 3."""
-    x = np.asarray(e, dtype=float)
+    try:
+        x = np.asarray(e, dtype=float)
+    except (TypeError, ValueError):
+        x = np.empty(0)
     if x.shape != (3,):
         x = v.finite_vector("e", e, 3)
-    s = float(x.sum())
-    if s - s != 0.0:  # NaN or inf somewhere (cheaper than np.isfinite on the hot path)
+    with np.errstate(over="ignore"):
+        s = float(x.sum())
+    if s - s != 0.0 and not np.all(np.isfinite(x)):  # the sum is the cheap test on the hot path
         raise ParameterError(f"e ({x.tolist()}) must be finite")
     return x

@@ -193,11 +193,12 @@ def footprint(result: SimResult) -> Figure:
         ax.plot(result.t, c("c_x"), lw=0.8, label="c_x (body x)")
         ax.plot(result.t, c("c_y"), lw=0.8, label="c_y (body y)")
         lost = c("in_view") < 0.5
+        top = max(1.6, 1.05 * float(np.nanmax(np.abs(np.r_[c("c_x"), c("c_y")]), initial=0.0)))
         if lost.any():
-            ax.fill_between(result.t, -1.5, 1.5, where=lost, color="r", alpha=0.15, label="target out of view")
+            ax.fill_between(result.t, -top, top, where=lost, color="r", alpha=0.15, label="target out of view")
         ax.axhline(1, color="k", lw=0.6)
         ax.axhline(-1, color="k", lw=0.6)
-        ax.set(ylim=(-1.6, 1.6), ylabel="image coord.",
+        ax.set(ylim=(-top, top), ylabel="image coord. (±1: edge)",
                title=f"Target in the camera footprint, {LABEL[name]}: retention {np.mean(~lost):.3f}")
         ax.legend(fontsize=7, loc="upper right")
     axes[-1].set_xlabel("t (s)")

@@ -204,3 +204,24 @@ def test_constrained_scenario_binds_and_quad1_keeps_the_target():
     full = 4 * q.k1 / q.m
     assert np.max(thrust) <= tr.collective_range[1] * full * (1 + 1e-9)
     assert np.min(thrust) >= tr.collective_range[0] * full * (1 - 1e-9)
+
+
+def test_paper_accel_error_with_input_bounds():
+    """docs/paper-notes.md, "Input bounds": with the bounds on (seed 0) Quad1 still keeps the target and
+    Quad2 still loses it, but only briefly; the altitude QP is softened (the climb needs more thrust)."""
+    _, s = summary("paper-accel-error", "translational.input_bounds=true")
+    q1, q2 = s["vehicles"]["proposed"], s["vehicles"]["fixed-altitude"]
+    assert q1["fov_retention"] == 1.0 and 0.98 < q2["fov_retention"] < 1.0
+    assert q1["gamma_min"] < 0 and q1["qp_softened"] > 0 and q1["qp_failures"] == 0
+
+
+def test_steep_hills_diverge_without_input_bounds_and_not_with_them():
+    """4 m hills at 30 m under the paper-accel-error burst: the unbounded QP saturates the motors and Quad1
+    diverges; with eq. (50)'s bounds neither diverges and Quad1 keeps the target better than Quad2."""
+    hills = ("terrain.kind=hills", "terrain.amplitude_m=4.0", "terrain.wavelength_m=30.0")
+    _, off = summary("paper-accel-error", *hills)
+    assert off["diverged_at_s"] is not None and off["diverged_vehicle"] == "proposed"
+    _, on = summary("paper-accel-error", *hills, "translational.input_bounds=true")
+    q1, q2 = on["vehicles"]["proposed"], on["vehicles"]["fixed-altitude"]
+    assert on["diverged_at_s"] is None and q1["fov_retention"] > q2["fov_retention"]
+    assert q1["saturated_steps"] <= 0.01 * on["simulated_s"] * 100

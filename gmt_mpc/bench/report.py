@@ -18,10 +18,12 @@ def overhead_markdown(table: dict[str, dict[str, float]]) -> str:
                          f"{r['solve_us']:.2f} | {100 * r['solve_overhead']:.0f} |")
         else:
             lines.append(f"| {name} | - | {r['solve_u_us']:.2f} | - | {r['solve_us']:.2f} | - |")
-    daqp_own = table.get("qpsolvers:daqp", {}).get("own_us")
-    if daqp_own:
-        lines.append(f"\nexact solve_u vs qpsolvers daqp (own API), same run: "
-                     f"{daqp_own / table['exact']['solve_u_us']:.1f}x faster")
+    own = next((table[k]["own_us"] for k in ("daqp", "qpsolvers:daqp") if "own_us" in table.get(k, {})), None)
+    if own:
+        exact = table["exact"]["solve_u_us"]
+        verdict = f"{own / exact:.1f}x faster" if exact < own else f"{exact / own:.1f}x slower"
+        lines.append(f"\nexact solve_u ({exact:.2f} us) against DAQP's own API ({own:.2f} us), same run: "
+                     f"exact is {verdict}")
     return "\n".join(lines)
 
 

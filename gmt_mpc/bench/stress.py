@@ -171,7 +171,8 @@ def violations(row: dict[str, Any]) -> list[str]:
 
 
 def figure(rows: Sequence[dict[str, Any]]) -> Any:
-    """Mean FOV retention of Quad1 and Quad2 against burst / tilt authority, one panel per factor level."""
+    """FOV retention of Quad1 and Quad2 against burst / tilt authority, one panel per factor level: the
+    mean over seeds as a line, each seed as a dot (Quad1's nudged left, Quad2's right)."""
     import numpy as np
     from matplotlib.figure import Figure
 
@@ -182,9 +183,11 @@ def figure(rows: Sequence[dict[str, Any]]) -> Any:
     for ax, (factor, level) in zip(axes, levels, strict=False):
         sel = [r for r in rows if (r["factor"], r["level"]) == (factor, level) and not r.get("error")]
         ratios = sorted({r["ratio"] for r in sel})
-        for key, label, style in (("q1", "Quad1 (eq. 20)", "o-"), ("q2", "Quad2 (fixed)", "s--")):
+        for key, label, style, shift in (("q1", "Quad1 (eq. 20)", "o-", -0.012), ("q2", "Quad2 (fixed)", "s--", 0.012)):
             mean = [np.mean([r[f"{key}_retention"] for r in sel if r["ratio"] == x]) for x in ratios]
-            ax.plot(ratios, mean, style, lw=1.2, ms=4, label=label, alpha=0.85)
+            (line,) = ax.plot(ratios, mean, style, lw=1.2, ms=4, label=f"{label}, mean", alpha=0.85)
+            seeds = [(r["ratio"] + shift, r[f"{key}_retention"]) for r in sel]  # each seed, nudged apart
+            ax.plot(*zip(*seeds, strict=True), ".", ms=3, color=line.get_color(), alpha=0.5)
         ax.axvline(1.0, color="0.6", lw=0.8)
         ax.set_title(f"{factor}: {level}" if level != "-" else factor, fontsize=9)
         ax.grid(alpha=0.3)
@@ -192,5 +195,5 @@ def figure(rows: Sequence[dict[str, Any]]) -> Any:
         ax.set_visible(False)
     axes[0].legend(fontsize=8)
     fig.supxlabel("burst per axis / tilt authority g tan(0.25)")
-    fig.supylabel("FOV retention (mean over seeds)")
+    fig.supylabel("FOV retention (line: mean over seeds; dots: each seed)")
     return fig

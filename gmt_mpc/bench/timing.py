@@ -117,13 +117,16 @@ def qp_benchmark(solvers: Sequence[str] | None = None, quick: bool = False, budg
                     a["failures"] += 1
                     a["errors"].append(f"{type(res).__name__}: {res}")
                     continue
+                # external backends get the hard QP: where it has no point (softened), "failed" is right,
+                # and its u is not an answer (no deviation or violation is recorded for it)
+                if ref.status == QPStatus.SOFTENED and res.status == QPStatus.FAILED and res.solver != "exact":
+                    a["ok"] += 1
+                    continue
                 checked = validate(res, data, SUCCESS_TOL)
                 dev = float(np.max(np.abs(res.u - ref.u))) if np.all(np.isfinite(res.u)) else math.inf
                 viol = checked.max_violation if checked.max_violation is not None else math.inf
                 a["viol"], a["dev"] = max(a["viol"], viol), max(a["dev"], dev)
-                # external backends get the hard QP: where it has no point (softened), "failed" is right
-                good = ((ref.status == QPStatus.SOFTENED and res.status == QPStatus.FAILED)
-                        or (res.status == ref.status and viol <= SUCCESS_TOL and dev <= SUCCESS_TOL))
+                good = res.status == ref.status and viol <= SUCCESS_TOL and dev <= SUCCESS_TOL
                 a["ok"] += good
                 a["failures"] += not good
     out: dict[str, Any] = {"instances": int(sum(len(s.xs) for s in sets)), "reference": "exact",

@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from .problem import ParametricQP, QPResult, QPStatus
+from .problem import VALIDATION_TOL, ParametricQP, QPResult, QPStatus
 
 #: What ``_solve`` returns: u, the kept rows' multipliers (or None), success, iterations, message.
 Answer = tuple[np.ndarray, np.ndarray | None, bool, int | None, str]
@@ -251,14 +251,17 @@ class ExternalBackend:
                 multipliers = lam
         slack = slack_dropped = 0.0
         active: tuple[int, ...] = ()
+        broken = False
         if self.kept.size:
             g = self.A @ u - b
             active = tuple(self.kept[np.abs(g) <= ACTIVE_TOL * (1.0 + np.abs(b))].tolist())
             slack = max(float(g.max()), 0.0)
+            # "solved" with a kept row broken beyond the validation tolerance is no solution
+            broken = not bool(np.all(g <= VALIDATION_TOL * (1.0 + np.abs(b))))
         if self.dropped.size:
             slack_dropped = max(float((self._dropped_violation @ x).max()), 0.0)
             slack = max(slack, slack_dropped)
-        if not ok:
+        if not ok or broken:
             status = QPStatus.FAILED
         elif slack_dropped > 0.0:
             status = QPStatus.SOFTENED

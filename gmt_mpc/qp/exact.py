@@ -37,7 +37,7 @@ import numpy as np
 from scipy.linalg import solve_triangular
 from scipy.optimize import linprog, nnls
 
-from ..errors import SolverError
+from ..errors import ParameterError, ParameterTypeError, SolverError
 from .problem import ParametricQP, QPData, QPResult, QPStatus
 
 #: Above this many candidate active sets the solver uses the LDP/NNLS method.
@@ -281,8 +281,8 @@ class ExactSolver:
         a_s, b_s, a_h, b_h = data.A[soft], data.b[soft], data.A[hard], data.b[hard]
         u = _least_violation(a_s, b_s, a_h, b_h, n)
         lam = np.zeros(data.A.shape[0])
-        if u is None:
-            return np.full(n, np.nan), lam, False
+        if u is None:  # HiGHS failed (e.g. bounds ~1e20 it cannot scale): the unconstrained optimum, clipped
+            return _clip_rows(np.linalg.solve(data.H, -data.f), data, self.qp.bounds), lam, False
         u = _clip_rows(u, data, self.qp.bounds)
         violation = np.maximum(a_s @ u - b_s, 0.0)
         v_star = float(violation.sum())
@@ -324,10 +324,29 @@ def solve_qp(H: np.ndarray, f: np.ndarray, A: np.ndarray, b: np.ndarray, hard: t
 
     ``hard`` rows must hold; the others are soft (see the module docstring).
     """
-    f = np.asarray(f, dtype=float)
-    b = np.asarray(b, dtype=float)
-    qp = ParametricQP(H=np.asarray(H, dtype=float), A=np.asarray(A, dtype=float).reshape(-1, f.size),
-                      F_q=f[:, None], B_q=b[:, None], hard=tuple(hard))
+    try:
+        f = np.atleast_1d(np.asarray(f, dtype=float))
+        b = np.atleast_1d(np.asarray(b, dtype=float))
+        h = np.asarray(H, dtype=float)
+        a = np.asarray(A, dtype=float).reshape(-1, f.size)
+    except (TypeError, ValueError) as exc:
+        raise ParameterTypeError(f"H, f, A, b must be real arrays of matching sizes: {exc}") from None
+    n = f.size
+    if h.shape != (n, n):
+        raise ParameterError(f"H has shape {h.shape}, must be ({n}, {n}) for f of length {n}")
+    if a.shape[0] != b.size:
+        raise ParameterError(f"A has {a.shape[0]} rows but b has {b.size} values")
+    if not (np.all(np.isfinite(h)) and np.all(np.isfinite(f)) and np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
+        raise ParameterError("H, f, A and b must be finite")
+    if not np.allclose(h, h.T, rtol=1e-12, atol=1e-12 * max(1.0, float(np.abs(h).max()))) or \
+            np.linalg.eigvalsh((h + h.T) / 2).min() <= 0.0:
+        raise ParameterError("H must be symmetric positive definite")
+    rows = []
+    for i in hard if isinstance(hard, tuple | list) else (hard,):
+        if isinstance(i, bool) or not isinstance(i, int | np.integer) or not 0 <= i < b.size:
+            raise ParameterError(f"hard ({hard!r}) must hold row indices in 0..{b.size - 1}")
+        rows.append(int(i))
+    qp = ParametricQP(H=h, A=a, F_q=f[:, None], B_q=b[:, None], hard=tuple(rows))
     return ExactSolver(qp).solve(np.ones(1))
 
 

@@ -3,7 +3,8 @@
 A backend that raises, whose answer fails :func:`~gmt_mpc.qp.problem.validate`, that reports a failure,
 or that takes longer than the deadline (the guidance period) is replaced by the exact solver for that
 solve, and the outcome says which (:class:`~gmt_mpc.qp.problem.QPStatus`). External backends get the hard
-QP; when it has no feasible point they report a failure and the exact solver gives the softened answer.
+QP; when it has no feasible point they report a failure (or raise), and the exact solver gives the softened
+answer, recorded as softened.
 """
 
 from __future__ import annotations
@@ -60,6 +61,6 @@ class Fallback:
         else:
             return res, res.status, us
         exact = self.exact.solve(x)
-        if outcome == QPStatus.FAILED and exact.status == QPStatus.SOFTENED:
+        if outcome in (QPStatus.FAILED, QPStatus.RAISED) and exact.status == QPStatus.SOFTENED:
             outcome = QPStatus.SOFTENED  # the backend was right: the hard QP has no feasible point
         return exact, outcome, us

@@ -18,6 +18,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from ..errors import ParameterError
+
 
 class QPStatus(enum.StrEnum):
     """What happened to one QP: the one vocabulary of results, logs and summaries.
@@ -91,7 +93,8 @@ class ParametricQP:
         scale = max(float(np.max(np.abs(self.A), initial=0.0)), 1.0)
         zero = np.max(np.abs(self.A), axis=1, initial=0.0) <= ZERO_ROW_TOL * scale
         if any(zero[i] for i in self.hard):
-            raise ValueError("a hard row must hold at least one input")
+            raise ParameterError(f"hard rows {[i for i in self.hard if zero[i]]} hold no input: a hard row must "
+                                 "hold at least one (a bound on the parameter alone is not a constraint on u)")
         object.__setattr__(self, "dropped", tuple(int(i) for i in np.flatnonzero(zero)))
         simple = []
         for i, row in enumerate(self.A):
