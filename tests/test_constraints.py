@@ -254,12 +254,11 @@ def test_input_bounds_always_hold(inst):
     r, ref = solved(inst)
     assert r.u.shape == (inst.mpc.N,) and np.all(np.isfinite(r.u))
     assert r.status in ("optimal", "softened")
-    # Hard rows: the solver clips an LP answer into the box and then moves only along feasible directions,
-    # so 1e-9 relative (its own TOL) is all the room it has.
+    # Hard rows hold exactly: the solver clips its answer into the box as its last step.
     if ref.u_min is not None:
-        assert np.all(r.u >= ref.u_min - 1e-9 * (1.0 + np.abs(ref.u_min)))
+        assert np.all(r.u >= ref.u_min)
     if ref.u_max is not None:
-        assert np.all(r.u <= ref.u_max + 1e-9 * (1.0 + np.abs(ref.u_max)))
+        assert np.all(r.u <= ref.u_max)
 
 
 @pytest.mark.parametrize("path", ["default", "nnls"])
@@ -483,6 +482,13 @@ def test_backends_through_fallback(name, inst):
     loop = mpc.constrained(layout, name)
     assert isinstance(loop.policy, Fallback) and not loop.policy.trusted
     res, outcome, _ = loop.policy.solve(x)
+    if exact.status == "softened" and exact.slack > VALIDATION_TOL * (1.0 + np.abs(mpc.qp(layout).instance(x).b).max()):
+        # the hard QP has no point (its failure, or exception, is right: exact answers) or only rows with no
+        # input are broken (the backend's own softened answer): recorded as softened either way
+        assert outcome == "softened"
+        if res.solver == "exact":
+            np.testing.assert_array_equal(res.u, exact.u)
+        return
     scale = 1.0 + float(np.abs(exact.u).max())
     # quadprog and DAQP are active-set codes that end in the KKT system of the active set: 1e-7 as above.
     data = mpc.qp(layout).instance(x)
@@ -555,3 +561,50 @@ def test_wrong_length_bounds_are_rejected(mpc3, name, value):
 def test_bool_bounds_are_rejected(mpc3, name):
     with pytest.raises(ParameterTypeError, match=name):
         mpc3.solve_constrained(E0, **{name: True})
+
+
+def test_a_backend_failing_on_an_infeasible_qp_is_recorded_as_softened():
+    # e = 0, lower = 5 at every step: no input in [-0.1, 0.1] lifts the position 5 m in 0.3 s
+    mpc = g.LinearMPC(g.ErrorModel(0.1, "exact"), 3, 2, [500, 500, 1000], 1.0)
+    layout, values = mpc.bounds(lower=5.0, u_min=-0.1, u_max=0.1)
+    x = np.concatenate([np.zeros(3), values])
+    for name in [n for n in BACKENDS if n in available()]:
+        res, outcome, _ = mpc.constrained(layout, name).policy.solve(x)
+        assert outcome == "softened" and res.solver == "exact", name
+        np.testing.assert_allclose(res.u, [0.1, 0.1], rtol=1e-12, err_msg=name)  # both inputs at the top
+
+
+def test_rows_hold_reads_the_sign_of_b():
+    data = g.qp.QPData(H=np.eye(1), f=np.zeros(1), A=np.array([[1.0]]), b=np.array([-1.0]))  # u <= -1
+    kept = np.array([0])
+    assert not exact_mod._rows_hold(data, kept, np.array([0.0]))
+    assert exact_mod._rows_hold(data, kept, np.array([-1.0]))
+
+
+def test_refine_mostly_ends_at_the_optimal_active_set():
+    """The primal-dual refinement is a heuristic (the solver checks its answer and finishes a wrong one by a
+    primal active set), but a good one: from random independent guesses on 300 seeded strictly convex QPs
+    (2-3 inputs, 3-5 rows, feasible by construction) it ends at the enumeration's optimal set 95 % of the
+    time. Dropping the most positive multiplier instead of the most negative gives 87 %."""
+    hits = 0
+    for seed in range(300):
+        rng = np.random.default_rng(seed)
+        n, m = int(rng.integers(2, 4)), int(rng.integers(3, 6))
+        L = rng.normal(size=(n, n))
+        H = L @ L.T + n * np.eye(n)
+        A = rng.normal(size=(m, n))
+        b = A @ rng.normal(size=n) + rng.uniform(0.0, 1.0, m)
+        f = rng.normal(size=n) * 5
+        qp = g.qp.ParametricQP(H=H, A=A, F_q=f[:, None], B_q=b[:, None])
+        solver = ExactSolver(qp)
+        guess = solver._independent(tuple(int(i) for i in rng.permutation(m)[: int(rng.integers(0, n + 1))]))
+        rows = solver._refine(guess, qp.instance(np.ones(1)))
+        hits += sorted(rows) == sorted(solver._sets[solver._pick(np.ones(1))[0]])
+    assert hits / 300 >= 0.93
+
+
+def test_needs_qp_on_the_bound_itself():
+    """A row is met only when the closed form is strictly inside it (§4.2: e(k+1|k) + epsilon > 0)."""
+    mpc = g.LinearMPC(g.ErrorModel(0.25, "exact"), 3, 2, [1, 1, 0.1], 1.0)
+    assert mpc.needs_qp(np.zeros(3), 0.0)  # the closed form of e = 0 is E = 0: every position exactly 0
+    assert not mpc.needs_qp(np.zeros(3), -1e-12)

@@ -7,10 +7,10 @@ import time
 import numpy as np
 import pytest
 
-from gmt_mpc import config
+from gmt_mpc import build, config
 from gmt_mpc.metrics import WALL_TIME_FIELDS, summarise
-from gmt_mpc.qp import registry
-from gmt_mpc.sim import camera, exogenous
+from gmt_mpc.qp import QPStatus, registry
+from gmt_mpc.sim import camera, exogenous, loop
 from gmt_mpc.sim.loop import GUIDANCE_COLUMNS, simulate
 from tests import reference
 from tests.conftest import LOW_START
@@ -194,6 +194,15 @@ def test_constrained_scenario_binds_and_quad1_keeps_the_target():
     assert q1["fov_retention"] == 1.0 and q1["saturated_steps"] == 0
     assert q2["fov_retention"] < 1.0
     log = result.vehicles["proposed"]
+    # the summary's QP counts, against the raw log and the simulator's own record of QP parameters
+    for axis, column in (("z", "qp_status"), ("x", "qp_status_x"), ("y", "qp_status_y")):
+        codes = log.guidance_column(column)
+        assert q1["qp_calls"][axis] == int(np.sum(codes != QPStatus.NONE.code))
+        assert q1["qp_outcomes"][axis]["softened"] == int(np.sum(codes == QPStatus.SOFTENED.code))
+    assert q1["qp_calls"]["z"] == q1["fallback_count"] == len(result.qp_calls["proposed"])
+    assert q1["qp_calls"]["x"] != q1["qp_calls"]["z"]
+    assert q1["qp_softened"] == q1["qp_outcomes"]["z"]["softened"]
+    assert q1["qp_outcomes"]["z"]["optimal"] + q1["qp_softened"] + q1["qp_failures"] == q1["fallback_count"]
     q, tr = result.scenario.quadrotor, result.scenario.translational
     a_x, a_y, a_z = (log.guidance_column(c) for c in ("a_x", "a_y", "a_z"))
     # x-y: the tilt authority g tan(limit) (eq. 54 at a_z = 0), by hand from the scenario
@@ -225,3 +234,20 @@ def test_steep_hills_diverge_without_input_bounds_and_not_with_them():
     q1, q2 = on["vehicles"]["proposed"], on["vehicles"]["fixed-altitude"]
     assert on["diverged_at_s"] is None and q1["fov_retention"] > q2["fov_retention"]
     assert q1["saturated_steps"] <= 0.01 * on["simulated_s"] * 100
+
+
+def test_anti_windup_integrates_a_command_exactly_at_the_tilt_limit():
+    """The lift floor puts a saturated x command exactly at tan(theta_max) (g + a_z): that is not beyond the
+    limit, so the axis integrates (docs/paper-notes.md, "Anti-windup at the limit")."""
+    sc = build.load("constrained")
+    mpc = build.translational_mpc(sc)
+    guid = loop.VehicleGuidance(sc, True, mpc)
+    guid.thrust_min = 0.0
+    guid.z_loop.first_move = lambda xz: (float(xz[4]), QPStatus.OPTIMAL, 0.0, 0.0)  # a_z on the lift floor
+    x = np.zeros(12)
+    x[0], x[2] = 5.0, 3.0  # z = 5 m, x - x_mt = 3 m
+    target = np.zeros(6)
+    row = np.zeros(len(GUIDANCE_COLUMNS))
+    a_x, _, a_z = guid.step(0.0, x, target, np.array([50.0, 0.0, 0.0]), np.zeros(3), np.zeros(3), np.zeros(3), row)
+    assert abs(a_x) == pytest.approx(guid.tan_theta * (guid.g + a_z), rel=1e-12)  # at the limit
+    assert guid.ix == pytest.approx(guid.Ts * 3.0)  # and integrated
