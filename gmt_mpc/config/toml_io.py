@@ -57,7 +57,8 @@ def _convert(value: Any, tp: Any, where: str) -> Any:
             raise ConfigError(f"{where} has {len(value)} values, must have {len(args)}")
         return tuple(_convert(v, a, f"{where}[{i}]") for i, (v, a) in enumerate(zip(value, args, strict=True)))
     if not _matches(value, tp):
-        raise ConfigError(f"{where} ({value!r}) must be {'a number' if tp is float else tp.__name__}")
+        kind = {float: "a number", bool: "true or false"}.get(tp, getattr(tp, "__name__", str(tp)))
+        raise ConfigError(f"{where} ({value!r}) must be {kind}")
     if tp is float:
         out = float(value)
         if not math.isfinite(out):
