@@ -21,7 +21,7 @@ from scipy.optimize import linprog
 
 import gmt_mpc as g
 from gmt_mpc.errors import ParameterTypeError
-from gmt_mpc.qp import ExactSolver, available, solve_qp
+from gmt_mpc.qp import ExactSolver, available, kernels, solve_qp
 from gmt_mpc.qp import exact as exact_mod
 from gmt_mpc.qp.policy import Fallback
 from gmt_mpc.qp.problem import VALIDATION_TOL
@@ -577,8 +577,8 @@ def test_a_backend_failing_on_an_infeasible_qp_is_recorded_as_softened():
 def test_rows_hold_reads_the_sign_of_b():
     data = g.qp.QPData(H=np.eye(1), f=np.zeros(1), A=np.array([[1.0]]), b=np.array([-1.0]))  # u <= -1
     kept = np.array([0])
-    assert not exact_mod._rows_hold(data, kept, np.array([0.0]))
-    assert exact_mod._rows_hold(data, kept, np.array([-1.0]))
+    assert not kernels.rows_hold(data, kept, np.array([0.0]))
+    assert kernels.rows_hold(data, kept, np.array([-1.0]))
 
 
 def test_refine_mostly_ends_at_the_optimal_active_set():

@@ -35,33 +35,18 @@ from typing import Any
 
 import numpy as np
 from scipy.linalg import solve_triangular
-from scipy.optimize import linprog, nnls
+from scipy.optimize import nnls
 
 from ..errors import ParameterError, ParameterTypeError, SolverError
+from .kernels import TOL, clip_rows, kkt_holds, kkt_maps, least_violation, primal_active_set, rows_hold
 from .problem import ParametricQP, QPData, QPResult, QPStatus
 
 #: Above this many candidate active sets the solver uses the LDP/NNLS method.
 MAX_CANDIDATES = 4096
 
-#: Relative tolerance of the feasibility and sign checks.
-TOL = 1e-9
 
 #: Most cutting planes of the soft phase; an answer not settled by then is reported as failed.
 MAX_CUTS = 500
-
-
-def _kkt_maps(h: np.ndarray, a_s: np.ndarray, fq: np.ndarray, bq_s: np.ndarray) -> tuple[np.ndarray, ...]:
-    """Linear maps ``x -> u`` and ``x -> lambda_S`` of the KKT system with active rows ``S``.
-
-    ``[[H, A_S'], [A_S, 0]] [u; lambda_S] = [-F_q x; B_q,S x]``.
-    """
-    n, k = h.shape[0], a_s.shape[0]
-    kkt = np.zeros((n + k, n + k))
-    kkt[:n, :n] = h
-    kkt[:n, n:] = a_s.T
-    kkt[n:, :n] = a_s
-    sol = np.linalg.solve(kkt, np.vstack([-fq, bq_s]))
-    return sol[:n], sol[n:]
 
 
 class ExactSolver:
@@ -110,7 +95,7 @@ class ExactSolver:
                 a_s = qp.A[list(s)]
                 if size and np.linalg.matrix_rank(a_s) < size:
                     continue
-                u_map, lam_map = _kkt_maps(qp.H, a_s, qp.F_q, qp.B_q[list(s)])
+                u_map, lam_map = kkt_maps(qp.H, a_s, qp.F_q, qp.B_q[list(s)])
                 rest = [j for j in kept.tolist() if j not in s]
                 slack_map = qp.B_q[rest] - qp.A[rest] @ u_map  # b_j - A_j u >= 0
                 check = np.vstack([lam_map, slack_map])
@@ -179,7 +164,7 @@ class ExactSolver:
         kept = self.kept
         rows = list(active)
         for _ in range(max_iter):
-            u_col, lam = _kkt_maps(data.H, data.A[rows], data.f[:, None], data.b[rows, None])
+            u_col, lam = kkt_maps(data.H, data.A[rows], data.f[:, None], data.b[rows, None])
             lam = lam[:, 0]
             if lam.size and lam.min() < -TOL * (1.0 + np.abs(lam).max()):
                 rows.pop(int(lam.argmin()))
@@ -223,11 +208,11 @@ class ExactSolver:
         # Re-solve the KKT system of the active set found (exact to rounding), then check it: LDP's
         # infeasibility test misses nearly inconsistent rows, and its active set may be a guess.
         rows = list(active)
-        u_col, lam_s = _kkt_maps(qp.H, qp.A[rows], data.f[:, None], data.b[rows, None])
+        u_col, lam_s = kkt_maps(qp.H, qp.A[rows], data.f[:, None], data.b[rows, None])
         u = u_col[:, 0]
         lam[rows] = lam_s[:, 0]
-        feasible = found is not None and _kkt_holds(data, self.kept, u, lam)
-        if found is not None and not feasible and _rows_hold(data, self.kept, u):
+        feasible = found is not None and kkt_holds(data, self.kept, u, lam)
+        if found is not None and not feasible and rows_hold(data, self.kept, u):
             u, lam_k, ok = primal_active_set(data.H, data.f, data.A[self.kept], data.b[self.kept], u)
             lam[:] = 0.0
             lam[self.kept] = lam_k
@@ -279,11 +264,11 @@ class ExactSolver:
         hard = np.array(data.hard, dtype=int)
         soft = np.array([i for i in self.kept if i not in set(data.hard)], dtype=int)
         a_s, b_s, a_h, b_h = data.A[soft], data.b[soft], data.A[hard], data.b[hard]
-        u = _least_violation(a_s, b_s, a_h, b_h, n)
+        u = least_violation(a_s, b_s, a_h, b_h, n)
         lam = np.zeros(data.A.shape[0])
         if u is None:  # HiGHS failed (e.g. bounds ~1e20 it cannot scale): the unconstrained optimum, clipped
-            return _clip_rows(np.linalg.solve(data.H, -data.f), data, self.qp.bounds), lam, False
-        u = _clip_rows(u, data, self.qp.bounds)
+            return clip_rows(np.linalg.solve(data.H, -data.f), data, self.qp.bounds), lam, False
+        u = clip_rows(u, data, self.qp.bounds)
         violation = np.maximum(a_s @ u - b_s, 0.0)
         v_star = float(violation.sum())
         start = u
@@ -348,87 +333,6 @@ def solve_qp(H: np.ndarray, f: np.ndarray, A: np.ndarray, b: np.ndarray, hard: t
         rows.append(int(i))
     qp = ParametricQP(H=h, A=a, F_q=f[:, None], B_q=b[:, None], hard=tuple(rows))
     return ExactSolver(qp).solve(np.ones(1))
-
-
-def _least_violation(a_s: np.ndarray, b_s: np.ndarray, a_h: np.ndarray, b_h: np.ndarray, n: int
-                     ) -> np.ndarray | None:
-    """An input inside ``a_h u <= b_h`` of least ``sum max(0, a_s u - b_s)`` (an LP); None if there is none."""
-    ns, nh = a_s.shape[0], a_h.shape[0]
-    a_ub = np.block([[a_s, -np.eye(ns)], [a_h, np.zeros((nh, ns))]])
-    res = linprog(np.r_[np.zeros(n), np.ones(ns)], A_ub=a_ub, b_ub=np.r_[b_s, b_h],
-                  bounds=[(None, None)] * n + [(0.0, None)] * ns, method="highs",
-                  options={"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10})
-    return res.x[:n] if res.status == 0 else None
-
-
-def _clip_rows(u: np.ndarray, data: QPData, bounds: tuple[tuple[int, int, float], ...]) -> np.ndarray:
-    """``u`` moved inside the hard simple-bound rows of ``data`` (an LP answer may miss them by its tolerance)."""
-    u = u.copy()
-    hard = set(data.hard)
-    for row, var, sign in bounds:
-        if row in hard:
-            u[var] = min(u[var], data.b[row]) if sign > 0 else max(u[var], -data.b[row])
-    return u
-
-
-def _rows_hold(data: QPData, kept: np.ndarray, u: np.ndarray) -> bool:
-    """Whether ``u`` meets the kept rows to :data:`TOL` (relative)."""
-    return bool(np.all(data.A[kept] @ u - data.b[kept] <= TOL * (1.0 + np.abs(data.b[kept]))))
-
-
-def _kkt_holds(data: QPData, kept: np.ndarray, u: np.ndarray, lam: np.ndarray) -> bool:
-    """Whether ``u``, ``lam`` meet the KKT conditions of the kept rows to :data:`TOL` (relative)."""
-    a, b, l_k = data.A[kept], data.b[kept], lam[kept]
-    g = a @ u - b
-    grad = data.H @ u + data.f
-    scale = 1.0 + float(np.max(np.abs(data.f), initial=0.0)) + float(np.max(np.abs(data.H @ u), initial=0.0))
-    return bool(np.all(g <= TOL * (1.0 + np.abs(b))) and np.all(l_k >= -TOL * scale)
-                and np.max(np.abs(grad + a.T @ l_k), initial=0.0) <= TOL * scale
-                and np.max(np.abs(l_k * g), initial=0.0) <= TOL * scale * (1.0 + float(np.max(np.abs(b), initial=0.0))))
-
-
-def primal_active_set(H: np.ndarray, f: np.ndarray, A: np.ndarray, b: np.ndarray, u: np.ndarray,
-                      max_iter: int | None = None) -> tuple[np.ndarray, np.ndarray, bool]:
-    """``min 1/2 u'Hu + f'u  s.t.  A u <= b`` from a feasible ``u`` (Nocedal & Wright, alg. 16.3).
-
-    Returns ``(u, multipliers, converged)``. Rows that ``u`` meets to within :data:`TOL` start active.
-    Each iteration solves the equality-constrained step on the working set, then either moves to the
-    first blocking row (and adds it) or, at a stationary point, drops the most negative multiplier.
-    """
-    m, n = A.shape
-    u = np.asarray(u, dtype=float).copy()
-    working: list[int] = []
-    for i in np.flatnonzero(A @ u - b >= -TOL * (1.0 + np.abs(b))):
-        if np.linalg.matrix_rank(A[[*working, int(i)]]) == len(working) + 1 and len(working) < n:
-            working.append(int(i))
-    lam_full = np.zeros(m)
-    for _ in range(max_iter or 20 * (m + n) + 50):
-        k = len(working)
-        kkt = np.zeros((n + k, n + k))
-        kkt[:n, :n] = H
-        kkt[:n, n:] = A[working].T
-        kkt[n:, :n] = A[working]
-        sol = np.linalg.solve(kkt, np.r_[-(H @ u + f), np.zeros(k)])
-        p, lam = sol[:n], sol[n:]
-        if np.max(np.abs(p), initial=0.0) <= TOL * (1.0 + np.max(np.abs(u), initial=0.0)):
-            if k == 0 or lam.min() >= -TOL * (1.0 + np.abs(lam).max()):
-                lam_full[:] = 0.0
-                lam_full[working] = lam
-                return u, lam_full, True
-            working.pop(int(lam.argmin()))
-            continue
-        ap = A @ p
-        alpha, block = 1.0, None
-        for i in np.flatnonzero(ap > TOL * np.linalg.norm(A, axis=1) * np.linalg.norm(p)):
-            if int(i) in working:
-                continue
-            step = max(b[i] - A[i] @ u, 0.0) / ap[i]
-            if step < alpha:
-                alpha, block = step, int(i)
-        u = u + alpha * p
-        if block is not None:
-            working.append(block)
-    return u, lam_full, False
 
 
 # -- the family interface (the same in every backend module; see gmt_mpc.qp.registry) ------------------

@@ -1,0 +1,112 @@
+"""The linear-algebra kernels of the exact solver (:mod:`gmt_mpc.qp.exact`).
+
+The KKT system of an active set, a primal active-set method (Nocedal & Wright, *Numerical Optimization*,
+alg. 16.3), the least-violation linear program of the soft phase (HiGHS through ``scipy.optimize.linprog``),
+and the checks that keep the solver from reporting success on a wrong answer.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import linprog
+
+from .problem import QPData
+
+#: Relative tolerance of the feasibility and sign checks.
+TOL = 1e-9
+
+
+def kkt_maps(h: np.ndarray, a_s: np.ndarray, fq: np.ndarray, bq_s: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Linear maps ``x -> u`` and ``x -> lambda_S`` of the KKT system with active rows ``S``.
+
+    ``[[H, A_S'], [A_S, 0]] [u; lambda_S] = [-F_q x; B_q,S x]``.
+    """
+    n, k = h.shape[0], a_s.shape[0]
+    kkt = np.zeros((n + k, n + k))
+    kkt[:n, :n] = h
+    kkt[:n, n:] = a_s.T
+    kkt[n:, :n] = a_s
+    sol = np.linalg.solve(kkt, np.vstack([-fq, bq_s]))
+    return sol[:n], sol[n:]
+
+
+
+def least_violation(a_s: np.ndarray, b_s: np.ndarray, a_h: np.ndarray, b_h: np.ndarray, n: int
+                     ) -> np.ndarray | None:
+    """An input inside ``a_h u <= b_h`` of least ``sum max(0, a_s u - b_s)`` (an LP); None if there is none."""
+    ns, nh = a_s.shape[0], a_h.shape[0]
+    a_ub = np.block([[a_s, -np.eye(ns)], [a_h, np.zeros((nh, ns))]])
+    res = linprog(np.r_[np.zeros(n), np.ones(ns)], A_ub=a_ub, b_ub=np.r_[b_s, b_h],
+                  bounds=[(None, None)] * n + [(0.0, None)] * ns, method="highs",
+                  options={"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10})
+    return res.x[:n] if res.status == 0 else None
+
+
+def clip_rows(u: np.ndarray, data: QPData, bounds: tuple[tuple[int, int, float], ...]) -> np.ndarray:
+    """``u`` moved inside the hard simple-bound rows of ``data`` (an LP answer may miss them by its tolerance)."""
+    u = u.copy()
+    hard = set(data.hard)
+    for row, var, sign in bounds:
+        if row in hard:
+            u[var] = min(u[var], data.b[row]) if sign > 0 else max(u[var], -data.b[row])
+    return u
+
+
+def rows_hold(data: QPData, kept: np.ndarray, u: np.ndarray) -> bool:
+    """Whether ``u`` meets the kept rows to :data:`TOL` (relative)."""
+    return bool(np.all(data.A[kept] @ u - data.b[kept] <= TOL * (1.0 + np.abs(data.b[kept]))))
+
+
+def kkt_holds(data: QPData, kept: np.ndarray, u: np.ndarray, lam: np.ndarray) -> bool:
+    """Whether ``u``, ``lam`` meet the KKT conditions of the kept rows to :data:`TOL` (relative)."""
+    a, b, l_k = data.A[kept], data.b[kept], lam[kept]
+    g = a @ u - b
+    grad = data.H @ u + data.f
+    scale = 1.0 + float(np.max(np.abs(data.f), initial=0.0)) + float(np.max(np.abs(data.H @ u), initial=0.0))
+    return bool(np.all(g <= TOL * (1.0 + np.abs(b))) and np.all(l_k >= -TOL * scale)
+                and np.max(np.abs(grad + a.T @ l_k), initial=0.0) <= TOL * scale
+                and np.max(np.abs(l_k * g), initial=0.0) <= TOL * scale * (1.0 + float(np.max(np.abs(b), initial=0.0))))
+
+
+def primal_active_set(H: np.ndarray, f: np.ndarray, A: np.ndarray, b: np.ndarray, u: np.ndarray,
+                      max_iter: int | None = None) -> tuple[np.ndarray, np.ndarray, bool]:
+    """``min 1/2 u'Hu + f'u  s.t.  A u <= b`` from a feasible ``u`` (Nocedal & Wright, alg. 16.3).
+
+    Returns ``(u, multipliers, converged)``. Rows that ``u`` meets to within :data:`TOL` start active.
+    Each iteration solves the equality-constrained step on the working set, then either moves to the
+    first blocking row (and adds it) or, at a stationary point, drops the most negative multiplier.
+    """
+    m, n = A.shape
+    u = np.asarray(u, dtype=float).copy()
+    working: list[int] = []
+    for i in np.flatnonzero(A @ u - b >= -TOL * (1.0 + np.abs(b))):
+        if np.linalg.matrix_rank(A[[*working, int(i)]]) == len(working) + 1 and len(working) < n:
+            working.append(int(i))
+    lam_full = np.zeros(m)
+    for _ in range(max_iter or 20 * (m + n) + 50):
+        k = len(working)
+        kkt = np.zeros((n + k, n + k))
+        kkt[:n, :n] = H
+        kkt[:n, n:] = A[working].T
+        kkt[n:, :n] = A[working]
+        sol = np.linalg.solve(kkt, np.r_[-(H @ u + f), np.zeros(k)])
+        p, lam = sol[:n], sol[n:]
+        if np.max(np.abs(p), initial=0.0) <= TOL * (1.0 + np.max(np.abs(u), initial=0.0)):
+            if k == 0 or lam.min() >= -TOL * (1.0 + np.abs(lam).max()):
+                lam_full[:] = 0.0
+                lam_full[working] = lam
+                return u, lam_full, True
+            working.pop(int(lam.argmin()))
+            continue
+        ap = A @ p
+        alpha, block = 1.0, None
+        for i in np.flatnonzero(ap > TOL * np.linalg.norm(A, axis=1) * np.linalg.norm(p)):
+            if int(i) in working:
+                continue
+            step = max(b[i] - A[i] @ u, 0.0) / ap[i]
+            if step < alpha:
+                alpha, block = step, int(i)
+        u = u + alpha * p
+        if block is not None:
+            working.append(block)
+    return u, lam_full, False
