@@ -176,14 +176,8 @@ class LinearMPC:
             ``mpc.constrained(layout, solver).backend.solve(x)``. This method never raises on an
             infeasible problem.
         """
-        if type(lower) is float and upper is None and u_min is None and u_max is None and lower - lower == 0:
-            layout, x = _layout(1, 0, 0, 0), parameter(_state(e), lower)  # §4.2's problem, the common call
-        else:
-            layout, values = self.bounds(lower, upper, u_min, u_max)
-            x = np.empty(3 + values.size)
-            x[:3] = _state(e)
-            x[3:] = values
-        return self.constrained(layout, solver).policy.solve(x)[0]
+        layout, x = self._parameter(e, lower, upper, u_min, u_max)
+        return self.constrained(layout, solver).policy.answer(x)
 
     def solve_with_fallback(self, e: object, lower: object = None, upper: object = None, u_min: object = None,
                             u_max: object = None, solver: str = "exact", rule: str = "horizon") -> QPResult:
@@ -201,9 +195,19 @@ class LinearMPC:
         QPResult
             From the closed form (``solver == "closed-form"``, status ``"none"``) or from the QP.
         """
+        layout, x = self._parameter(e, lower, upper, u_min, u_max)
+        return self.constrained(layout, solver, rule=v.choice("rule", rule, RULES)).solve(x)
+
+    def _parameter(self, e: object, lower: object, upper: object, u_min: object, u_max: object
+                   ) -> tuple[Layout, np.ndarray]:
+        """The layout and the QP parameter ``x = [e, bound values]``, validated."""
+        if type(lower) is float and upper is None and u_min is None and u_max is None and lower - lower == 0:
+            return _layout(1, 0, 0, 0), parameter(_state(e), lower)  # §4.2's problem, the common call
         layout, values = self.bounds(lower, upper, u_min, u_max)
-        loop = self.constrained(layout, solver, rule=v.choice("rule", rule, RULES))
-        return loop.solve(np.concatenate([_state(e), values]))
+        x = np.empty(3 + values.size)
+        x[:3] = _state(e)
+        x[3:] = values
+        return layout, x
 
     def needs_qp(self, e: np.ndarray, lower: float, rule: str = "horizon") -> bool:
         """Whether the closed form breaks ``e(k+i|k)[position] > lower`` (§4.2, lower bound only)."""
@@ -291,7 +295,7 @@ def _constraint_qp(mpc: LinearMPC, layout: Layout) -> ParametricQP:
     ]
     n_par = 3 + sum(getattr(layout, name) for name, *_ in blocks)
     a_rows, b_rows, hard = [], [], []
-    col = 3
+    col, row = 3, 0
     for name, a, b_e, sign, rows in blocks:
         size = getattr(layout, name)
         if not size:
@@ -299,11 +303,11 @@ def _constraint_qp(mpc: LinearMPC, layout: Layout) -> ParametricQP:
         b = np.zeros((rows, n_par))
         b[:, :3] = b_e
         b[:, col:col + size] = sign * (np.ones((rows, 1)) if size == 1 else np.eye(rows))
-        if name.startswith("u_"):
-            hard.extend(range(sum(r.shape[0] for r in a_rows), sum(r.shape[0] for r in a_rows) + rows))
+        if name.startswith("u_"):  # input bounds are hard
+            hard.extend(range(row, row + rows))
         a_rows.append(a)
         b_rows.append(b)
-        col += size
+        col, row = col + size, row + rows
     f_q = np.hstack([mpc._fq, np.zeros((mpc.N, n_par - 3))])
     a_all = np.vstack(a_rows) if a_rows else np.zeros((0, mpc.N))
     b_all = np.vstack(b_rows) if b_rows else np.zeros((0, n_par))
@@ -352,7 +356,7 @@ class ConstrainedMPC:
             return QPResult(u=self._k @ x, status=QPStatus.NONE, slack=0.0, active=(),
                             multipliers=np.zeros(self.qp.A.shape[0]), solver="closed-form",
                             dropped=self.qp.dropped)
-        return self.policy.solve(x)[0]
+        return self.policy.answer(x)
 
     def needs_qp(self, x: np.ndarray) -> bool:
         """Whether the closed form (eq. 51) breaks a checked bound for parameter ``x`` (§4.2)."""
@@ -383,8 +387,7 @@ def _state(e: object) -> np.ndarray:
         x = np.empty(0)
     if x.shape != (3,):
         x = v.finite_vector("e", e, 3)
-    with np.errstate(over="ignore"):
-        s = float(x.sum())
+    s = sum(x.tolist())  # Python floats: an overflow gives inf without a numpy warning
     if s - s != 0.0 and not np.all(np.isfinite(x)):  # the sum is the cheap test on the hot path
         raise ParameterError(f"e ({x.tolist()}) must be finite")
     return x

@@ -19,7 +19,7 @@ import io
 import os
 import sys
 import time
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from typing import Any
 
 import numpy as np
@@ -40,6 +40,21 @@ def importable(module: str) -> bool:
     except ImportError:
         return False
     return True
+
+
+def one_solver(module: str) -> tuple[Callable[[], tuple[str, ...]], Callable[[], tuple[str, ...]]]:
+    """``installed`` and ``known`` of a family with one solver, named by the family alone (``""``).
+
+    ``installed()`` is ``("",)`` when the solver's Python ``module`` imports here, else ``()``.
+    """
+
+    def installed() -> tuple[str, ...]:
+        return ("",) if importable(module) else ()
+
+    def known() -> tuple[str, ...]:
+        return ("",)
+
+    return installed, known
 
 
 @contextlib.contextmanager

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from .base import Answer, ExternalBackend, importable
+from .base import Answer, ExternalBackend, one_solver
 from .problem import ParametricQP
 
 #: DAQP's exit flags that mean solved (1: optimal, 2: soft optimal).
@@ -60,14 +60,8 @@ class DaqpBackend(ExternalBackend):
 
 
 # -- the family interface (the same in every backend module; see gmt_mpc.qp.registry) ------------------
-def installed() -> tuple[str, ...]:
-    """``("",)`` when DAQP is installed (a one-solver family: the backend is named ``daqp``)."""
-    return ("",) if importable("daqp") else ()
-
-
-def known() -> tuple[str, ...]:
-    """The solvers of this family, installed or not."""
-    return ("",)
+#: ``("",)`` when DAQP is installed (a one-solver family: the backend is named ``daqp``).
+installed, known = one_solver("daqp")
 
 
 def make(solver: str, qp: ParametricQP, settings: Mapping[str, Any] | None) -> DaqpBackend:

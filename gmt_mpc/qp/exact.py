@@ -38,7 +38,7 @@ from scipy.linalg import solve_triangular
 from scipy.optimize import nnls
 
 from ..errors import ParameterError, ParameterTypeError, SolverError
-from .kernels import TOL, clip_rows, kkt_holds, kkt_maps, least_violation, primal_active_set, rows_hold
+from .kernels import TOL, kkt_holds, kkt_maps, least_violation, primal_active_set, rows_hold
 from .problem import ParametricQP, QPData, QPResult, QPStatus
 
 #: Above this many candidate active sets the solver uses the LDP/NNLS method.
@@ -200,7 +200,7 @@ class ExactSolver:
                 lam[self._set_rows[i]] = self._lam_maps[i] @ x
                 return self._result(self._clip(self._u_maps[i] @ x, x), x, lam, self._sets[i], True, True, None)
             data = qp.instance(x)
-            u, lam, ok = self._soften(data)
+            u, lam, ok = self._soften(data, x)
             return self._result(self._clip(u, x), x, lam, (), False, ok, data)
         data = qp.instance(x)
         found = self._active_set_nnls(data)
@@ -218,7 +218,7 @@ class ExactSolver:
             lam[self.kept] = lam_k
             active, feasible = tuple(int(r) for r in self.kept[lam_k > 0]), True
         if not feasible:  # a kept row that the answer breaks: the soft phase finds the least violation
-            u, lam, ok = self._soften(data)
+            u, lam, ok = self._soften(data, x)
             active = ()
         return self._result(self._clip(u, x), x, lam, active, feasible, ok, data)
 
@@ -255,20 +255,21 @@ class ExactSolver:
         return u
 
     # -- soft rows --------------------------------------------------------------------------------------
-    def _soften(self, data: QPData) -> tuple[np.ndarray, np.ndarray, bool]:
+    def _soften(self, data: QPData, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
         """The lexicographic answer when the kept rows cannot all hold: ``(u, multipliers, ok)``.
 
-        ``multipliers`` are those of the hard rows in the last cutting-plane QP (0 for soft rows).
+        ``multipliers`` are those of the hard rows in the last cutting-plane QP (0 for soft rows). The caller
+        clips ``u`` into the hard bounds.
         """
         n = data.H.shape[0]
         hard = np.array(data.hard, dtype=int)
-        soft = np.array([i for i in self.kept if i not in set(data.hard)], dtype=int)
+        soft = self._soft_kept
         a_s, b_s, a_h, b_h = data.A[soft], data.b[soft], data.A[hard], data.b[hard]
         u = least_violation(a_s, b_s, a_h, b_h, n)
         lam = np.zeros(data.A.shape[0])
-        if u is None:  # HiGHS failed (e.g. bounds ~1e20 it cannot scale): the unconstrained optimum, clipped
-            return clip_rows(np.linalg.solve(data.H, -data.f), data, self.qp.bounds), lam, False
-        u = clip_rows(u, data, self.qp.bounds)
+        if u is None:  # HiGHS failed (e.g. bounds ~1e20 it cannot scale): the unconstrained optimum
+            return np.linalg.solve(data.H, -data.f), lam, False
+        u = self._clip(u, x)  # the LP meets the hard bounds to its tolerance; the active set needs them exactly
         violation = np.maximum(a_s @ u - b_s, 0.0)
         v_star = float(violation.sum())
         start = u

@@ -42,16 +42,6 @@ def least_violation(a_s: np.ndarray, b_s: np.ndarray, a_h: np.ndarray, b_h: np.n
     return res.x[:n] if res.status == 0 else None
 
 
-def clip_rows(u: np.ndarray, data: QPData, bounds: tuple[tuple[int, int, float], ...]) -> np.ndarray:
-    """``u`` moved inside the hard simple-bound rows of ``data`` (an LP answer may miss them by its tolerance)."""
-    u = u.copy()
-    hard = set(data.hard)
-    for row, var, sign in bounds:
-        if row in hard:
-            u[var] = min(u[var], data.b[row]) if sign > 0 else max(u[var], -data.b[row])
-    return u
-
-
 def rows_hold(data: QPData, kept: np.ndarray, u: np.ndarray) -> bool:
     """Whether ``u`` meets the kept rows to :data:`TOL` (relative)."""
     return bool(np.all(data.A[kept] @ u - data.b[kept] <= TOL * (1.0 + np.abs(data.b[kept]))))

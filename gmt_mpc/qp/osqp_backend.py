@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-from .base import Answer, ExternalBackend, importable
+from .base import Answer, ExternalBackend, one_solver
 from .problem import ParametricQP
 
 #: Settings unless the caller overrides them: quiet and warm-started; tolerances are OSQP's own (1e-3,
@@ -73,14 +73,8 @@ class OsqpBackend(ExternalBackend):
 
 
 # -- the family interface (the same in every backend module; see gmt_mpc.qp.registry) ------------------
-def installed() -> tuple[str, ...]:
-    """``("",)`` when OSQP is installed (a one-solver family: the backend is named ``osqp``)."""
-    return ("",) if importable("osqp") else ()
-
-
-def known() -> tuple[str, ...]:
-    """The solvers of this family, installed or not."""
-    return ("",)
+#: ``("",)`` when OSQP is installed (a one-solver family: the backend is named ``osqp``).
+installed, known = one_solver("osqp")
 
 
 def make(solver: str, qp: ParametricQP, settings: Mapping[str, Any] | None) -> OsqpBackend:

@@ -9,6 +9,7 @@ answer, recorded as softened.
 
 from __future__ import annotations
 
+import math
 import time
 import warnings
 
@@ -36,6 +37,13 @@ class Fallback:
         self.exact = exact
         self.trusted = backend is exact  # exact by construction; every other answer is validated
         self.deadline_us = deadline_us
+
+    def answer(self, x: np.ndarray) -> QPResult:
+        """The result alone, for callers that need no time: the exact solver with no deadline is called
+        directly (the policy could only replace its answer by its own)."""
+        if self.trusted and self.deadline_us == math.inf:
+            return self.backend.solve(x)
+        return self.solve(x)[0]
 
     def solve(self, x: np.ndarray) -> tuple[QPResult, QPStatus, float]:
         """``(result, outcome, backend time in us)`` for parameter ``x``.

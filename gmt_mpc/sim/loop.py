@@ -255,8 +255,8 @@ def simulate(scenario: Scenario, progress: bool | None = None, engine: str = "co
     n_gd = -(-done // n)
     result.steps = done
     result.vehicles = {name: VehicleLog(ctrl[v, :done], glog[v, :n_gd]) for v, name in enumerate(names)}
-    width = 6 if scenario.translational.input_bounds else 4
-    result.qp_calls = {name: np.array(guid[v].qp_calls).reshape(-1, width) for v, name in enumerate(names)}
+    result.qp_calls = {name: np.array(guid[v].qp_calls).reshape(-1, guid[v].z_loop.qp.B_q.shape[1])
+                       for v, name in enumerate(names)}
     return result
 
 
