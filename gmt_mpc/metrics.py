@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from ._version import __version__
+from .nmpc import Outcome
 from .qp.problem import QPStatus
 from .sim.record import LOOPS, SimResult, VehicleLog
 
@@ -39,6 +40,14 @@ def vehicle_summary(log: VehicleLog, t: np.ndarray) -> dict[str, Any]:
     loop and ``qp_outcomes`` their outcomes by status, per loop. ``qp_solve_us`` are the altitude
     backend's solve times.
     ``sensor_holds`` counts the guidance steps that had no valid position fix and held the last one.
+    ``footprint_margin_min`` is the least ``1 - max(|c_x|, |c_y|)`` over control steps: the target's
+    distance from the nearest footprint edge as a fraction of the half-side (< 0: outside).
+    ``z_above_z0_mean`` and ``z_above_z0_max`` are the measured altitude minus z_0 (the altitude every
+    vehicle prefers), m, over guidance steps: how much higher than z_0 the vehicle flew.
+    The ``nlp_*`` fields are the ``nmpc-fov`` vehicle's (0 or None for the others): ``nlp_solves`` NLP
+    solves, ``nlp_solve_us`` their wall times (us), ``nlp_iterations`` their iterations (median, max),
+    ``nlp_failures`` the solves that failed and ``nlp_deadline_misses`` those longer than the deadline
+    (both applied the shifted previous plan instead).
     """
     col = log.guidance_column
     in_view = log.control_column("in_view") > 0.5
@@ -53,6 +62,11 @@ def vehicle_summary(log: VehicleLog, t: np.ndarray) -> dict[str, Any]:
         return sum(o[s] for o in per_loop for s in statuses)
 
     exy = np.column_stack([col("e_x"), col("e_y")])
+    nlp_status = col("nlp_status")
+    solved = np.isfinite(nlp_status)
+    nlp_us, nlp_it = col("nlp_us")[solved], col("nlp_iter")[solved]
+    view = np.maximum(np.abs(log.control_column("c_x")), np.abs(log.control_column("c_y")))
+    above = col("z_hat") - col("z_0")
     motors = np.column_stack([log.control_column(m) for m in _MOTORS])
     return {
         "gamma_min": _num(np.min(col("gamma"), initial=np.inf)),
@@ -81,6 +95,16 @@ def vehicle_summary(log: VehicleLog, t: np.ndarray) -> dict[str, Any]:
             "max": _num(float(np.max(qp_us))) if qp_us.size else None,
         },
         "sensor_holds": int(np.sum(col("held") > 0.5)),
+        "footprint_margin_min": _num(float(np.min(1.0 - view))) if view.size else None,
+        "z_above_z0_mean": _num(float(np.mean(above))) if above.size else None,
+        "z_above_z0_max": _num(float(np.max(above))) if above.size else None,
+        "nlp_solves": int(np.sum(solved)),
+        "nlp_solve_us": {q: _num(float(np.percentile(nlp_us, pct))) if nlp_us.size else None
+                         for q, pct in (("median", 50), ("p95", 95), ("p99", 99), ("max", 100))},
+        "nlp_iterations": {"median": _num(float(np.median(nlp_it))) if nlp_it.size else None,
+                           "max": int(np.max(nlp_it)) if nlp_it.size else None},
+        "nlp_failures": int(np.sum(nlp_status[solved] == Outcome.FAILED)),
+        "nlp_deadline_misses": int(np.sum(nlp_status[solved] == Outcome.LATE)),
         "z_min": _num(np.min(col("z_hat"), initial=np.inf)),
         "z_max": _num(np.max(col("z_hat"), initial=-np.inf)),
     }

@@ -22,6 +22,8 @@ SENSOR_MODES = ("uniform", "bias", "none")
 ACCEL_ERROR_MODES = ("none", "bias", "uniform", "sine")
 Z0_MODES = ("offset", "lemma1")
 VEHICLES = ("proposed", "fixed-altitude")
+#: Every vehicle kind ``vehicles`` may name; the default runs the paper's two (VEHICLES).
+VEHICLE_KINDS = (*VEHICLES, "nmpc-fov")
 
 
 @dataclass(frozen=True)
@@ -187,6 +189,52 @@ class Initial:
 
 
 @dataclass(frozen=True)
+class NMPC:
+    """The ``nmpc-fov`` vehicle's nonlinear MPC (gmt_mpc/nmpc, docs/nmpc.md): eq. (6) with thrust and tilt
+    as inputs, the true-footprint constraint (soft, exact L1 penalty), solved by name.
+
+    Weights are on ``[e, de/dt, int e]`` as in eq. (49): ``Q`` for the footprint centre (x, y), ``Q_z`` for
+    the altitude preference (``height_m`` above the measured target), ``R`` on the relative accelerations.
+    """
+
+    horizon: int | str = "2s"  #: steps, or seconds as "2s" (prediction = control horizon)
+    #: "ipopt", "fatrop" or "sqpmethod:<qp>" (<qp>: a CasADi conic plugin or a QP backend name that has one)
+    solver: str = "sqpmethod:qpoases"
+    settings: dict[str, float | int | str | bool] = field(default_factory=dict)  #: the solver's own options
+    Q: tuple[float, float, float] = (30.0, 10.0, 30.0)
+    Q_z: tuple[float, float, float] = (30.0, 10.0, 0.0)
+    R: float = 1.0
+    #: preferred height above the measured target, m, or "z0" for the guidance's z_0 offset (the height
+    #: the paper's vehicles prefer): the constraint, not a law, makes the vehicle climb
+    height_m: float | str = "z0"
+    margin_m: float = 0.0  #: footprint margin beyond the one the error bounds (guidance.bound_*) give, m
+    slack_penalty: float = 1e4  #: L1 weight on the footprint slacks (exact above the largest multiplier)
+    max_iter: int = 30
+    tolerance: float = 1e-6
+    #: a solve longer than this fraction of the guidance period is late: the shifted previous plan is applied
+    deadline_fraction: float = 1.0
+    jit: bool = False  #: compile the NLP's functions to C (cached by content in ~/.cache/gmt-mpc)
+
+    def validate(self, w: str, Ts: float) -> None:
+        try:
+            horizon_steps(f"{w}.horizon", self.horizon, Ts)
+        except ParameterError as exc:
+            raise ConfigError(str(exc)) from None
+        nonnegative(f"{w}.Q", self.Q)
+        nonnegative(f"{w}.Q_z", self.Q_z)
+        rule(self.Q[0] > 0 and self.Q_z[0] > 0, f"{w}.Q[0] ({self.Q[0]}) and {w}.Q_z[0] ({self.Q_z[0]}) must be "
+             "> 0 (the footprint centre and the altitude are tracked)")
+        rule(self.R > 0, f"{w}.R ({self.R}) must be > 0 (eq. 49)")
+        rule(self.height_m == "z0" or (not isinstance(self.height_m, str) and self.height_m > 0),
+             f"{w}.height_m ({self.height_m!r}) must be > 0 (m) or \"z0\"")
+        nonnegative(f"{w}.margin_m", self.margin_m)
+        positive(f"{w}.slack_penalty", self.slack_penalty)
+        rule(self.max_iter >= 1, f"{w}.max_iter ({self.max_iter}) must be >= 1")
+        positive(f"{w}.tolerance", self.tolerance)
+        positive(f"{w}.deadline_fraction", self.deadline_fraction)
+
+
+@dataclass(frozen=True)
 class Scenario:
     """A whole closed-loop scenario."""
 
@@ -206,6 +254,7 @@ class Scenario:
     terrain: TerrainConfig = TerrainConfig()
     disturbance: Disturbance = Disturbance()
     initial: Initial = Initial()
+    nmpc: NMPC = NMPC()
 
     def validate(self) -> Scenario:
         """Check every rule of the data; returns ``self`` so that calls chain.
@@ -215,13 +264,14 @@ class Scenario:
         """
         positive("duration_s", self.duration_s)
         rule(self.seed >= 0, f"seed ({self.seed}) must be >= 0")
-        rule(len(self.vehicles) >= 1, "vehicles must name at least one of 'proposed', 'fixed-altitude'")
+        rule(len(self.vehicles) >= 1, f"vehicles must name at least one of {', '.join(map(repr, VEHICLE_KINDS))}")
         for veh in self.vehicles:
-            one_of("vehicles", veh, VEHICLES)
+            one_of("vehicles", veh, VEHICLE_KINDS)
         rule(len(set(self.vehicles)) == len(self.vehicles), f"vehicles ({self.vehicles}) has a repeat")
         self.rates.validate("rates")
         self.translational.validate("translational", 1.0 / self.rates.guidance_hz)
         self.rotational.validate("rotational", 1.0 / self.rates.control_hz)
+        self.nmpc.validate("nmpc", 1.0 / self.rates.guidance_hz)
         for name in ("guidance", "sensors", "camera", "target", "terrain", "disturbance"):
             getattr(self, name).validate(name)
         return self

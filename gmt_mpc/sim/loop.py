@@ -166,8 +166,19 @@ class VehicleGuidance:
                      z_r=z_r, z_0=z_0, fallback=float(st_z != QPStatus.NONE), qp_status=status_code(st_z),
                      slack=slack, qp_us=qp_us, a_x=a_x, a_y=a_y, a_z=a_z, held=float(held),
                      qp_status_x=status_code(st_x), qp_status_y=status_code(st_y), u_min_z=lo_z, u_max_z=hi_z,
-                     u_min_x=lo_x, u_max_x=hi_x, u_min_y=lo_y, u_max_y=hi_y)
+                     u_min_x=lo_x, u_max_x=hi_x, u_min_y=lo_y, u_max_y=hi_y, nlp_us=math.nan,
+                     nlp_iter=math.nan, nlp_status=math.nan)
         return a_x, a_y, a_z
+
+
+def make_vehicle(scenario: Scenario, kind: str, mpc: LinearMPC) -> VehicleGuidance:
+    """The guidance of one vehicle kind of ``scenario.vehicles``: eq. (20), eq. (29), or the nonlinear MPC
+    of :mod:`gmt_mpc.nmpc` (an object with the same ``step``, ``qp_calls`` and ``z_loop``)."""
+    if kind == "nmpc-fov":
+        from ..nmpc.vehicle import NMPCVehicle
+
+        return NMPCVehicle(scenario, mpc)
+    return VehicleGuidance(scenario, kind == "proposed", mpc)
 
 
 def _diverged(x: np.ndarray, target: np.ndarray) -> bool:
@@ -206,7 +217,7 @@ def simulate(scenario: Scenario, progress: bool | None = None, engine: str = "co
     names = list(scenario.vehicles)
     nv = len(names)
     mpc = translational_mpc(scenario)
-    guid = [VehicleGuidance(scenario, name == "proposed", mpc) for name in names]
+    guid = [make_vehicle(scenario, name, mpc) for name in names]
     n = scenario.rates.steps_per_guidance
     n_c = exo.w.shape[0]
     n_g = exo.uav_error.shape[0]
