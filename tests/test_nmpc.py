@@ -1,0 +1,207 @@
+"""The nmpc-fov vehicle (issue 15): the footprint constraint, agreement with the linear MPC, the deadline and
+failure policy, and one-line errors for bad settings."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
+
+from gmt_mpc import build, cli
+from gmt_mpc.metrics import summarise
+from gmt_mpc.models.error_dynamics import ErrorModel
+from gmt_mpc.mpc import LinearMPC
+from gmt_mpc.nmpc import Outcome
+from gmt_mpc.nmpc import solver as nsolver
+from gmt_mpc.nmpc.ocp import FovOCP, InputLimits, inputs_for
+from gmt_mpc.nmpc.vehicle import build_ocp
+from gmt_mpc.sim.loop import simulate
+
+TS, P, G = 0.1, 10, 9.81
+TAN = math.tan(math.radians(30))
+MARGIN = 0.415  # Delta_xy + Delta_z tan(30 deg) for Table 3's bounds
+LIMITS = InputLimits(3.9, 15.7, 0.4, 0.4)
+Q, QZ, R = (30.0, 10.0, 30.0), (30.0, 10.0, 0.0), 1.0
+SOLVERS = ("ipopt", "sqpmethod:qpoases")
+TIGHT = {"ipopt": {"ipopt": {"tol": 1e-10}}, "sqpmethod:qpoases": {"tol_pr": 1e-8, "tol_du": 1e-8}}
+
+
+def ocp(rho=1e4):
+    return FovOCP(TS, P, Q, QZ, R, (TAN, TAN), (MARGIN, MARGIN), LIMITS, G, rho)
+
+
+def params(r, v=(0.0, 0.0, 0.0), i=(0.0, 0.0, 0.0), a_mt=(0.0, 0.0, 0.0), psi=0.0, h_pref=2.8):
+    return np.array([*r, *v, *i, *a_mt, psi, h_pref], dtype=float)
+
+
+def solve(problem, name, p, max_iter=100):
+    s = nsolver.NMPCSolver(problem, name, TIGHT[name], math.inf, max_iter, 1e-10)
+    move = s.step(p)
+    return s, move
+
+
+def hard_feasible(problem, p):
+    """Whether the footprint constraint can hold with no slack at all (IPOPT on the hard problem)."""
+    s = nsolver.NMPCSolver(problem, "ipopt", {}, math.inf, 200, 1e-9)
+    ub = problem.ubx.copy()
+    ub[3 * problem.P:] = 0.0  # slacks fixed at 0
+    res = s.solver(x0=problem.guess(s.plan), p=p, lbx=problem.lbx, ubx=ub, ubg=problem.ubg)
+    return bool(s.solver.stats()["success"]) and np.all(np.array(res["g"]) <= 1e-7)
+
+
+#: Relative states (x, y, h, v, a_mt, psi, h_pref) with a preferred height below what the constraint allows,
+#: so that it binds within the horizon on about half of them (with rho = 1 instead of 1e4, about a third of
+#: the feasible ones break it: the penalty is then not exact).
+states = st.tuples(st.floats(-0.8, 0.8), st.floats(-0.8, 0.8), st.floats(1.0, 2.5), st.floats(-0.5, 0.5),
+                   st.floats(-0.5, 0.5), st.floats(-0.3, 0.3), st.floats(-1.5, 1.5), st.floats(-1.5, 1.5),
+                   st.floats(-0.5, 0.5), st.floats(0.2, 0.8))
+
+
+@pytest.mark.parametrize("name", SOLVERS)
+@settings(max_examples=15)
+@given(s=states)
+def test_prediction_meets_the_footprint_at_feasible_states(name, s):
+    """Where the hard constraint has a solution, the soft one (exact L1 penalty) has no slack and every
+    predicted step is inside the footprint with its margin, to the solver's tolerance."""
+    x, y, h, vx, vy, vz, ax, ay, psi, h_pref = s
+    problem = ocp()
+    p = params((x, y, h), (vx, vy, vz), a_mt=(ax, ay, 0.0), psi=psi, h_pref=h_pref)
+    assume(hard_feasible(problem, p))
+    solver, move = solve(problem, name, p)
+    assert move.outcome == Outcome.OK
+    _, margin, _ = problem.predict(solver.last_x, p)
+    assert np.min(np.array(margin)) >= -1e-6
+    assert np.max(solver.last_x[3 * P:]) <= 1e-6
+
+
+def test_a_low_start_climbs_to_meet_the_constraint():
+    """From 1 m with the target 0.5 m off (outside the margin), the plan climbs: the first input's thrust is
+    above hover, the slack is used only where the constraint cannot hold yet, and later steps are inside."""
+    problem = ocp()
+    p = params((0.5, 0.5, 1.0), h_pref=1.0)
+    solver, move = solve(problem, "ipopt", p)
+    assert move.outcome == Outcome.OK
+    _, margin, _ = problem.predict(solver.last_x, p)
+    margin = np.array(margin)
+    assert margin[:, 0].min() < 0  # the first steps cannot meet it: room = h tan - margin < 0.5 at h ~ 1 m
+    assert margin[:, -1].min() >= -1e-6  # by the end of the horizon it holds
+    assert move.u[0] > G  # climbing
+
+
+@pytest.mark.parametrize("name", SOLVERS)
+@pytest.mark.parametrize("psi", [0.0, 0.4])
+def test_agrees_with_the_linear_mpc_without_active_constraints(name, psi):
+    """No active constraint, small angles: the first relative acceleration is eq. (51)'s with N = P, per axis.
+
+    The cost depends on the inputs only through the relative accelerations and u -> a is one to one, so the
+    agreement is exact up to the solver's tolerance (ocp.py's docstring).
+    """
+    problem = ocp()
+    r, v, i, a_mt = (0.05, -0.03, 3.02), (0.02, 0.01, -0.01), (0.01, 0.02, 0.0), (0.1, -0.05, 0.0)
+    p = params(r, v, i, a_mt, psi=psi, h_pref=3.0)
+    solver, _ = solve(problem, name, p)
+    _, margin, e_a = problem.predict(solver.last_x, p)
+    assert np.min(np.array(margin)) > 0.5  # the constraint is far from active
+    assert np.all(np.abs(solver.last_x[:3 * P].reshape(P, 3)[:, 1:]) < 0.05)  # small angles
+    model = ErrorModel(TS, "exact")
+    lin_xy, lin_z = LinearMPC(model, P, P, Q, R), LinearMPC(model, P, P, QZ, R)
+    expected = [lin_xy.solve([r[0], v[0], i[0]]), lin_xy.solve([r[1], v[1], i[1]]),
+                lin_z.solve([r[2] - 3.0, v[2], i[2]])]
+    got = np.array(e_a)
+    for axis in range(3):
+        np.testing.assert_allclose(got[axis], expected[axis], atol=1e-5)
+
+
+def test_inputs_for_inverts_the_acceleration_map():
+    problem = ocp()
+    u = np.array([11.0, 0.2, -0.3])
+    p = params((0.0, 0.0, 3.0), psi=0.7)
+    x = problem.guess(np.tile(u, (P, 1)))
+    a = np.array(problem.predict(x, p)[2])[:, 0]
+    np.testing.assert_allclose(inputs_for(a, 0.7, G), u, atol=1e-12)
+
+
+def test_a_deadline_miss_applies_the_shifted_plan_and_is_counted():
+    problem = ocp()
+    p = params((0.3, -0.2, 3.0), (0.2, 0.0, 0.0))
+    s = nsolver.NMPCSolver(problem, "sqpmethod:qpoases", {}, math.inf, 50, 1e-8)
+    first = s.step(p)
+    assert first.outcome == Outcome.OK
+    plan = s.last_x[:3 * P].reshape(P, 3)
+    np.testing.assert_array_equal(first.u, plan[0])
+    s.deadline_s = 0.0  # every solve is now late
+    for k in (1, 2):
+        move = s.step(p)
+        assert move.outcome == Outcome.LATE
+        np.testing.assert_array_equal(move.u, plan[k])
+
+
+def test_a_failed_solve_applies_the_shifted_plan():
+    problem = ocp()
+    s = nsolver.NMPCSolver(problem, "ipopt", {}, math.inf, 50, 1e-8)
+    s.step(params((0.3, -0.2, 3.0)))
+    plan = s.last_x[:3 * P].reshape(P, 3)
+    move = s.step(params((math.nan, 0.0, 3.0)))
+    assert move.outcome == Outcome.FAILED
+    np.testing.assert_array_equal(move.u, plan[1])
+
+
+def short(*overrides):
+    return build.load("paper-nominal", ['vehicles=["proposed", "nmpc-fov"]', "duration_s=2.0", *overrides])
+
+
+def test_deadline_misses_and_failures_are_counted_in_the_summary_and_the_run_completes():
+    late = summarise(simulate(short("nmpc.deadline_fraction=1e-9"), progress=False))
+    v = late["vehicles"]["nmpc-fov"]
+    assert late["complete"] and v["nlp_solves"] == 20 and v["nlp_deadline_misses"] == 20
+    assert late["vehicles"]["proposed"]["nlp_solves"] == 0
+    failed = summarise(simulate(short('nmpc.solver="ipopt"', "nmpc.max_iter=1"), progress=False))
+    v = failed["vehicles"]["nmpc-fov"]
+    assert failed["complete"] and v["nlp_failures"] > 0 and v["nlp_failures"] + v["nlp_deadline_misses"] <= 20
+    assert set(v["nlp_solve_us"]) == {"median", "p95", "p99", "max"}
+
+
+def test_the_vehicle_keeps_the_target_on_a_short_run():
+    s = summarise(simulate(short(), progress=False))
+    v = s["vehicles"]["nmpc-fov"]
+    assert v["fov_retention"] == 1.0 and v["nlp_failures"] == 0 and v["footprint_margin_min"] > 0
+
+
+def test_the_ocp_follows_the_scenario():
+    sc = short("nmpc.horizon=\"1.5s\"", "quadrotor.attitude_limits=[0.3, 0.2, 3.14]", "translational.tilt_fraction=0.5")
+    problem = build_ocp(sc)
+    assert problem.P == 15
+    assert problem.limits.phi_max == pytest.approx(math.atan(0.5 * math.tan(0.3)))
+    assert problem.limits.theta_max == pytest.approx(math.atan(0.5 * math.tan(0.2)))
+
+
+@pytest.mark.parametrize(("setting", "words"), [
+    ("nmpc.horizon=0", ["nmpc.horizon", ">= 1"]),
+    ('nmpc.horizon="0.25s"', ["nmpc.horizon", "whole number"]),
+    ('nmpc.solver="snopt"', ["nmpc.solver", "'snopt'", "sqpmethod:<qp>"]),
+    ('nmpc.solver="sqpmethod:exact"', ["'exact'", "no CasADi conic plugin"]),
+    ('nmpc.solver="sqpmethod:cplex"', ["'cplex'", "conic plugin"]),
+    ("nmpc.R=0", ["nmpc.R", "> 0"]),
+])
+def test_bad_settings_give_one_line_errors(capsys, setting, words):
+    code = cli.main(["run", "--no-plots", "--quiet", "--set", 'vehicles=["nmpc-fov"]', "--set", setting])
+    err = capsys.readouterr().err.strip()
+    assert code != 0 and len(err.splitlines()) == 1 and "Traceback" not in err
+    for w in words:
+        assert w in err
+
+
+def test_a_missing_plugin_gives_a_one_line_error(capsys, monkeypatch):
+    monkeypatch.setattr(nsolver.casadi_backend, "installed", lambda: ("qrqp",))
+    code = cli.main(["run", "--no-plots", "--quiet", "--set", 'vehicles=["nmpc-fov"]', "--set",
+                     'nmpc.solver="sqpmethod:casadi:osqp"'])
+    err = capsys.readouterr().err.strip()
+    assert code != 0 and len(err.splitlines()) == 1 and "'osqp'" in err and "does not load here" in err
+
+
+def test_registry_names_map_to_conic_plugins():
+    assert nsolver.parse("sqpmethod:osqp") == ("sqpmethod", "osqp")
+    assert nsolver.parse("sqpmethod:casadi:qrqp") == ("sqpmethod", "qrqp")
+    assert nsolver.parse("sqpmethod:qpsolvers:proxqp") == ("sqpmethod", "proxqp")
+    assert nsolver.parse("ipopt") == ("ipopt", None)
