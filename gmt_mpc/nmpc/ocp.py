@@ -141,6 +141,7 @@ class FovOCP:
                  tan_half: tuple[float, float], margins: tuple[float, float], limits: InputLimits, g: float,
                  rho: float) -> None:
         self.Ts, self.P, self.limits, self.g = Ts, P, limits, g
+        self.tan_half, self.margins = tan_half, margins
         U, S, p = ca.SX.sym("U", 3, P), ca.SX.sym("S", 2, P), ca.SX.sym("p", N_PARAM)
         a_mt, psi = p[9:12], p[12]
         z = ca.vertcat(p[0:9], p[13])  # the affine part: r, v, i, h_pref

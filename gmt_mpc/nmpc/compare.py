@@ -1,0 +1,152 @@
+"""The three vehicles side by side: every bundled scenario and the stress grid (gmt_mpc.bench.stress).
+
+Per (run, vehicle): FOV retention, the least footprint margin (``footprint_margin_min``: the target's
+distance from the nearest footprint edge as a fraction of the half-side), the altitude flown above z_0
+(lower means a better image), motor saturation, and the NMPC's solve times against the budget (the
+guidance period). ``benchmarks/nmpc_compare.py`` runs it and writes the table and the figure.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from typing import Any
+
+THREE = ("proposed", "fixed-altitude", "nmpc-fov")
+VEHICLES_OVERRIDE = 'vehicles=["proposed", "fixed-altitude", "nmpc-fov"]'
+#: The columns of a row, per vehicle.
+FIELDS = ("fov_retention", "footprint_margin_min", "z_above_z0_mean", "saturated_fraction", "nlp_median_us",
+          "nlp_p99_us", "nlp_max_us", "nlp_deadline_misses", "nlp_failures")
+
+
+def vehicle_row(v: dict[str, Any], steps: float) -> dict[str, Any]:
+    """The comparison's fields of one vehicle's summary."""
+    us = v["nlp_solve_us"]
+    return {"fov_retention": v["fov_retention"], "footprint_margin_min": v["footprint_margin_min"],
+            "z_above_z0_mean": v["z_above_z0_mean"], "saturated_fraction": v["saturated_steps"] / steps,
+            "nlp_median_us": us["median"], "nlp_p99_us": us["p99"], "nlp_max_us": us["max"],
+            "nlp_deadline_misses": v["nlp_deadline_misses"], "nlp_failures": v["nlp_failures"]}
+
+
+def run_one(label: dict[str, Any], source: str, overrides: Sequence[str]) -> dict[str, Any]:
+    """One run with the three vehicles: ``label`` plus, per vehicle, :data:`FIELDS` (never raises)."""
+    from ..build import load
+    from ..metrics import summarise
+    from ..sim.loop import simulate
+
+    row: dict[str, Any] = dict(label)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            sc = load(source, [*overrides, VEHICLES_OVERRIDE])
+            s = summarise(simulate(sc, progress=False))
+    except Exception as exc:  # a failed run is a row with its error
+        return {**row, "error": f"{type(exc).__name__}: {exc}"}
+    steps = max(1.0, s["simulated_s"] * sc.rates.control_hz)
+    row.update(error=None, diverged_at_s=s["diverged_at_s"], diverged_vehicle=s["diverged_vehicle"],
+               budget_us=1e6 / sc.rates.guidance_hz, solver=sc.nmpc.solver)
+    for name in THREE:
+        for key, val in vehicle_row(s["vehicles"][name], steps).items():
+            row[f"{name}.{key}"] = val
+    return row
+
+
+def jobs(scenarios: Sequence[str], stress_short: bool | None, seeds: Sequence[int],
+         overrides: Sequence[str] = ()) -> list[tuple[dict[str, Any], str, tuple[str, ...]]]:
+    """``(label, source, overrides)`` of each run: the bundled scenarios at their own seed, then the stress
+    grid (``stress_short``: the short grid, None: none) at each seed."""
+    from ..bench import stress
+
+    out = [({"set": "scenario", "case": name, "seed": None}, name, tuple(overrides)) for name in scenarios]
+    if stress_short is not None:
+        for case in stress.cases(short=stress_short):
+            for seed in seeds:
+                out.append(({"set": "stress", "case": case.label, "factor": case.factor, "level": case.level,
+                             "ratio": case.ratio, "seed": seed}, stress.BASE,
+                            (*case.overrides, f"seed={seed}", *overrides)))
+    return out
+
+
+def run(job_list: Sequence[tuple[dict[str, Any], str, tuple[str, ...]]], workers: int = 1
+        ) -> Iterator[dict[str, Any]]:
+    """Rows as they finish (a process pool when ``workers > 1``)."""
+    if workers <= 1:
+        yield from (run_one(*j) for j in job_list)
+        return
+    import multiprocessing
+
+    with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        yield from pool.map(run_one, *zip(*job_list, strict=True))
+
+
+def markdown(rows: Sequence[dict[str, Any]]) -> str:
+    """One line per bundled scenario and vehicle; the stress grid as means over its runs, per vehicle."""
+
+    def cell(x: Any, fmt: str) -> str:
+        return "-" if x is None else format(x, fmt)
+
+    lines = ["| run | vehicle | FOV retention | min footprint margin | mean z - z_0 (m) | saturated | "
+             "NLP median / p99 / max (ms) vs budget | late / failed |", "|---" * 8 + "|"]
+    ok = [r for r in rows if not r.get("error")]
+    for r in (r for r in ok if r["set"] == "scenario"):
+        for name in THREE:
+            g = {k: r[f"{name}.{k}"] for k in FIELDS}
+            nlp = (" / ".join(f"{g[k] / 1e3:.3g}" for k in ("nlp_median_us", "nlp_p99_us", "nlp_max_us"))
+                   + f" vs {r['budget_us'] / 1e3:g}" if g["nlp_median_us"] is not None else "-")
+            late = f"{g['nlp_deadline_misses']} / {g['nlp_failures']}" if name == "nmpc-fov" else "-"
+            lines.append(f"| {r['case']} | {name} | {cell(g['fov_retention'], '.4f')} | "
+                         f"{cell(g['footprint_margin_min'], '.3f')} | {cell(g['z_above_z0_mean'], '.2f')} | "
+                         f"{cell(100 * g['saturated_fraction'], '.2f')} % | {nlp} | {late} |")
+    grid = [r for r in ok if r["set"] == "stress"]
+    if grid:
+        import numpy as np
+
+        for name in THREE:
+            def mean(key: str, name: str = name) -> float:
+                vals = [r[f"{name}.{key}"] for r in grid if r[f"{name}.{key}"] is not None]
+                return float(np.mean(vals)) if vals else float("nan")
+
+            kept = sum(r[f"{name}.fov_retention"] == 1.0 for r in grid)
+            worst = min(r[f"{name}.footprint_margin_min"] for r in grid)
+            late = (f"{sum(r[f'{name}.nlp_deadline_misses'] for r in grid)} / "
+                    f"{sum(r[f'{name}.nlp_failures'] for r in grid)}" if name == "nmpc-fov" else "-")
+            nlp = (f"{mean('nlp_median_us') / 1e3:.3g} / {mean('nlp_p99_us') / 1e3:.3g} / "
+                   f"{max(r[f'{name}.nlp_max_us'] for r in grid) / 1e3:.3g} vs {grid[0]['budget_us'] / 1e3:g}"
+                   if name == "nmpc-fov" else "-")
+            lines.append(f"| stress grid ({len(grid)} runs; {kept} kept the target throughout) | {name} | "
+                         f"{mean('fov_retention'):.4f} (mean) | {worst:.3f} (worst) | {mean('z_above_z0_mean'):.2f} |"
+                         f" {100 * mean('saturated_fraction'):.2f} % (mean) | {nlp} | {late} |")
+    failed = [r for r in rows if r.get("error")]
+    if failed:
+        lines.append(f"\n{len(failed)} runs failed: " + "; ".join(f"{r['case']}: {r['error']}" for r in failed))
+    return "\n".join(lines)
+
+
+def figure(rows: Sequence[dict[str, Any]]) -> Any:
+    """Left: the least footprint margin of each vehicle on each bundled scenario. Right: the stress grid's
+    mean FOV retention against the burst ratio, per vehicle."""
+    import numpy as np
+    from matplotlib.figure import Figure
+
+    ok = [r for r in rows if not r.get("error")]
+    fig = Figure(figsize=(11, 3.8), layout="constrained")
+    left, right = fig.subplots(1, 2)
+    scen = [r for r in ok if r["set"] == "scenario"]
+    x = np.arange(len(scen))
+    for k, name in enumerate(THREE):
+        left.bar(x + (k - 1) * 0.27, [r[f"{name}.footprint_margin_min"] for r in scen], 0.27, label=name)
+    left.axhline(0.0, color="k", lw=0.8)
+    left.set_xticks(x, [r["case"] for r in scen], rotation=20, fontsize=8)
+    left.set_ylabel("least footprint margin (fraction of half-side; < 0: lost)")
+    left.legend(fontsize=8)
+    grid = [r for r in ok if r["set"] == "stress"]
+    ratios = sorted({r["ratio"] for r in grid})
+    for name, style in zip(THREE, ("o-", "s--", "^-"), strict=True):
+        right.plot(ratios, [np.mean([r[f"{name}.fov_retention"] for r in grid if r["ratio"] == q]) for q in ratios],
+                   style, label=name)
+    right.set_xlabel("burst per axis / tilt authority (stress grid)")
+    right.set_ylabel(f"FOV retention, mean over {len(grid)} runs")
+    right.grid(alpha=0.3)
+    right.legend(fontsize=8)
+    return fig
