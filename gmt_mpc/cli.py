@@ -74,6 +74,8 @@ def _parser() -> argparse.ArgumentParser:
     bcl.add_argument("scenario", nargs="?", default="paper-nominal")
     bcl.add_argument("--solvers", help="comma-separated backend names (default: all available)")
     bcl.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    bcl.add_argument("--nmpc", help="comma-separated NMPC solvers for the nmpc-fov vehicle (default: "
+                     "ipopt and two SQPs; 'none' to skip)")
     sw = sub.add_parser("sweep", parents=[common],
                         help="a grid of scenario values times seeds, locally or on a Dask cluster")
     sw.add_argument("scenario", help="bundled name or TOML path")
@@ -169,6 +171,10 @@ def _bench(args: argparse.Namespace) -> int:
         if all(v == 0 for row in table.values() for k, v in row.items() if k.endswith("fallback_count")):
             low = " ".join(f"--set '{o}'" for o in bench.LOW_START)
             print(f"note: no QP was needed in this scenario; {low} starts low")
+        if args.nmpc != "none":
+            nmpc = [n.strip() for n in args.nmpc.split(",") if n.strip()] if args.nmpc else bench.NMPC_SOLVERS
+            print()
+            print(bench.closed_loop_markdown(bench.nmpc_closed_loop_benchmark(args.scenario, nmpc, args.set)))
         return EXIT_OK
     result = bench.qp_benchmark(solvers, quick=args.quick, budget_us=args.budget_us, warm=not args.cold,
                                 cold=not args.warm, tight=not args.no_tight)

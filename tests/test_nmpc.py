@@ -205,3 +205,13 @@ def test_registry_names_map_to_conic_plugins():
     assert nsolver.parse("sqpmethod:casadi:qrqp") == ("sqpmethod", "qrqp")
     assert nsolver.parse("sqpmethod:qpsolvers:proxqp") == ("sqpmethod", "proxqp")
     assert nsolver.parse("ipopt") == ("ipopt", None)
+
+
+def test_bench_closed_loop_covers_the_nmpc_solvers(capsys):
+    code = cli.main(["bench", "closed-loop", "--solvers", "exact", "--nmpc", "ipopt,sqpmethod:qrqp",
+                     "--set", "duration_s=1"])
+    out = capsys.readouterr().out
+    assert code == 0 and "| nmpc:ipopt |" in out and "| nmpc:sqpmethod:qrqp |" in out
+    code = cli.main(["bench", "closed-loop", "--solvers", "exact", "--nmpc", "nope", "--set", "duration_s=1"])
+    err = capsys.readouterr().err.strip()
+    assert code != 0 and len(err.splitlines()) == 1 and "nmpc.solver ('nope')" in err

@@ -12,11 +12,17 @@ Every answer is validated and compared with the exact solver's (:mod:`.timing`);
 the tables and the ECDF plot, :mod:`.closed_loop` runs a scenario with each backend.
 """
 
-from .closed_loop import closed_loop_benchmark, closed_loop_markdown, same_outcome
+from .closed_loop import (
+                          NMPC_SOLVERS,
+                          closed_loop_benchmark,
+                          closed_loop_markdown,
+                          nmpc_closed_loop_benchmark,
+                          same_outcome,
+)
 from .instances import LOW_START, InstanceSet, random_sets, recorded
 from .report import ecdf_png, markdown, overhead_markdown
 from .timing import COLD, SHIFT_US, SUCCESS_TOL, TIGHT, call_times_us, qp_benchmark, wrapper_overhead
 
-__all__ = ["COLD", "LOW_START", "SHIFT_US", "SUCCESS_TOL", "TIGHT", "InstanceSet", "call_times_us",
-           "closed_loop_benchmark", "closed_loop_markdown", "ecdf_png", "markdown", "overhead_markdown",
-           "qp_benchmark", "random_sets", "recorded", "same_outcome", "wrapper_overhead"]
+__all__ = ["COLD", "LOW_START", "NMPC_SOLVERS", "SHIFT_US", "SUCCESS_TOL", "TIGHT", "InstanceSet", "call_times_us",
+           "closed_loop_benchmark", "closed_loop_markdown", "ecdf_png", "markdown", "nmpc_closed_loop_benchmark",
+           "overhead_markdown", "qp_benchmark", "random_sets", "recorded", "same_outcome", "wrapper_overhead"]

@@ -25,6 +25,25 @@ def closed_loop_benchmark(scenario: str = "paper-nominal", solvers: Sequence[str
     return out
 
 
+#: The NMPC solvers ``bench closed-loop`` runs by default (gmt_mpc.nmpc.solver names).
+NMPC_SOLVERS = ("ipopt", "sqpmethod:qpoases", "sqpmethod:qrqp")
+
+
+def nmpc_closed_loop_benchmark(scenario: str = "paper-nominal", solvers: Sequence[str] = NMPC_SOLVERS,
+                               overrides: Sequence[str] = ()) -> dict[str, dict[str, Any]]:
+    """Each NMPC solver flies the ``nmpc-fov`` vehicle alone on the same scenario: wall time, NLP solve
+    times (us), iterations, failures, deadline misses and FOV retention."""
+    out = {}
+    for name in solvers:
+        sc = load(scenario, [*overrides, 'vehicles=["nmpc-fov"]', f'nmpc.solver="{name}"'])
+        res = simulate(sc, progress=False)
+        v = summarise(res)["vehicles"]["nmpc-fov"]
+        out[f"nmpc:{name}"] = {"wall_s": res.sim_wall_s, **{f"nlp_{k}_us": x for k, x in v["nlp_solve_us"].items()},
+                               "nlp_iter_median": v["nlp_iterations"]["median"], "nlp_failures": v["nlp_failures"],
+                               "nlp_deadline_misses": v["nlp_deadline_misses"], "fov_retention": v["fov_retention"]}
+    return out
+
+
 def same_outcome(table: dict[str, dict[str, Any]], reference: str = "exact") -> dict[str, bool]:
     """For each backend: the same fallbacks, gamma_min (to 1e-6) and retention as exact.
 
