@@ -10,7 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from . import config
+from . import config, memory
 from .config import Scenario
 from .errors import ConfigError, GmtMpcError
 from .guidance import ErrorBounds, critical_region, gamma, z0_lemma1, z0_offset, z_reference
@@ -83,6 +83,7 @@ def check(scenario: Scenario) -> Scenario:
     Returns ``scenario`` so that calls chain; raises :class:`~gmt_mpc.errors.ConfigError` naming the key.
     """
     scenario.validate()
+    memory.check(scenario)
     try:
         check_solver(scenario.translational.qp_solver)
     except GmtMpcError as exc:

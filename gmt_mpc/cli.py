@@ -1,23 +1,28 @@
 """The ``gmt-mpc`` command: run the paper's scenarios, list them, show them resolved.
 
 Exit codes: 0 success, 1 the run diverged, 2 bad input (one line on stderr, no traceback; ``--debug``
-shows it), 130 interrupted (the partial results are written).
+shows it), 3 the results could not be written (one line says what was kept), 128 + the signal number when
+stopped by Ctrl-C (130), SIGTERM (143) or SIGHUP (129): the partial results are written.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import re
+import signal
 import sys
+import threading
 import warnings
 from collections.abc import Sequence
 
 from . import __version__, config
-from .errors import ConfigError, GmtMpcError
+from .errors import ConfigError, GmtMpcError, OutputError
 
-EXIT_OK, EXIT_DIVERGED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+EXIT_OK, EXIT_DIVERGED, EXIT_USAGE, EXIT_OUTPUT, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 #: The flag that sets each library parameter that messages name (the library never names a flag).
-FLAGS = {"overrides": "--set", "grid": "--grid", "seeds": "--seeds", "out": "--out", "dask": "--dask"}
+FLAGS = {"overrides": "--set", "grid": "--grid", "seeds": "--seeds", "out": "--out", "dask": "--dask",
+         "workers": "--workers", "json": "--json"}
 #: A parameter name at the start of a message (or of a message it wraps), or ``pass <switch>=True``.
 _PARAMETER = re.compile(rf"(?:^|(?<=: ))({'|'.join(FLAGS)})(?=[ :])|pass (resume|force)=True")
 
@@ -65,7 +70,7 @@ def _parser() -> argparse.ArgumentParser:
     bqp.add_argument("--json", help="write the results as JSON (and the ECDF plot beside it)")
     bqp.add_argument("--quick", action="store_true", help="fewer instances (for CI)")
     bqp.add_argument("--solvers", help="comma-separated backend names (default: all available)")
-    bqp.add_argument("--budget-us", type=float, default=1000.0, help="solve-time budget, microseconds")
+    bqp.add_argument("--budget-us", type=_positive, default=1000.0, help="solve-time budget, microseconds")
     start = bqp.add_mutually_exclusive_group()
     start.add_argument("--warm", action="store_true", help="only warm starts (backends that can)")
     start.add_argument("--cold", action="store_true", help="only cold starts (backends that can warm start)")
@@ -93,32 +98,51 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def _positive(text: str) -> float:
+    """An argparse type: a finite number > 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"{text!r} must be a finite number > 0")
+    return value
+
+
 def _load(args: argparse.Namespace) -> config.Scenario:
     from .build import load
 
     overrides = list(args.set)
     if getattr(args, "seed", None) is not None:
         overrides.append(f"seed={args.seed}")
-    if getattr(args, "qp_solver", None):
+    if getattr(args, "qp_solver", None) is not None:
         overrides.append(f'translational.qp_solver="{args.qp_solver}"')
     return load(args.scenario, overrides)
 
 
 def _run(args: argparse.Namespace) -> int:
-    from .output import run_folder, write_run
+    from .memory import output_bytes
+    from .output import check_space, run_folder, write_run
     from .sim.loop import simulate
 
     scenario = _load(args)
-    folder, note = run_folder(args.out, scenario, args.force)
-    if note and not args.quiet:
-        print(f"note: {_flags(note)}", file=sys.stderr)
-    result = simulate(scenario, progress=None if not args.quiet else False)
-    summary = write_run(result, folder, plots=not args.no_plots)
+    with run_folder(args.out, scenario, args.force) as held:  # claimed and checked before simulating
+        folder = held.path
+        if held.note and not args.quiet:
+            print(f"note: {_flags(held.note)}", file=sys.stderr)
+        check_space("out", folder, output_bytes(scenario, plots=not args.no_plots))
+        result = simulate(scenario, progress=None if not args.quiet else False)
+        try:
+            summary = write_run(result, folder, plots=not args.no_plots)
+        except KeyboardInterrupt:
+            print(f"gmt-mpc: {_stopped()} while writing the results; summary.json and what was written are in "
+                  f"{folder}", file=sys.stderr)
+            return _interrupted_code()
     if not args.quiet:
         _print_summary(summary, folder)
     if result.interrupted:
-        print(f"gmt-mpc: interrupted; partial results in {folder}", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        print(f"gmt-mpc: {_stopped()}; partial results in {folder}", file=sys.stderr)
+        return _interrupted_code()
     if result.diverged_at_s is not None:
         print(f"gmt-mpc: {result.notes[-1]}; partial results in {folder}", file=sys.stderr)
         return EXIT_DIVERGED
@@ -132,19 +156,19 @@ def _sweep(args: argparse.Namespace) -> int:
 
     if not args.grid:
         raise ConfigError("sweep needs at least one --grid KEY=V1,V2,...")
-    if args.workers is not None and args.workers < 1:
-        raise ConfigError(f"--workers ({args.workers}) must be >= 1")
-    out = Path(args.out) if args.out else Path("runs") / f"sweep-{Path(args.scenario).stem}"
+    out = args.out if args.out is not None else Path("runs") / f"sweep-{Path(args.scenario).stem}"
     res = sweep(args.scenario, args.grid, seeds=args.seeds, workers=args.workers, dask=args.dask, out=out,
                 resume=args.resume, overrides=args.set, progress=None if not args.quiet else False)
+    for note in res.notes:
+        print(f"note: {_flags(note)}", file=sys.stderr)
     if not args.quiet:
         cols = [c for c in ("vehicle", *res.aggregate.columns[2:]) if c in res.aggregate.columns]
         print(res.aggregate[cols].to_string(index=False, float_format=lambda v: f"{v:.3g}"))
         print(f"results: {out}" + (f" ({res.skipped} runs resumed)" if res.skipped else ""))
     if res.interrupted:
-        print(f"gmt-mpc: interrupted; finished runs are in {out / 'rows.jsonl'} (--resume continues)",
+        print(f"gmt-mpc: {_stopped()}; finished runs are in {Path(out) / 'rows.jsonl'} (--resume continues)",
               file=sys.stderr)
-        return EXIT_INTERRUPTED
+        return _interrupted_code()
     return EXIT_OK
 
 
@@ -162,6 +186,10 @@ def _solver_list(text: str | None) -> list[str] | None:
 def _bench(args: argparse.Namespace) -> int:
     from . import bench
 
+    if getattr(args, "json", None) is not None:  # checked before the benchmark runs
+        from .output import output_file
+
+        output_file("json", args.json, ".json")
     solvers = _solver_list(args.solvers)
     if args.bench == "closed-loop":
         table = bench.closed_loop_benchmark(args.scenario, solvers, args.set)
@@ -183,7 +211,6 @@ def _bench(args: argparse.Namespace) -> int:
         from .output import write_json
 
         path = Path(args.json)
-        path.parent.mkdir(parents=True, exist_ok=True)
         bench.ecdf_png(result, path.with_suffix(".png"))
         write_json(path, {k: v for k, v in result.items() if not k.startswith("_")})
         print(f"wrote {path} and {path.with_suffix('.png')}")
@@ -213,11 +240,43 @@ def _warning_line(message: Warning | str, category: type[Warning], *_: object, *
 
 
 _SHOWN: set[str] = set()
+#: The signals received during this command, in order (Ctrl-C, SIGTERM and SIGHUP all stop it).
+_RECEIVED: list[int] = []
+
+
+def _interrupt(signum: int, _frame: object) -> None:
+    """SIGINT, SIGTERM and SIGHUP stop the command the same way: KeyboardInterrupt, partial results kept."""
+    _RECEIVED.append(signum)
+    raise KeyboardInterrupt
+
+
+def _stopped() -> str:
+    """``interrupted`` or ``stopped by SIGTERM``: what ended the command."""
+    signum = _RECEIVED[-1] if _RECEIVED else signal.SIGINT
+    return "interrupted" if signum == signal.SIGINT else f"stopped by {signal.Signals(signum).name}"
+
+
+def _interrupted_code() -> int:
+    """128 + the signal's number (130 for Ctrl-C), as a shell reports a process its signal stopped."""
+    return 128 + (_RECEIVED[-1] if _RECEIVED else signal.SIGINT)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``gmt-mpc`` console script."""
+    from .output import SIGNALS
+
     warnings.showwarning = _warning_line
+    _RECEIVED.clear()
+    main_thread = threading.current_thread() is threading.main_thread()  # only it can set handlers
+    old = {s: signal.signal(s, _interrupt) for s in SIGNALS} if main_thread else {}
+    try:
+        return _main(argv)
+    finally:
+        for s, handler in old.items():
+            signal.signal(s, handler)
+
+
+def _main(argv: Sequence[str] | None) -> int:
     parser = _parser()
     try:
         args = parser.parse_args(argv)
@@ -248,10 +307,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.debug:
             raise
         print(f"gmt-mpc: error: {_flags(str(exc))}", file=sys.stderr)
-        return EXIT_USAGE
+        return EXIT_OUTPUT if isinstance(exc, OutputError) else EXIT_USAGE
     except KeyboardInterrupt:  # before the closed loop started (it handles Ctrl-C itself): nothing to keep
-        print("gmt-mpc: interrupted before any result was computed; nothing written", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        print(f"gmt-mpc: {_stopped()} before any result was computed; nothing written", file=sys.stderr)
+        return _interrupted_code()
 
 
 if __name__ == "__main__":

@@ -53,5 +53,9 @@ class SimulationError(GmtMpcError):
     """The closed loop could not run (not a divergence, which is reported in the summary)."""
 
 
+class OutputError(GmtMpcError):
+    """Results cannot be written where asked (the message names the path, the reason and what was kept)."""
+
+
 class LemmaWarning(UserWarning):
     """A choice breaks a sufficient condition of the paper (Lemma 1's bound on z_0)."""

@@ -1,36 +1,74 @@
-"""Writing a run's results: atomic files in a run folder that is never overwritten silently."""
+"""Writing results: atomic files, in folders that one writer holds at a time.
+
+What this module promises (docs/reliability.md lists each promise with its test):
+
+- a file appears whole or not at all: it is written to a hidden temporary file beside it (``.<name>.part-*``),
+  then renamed over the name; a symbolic link at the name is replaced, never written through;
+- a folder is held by one writer: an exclusive lock (``flock``) on the folder itself, which the kernel
+  releases when the process ends, however it ends (``kill -9`` included);
+- ``summary.json`` is written last and lists exactly the files of the result beside it;
+- a write that fails is one :class:`~gmt_mpc.errors.OutputError` naming the file, the reason and what was
+  kept; a signal (Ctrl-C, SIGTERM, SIGHUP) that arrives while ``summary.json`` is written waits until it is.
+"""
 
 from __future__ import annotations
 
+import contextlib
+import errno
+import fcntl
 import json
 import os
+import shutil
+import signal
 import tempfile
-from collections.abc import Callable
+import threading
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from . import config
-from .errors import GmtMpcError
+from .errors import OutputError
 from .metrics import summarise
 from .models.quadrotor import STATE_NAMES, X, Y, Z
 from .sim.record import CONTROL_COLUMNS, GUIDANCE_COLUMNS, SimResult
 
 STATE = STATE_NAMES
+#: The files of a run besides its figures (``*.png``), in the order they are written; summary.json is last.
+DATA_FILES = ("scenario.toml", "timeseries.csv", "timeseries.npz")
+SUMMARY = "summary.json"
+#: The signals that stop a run the way Ctrl-C does (the CLI turns them into KeyboardInterrupt).
+SIGNALS = tuple(getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, name))
+_PART = ".part-"  # marks the temporary files of atomic writes
+
+
+def _reason(exc: OSError) -> str:
+    return exc.strerror or str(exc)
 
 
 def atomic_write(path: Path, write: Callable[[Path], None]) -> None:
-    """Call ``write(tmp)`` on a temporary file next to ``path``, then rename it over ``path``."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix, dir=path.parent)
-    os.close(fd)
+    """Call ``write(tmp)`` on a temporary file next to ``path``, then rename it over ``path``.
+
+    Raises
+    ------
+    OutputError
+        The file could not be written (read-only file system, disk full, no folder); nothing is left
+        behind and an older ``path`` is unchanged.
+    """
+    tmp = None
     try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}{_PART}", suffix=path.suffix, dir=path.parent)
+        os.close(fd)
         write(Path(tmp))
         os.chmod(tmp, 0o644)  # mkstemp makes it private; results are ordinary files
         os.replace(tmp, path)
+    except OSError as exc:
+        raise OutputError(f"cannot write {str(path)!r}: {_reason(exc)}") from None
     finally:
-        if os.path.exists(tmp):
+        if tmp is not None and os.path.exists(tmp):
             os.unlink(tmp)
 
 
@@ -44,21 +82,167 @@ def write_json(path: Path, data: Any) -> None:
     write_text(path, json.dumps(data, indent=2, allow_nan=False) + "\n")
 
 
-def run_folder(out: str | Path | None, scenario: config.Scenario, force: bool = False) -> tuple[Path, str | None]:
-    """The folder to write into, and a note when it is not the one asked for.
+@contextlib.contextmanager
+def deferred_signals() -> Iterator[None]:
+    """Hold SIGINT, SIGTERM and SIGHUP for the duration of the block, then deliver them.
 
-    The default is ``runs/<scenario>-seed<seed>``. An existing, non-empty folder is reused only with
-    ``force``; otherwise the next free ``<name>-2``, ``<name>-3`` ... is taken.
+    For short writes that must not be cut (a summary, a manifest). Outside the main thread (where Python
+    cannot set handlers) the block runs unprotected.
     """
-    base = Path(out) if out is not None else Path("runs") / f"{scenario.name}-seed{scenario.seed}"
-    if base.exists() and not base.is_dir():
-        raise GmtMpcError(f"out {str(base)!r} exists and is not a folder")
-    if force or not base.exists() or not any(base.iterdir()):
-        return base, None
-    i = 2
-    while (cand := base.with_name(f"{base.name}-{i}")).exists():
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught: list[int] = []
+    old = {s: signal.signal(s, lambda signum, _frame: caught.append(signum)) for s in SIGNALS}
+    try:
+        yield
+    finally:
+        for s, handler in old.items():
+            signal.signal(s, handler)
+        for s in dict.fromkeys(caught):
+            signal.raise_signal(s)
+
+
+def folder_path(param: str, out: str | Path) -> Path:
+    """``out`` as a folder path, refused when it names no folder of its own (``''``, ``.``, ``..``, ``/``)."""
+    if not isinstance(out, str | os.PathLike):
+        raise OutputError(f"{param} ({out!r}) must be a path")
+    path = Path(out)
+    if str(out) == "" or path.name in ("", "..") or "\0" in str(out):
+        raise OutputError(f"{param} ({str(out)!r}) must name a folder of its own, e.g. runs/x "
+                          "(not '', '.', '..' or '/')")
+    return path
+
+
+def output_file(param: str, out: str | Path, suffix: str | None = None) -> Path:
+    """``out`` as a file to write: not a folder, in a folder that can be made; ``suffix`` forced if given."""
+    path = Path(out)
+    if str(out) == "" or path.name in ("", ".", ".."):
+        raise OutputError(f"{param} ({str(out)!r}) must name a file")
+    if suffix is not None and path.suffix.lower() != suffix:
+        raise OutputError(f"{param} ({str(out)!r}) must end in {suffix}")
+    if path.is_dir():
+        raise OutputError(f"{param} ({str(out)!r}) is a folder; give a file name")
+    make_folder(param, path.parent)
+    return path
+
+
+def make_folder(param: str, path: Path) -> bool:
+    """Create folder ``path`` (and its parents); True if it was created. One-line OutputError otherwise."""
+    if path.is_dir():
+        return False
+    if path.is_symlink() or path.exists():
+        what = "a dangling symbolic link" if path.is_symlink() and not path.exists() else "not a folder"
+        raise OutputError(f"{param} {str(path)!r} exists and is {what}")
+    try:
+        path.mkdir(parents=True)
+    except FileExistsError:  # made meanwhile by someone else, or a file on the way
+        if not path.is_dir():
+            raise OutputError(f"{param} {str(path)!r}: a part of the path is not a folder") from None
+        return False
+    except OSError as exc:
+        raise OutputError(f"{param} {str(path)!r} cannot be created: {_reason(exc)}") from None
+    return True
+
+
+@dataclass
+class Held:
+    """A folder held by this process (an exclusive lock on it) until :meth:`release`."""
+
+    path: Path
+    created: bool
+    note: str | None = None
+    fd: int | None = None
+
+    def release(self) -> None:
+        """Drop the lock; remove the folder if this process created it and left it empty."""
+        if self.fd is not None:
+            os.close(self.fd)  # closing the descriptor drops the flock
+            self.fd = None
+        if self.created:
+            with contextlib.suppress(OSError):
+                self.path.rmdir()  # only succeeds when empty
+
+    def __enter__(self) -> Held:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()
+
+
+def hold(param: str, path: Path) -> Held | None:
+    """Create and lock folder ``path``; None if another process holds it. It must be writable."""
+    created = make_folder(param, path)
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+    except OSError as exc:
+        raise OutputError(f"{param} {str(path)!r} cannot be opened: {_reason(exc)}") from None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError as exc:
+        os.close(fd)
+        if exc.errno in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
+            return None
+        raise OutputError(f"{param} {str(path)!r} cannot be locked: {_reason(exc)}") from None
+    held = Held(path, created, fd=fd)
+    try:
+        with tempfile.TemporaryFile(dir=path, prefix=f".probe{_PART}"):
+            pass
+    except OSError as exc:
+        held.release()
+        raise OutputError(f"{param} {str(path)!r} is not writable: {_reason(exc)}") from None
+    return held
+
+
+def is_run_file(name: str) -> bool:
+    """Whether a file name is one a run writes (or the temporary file of an interrupted write)."""
+    return name in (*DATA_FILES, SUMMARY) or name.endswith(".png") or (name.startswith(".") and _PART in name)
+
+
+def run_folder(out: str | Path | None, scenario: config.Scenario, force: bool = False) -> Held:
+    """Claim the folder a run writes into, before it runs; release it when done (``with`` works too).
+
+    The default is ``runs/<scenario>-seed<seed>``. A folder another run holds, or a non-empty one without
+    ``force``, is not used: the next free ``<name>-2``, ``<name>-3`` ... is taken, and ``note`` says so.
+    With ``force`` the previous result is deleted first (``summary.json`` first), and a folder holding
+    anything a run does not write is refused.
+    """
+    base = folder_path("out", out) if out is not None else Path("runs") / f"{scenario.name}-seed{scenario.seed}"
+    i = 1
+    while True:
+        cand = base if i == 1 else base.with_name(f"{base.name}-{i}")
+        held = hold("out", cand)
+        if held is None and force and i == 1:
+            raise OutputError(f"out {str(base)!r} is being written by another run; force cannot take it over")
+        if held is not None:
+            entries = os.listdir(cand)
+            if not entries or force:
+                if entries:
+                    _clear(held, entries)
+                if i > 1:
+                    held.note = f"{base} exists; writing to {cand} instead (pass force=True to overwrite)"
+                return held
+            held.release()
         i += 1
-    return cand, f"{base} exists; writing to {cand} instead (pass force=True to overwrite)"
+
+
+def _clear(held: Held, entries: list[str]) -> None:
+    """Delete a previous result from a held folder: summary.json first, so it never describes a mix."""
+    foreign = sorted(e for e in entries if not is_run_file(e) or not (held.path / e).is_file())
+    if foreign:
+        held.release()
+        raise OutputError(f"out {str(held.path)!r} holds {foreign[0]!r}, which is not a run's file; force only "
+                          "overwrites a run folder")
+    for name in sorted(entries, key=lambda e: e != SUMMARY):
+        (held.path / name).unlink()
+
+
+def check_space(param: str, folder: Path, need: float) -> None:
+    """Refuse (OutputError) when ``folder``'s file system has less than ``need`` bytes free."""
+    free = shutil.disk_usage(folder).free
+    if need > free:
+        raise OutputError(f"{param} {str(folder)!r} has {free / 2**20:.0f} MB free; the results need about "
+                          f"{need / 2**20:.0f} MB")
 
 
 def guidance_table(result: SimResult) -> tuple[list[str], np.ndarray]:
@@ -77,30 +261,53 @@ def guidance_table(result: SimResult) -> tuple[list[str], np.ndarray]:
 
 
 def write_run(result: SimResult, folder: Path, plots: bool = True) -> dict[str, Any]:
-    """Write the time series, the summary, the resolved scenario and (optionally) the figures.
+    """Write the time series, the resolved scenario, (optionally) the figures, and the summary last.
 
-    Files: ``timeseries.csv`` (guidance rate), ``timeseries.npz`` (everything at the control and guidance
-    rates), ``summary.json``, ``scenario.toml``, and ``fig*.png``. Each file is written atomically; the
-    summary is written last, so a folder with a summary is complete.
+    Files: ``scenario.toml``, ``timeseries.csv`` (guidance rate), ``timeseries.npz`` (everything at the
+    control and guidance rates), ``fig*.png``, and ``summary.json``, whose ``files`` lists those written.
+    Ctrl-C (or SIGTERM, SIGHUP) while they are written stops the writing, writes the summary of what is
+    there (with a note), and raises KeyboardInterrupt. A failed write still writes the summary when it can,
+    then raises one :class:`~gmt_mpc.errors.OutputError` that says what was kept.
     """
-    folder.mkdir(parents=True, exist_ok=True)
-    write_text(folder / "scenario.toml", config.dumps(result.scenario))
-    cols, table = guidance_table(result)
-    header = ",".join(cols)
-    atomic_write(folder / "timeseries.csv",
-            lambda p: np.savetxt(p, table, delimiter=",", header=header, comments="", fmt="%.10g"))
-    arrays: dict[str, np.ndarray] = {"t": result.t, "target": result.exo.target[: result.steps],
-                                     "control_rows": np.array(CONTROL_COLUMNS),
-                                     "guidance_columns": np.array(GUIDANCE_COLUMNS)}
-    for name, log in result.vehicles.items():
-        arrays[f"{name}.control"] = log.control
-        arrays[f"{name}.guidance"] = log.guidance
-    atomic_write(folder / "timeseries.npz", lambda p: np.savez(p, **arrays))  # float logs barely compress
+    written: list[str] = []
     summary = summarise(result)
-    summary["files"] = ["scenario.toml", "timeseries.csv", "timeseries.npz"]
-    if plots:
-        from .plots import save_figures
 
-        summary["files"] += save_figures(result, folder, atomic_write)
-    write_json(folder / "summary.json", summary)
+    def put(name: str, write: Callable[[Path], None]) -> None:
+        atomic_write(folder / name, write)
+        written.append(name)
+
+    interrupted, failure = False, None
+    try:
+        put("scenario.toml", lambda p: p.write_text(config.dumps(result.scenario), encoding="utf-8"))
+        cols, table = guidance_table(result)
+        put("timeseries.csv", lambda p: np.savetxt(p, table, delimiter=",", header=",".join(cols), comments="",
+                                                   fmt="%.10g"))
+        arrays: dict[str, np.ndarray] = {"t": result.t, "target": result.exo.target[: result.steps],
+                                         "control_rows": np.array(CONTROL_COLUMNS),
+                                         "guidance_columns": np.array(GUIDANCE_COLUMNS)}
+        for name, log in result.vehicles.items():
+            arrays[f"{name}.control"] = log.control
+            arrays[f"{name}.guidance"] = log.guidance
+        put("timeseries.npz", lambda p: np.savez(p, **arrays))  # float logs barely compress
+        if plots:
+            from .plots import save_figures
+
+            save_figures(result, folder, lambda path, write: put(path.name, write))
+    except KeyboardInterrupt:
+        interrupted = True
+        summary["notes"].append("interrupted while writing the results; files lists what was written")
+    except OutputError as exc:
+        failure = str(exc)
+        summary["notes"].append(f"{failure}; files lists what was written")
+    summary["files"] = list(written)
+    try:
+        with deferred_signals():
+            put(SUMMARY, lambda p: p.write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n",
+                                                encoding="utf-8"))
+    except OutputError as exc:
+        failure = failure or str(exc)
+    if failure:
+        raise OutputError(f"{failure}; kept in {str(folder)!r}: {', '.join(written) or 'nothing'}")
+    if interrupted:
+        raise KeyboardInterrupt
     return summary

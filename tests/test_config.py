@@ -42,10 +42,10 @@ def test_defaults_are_the_papers_where_it_gives_them():
 @pytest.mark.parametrize(("overrides", "match"), [
     (["translational.N=30"], r"translational.N \(30\) must be <= translational.P \(10\)"),
     (["translational.N=0"], r"translational.N \(0\) must be >= 1"),
-    (["translational.Q=[1,-1,1]"], r"translational.Q .* must be >= 0"),
+    (["translational.Q=[1,-1,1]"], r"translational.Q\[1\] \(-1.0\) must be >= 0"),
     (["rotational.R=0"], r"rotational.R \(0.0\) must be > 0"),
     (["guidance.epsilon_m=0"], r"guidance.epsilon_m \(0.0\) must be > 0 \(eq. 14\)"),
-    (["sensors.uav_error_m=[0.1,-0.1,0.1]"], r"sensors.uav_error_m .* must be >= 0"),
+    (["sensors.uav_error_m=[0.1,-0.1,0.1]"], r"sensors.uav_error_m\[1\] \(-0.1\) must be >= 0"),
     (["rates.guidance_hz=30"], r"rates.guidance_hz \(30.0\): the guidance period must be a whole multiple"),
     (["rates.control_hz=0"], r"rates.control_hz \(0.0\) must be > 0"),
     (["duration_s=-1"], r"duration_s \(-1.0\) must be > 0"),

@@ -73,7 +73,8 @@ def test_fuzzed_scenarios_load_or_raise_config_error(data):
     (["translational.qp_settings={eps=[1]}"], r"translational.qp_settings.eps"),
     (["duration_s=nan"], r"duration_s \(nan\) must be finite"),
     (["rates.plant_substeps=0"], r"rates.plant_substeps \(0\) must be >= 1"),
-    (["target.segments=[{start_s=5.0},{start_s=1.0}]"], r"target.segments start_s .* increasing order"),
+    (["target.segments=[{start_s=5.0},{start_s=1.0}]"],
+     r"target.segments\[1\].start_s \(1.0\) is before target.segments\[0\].start_s \(5.0\)"),
     (["target.segments=[{start_s=1.0,accel=[1,1]}]"], r"unknown key target.segments\[0\].accel"),
 ])
 def test_more_rules_name_the_key(overrides, match):

@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import tomllib
+import typing
 from collections.abc import Sequence
 from typing import Any
 
@@ -25,8 +26,13 @@ def parse_value(param: str, key: str, text: str) -> Any:
     text = text.strip()
     if not text:
         raise ConfigError(f"{param} {key}: empty value")
+    if any(ord(c) < 32 and c != "\t" for c in text):  # a newline would end the value and start another key
+        raise ConfigError(f"{param} {key}: the value {text!r} holds a newline or control character; a value "
+                          "is one line")
     try:
         return tomllib.loads(f"v = {text}")["v"]
+    except RecursionError:
+        raise ConfigError(f"{param} {key}: the value is nested too deeply") from None
     except tomllib.TOMLDecodeError:
         if any(c in text for c in "[]{}\"'=,"):
             raise ConfigError(f"{param} {key}: cannot parse value {text!r} as TOML") from None
@@ -57,12 +63,18 @@ def apply_override(data: dict[str, Any], override: str) -> None:
 
 
 def set_key(data: dict[str, Any], key: str, value: Any, context: str = "") -> None:
-    """Put ``value`` at dotted ``key`` of a raw scenario dict, if the key names a scenario field."""
+    """Put ``value`` at dotted ``key`` of a raw scenario dict, if the key names a scenario field.
+
+    Inside a table field (``translational.qp_settings``) any key is accepted: the table's own options.
+    """
     parts = key.split(".")
     node: Any = data
     cls: Any = Scenario
     for i, part in enumerate(parts):
-        known = fields(cls) if dataclasses.is_dataclass(cls) else {}
+        if typing.get_origin(cls) is dict:  # a free-form table: its keys are the solver's options
+            known = {part: (typing.get_args(cls)[1], None)}
+        else:
+            known = fields(cls) if dataclasses.is_dataclass(cls) else {}
         if part not in known:
             near = difflib.get_close_matches(part, known, n=1)
             hint = f" (did you mean {'.'.join([*parts[:i], near[0]])}?)" if near else ""

@@ -19,9 +19,12 @@ def positive(where: str, value: float) -> None:
 
 
 def nonnegative(where: str, values: tuple[float, ...] | float) -> None:
-    """``where`` (a number or each of a tuple) must be >= 0."""
-    for val in values if isinstance(values, tuple) else (values,):
-        rule(val >= 0, f"{where} ({values}) must be >= 0")
+    """``where`` (a number or each of a tuple) must be >= 0; the message names the first that is not."""
+    vals = values if isinstance(values, tuple) else (values,)
+    bad = next((i for i, val in enumerate(vals) if not val >= 0), None)  # the message only when it breaks
+    if bad is not None:
+        name = f"{where}[{bad}]" if isinstance(values, tuple) else where
+        raise ConfigError(f"{name} ({vals[bad]}) must be >= 0")
 
 
 def one_of(where: str, value: str, options: tuple[str, ...]) -> None:

@@ -9,6 +9,7 @@ physics (eq. 19, Lemma 1, the installed solvers) live in :mod:`gmt_mpc.build`.
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass, field
 
 from .._validate import horizon_steps
@@ -22,6 +23,8 @@ SENSOR_MODES = ("uniform", "bias", "none")
 ACCEL_ERROR_MODES = ("none", "bias", "uniform", "sine")
 Z0_MODES = ("offset", "lemma1")
 VEHICLES = ("proposed", "fixed-altitude")
+#: A scenario name: it names the default run folder, so it is one plain path component.
+NAME = re.compile(r"\w[\w.+-]{0,99}")
 
 
 @dataclass(frozen=True)
@@ -211,9 +214,18 @@ class Scenario:
         """Check every rule of the data; returns ``self`` so that calls chain.
 
         The rules that need the physics (eq. 19 at the start, Lemma 1, the solver being installed) are
-        :func:`gmt_mpc.build.check`'s.
+        :func:`gmt_mpc.build.check`'s. A scenario built in Python has its types checked as a file's are.
         """
+        from .toml_io import check_types  # toml_io builds Scenario objects: imported here, not at the top
+
+        check_types(self)
+        rule(NAME.fullmatch(self.name) is not None,
+             f"name ({self.name!r}) must be a plain name of up to 100 letters, digits, '_', '.', '+', '-', "
+             "starting with a letter or digit (it names the run folder)")
         positive("duration_s", self.duration_s)
+        period = 1.0 / self.rates.guidance_hz if self.rates.guidance_hz > 0 else 0.0
+        rule(self.duration_s >= period * (1 - 1e-9), f"duration_s ({self.duration_s}) must be at least one "
+             f"guidance period, 1/rates.guidance_hz ({period:g} s)")
         rule(self.seed >= 0, f"seed ({self.seed}) must be >= 0")
         rule(len(self.vehicles) >= 1, "vehicles must name at least one of 'proposed', 'fixed-altitude'")
         for veh in self.vehicles:

@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import difflib
+import os
+import stat
 import tomllib
+import warnings
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from ..errors import ConfigError
+from ..errors import ConfigError, ParameterTypeError
 from .overrides import apply_override, set_key
 from .schema import Scenario
 from .toml_io import from_dict
@@ -24,29 +27,63 @@ def bundled() -> dict[str, str]:
     return {k: (v[0] if v else "") for k, v in out.items()}
 
 
+#: The largest scenario file read, bytes (a scenario is a few kB; this stops /dev/zero and the like).
+MAX_FILE_BYTES = 16 * 2**20
+
+
 def read(source: str | Path) -> dict[str, Any]:
-    """The raw TOML dict of a bundled scenario name or a file path."""
+    """The raw TOML dict of a bundled scenario name or a file path.
+
+    A name of a bundled scenario is the bundled one, even if a file or folder of that name exists here (a
+    warning says so for a file; write ``./name`` for it). A file must be a regular file
+    of at most :data:`MAX_FILE_BYTES` (not a FIFO, a device or a folder).
+    """
+    if not isinstance(source, str | os.PathLike):
+        raise ParameterTypeError(f"source ({source!r}) must be a bundled scenario name or a path to a TOML file")
     path = Path(source)
-    if isinstance(source, str) and not source.endswith(".toml") and not path.exists():
-        names = bundled()
-        if source not in names:
-            near = difflib.get_close_matches(source, names, n=1)
-            hint = f" (did you mean {near[0]!r}?)" if near else ""
-            raise ConfigError(f"unknown scenario {source!r}{hint}; bundled: {', '.join(names)}")
+    names = bundled()
+    if isinstance(source, str) and source in names:
+        if path.is_file():
+            warnings.warn(f"{source!r} is the bundled scenario, not the file {source!r} here (write ./{source} "
+                          "for that one)", UserWarning, stacklevel=2)
         text = resources.files("gmt_mpc.scenarios").joinpath(f"{source}.toml").read_text(encoding="utf-8")
         where = f"scenario {source!r}"
+    elif isinstance(source, str) and not source.endswith(".toml") and not path.exists():
+        near = difflib.get_close_matches(source, names, n=1)
+        hint = f" (did you mean {near[0]!r}?)" if near else ""
+        raise ConfigError(f"unknown scenario {source!r}{hint}; bundled: {', '.join(names)}")
     else:
-        try:
-            text = path.read_text(encoding="utf-8")
-        except OSError as exc:
-            raise ConfigError(f"cannot read scenario file {str(path)!r}: {exc.strerror or exc}") from None
-        except UnicodeDecodeError:
-            raise ConfigError(f"cannot read scenario file {str(path)!r}: not UTF-8 text") from None
+        text = _read_file(path)
         where = str(path)
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"invalid TOML in {where}: {exc}") from None
+    except RecursionError:
+        raise ConfigError(f"invalid TOML in {where}: nested too deeply") from None
+
+
+def _read_file(path: Path) -> str:
+    """A scenario file's text; ConfigError for anything but a readable regular UTF-8 file of sane size."""
+    def fail(why: str) -> ConfigError:
+        return ConfigError(f"cannot read scenario file {str(path)!r}: {why}")
+
+    try:  # O_NONBLOCK: opening a FIFO does not wait for a writer
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
+    except OSError as exc:
+        raise fail(exc.strerror or str(exc)) from None
+    st = os.fstat(fd)
+    if not stat.S_ISREG(st.st_mode) or st.st_size > MAX_FILE_BYTES:
+        os.close(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise fail("not a regular file")
+        raise fail(f"{st.st_size} bytes, more than the {MAX_FILE_BYTES} a scenario file may have")
+    with os.fdopen(fd, "rb") as fh:
+        data = fh.read(MAX_FILE_BYTES + 1)
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError:
+        raise fail("not UTF-8 text") from None
 
 
 def load(source: str | Path = "paper-nominal", overrides: tuple[str, ...] | list[str] = (),

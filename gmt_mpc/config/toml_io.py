@@ -37,7 +37,8 @@ def _convert(value: Any, tp: Any, where: str) -> Any:
         args = typing.get_args(tp)
         if type(None) in args and value is None:
             return None
-        for arg in args:
+        # the value's own type first: an integer option stays an integer (osqp's max_iter = 1, not 1.0)
+        for arg in sorted(args, key=lambda a: a is not type(value)):
             if arg is not type(None) and _matches(value, arg):
                 return _convert(value, arg, where)
         names = " or ".join(getattr(a, "__name__", str(a)) for a in args if a is not type(None))
@@ -92,6 +93,14 @@ def _build(cls: type, data: dict[str, Any], where: str) -> Any:
         return cls(**kwargs)
     except FieldError as exc:  # a record that checks itself (QuadrotorParams): name the field by its key
         raise ConfigError(f"{prefix}{exc.field} {exc.rule}") from None
+
+
+def check_types(obj: Any) -> None:
+    """Check the field types of a dataclass built in Python (``Scenario(seed=1.5)``) as a file's are.
+
+    Raises ConfigError naming the key, exactly as :func:`from_dict` would for the same values in a file.
+    """
+    _build(type(obj), to_dict(obj), "")
 
 
 def from_dict(data: dict[str, Any]) -> Scenario:

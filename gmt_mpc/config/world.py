@@ -4,7 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .rules import nonnegative, one_of, positive, rule
+from ..errors import ConfigError
+from .rules import nonnegative, one_of, positive
 
 TERRAINS = ("flat", "hills")
 WAVES = ("sin", "cos")
@@ -28,8 +29,12 @@ class Target:
 
     def validate(self, w: str) -> None:
         starts = [s.start_s for s in self.segments]
-        rule(starts == sorted(starts), f"{w}.segments start_s ({starts}) must be in increasing order")
-        nonnegative(f"{w}.segments.start_s", tuple(starts))
+        for i in range(1, len(starts)):
+            if starts[i] < starts[i - 1]:
+                raise ConfigError(f"{w}.segments[{i}].start_s ({starts[i]}) is before {w}.segments[{i - 1}]"
+                                  f".start_s ({starts[i - 1]}): start_s must be in increasing order")
+        if starts:
+            nonnegative(f"{w}.segments[0].start_s", starts[0])
 
 
 @dataclass(frozen=True)
