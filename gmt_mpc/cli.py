@@ -83,7 +83,7 @@ def _parser() -> argparse.ArgumentParser:
                         help="a grid of scenario values times seeds, locally or on a Dask cluster")
     sw.add_argument("scenario", help="bundled name or TOML path")
     sw.add_argument("--grid", action="append", default=[], metavar="KEY=V1,V2,...", help="repeatable")
-    sw.add_argument("--seeds", type=int, default=1, help="seeds 0..N-1 per grid point")
+    sw.add_argument("--seeds", type=int, help="seeds 0..N-1 per grid point (default 1; or --grid seed=...)")
     where = sw.add_mutually_exclusive_group()
     where.add_argument("--workers", type=int, help="local processes (default: the core count)")
     where.add_argument("--dask", metavar="ADDRESS", help="a dask.distributed scheduler, e.g. tcp://host:8786")

@@ -1,45 +1,69 @@
 """Parameter sweeps: a grid of scenario values times seeds, run locally or on a Dask cluster.
 
-Every run becomes one row per vehicle with the figures of its ``summary.json``. Rows are appended to
-``rows.jsonl`` as runs finish, so an interrupted sweep keeps them and ``resume=True`` skips them. A run
-that fails (an exception, or a divergence) is a row with its error; it never ends the sweep. Only the
-summaries are kept in memory.
+Every run becomes one row per vehicle with the figures of its ``summary.json``; only the summaries are
+kept in memory. What a sweep folder promises (docs/reliability.md lists each with its test):
+
+- ``sweep.json``, written before the first run, records the request (the resolved scenario's SHA-256, the
+  grid, the seeds, the overrides, the package version) and its hash; ``resume=True`` refuses a folder whose
+  request differs, in one line naming what differs;
+- ``rows.jsonl`` holds whole runs: each run's rows are appended as it finishes, and on resume every line is
+  checked against the plan; a torn or malformed line, or a run missing one of its vehicle rows, is dropped
+  (the file is rewritten atomically first) and that run computed again;
+- a run that fails is a row with its error, and a worker process that dies (killed, out of memory) is a
+  failed row of the run it held: the worker is replaced and the sweep goes on (resume retries such runs);
+- Ctrl-C stops the sweep (the CLI treats SIGTERM and SIGHUP alike): runs not finished are not recorded,
+  the workers are stopped, and workers whose sweeping process is gone exit by themselves;
+- one sweep at a time writes a folder (a lock); nothing is created before the runs can start.
 """
 
 from __future__ import annotations
 
+import hashlib
 import itertools
 import json
+import multiprocessing
 import os
+import signal
 import sys
+import threading
+import time
+from collections import deque
 from collections.abc import Iterator, Mapping, Sequence
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from multiprocessing.connection import Connection, wait
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from . import config
+from ._validate import integer
+from ._version import __version__
 from .build import load
 from .config import assignment, parse_grid
-from .errors import ConfigError, GmtMpcError
-from .output import atomic_write, write_json, write_text
+from .errors import ConfigError, GmtMpcError, OutputError, ParameterTypeError
+from .output import SIGNALS, Held, atomic_write, deferred_signals, folder_path, hold, write_text
 
 #: Figures of a vehicle's summary copied into each row (``qp_solve_us`` flattened).
 METRICS = ("gamma_min", "lambda_min", "fov_retention", "first_loss_s", "max_abs_ex", "max_abs_ey", "rms_exy",
            "motor_min", "motor_max", "saturated_steps", "fallback_count", "qp_failures", "sensor_holds")
 #: Row fields that depend on the machine, not on the run (left out when comparing sweeps).
 WALL_FIELDS = ("sim_wall_s", "qp_solve_us_median")
-ROWS_FILE = "rows.jsonl"
+ROWS_FILE, MANIFEST = "rows.jsonl", "sweep.json"
+#: The start of the error of a run whose worker process died; resume runs these again.
+LOST = "worker process died"
+_NUMBERS = ("sim_wall_s", "simulated_s", *METRICS, "qp_solve_us_median", "fallback_rate")
+_MISSING = object()
 
 
 @dataclass(frozen=True)
 class Run:
-    """One run of the sweep: a grid point (index and values) and a seed."""
+    """One run of the sweep: a grid point (index and values), a seed, and the vehicles it has rows for."""
 
     point: int
     values: tuple[tuple[str, Any], ...]
     seed: int
+    vehicles: tuple[str, ...] = ()
 
     @property
     def run_id(self) -> str:
@@ -48,94 +72,208 @@ class Run:
     def overrides(self, base: Sequence[str]) -> list[str]:
         return [*base, *(assignment(k, v) for k, v in self.values), f"seed={self.seed}"]
 
+    def key(self) -> dict[str, Any]:
+        """The fields that say which run a row belongs to."""
+        return {"run_id": self.run_id, "point": self.point, "seed": self.seed, **dict(self.values)}
+
+    def failed(self, error: str) -> list[dict[str, Any]]:
+        """The one row of a run that produced no result."""
+        return [{**self.key(), "vehicle": None, "error": error}]
+
+    def owns(self, row: Any) -> bool:
+        """Whether ``row`` (read back from rows.jsonl) is a well-formed row of this run."""
+        if not isinstance(row, dict) or any(row.get(k, _MISSING) != v for k, v in self.key().items()):
+            return False
+        error = row.get("error", _MISSING)
+        if not isinstance(error, str | None):
+            return False
+        if row.get("vehicle") is None:
+            return isinstance(error, str) and not error.startswith(LOST)
+        return row["vehicle"] in self.vehicles and all(
+            isinstance(row.get(k, _MISSING), int | float | None) and not isinstance(row[k], bool) for k in _NUMBERS)
+
+    def complete(self, rows: list[dict[str, Any]]) -> bool:
+        """Whether ``rows`` (each owned) are the whole result: one error row, or one row per vehicle."""
+        if len(rows) == 1 and rows[0]["vehicle"] is None:
+            return True
+        return sorted(r["vehicle"] or "" for r in rows) == sorted(self.vehicles)
+
+
+def _seed_list(param: str, seeds: Any) -> list[int]:
+    """Seeds ``0..n-1`` from a count, or an explicit list of distinct integers >= 0."""
+    if isinstance(seeds, int) and not isinstance(seeds, bool):
+        if seeds < 1:
+            raise ConfigError(f"{param} ({seeds}) must be at least 1")
+        return list(range(seeds))
+    if isinstance(seeds, str | bytes) or not isinstance(seeds, Sequence):
+        raise ParameterTypeError(f"{param} ({seeds!r}) must be a count or a list of seeds")
+    for s in seeds:
+        if isinstance(s, bool) or not isinstance(s, int | np.integer) or s < 0:
+            raise ConfigError(f"{param} ({s!r}) must be an integer >= 0")
+    out = [int(s) for s in seeds]
+    if not out:
+        raise ConfigError(f"{param} must name at least one seed")
+    if len(set(out)) != len(out):
+        raise ConfigError(f"{param} ({out}) has a repeat")
+    return out
+
 
 def plan(scenario: str | Path, grid: Mapping[str, Sequence[Any]], seeds: int | Sequence[int],
          overrides: Sequence[str] = ()) -> list[Run]:
     """Every (grid point, seed), each grid point validated up front (a bad value fails before any run)."""
-    seed_list = list(range(seeds)) if isinstance(seeds, int) else list(seeds)
-    if not seed_list:
-        raise ConfigError("seeds must be at least 1")
+    seed_list = _seed_list("seeds", seeds)
     keys = list(grid)
     runs = []
     for point, combo in enumerate(itertools.product(*(grid[k] for k in keys))):
         values = tuple(zip(keys, combo, strict=True))
         probe = Run(point, values, seed_list[0])
         try:
-            load(scenario, probe.overrides(overrides))
+            sc = load(scenario, probe.overrides(overrides))
         except ConfigError as exc:
             raise ConfigError(f"grid {', '.join(f'{k}={v!r}' for k, v in values)}: {exc}") from None
-        runs += [Run(point, values, s) for s in seed_list]
+        runs += [Run(point, values, s, sc.vehicles) for s in seed_list]
     return runs
 
 
 def run_one(scenario: str, overrides: Sequence[str], run: Run) -> list[dict[str, Any]]:
-    """Run one sweep member and return its rows (one per vehicle); never raises."""
+    """Run one sweep member and return its rows (one per vehicle).
+
+    A failure is a row with its error; only an interruption (Ctrl-C) raises, as KeyboardInterrupt: a run
+    cut short is not a result.
+    """
     import warnings
 
     from .metrics import summarise
     from .sim.loop import simulate
 
-    base = {"run_id": run.run_id, "point": run.point, "seed": run.seed, **dict(run.values)}
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             sc = load(scenario, run.overrides(overrides))
-            s = summarise(simulate(sc, progress=False))
+            res = simulate(sc, progress=False)
+        if res.interrupted:
+            raise KeyboardInterrupt
+        s = summarise(res)
     except Exception as exc:  # a failed run is a row with its error, never the end of the sweep
-        return [{**base, "vehicle": None, "error": f"{type(exc).__name__}: {exc}"}]
+        return run.failed(f"{type(exc).__name__}: {exc}")
     error = f"diverged at t = {s['diverged_at_s']} s" if s["diverged_at_s"] is not None else None
     rows = []
     for vehicle, v in s["vehicles"].items():
-        rows.append({**base, "vehicle": vehicle, "error": error, "sim_wall_s": s["sim_wall_s"],
+        rows.append({**run.key(), "vehicle": vehicle, "error": error, "sim_wall_s": s["sim_wall_s"],
                      "simulated_s": s["simulated_s"], **{k: v[k] for k in METRICS},
                      "qp_solve_us_median": v["qp_solve_us"]["median"],
                      "fallback_rate": v["fallback_count"] / max(1.0, s["simulated_s"] * sc.rates.guidance_hz)})
     return rows
 
 
-def _local(scenario: str, overrides: Sequence[str], runs: Sequence[Run], workers: int) -> Iterator[list[dict]]:
-    if workers <= 1:
-        for run in runs:
-            yield run_one(scenario, overrides, run)
-        return
-    import multiprocessing
+def _serial(scenario: str, overrides: Sequence[str], runs: Sequence[Run]) -> Iterator[list[dict]]:
+    for run in runs:
+        yield run_one(scenario, overrides, run)
 
-    with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-        pending: set[Future] = set()
-        todo = iter(runs)
+
+def _worker(conn: Connection, scenario: str, overrides: list[str], parent: int) -> None:
+    """A local worker process: runs what it receives until told to stop, or until its parent is gone."""
+    for s in SIGNALS:  # the sweeping process stops its workers; a signal to the process group is for it
+        signal.signal(s, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, SIGNALS)  # blocked by the parent while it started this one
+    threading.Thread(target=_exit_when_orphaned, args=(parent,), daemon=True).start()
+    while True:
         try:
-            for run in itertools.islice(todo, 2 * workers):
-                pending.add(pool.submit(run_one, scenario, list(overrides), run))
-            while pending:
-                done, pending = wait(pending, return_when=FIRST_COMPLETED)
-                for fut in done:
-                    yield fut.result()
-                    nxt = next(todo, None)
-                    if nxt is not None:
-                        pending.add(pool.submit(run_one, scenario, list(overrides), nxt))
+            run = conn.recv()
+        except EOFError:
+            return
+        if run is None:
+            return
+        conn.send(run_one(scenario, overrides, run))
+
+
+def _exit_when_orphaned(parent: int) -> None:
+    while os.getppid() == parent:
+        time.sleep(0.5)
+    os._exit(1)
+
+
+class _Workers:
+    """Local worker processes that each hold one run at a time, so a worker that dies costs exactly its run.
+
+    (``concurrent.futures.ProcessPoolExecutor`` breaks as a whole when one worker dies, and cannot say
+    which run that worker held.)
+    """
+
+    def __init__(self, scenario: str, overrides: Sequence[str], n: int) -> None:
+        self.args, self.n = (scenario, list(overrides)), n
+        self.ctx = multiprocessing.get_context("spawn")
+
+    def _start(self) -> tuple[Any, Connection]:
+        mine, theirs = self.ctx.Pipe()
+        proc = self.ctx.Process(target=_worker, args=(theirs, *self.args, os.getpid()), daemon=True)
+        # blocked (not ignored) here: the child starts with them blocked, a signal for us waits, not lost
+        blocked = signal.pthread_sigmask(signal.SIG_BLOCK, SIGNALS)
+        try:
+            proc.start()
         finally:
-            for fut in pending:
-                fut.cancel()
+            signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
+        theirs.close()
+        return proc, mine
+
+    def run(self, runs: Sequence[Run]) -> Iterator[list[dict]]:
+        todo, idle = deque(runs), []
+        busy: dict[Connection, tuple[Any, Run]] = {}
+        try:
+            while todo or busy:
+                while todo and len(busy) < self.n:
+                    proc, conn = idle.pop() if idle else self._start()
+                    run = todo.popleft()
+                    conn.send(run)
+                    busy[conn] = (proc, run)
+                for conn in wait(list(busy)):
+                    proc, run = busy.pop(conn)  # type: ignore[index]
+                    try:
+                        rows = conn.recv()  # type: ignore[union-attr]
+                    except (EOFError, OSError):  # the worker died with this run
+                        proc.join()
+                        conn.close()  # type: ignore[union-attr]
+                        code = proc.exitcode
+                        how = f"killed by {signal.Signals(-code).name}" if code and code < 0 else f"exit code {code}"
+                        yield run.failed(f"{LOST} ({how}) while running this run")
+                        continue
+                    idle.append((proc, conn))
+                    yield rows
+        finally:
+            for proc, _ in [*idle, *busy.values()]:
+                proc.kill()
+            for proc, _ in [*idle, *busy.values()]:
+                proc.join()
 
 
-def _dask(scenario: str, overrides: Sequence[str], runs: Sequence[Run], address: str) -> Iterator[list[dict]]:
-    try:
-        from distributed import Client, as_completed
-    except ImportError as exc:
-        raise ConfigError("dask needs dask.distributed: pip install 'gmt-mpc[sweep]'") from exc
-    try:
-        client = Client(address, timeout=10)
-    except (OSError, TimeoutError, ValueError) as exc:
-        raise GmtMpcError(f"cannot connect to the Dask scheduler at {address!r}: {exc}") from None
-    try:
-        futures = [client.submit(run_one, scenario, list(overrides), run, pure=False) for run in runs]
+class _Dask:
+    """Runs on a dask.distributed cluster (connected on creation, so a bad address fails before any file)."""
+
+    def __init__(self, address: str) -> None:
+        try:
+            from distributed import Client
+        except ImportError as exc:
+            raise ConfigError("dask needs dask.distributed: pip install 'gmt-mpc[sweep]'") from exc
+        try:
+            self.client = Client(address, timeout=10)
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise GmtMpcError(f"cannot connect to the Dask scheduler at {address!r}: {exc}") from None
+
+    def run(self, scenario: str, overrides: Sequence[str], runs: Sequence[Run]) -> Iterator[list[dict]]:
+        from distributed import as_completed
+
+        futures = {self.client.submit(run_one, scenario, list(overrides), run, pure=False): run for run in runs}
         try:
             for fut in as_completed(futures):
-                yield fut.result()
+                try:
+                    yield fut.result()
+                except Exception as exc:  # KilledWorker: the run's workers died
+                    yield futures[fut].failed(f"{LOST} ({type(exc).__name__}: {exc})")
         finally:
-            client.cancel(futures)
-    finally:
-        client.close()
+            self.client.cancel(list(futures))
+
+    def close(self) -> None:
+        self.client.close()
 
 
 @dataclass
@@ -147,18 +285,103 @@ class SweepResult:
     folder: Path | None
     interrupted: bool = False
     skipped: int = 0  #: runs already in rows.jsonl (resume)
+    notes: list[str] = field(default_factory=list)  #: what resume repaired
 
 
-def _read_rows(path: Path) -> list[dict]:
-    if not path.exists():
-        return []
-    rows = []
-    for line in path.read_text(encoding="utf-8").splitlines():
+def _grid(grid: Any) -> dict[str, list[Any]]:
+    """The grid as ``{key: [values]}`` from a mapping, a list of ``KEY=V1,V2`` specs, or one spec."""
+    if isinstance(grid, str):
+        grid = [grid]
+    if isinstance(grid, Mapping):
+        out = {}
+        for key, values in grid.items():
+            if not isinstance(key, str):
+                raise ParameterTypeError(f"grid key ({key!r}) must be a string")
+            if isinstance(values, str | bytes) or not isinstance(values, Sequence):
+                raise ParameterTypeError(f"grid {key} ({values!r}) must be a list of values")
+            if not values:
+                raise ConfigError(f"grid {key} has no values")
+            out[key] = list(values)
+        return out
+    if not isinstance(grid, Sequence) or not all(isinstance(g, str) for g in grid):
+        raise ParameterTypeError(f"grid ({grid!r}) must be a mapping {{key: [values]}} or a list of "
+                                 "'KEY=V1,V2,...' strings")
+    return parse_grid(list(grid))
+
+
+def _request(source: str, grid: dict[str, list[Any]], seeds: list[int], overrides: list[str]) -> dict[str, Any]:
+    """What a sweep folder holds the results of; all but ``scenario`` (a label) is compared on resume."""
+    resolved = config.dumps(load(source, overrides)).encode()
+    return {"scenario": source, "scenario_sha256": hashlib.sha256(resolved).hexdigest(), "grid": grid,
+            "seeds": seeds, "overrides": overrides, "gmt_mpc": __version__}
+
+
+def _digest(request: dict[str, Any]) -> str:
+    compared = {k: v for k, v in request.items() if k != "scenario"}
+    return hashlib.sha256(json.dumps(compared, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def _differs(folder: Path, request: dict[str, Any]) -> None:
+    """Raise ConfigError unless ``folder``'s manifest records the same request."""
+    try:
+        manifest = json.loads((folder / MANIFEST).read_text(encoding="utf-8"))
+        theirs = manifest["request"]
+        same = manifest["request_sha256"] == _digest(request)
+    except (OSError, ValueError, KeyError, TypeError):
+        raise ConfigError(f"out {str(folder)!r} has no readable {MANIFEST}: it is not a sweep that can be resumed"
+                          ) from None
+    if not same:
+        what = next((k for k in request if k != "scenario" and theirs.get(k) != request[k]), "request")
+        label = {"scenario_sha256": "the resolved scenario", "gmt_mpc": "the gmt-mpc version"}.get(what, what)
+        raise ConfigError(f"out {str(folder)!r} holds a different sweep: {label} differs ({theirs.get(what)!r} "
+                          f"there, {request.get(what)!r} here); resume needs the same request")
+
+
+def _read_rows(folder: Path, runs: Sequence[Run]) -> tuple[list[dict], list[str]]:
+    """The rows of the runs of ``runs`` that rows.jsonl holds whole, and notes on what was dropped."""
+    path = folder / ROWS_FILE
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0))
+    except FileNotFoundError:
+        return [], []
+    except OSError as exc:
+        raise OutputError(f"out {str(path)!r} cannot be read ({exc.strerror}); a symbolic link is not followed"
+                          ) from None
+    with os.fdopen(fd, encoding="utf-8", errors="replace") as fh:
+        lines = fh.read().splitlines()
+    by_id = {r.run_id: r for r in runs}
+    groups: dict[str, list[dict]] = {}
+    dropped = 0
+    for line in lines:
         try:
-            rows.append(json.loads(line))
-        except json.JSONDecodeError:  # a line cut by a crash: that run is simply run again
+            row = json.loads(line)
+        except ValueError:
+            row = None
+        run = by_id.get(row.get("run_id")) if isinstance(row, dict) else None  # type: ignore[arg-type]
+        if run is None or not run.owns(row):
+            dropped += 1
             continue
-    return rows
+        groups.setdefault(run.run_id, []).append(row)
+    kept = {rid: rows for rid, rows in groups.items() if by_id[rid].complete(rows)}
+    partial = len(groups) - len(kept)
+    notes = [f"{ROWS_FILE}: dropped {dropped} lines (torn, malformed, of another plan, or of a run whose worker "
+             f"died) and {partial} incomplete runs; those runs are computed again"] if dropped or partial else []
+    return [row for rows in kept.values() for row in rows], notes
+
+
+def _open_rows(folder: Path, rows: list[dict]) -> Any:
+    """rows.jsonl rewritten (atomically) with ``rows``, then opened to append (never through a link)."""
+    path = folder / ROWS_FILE
+    write_text(path, "".join(_line(r) for r in rows))
+    try:
+        fd = os.open(path, os.O_WRONLY | os.O_APPEND | getattr(os, "O_NOFOLLOW", 0))
+    except OSError as exc:
+        raise OutputError(f"out {str(path)!r} cannot be opened: {exc.strerror}") from None
+    return os.fdopen(fd, "a", encoding="utf-8")
+
+
+def _line(row: dict) -> str:
+    return json.dumps(row, allow_nan=False, default=_json_default) + "\n"
 
 
 def aggregate(rows: Any, keys: Sequence[str]) -> Any:
@@ -185,7 +408,7 @@ def aggregate(rows: Any, keys: Sequence[str]) -> Any:
 
 
 def sweep(scenario: str | Path = "paper-nominal", grid: Mapping[str, Sequence[Any]] | Sequence[str] = (),
-          seeds: int | Sequence[int] = 1, workers: int | None = None, dask: str | None = None,
+          seeds: int | Sequence[int] | None = None, workers: int | None = None, dask: str | None = None,
           out: str | Path | None = None, resume: bool = False, overrides: Sequence[str] = (),
           progress: bool | None = None) -> SweepResult:
     """Run ``scenario`` over every grid point and seed.
@@ -193,89 +416,146 @@ def sweep(scenario: str | Path = "paper-nominal", grid: Mapping[str, Sequence[An
     Parameters
     ----------
     grid : mapping or sequence of str
-        ``{"translational.N": [2, 3]}`` or ``["translational.N=2,3"]``.
+        ``{"translational.N": [2, 3]}`` or ``["translational.N=2,3"]``. A ``seed`` key gives the seeds
+        (then ``seeds`` must not be given).
     seeds : int or sequence of int
-        A count (seeds 0..n-1) or explicit seeds.
+        A count (seeds 0..n-1, default 1) or explicit distinct seeds.
     workers : int, optional
         Local processes (default: the core count); 1 runs in this process.
     dask : str, optional
         Address of a running dask.distributed scheduler (``tcp://host:port``) instead of local workers.
     out : path, optional
-        Folder for ``rows.jsonl`` (streamed), ``rows.csv/json``, ``aggregate.csv/json``, ``sweep.json`` and
-        ``retention.png``. Without it nothing is written and nothing can be resumed.
+        Folder for ``sweep.json`` (the request, first), ``rows.jsonl`` (streamed), ``rows.csv/json``,
+        ``aggregate.csv/json`` and ``retention.png``. Without it nothing is written and nothing can be resumed.
     resume : bool
-        Skip the runs already in ``out/rows.jsonl``.
+        Continue the sweep in ``out``: the same request only; the runs it holds whole are kept.
+    overrides : sequence of str
+        Fixed ``KEY=VALUE`` overrides; not a grid key, and not ``seed``.
 
     Returns
     -------
     SweepResult
         Rows and aggregate as pandas DataFrames.
     """
+    source = str(scenario)
+    grid_map = _grid(grid)
+    if "seed" in grid_map:
+        if seeds is not None:
+            raise ConfigError("grid seed and seeds both choose the seeds; give one of them")
+        seed_list = _seed_list("grid seed", grid_map.pop("seed"))
+    else:
+        seed_list = _seed_list("seeds", 1 if seeds is None else seeds)
+    fixed = [overrides] if isinstance(overrides, str) else list(overrides)
+    for o in fixed:
+        if not isinstance(o, str):
+            raise ParameterTypeError(f"overrides ({o!r}) must be 'KEY=VALUE' strings")
+        key = o.partition("=")[0].strip()
+        if key == "seed" or key in grid_map:
+            raise ConfigError(f"overrides {key}: " + ("each run's seed comes from seeds" if key == "seed" else
+                                                       "it is also a grid key"))
+    if workers is not None and dask is not None:
+        raise ConfigError("give workers or dask, not both")
+    if workers is not None:
+        integer("workers", workers, minimum=1)
+    if dask is not None and (not isinstance(dask, str) or not dask.strip()):
+        raise ConfigError(f"dask ({dask!r}) must be a scheduler address, e.g. tcp://host:8786")
+    runs = plan(source, grid_map, seed_list, fixed)
+    request = _request(source, grid_map, seed_list, fixed)
+    held: Held | None = None
+    done_rows: list[dict] = []
+    notes: list[str] = []
+    if out is not None:
+        folder = folder_path("out", out)
+        held = hold("out", folder)
+        if held is None:
+            raise OutputError(f"out {str(folder)!r} is being written by another sweep")
+    try:
+        if held is not None:
+            entries = os.listdir(held.path)
+            if entries and not resume:
+                raise ConfigError(f"out {str(held.path)!r} is not empty; pass resume=True to continue that sweep")
+            if entries:
+                _differs(held.path, request)
+                done_rows, notes = _read_rows(held.path, runs)
+        return _execute(source, fixed, runs, grid_map, request, held, done_rows, notes, workers, dask, progress)
+    finally:
+        if held is not None:
+            held.release()
+
+
+def _execute(source: str, fixed: list[str], runs: list[Run], grid_map: dict[str, list[Any]],
+             request: dict[str, Any], held: Held | None, done_rows: list[dict], notes: list[str],
+             workers: int | None, dask: str | None, progress: bool | None) -> SweepResult:
+    """Connect, write the manifest, run what is left, and write the tables."""
     import pandas as pd
 
-    grid_map = parse_grid(list(grid)) if not isinstance(grid, Mapping) else {k: list(v) for k, v in grid.items()}
-    source = str(scenario)
-    runs = plan(source, grid_map, seeds, overrides)
-    folder = Path(out) if out is not None else None
-    rows_path = folder / ROWS_FILE if folder else None
-    if folder:
-        if folder.exists() and any(folder.iterdir()) and not resume:
-            raise ConfigError(f"out {str(folder)!r} is not empty; pass resume=True to continue that sweep")
-        folder.mkdir(parents=True, exist_ok=True)
-    done_rows = _read_rows(rows_path) if (rows_path and resume) else []
     done = {r["run_id"] for r in done_rows}
     todo = [r for r in runs if r.run_id not in done]
+    n_workers = workers or os.cpu_count() or 1
+    cluster = _Dask(dask) if dask is not None else None  # connected before anything is written
+    folder = held.path if held else None
+    meta = {"request": request, "request_sha256": _digest(request), "runs": len(runs)}
     results = list(done_rows)
     interrupted = False
-    bar = _bar(len(runs), len(runs) - len(todo), progress)
-    stream = _dask(source, overrides, todo, dask) if dask else _local(source, overrides, todo,
-                                                                     workers or os.cpu_count() or 1)
+    bar = _bar(len(runs), len(done), progress)
     try:
-        with open(rows_path, "a", encoding="utf-8") if rows_path else _NullFile() as sink:
+        if cluster is not None:
+            stream = cluster.run(source, fixed, todo)
+        elif n_workers <= 1 or len(todo) <= 1:
+            stream = _serial(source, fixed, todo)
+        else:
+            stream = _Workers(source, fixed, min(n_workers, len(todo))).run(todo)
+        sink = None
+        if folder is not None:
+            with deferred_signals():
+                _manifest(folder, meta, results, finished=False, interrupted=False)
+                sink = _open_rows(folder, done_rows)
+        try:
             for rows in stream:
-                for row in rows:
-                    sink.write(json.dumps(row, allow_nan=False, default=_json_default) + "\n")
-                sink.flush()
+                if sink is not None:
+                    sink.write("".join(_line(r) for r in rows))  # one write per run
+                    sink.flush()
                 results += rows
                 if bar is not None:
                     bar.update(1)
-    except KeyboardInterrupt:
-        interrupted = True
+        except KeyboardInterrupt:
+            interrupted = True
+        finally:
+            stream.close()
+            if sink is not None:
+                sink.close()
     finally:
         if bar is not None:
             bar.close()
+        if cluster is not None:
+            cluster.close()
     keys = list(grid_map)
     frame = pd.DataFrame(results)
     if len(frame):
         frame = frame.sort_values(["point", "seed", "vehicle"], na_position="first", kind="stable")
         frame = frame.reset_index(drop=True)
     agg = aggregate(frame, keys)
-    if folder:
-        _write(folder, frame, agg, keys, {"scenario": source, "grid": grid_map, "seeds": seeds,
-                                          "overrides": list(overrides), "runs": len(runs),
-                                          "completed_runs": len({r["run_id"] for r in results}),
-                                          "interrupted": interrupted})
-    return SweepResult(frame, agg, folder, interrupted, len(done))
+    if folder is not None:
+        try:
+            with deferred_signals():
+                _write(folder, frame, agg, keys)
+                _manifest(folder, meta, results, finished=not interrupted, interrupted=interrupted)
+        except KeyboardInterrupt:  # arrived while the tables were written: they are whole
+            interrupted = True
+    return SweepResult(frame, agg, folder, interrupted, len(done), notes)
+
+
+def _manifest(folder: Path, meta: dict[str, Any], results: list[dict], finished: bool, interrupted: bool) -> None:
+    """sweep.json: the request, its hash, and how far the sweep got."""
+    body = {**meta, "completed_runs": len({r["run_id"] for r in results}), "finished": finished,
+            "interrupted": interrupted}
+    write_text(folder / MANIFEST, json.dumps(body, indent=2, allow_nan=False, default=str) + "\n")
 
 
 def _json_default(value: Any) -> Any:
     if isinstance(value, np.integer | np.floating):
         return value.item()
     raise TypeError(f"not JSON serialisable: {value!r}")
-
-
-class _NullFile:
-    def __enter__(self) -> _NullFile:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        return None
-
-    def write(self, text: str) -> None:
-        return None
-
-    def flush(self) -> None:
-        return None
 
 
 def _bar(total: int, initial: int, progress: bool | None) -> Any:
@@ -288,14 +568,13 @@ def _bar(total: int, initial: int, progress: bool | None) -> Any:
     return tqdm(total=total, initial=initial, desc="sweep", unit=" runs", file=sys.stderr)
 
 
-def _write(folder: Path, rows: Any, agg: Any, keys: Sequence[str], meta: dict[str, Any]) -> None:
+def _write(folder: Path, rows: Any, agg: Any, keys: Sequence[str]) -> None:
     write_text(folder / "rows.csv", rows.to_csv(index=False))
     write_text(folder / "aggregate.csv", agg.to_csv(index=False))
     write_text(folder / "rows.json", rows.to_json(orient="records", indent=1))
     write_text(folder / "aggregate.json", agg.to_json(orient="records", indent=1))
     if len(agg) and keys:
         retention_png(agg, keys, folder / "retention.png")
-    write_json(folder / "sweep.json", meta)
 
 
 def retention_png(agg: Any, keys: Sequence[str], path: Path) -> None:
