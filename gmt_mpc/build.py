@@ -7,12 +7,13 @@ bound (a warning) and the availability of the QP solver to the schema's own rule
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Any
 
 from . import config, memory
 from .config import Scenario
-from .errors import ConfigError, GmtMpcError
+from .errors import ConfigError, GmtMpcError, ParameterTypeError
 from .guidance import ErrorBounds, critical_region, gamma, z0_lemma1, z0_offset, z_reference
 from .models.error_dynamics import ErrorModel
 from .models.target import Terrain
@@ -106,6 +107,18 @@ def check(scenario: Scenario) -> Scenario:
                           f"{gamma0:.3g} m <= 0 with exact measurements; start higher or set "
                           "initial.allow_below_eq19 = true")
     return scenario
+
+
+def as_scenario(value: Scenario | str | Path) -> Scenario:
+    """``value`` if it is a :class:`Scenario`, else the scenario it names (a bundled name or a TOML path).
+
+    Raises ParameterTypeError for anything else.
+    """
+    if isinstance(value, Scenario):
+        return value
+    if isinstance(value, str | os.PathLike):
+        return load(value)
+    raise ParameterTypeError(f"scenario ({value!r}) must be a Scenario, a bundled scenario name or a TOML path")
 
 
 def load(source: str | Path = "paper-nominal", overrides: tuple[str, ...] | list[str] = (),

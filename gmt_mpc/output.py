@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from . import config
-from .errors import OutputError
+from .errors import OutputError, ParameterError, ParameterTypeError
 from .metrics import summarise
 from .models.quadrotor import STATE_NAMES, X, Y, Z
 from .sim.record import CONTROL_COLUMNS, GUIDANCE_COLUMNS, SimResult
@@ -39,6 +39,10 @@ STATE = STATE_NAMES
 #: The files of a run besides its figures (``*.png``), in the order they are written; summary.json is last.
 DATA_FILES = ("scenario.toml", "timeseries.csv", "timeseries.npz")
 SUMMARY = "summary.json"
+#: What in a run's files measures the machine, not the run: everything else is bit-identical between two
+#: runs of the same scenario and seed. Summary fields as dotted paths (``*``: each vehicle); log columns.
+WALL_TIME_SUMMARY = ("sim_wall_s", "realtime_factor", "vehicles.*.qp_solve_us")
+WALL_TIME_COLUMNS = ("qp_us",)  #: a guidance-log column: in timeseries.csv as ``<vehicle>.qp_us``
 #: The signals that stop a run the way Ctrl-C does (the CLI turns them into KeyboardInterrupt).
 SIGNALS = tuple(getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, name))
 _PART = ".part-"  # marks the temporary files of atomic writes
@@ -104,12 +108,13 @@ def deferred_signals() -> Iterator[None]:
 
 
 def folder_path(param: str, out: str | Path) -> Path:
-    """``out`` as a folder path, refused when it names no folder of its own (``''``, ``.``, ``..``, ``/``)."""
+    """``out`` as a folder path, refused (ParameterError) when it names no folder of its own (``''``, ``.``,
+    ``..``, ``/``)."""
     if not isinstance(out, str | os.PathLike):
-        raise OutputError(f"{param} ({out!r}) must be a path")
+        raise ParameterTypeError(f"{param} ({out!r}) must be a path")
     path = Path(out)
     if str(out) == "" or path.name in ("", "..") or "\0" in str(out):
-        raise OutputError(f"{param} ({str(out)!r}) must name a folder of its own, e.g. runs/x "
+        raise ParameterError(f"{param} ({str(out)!r}) must name a folder of its own, e.g. runs/x "
                           "(not '', '.', '..' or '/')")
     return path
 
@@ -118,9 +123,9 @@ def output_file(param: str, out: str | Path, suffix: str | None = None) -> Path:
     """``out`` as a file to write: not a folder, in a folder that can be made; ``suffix`` forced if given."""
     path = Path(out)
     if str(out) == "" or path.name in ("", ".", ".."):
-        raise OutputError(f"{param} ({str(out)!r}) must name a file")
+        raise ParameterError(f"{param} ({str(out)!r}) must name a file")
     if suffix is not None and path.suffix.lower() != suffix:
-        raise OutputError(f"{param} ({str(out)!r}) must end in {suffix}")
+        raise ParameterError(f"{param} ({str(out)!r}) must end in {suffix}")
     if path.is_dir():
         raise OutputError(f"{param} ({str(out)!r}) is a folder; give a file name")
     make_folder(param, path.parent)

@@ -50,6 +50,9 @@ METRICS = ("gamma_min", "lambda_min", "fov_retention", "first_loss_s", "max_abs_
 #: Row fields that depend on the machine, not on the run (left out when comparing sweeps).
 WALL_FIELDS = ("sim_wall_s", "qp_solve_us_median")
 ROWS_FILE, MANIFEST = "rows.jsonl", "sweep.json"
+#: Columns of the aggregate table; the grid keys come after ``vehicle``.
+AGGREGATE_COLUMNS = ("point", "vehicle", "runs", "errors", "retention_p", "retention_lo", "retention_hi",
+                     "gamma_min_q05", "gamma_min_q50", "gamma_min_q95", "fov_retention_mean", "fallback_rate")
 #: The start of the error of a run whose worker process died; resume runs these again.
 LOST = "worker process died"
 _NUMBERS = ("sim_wall_s", "simulated_s", *METRICS, "qp_solve_us_median", "fallback_rate")
@@ -312,8 +315,8 @@ def _grid(grid: Any) -> dict[str, list[Any]]:
 def _request(source: str, grid: dict[str, list[Any]], seeds: list[int], overrides: list[str]) -> dict[str, Any]:
     """What a sweep folder holds the results of; all but ``scenario`` (a label) is compared on resume."""
     resolved = config.dumps(load(source, overrides)).encode()
-    return {"scenario": source, "scenario_sha256": hashlib.sha256(resolved).hexdigest(), "grid": grid,
-            "seeds": seeds, "overrides": overrides, "gmt_mpc": __version__}
+    return {"scenario": source, "grid": grid, "seeds": seeds, "overrides": overrides,
+            "scenario_sha256": hashlib.sha256(resolved).hexdigest(), "gmt_mpc": __version__}
 
 
 def _digest(request: dict[str, Any]) -> str:
@@ -332,9 +335,12 @@ def _differs(folder: Path, request: dict[str, Any]) -> None:
                           ) from None
     if not same:
         what = next((k for k in request if k != "scenario" and theirs.get(k) != request[k]), "request")
-        label = {"scenario_sha256": "the resolved scenario", "gmt_mpc": "the gmt-mpc version"}.get(what, what)
-        raise ConfigError(f"out {str(folder)!r} holds a different sweep: {label} differs ({theirs.get(what)!r} "
-                          f"there, {request.get(what)!r} here); resume needs the same request")
+        there, here = theirs.get(what), request.get(what)
+        if what == "scenario_sha256":  # the file changed, or another scenario: name them, shorten the hashes
+            what = "the resolved scenario"
+            there, here = f"{theirs.get('scenario')} {str(there)[:12]}", f"{request['scenario']} {here[:12]}"
+        raise ConfigError(f"out {str(folder)!r} holds a different sweep: {what} differs ({there!r} there, "
+                          f"{here!r} here); resume needs the same request")
 
 
 def _read_rows(folder: Path, runs: Sequence[Run]) -> tuple[list[dict], list[str]]:
@@ -364,8 +370,8 @@ def _read_rows(folder: Path, runs: Sequence[Run]) -> tuple[list[dict], list[str]
         groups.setdefault(run.run_id, []).append(row)
     kept = {rid: rows for rid, rows in groups.items() if by_id[rid].complete(rows)}
     partial = len(groups) - len(kept)
-    notes = [f"{ROWS_FILE}: dropped {dropped} lines (torn, malformed, of another plan, or of a run whose worker "
-             f"died) and {partial} incomplete runs; those runs are computed again"] if dropped or partial else []
+    notes = [f"{ROWS_FILE}: dropped {dropped} line(s) (torn, malformed, of another plan, or of a run whose "
+             f"worker died) and {partial} incomplete run(s); they are computed again"] if dropped or partial else []
     return [row for rows in kept.values() for row in rows], notes
 
 
@@ -392,9 +398,9 @@ def aggregate(rows: Any, keys: Sequence[str]) -> Any:
     import pandas as pd
     from scipy.stats import binomtest
 
+    out: list[dict[str, Any]] = []
     ok = rows[rows["vehicle"].notna()] if len(rows) else rows
-    out = []
-    for (point, vehicle), grp in ok.groupby(["point", "vehicle"], sort=True):
+    for (point, vehicle), grp in (ok.groupby(["point", "vehicle"], sort=True) if len(ok) else ()):
         n = len(grp)
         kept = int((grp["fov_retention"] == 1.0).sum())
         ci = binomtest(kept, n).proportion_ci(confidence_level=0.95, method="wilson")
@@ -404,7 +410,7 @@ def aggregate(rows: Any, keys: Sequence[str]) -> Any:
                     "retention_hi": ci.high, "gamma_min_q05": g.quantile(0.05), "gamma_min_q50": g.quantile(0.5),
                     "gamma_min_q95": g.quantile(0.95), "fov_retention_mean": grp["fov_retention"].mean(),
                     "fallback_rate": grp["fallback_rate"].mean()})
-    return pd.DataFrame(out)
+    return pd.DataFrame(out, columns=AGGREGATE_COLUMNS[:2] + tuple(keys) + AGGREGATE_COLUMNS[2:])
 
 
 def sweep(scenario: str | Path = "paper-nominal", grid: Mapping[str, Sequence[Any]] | Sequence[str] = (),

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import functools
 import math
 import types
 import typing
@@ -20,8 +21,9 @@ from ..errors import ConfigError, FieldError
 from .schema import Scenario
 
 
+@functools.cache
 def fields(cls: type) -> dict[str, tuple[Any, Any]]:
-    """``name -> (type, default)`` of the init fields of dataclass ``cls``."""
+    """``name -> (type, default)`` of the init fields of dataclass ``cls`` (resolved once per class)."""
     hints = typing.get_type_hints(cls)
     return {f.name: (hints[f.name], f.default) for f in dataclasses.fields(cls) if f.init}
 

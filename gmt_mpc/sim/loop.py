@@ -20,7 +20,7 @@ import numpy as np
 
 from .. import _validate as v_
 from .. import guidance
-from ..build import check, translational_mpc, z0_above_target_m
+from ..build import as_scenario, check, translational_mpc, z0_above_target_m
 from ..config import Scenario
 from ..errors import LemmaWarning, SimulationError
 from ..guidance import ReferenceFilter
@@ -181,11 +181,13 @@ def _diverged(x: np.ndarray, target: np.ndarray) -> bool:
 ENGINES = ("compiled", "reference")
 
 
-def simulate(scenario: Scenario, progress: bool | None = None, engine: str = "compiled") -> SimResult:
+def simulate(scenario: Scenario | str, progress: bool | None = None, engine: str = "compiled") -> SimResult:
     """Run the scenario's closed loop for every vehicle in ``scenario.vehicles``.
 
     Parameters
     ----------
+    scenario : Scenario, or str or path
+        The scenario, or a bundled scenario's name or a TOML file (loaded by :func:`gmt_mpc.build.load`).
     progress : bool, optional
         Show a progress bar; default: when stderr is a terminal.
     engine : {"compiled", "reference"}
@@ -198,6 +200,7 @@ def simulate(scenario: Scenario, progress: bool | None = None, engine: str = "co
         A diverged run stops at the divergence and an interrupted one (Ctrl-C) at the interruption; both
         keep their logs up to there.
     """
+    scenario = as_scenario(scenario)
     with warnings.catch_warnings():  # load_scenario has warned already
         warnings.simplefilter("ignore", LemmaWarning)
         check(scenario)
