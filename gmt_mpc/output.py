@@ -145,6 +145,8 @@ def make_folder(param: str, path: Path) -> bool:
         if not path.is_dir():
             raise OutputError(f"{param} {str(path)!r}: a part of the path is not a folder") from None
         return False
+    except NotADirectoryError:
+        raise OutputError(f"{param} {str(path)!r}: a part of the path is not a folder") from None
     except OSError as exc:
         raise OutputError(f"{param} {str(path)!r} cannot be created: {_reason(exc)}") from None
     return True
