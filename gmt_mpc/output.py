@@ -201,6 +201,11 @@ def hold(param: str, path: Path) -> Held | None:
     return held
 
 
+def entries(folder: Path) -> list[str]:
+    """The names in ``folder``, without the temporary files an interrupted atomic write left behind."""
+    return [e for e in os.listdir(folder) if not (e.startswith(".") and _PART in e)]
+
+
 def is_run_file(name: str) -> bool:
     """Whether a file name is one a run writes (or the temporary file of an interrupted write)."""
     return name in (*DATA_FILES, SUMMARY) or name.endswith(".png") or (name.startswith(".") and _PART in name)
@@ -222,10 +227,9 @@ def run_folder(out: str | Path | None, scenario: config.Scenario, force: bool = 
         if held is None and force and i == 1:
             raise OutputError(f"out {str(base)!r} is being written by another run; force cannot take it over")
         if held is not None:
-            entries = os.listdir(cand)
-            if not entries or force:
-                if entries:
-                    _clear(held, entries)
+            if not entries(cand) or force:
+                if os.listdir(cand):
+                    _clear(held, os.listdir(cand))
                 if i > 1:
                     held.note = f"{base} exists; writing to {cand} instead (pass force=True to overwrite)"
                 return held

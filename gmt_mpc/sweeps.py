@@ -42,7 +42,7 @@ from ._version import __version__
 from .build import load
 from .config import assignment, parse_grid
 from .errors import ConfigError, GmtMpcError, OutputError, ParameterTypeError
-from .output import SIGNALS, Held, atomic_write, deferred_signals, folder_path, hold, write_text
+from .output import SIGNALS, Held, atomic_write, deferred_signals, entries, folder_path, hold, write_text
 
 #: Figures of a vehicle's summary copied into each row (``qp_solve_us`` flattened).
 METRICS = ("gamma_min", "lambda_min", "fov_retention", "first_loss_s", "max_abs_ex", "max_abs_ey", "rms_exy",
@@ -477,10 +477,10 @@ def sweep(scenario: str | Path = "paper-nominal", grid: Mapping[str, Sequence[An
             raise OutputError(f"out {str(folder)!r} is being written by another sweep")
     try:
         if held is not None:
-            entries = os.listdir(held.path)
-            if entries and not resume:
+            names = entries(held.path)
+            if names and not resume:
                 raise ConfigError(f"out {str(held.path)!r} is not empty; pass resume=True to continue that sweep")
-            if entries:
+            if names:
                 _differs(held.path, request)
                 done_rows, notes = _read_rows(held.path, runs)
         return _execute(source, fixed, runs, grid_map, request, held, done_rows, notes, workers, dask, progress)
