@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import contextlib
 import errno
-import fcntl
 import json
 import os
 import shutil
@@ -28,6 +27,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+try:
+    import fcntl
+except ImportError:  # Windows: folders are not locked (docs/reliability.md)
+    fcntl = None  # type: ignore[assignment]
 
 from . import config
 from .errors import OutputError, ParameterError, ParameterTypeError
@@ -185,7 +189,8 @@ def hold(param: str, path: Path) -> Held | None:
     except OSError as exc:
         raise OutputError(f"{param} {str(path)!r} cannot be opened: {_reason(exc)}") from None
     try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        if fcntl is not None:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except OSError as exc:
         os.close(fd)
         if exc.errno in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):

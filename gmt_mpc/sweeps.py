@@ -380,10 +380,10 @@ def _open_rows(folder: Path, rows: list[dict]) -> Any:
     path = folder / ROWS_FILE
     write_text(path, "".join(_line(r) for r in rows))
     try:
-        fd = os.open(path, os.O_WRONLY | os.O_APPEND | getattr(os, "O_NOFOLLOW", 0))
+        return open(path, "a", encoding="utf-8",  # closed by the caller, after the runs
+                    opener=lambda p, flags: os.open(p, flags | getattr(os, "O_NOFOLLOW", 0)))
     except OSError as exc:
         raise OutputError(f"out {str(path)!r} cannot be opened: {exc.strerror}") from None
-    return os.fdopen(fd, "a", encoding="utf-8")
 
 
 def _line(row: dict) -> str:
@@ -483,34 +483,45 @@ def sweep(scenario: str | Path = "paper-nominal", grid: Mapping[str, Sequence[An
             if names:
                 _differs(held.path, request)
                 done_rows, notes = _read_rows(held.path, runs)
-        return _execute(source, fixed, runs, grid_map, request, held, done_rows, notes, workers, dask, progress)
+        return _execute(_Job(source, fixed, runs, list(grid_map), request), held, done_rows, notes, workers, dask,
+                        progress)
     finally:
         if held is not None:
             held.release()
 
 
-def _execute(source: str, fixed: list[str], runs: list[Run], grid_map: dict[str, list[Any]],
-             request: dict[str, Any], held: Held | None, done_rows: list[dict], notes: list[str],
-             workers: int | None, dask: str | None, progress: bool | None) -> SweepResult:
+@dataclass(frozen=True)
+class _Job:
+    """A validated sweep request: what to run and what it is recorded as."""
+
+    source: str
+    fixed: list[str]
+    runs: list[Run]
+    keys: list[str]
+    request: dict[str, Any]
+
+
+def _execute(job: _Job, held: Held | None, done_rows: list[dict], notes: list[str], workers: int | None,
+             dask: str | None, progress: bool | None) -> SweepResult:
     """Connect, write the manifest, run what is left, and write the tables."""
     import pandas as pd
 
     done = {r["run_id"] for r in done_rows}
-    todo = [r for r in runs if r.run_id not in done]
+    todo = [r for r in job.runs if r.run_id not in done]
     n_workers = workers or os.cpu_count() or 1
     cluster = _Dask(dask) if dask is not None else None  # connected before anything is written
     folder = held.path if held else None
-    meta = {"request": request, "request_sha256": _digest(request), "runs": len(runs)}
+    meta = {"request": job.request, "request_sha256": _digest(job.request), "runs": len(job.runs)}
     results = list(done_rows)
     interrupted = False
-    bar = _bar(len(runs), len(done), progress)
+    bar = _bar(len(job.runs), len(done), progress)
     try:
         if cluster is not None:
-            stream = cluster.run(source, fixed, todo)
+            stream = cluster.run(job.source, job.fixed, todo)
         elif n_workers <= 1 or len(todo) <= 1:
-            stream = _serial(source, fixed, todo)
+            stream = _serial(job.source, job.fixed, todo)
         else:
-            stream = _Workers(source, fixed, min(n_workers, len(todo))).run(todo)
+            stream = _Workers(job.source, job.fixed, min(n_workers, len(todo))).run(todo)
         sink = None
         if folder is not None:
             with deferred_signals():
@@ -519,8 +530,7 @@ def _execute(source: str, fixed: list[str], runs: list[Run], grid_map: dict[str,
         try:
             for rows in stream:
                 if sink is not None:
-                    sink.write("".join(_line(r) for r in rows))  # one write per run
-                    sink.flush()
+                    _append(sink, rows)
                 results += rows
                 if bar is not None:
                     bar.update(1)
@@ -535,20 +545,29 @@ def _execute(source: str, fixed: list[str], runs: list[Run], grid_map: dict[str,
             bar.close()
         if cluster is not None:
             cluster.close()
-    keys = list(grid_map)
-    frame = pd.DataFrame(results)
-    if len(frame):
-        frame = frame.sort_values(["point", "seed", "vehicle"], na_position="first", kind="stable")
-        frame = frame.reset_index(drop=True)
-    agg = aggregate(frame, keys)
-    if folder is not None:
-        try:
-            with deferred_signals():
-                _write(folder, frame, agg, keys)
+    try:  # the tables: a signal now waits until they are whole
+        with deferred_signals():
+            frame = pd.DataFrame(results)
+            if len(frame):
+                frame = frame.sort_values(["point", "seed", "vehicle"], na_position="first", kind="stable")
+                frame = frame.reset_index(drop=True)
+            agg = aggregate(frame, job.keys)
+            if folder is not None:
+                _write(folder, frame, agg, job.keys)
                 _manifest(folder, meta, results, finished=not interrupted, interrupted=interrupted)
-        except KeyboardInterrupt:  # arrived while the tables were written: they are whole
-            interrupted = True
+    except KeyboardInterrupt:
+        interrupted = True
     return SweepResult(frame, agg, folder, interrupted, len(done), notes)
+
+
+def _append(sink: Any, rows: list[dict]) -> None:
+    """Append one run's rows in one write; a failure is an OutputError (the runs before it are kept)."""
+    try:
+        sink.write("".join(_line(r) for r in rows))
+        sink.flush()
+    except OSError as exc:
+        raise OutputError(f"cannot append to {sink.name!r}: {exc.strerror or exc}; the runs before are kept "
+                          "(resume continues)") from None
 
 
 def _manifest(folder: Path, meta: dict[str, Any], results: list[dict], finished: bool, interrupted: bool) -> None:

@@ -413,6 +413,27 @@ def test_resume_keeps_whole_runs(small_sweep, tmp_path, monkeypatch):
     pd.testing.assert_frame_equal(comparable(res.rows), comparable(full.rows))
 
 
+def test_a_full_disk_stops_a_sweep_in_one_line_and_keeps_the_runs_before(tmp_path, monkeypatch):
+    real, calls = sweep_mod._line, []
+
+    def full_after_one_run(row):
+        calls.append(row["run_id"])
+        if len(set(calls)) > 1:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        return real(row)
+
+    monkeypatch.setattr(sweep_mod, "_line", full_after_one_run)
+    out = tmp_path / "sw"
+    with pytest.raises(OutputError, match=r"cannot append to .*rows.jsonl'?: No space left on device; the runs "
+                                          r"before are kept \(resume continues\)$"):
+        sweep("paper-nominal", ["seed=0,1"], workers=1, overrides=FIXED, out=out, progress=False)
+    kept = [json.loads(line) for line in (out / "rows.jsonl").read_text().splitlines()]
+    assert {r["run_id"] for r in kept} == {"0-0"} and len(kept) == 2
+    monkeypatch.setattr(sweep_mod, "_line", real)
+    again = sweep("paper-nominal", ["seed=0,1"], workers=1, overrides=FIXED, out=out, resume=True, progress=False)
+    assert again.skipped == 1 and len(again.rows) == 4 and again.rows["error"].isna().all()
+
+
 def test_a_symlinked_rows_file_is_not_written_through(small_sweep, tmp_path):
     src, _ = small_sweep
     out = tmp_path / "sw"
