@@ -95,6 +95,7 @@ class LinearMPC:
         self._pos = np.arange(self.P) * model.nx + POSITION  # rows of Y that are positions
         self._qps: dict[Layout, ParametricQP] = {}
         self._loops: dict[tuple, ConstrainedMPC] = {}
+        self._answers: dict[tuple[Layout, str], Any] = {}  # (layout, solver) -> the policy's answer
 
     # -- closed form --------------------------------------------------------------------------------
     def solve(self, e: object) -> np.ndarray:
@@ -176,8 +177,12 @@ class LinearMPC:
             ``mpc.constrained(layout, solver).backend.solve(x)``. This method never raises on an
             infeasible problem.
         """
-        layout, x = self._parameter(e, lower, upper, u_min, u_max)
-        return self.constrained(layout, solver).policy.answer(x)
+        fast = _fast_parameter(e, lower, upper, u_min, u_max)
+        layout, x = fast if fast is not None else self._parameter(e, lower, upper, u_min, u_max)
+        loop = self._answers.get((layout, solver))
+        if loop is None:
+            loop = self._answers[(layout, solver)] = self.constrained(layout, solver).policy.answer
+        return loop(x)
 
     def solve_with_fallback(self, e: object, lower: object = None, upper: object = None, u_min: object = None,
                             u_max: object = None, solver: str = "exact", rule: str = "horizon") -> QPResult:
@@ -201,8 +206,6 @@ class LinearMPC:
     def _parameter(self, e: object, lower: object, upper: object, u_min: object, u_max: object
                    ) -> tuple[Layout, np.ndarray]:
         """The layout and the QP parameter ``x = [e, bound values]``, validated."""
-        if type(lower) is float and upper is None and u_min is None and u_max is None and lower - lower == 0:
-            return _layout(1, 0, 0, 0), parameter(_state(e), lower)  # §4.2's problem, the common call
         layout, values = self.bounds(lower, upper, u_min, u_max)
         x = np.empty(3 + values.size)
         x[:3] = _state(e)
@@ -264,6 +267,25 @@ def parameter(e: np.ndarray, lower: float) -> np.ndarray:
     x[:3] = e
     x[3] = lower
     return x
+
+
+def _fast_parameter(e: object, lower: object, upper: object, u_min: object, u_max: object
+                    ) -> tuple[Layout, np.ndarray] | None:
+    """The hot path of :meth:`LinearMPC._parameter`: ``e`` a float64 array of shape (3,) and every bound a
+    Python float or None, all finite, ``u_min <= u_max``; None when the general path must decide."""
+    if type(e) is not np.ndarray or e.shape != (3,) or e.dtype != np.float64:
+        return None
+    values = e.tolist()
+    for b in (lower, upper, u_min, u_max):
+        if b is not None:
+            if type(b) is not float:
+                return None
+            values.append(b)
+    total = sum(values)
+    if total - total != 0.0 or (u_min is not None and u_max is not None and u_min > u_max):  # type: ignore[operator]
+        return None  # a NaN or an infinity, or crossed input bounds: the general path says which
+    return _layout(int(lower is not None), int(upper is not None), int(u_min is not None), int(u_max is not None)), \
+        np.array(values)
 
 
 @functools.cache

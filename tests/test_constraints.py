@@ -9,6 +9,7 @@ and the lexicographic second stage by quadprog on the lifted ``(E, s)`` problem.
 from __future__ import annotations
 
 import contextlib
+import itertools
 from dataclasses import dataclass, replace
 from unittest import mock
 
@@ -85,9 +86,9 @@ def instances(draw, modes=MODES, max_p=10):
 
 @contextlib.contextmanager
 def solver_path(force_nnls: bool):
-    """Force the exact solver's LDP/NNLS path (MAX_CANDIDATES = 0) for solvers built inside."""
+    """Force the exact solver's LDP/NNLS path (METHOD = "nnls") for solvers built inside."""
     if force_nnls:
-        with mock.patch.object(exact_mod, "MAX_CANDIDATES", 0):
+        with mock.patch.object(exact_mod, "METHOD", "nnls"):
             yield
     else:
         yield
@@ -267,7 +268,7 @@ def test_input_bounds_always_hold(inst):
 @example(inst=Instance(g.LinearMPC(g.ErrorModel(0.25, "exact"), 1, 1, [0, 0, 0], 1.0), np.array([0.0, 2.0, 0.0]),
                        0.0, -2.0**-14, None, None, False))  # the NNLS bug's reproducer, found by this test
 def test_against_quadprog_and_least_violation(path, inst):
-    """``default``: enumeration while it has <= MAX_CANDIDATES sets (NNLS above); ``nnls``: always NNLS."""
+    """``default``: the cached regions (NNLS when their walk fails); ``nnls``: always NNLS."""
     m = inst.mpc  # a fresh MPC: the @example instance is shared by both paths, and MPCs cache their solvers
     inst = replace(inst, mpc=g.LinearMPC(m.model, m.P, m.N, m.Q, m.R), force_nnls=path == "nnls")
     r, ref = solved(inst)
@@ -404,11 +405,11 @@ def test_hand_euler_dropped_row_and_clipped_input():
     assert mpc.solve_with_fallback(e, lower=-2.0, u_min=-9.0, u_max=9.0).status == "softened"
 
 
-@pytest.mark.parametrize("cap", [exact_mod.MAX_CANDIDATES, 0], ids=["enumeration", "nnls"])
-def test_nnls_path_detects_near_inconsistent_rows(cap, monkeypatch):
+@pytest.mark.parametrize("method", ["regions", "nnls"])
+def test_nnls_path_detects_near_inconsistent_rows(method, monkeypatch):
     # u >= 100 and u <= 99.99 (both soft): total violation (100 - u)+ + (u - 99.99)+ = 0.01 on [99.99, 100],
     # least cost 1/2 u^2 there at u = 99.99; slack 0.01.
-    monkeypatch.setattr(exact_mod, "MAX_CANDIDATES", cap)
+    monkeypatch.setattr(exact_mod, "METHOD", method)
     r = solve_qp(np.eye(1), [0.0], [[-1.0], [1.0]], [-100.0, 99.99])
     assert r.status == "softened"
     np.testing.assert_allclose(r.u, [99.99], rtol=1e-12)
@@ -447,14 +448,13 @@ def test_degenerate_feasible_optimum_is_optimal():
 # -- 3. the two exact methods ---------------------------------------------------------------------------------
 @SOME
 @given(instances(modes=("all", "vector"), max_p=6))
-def test_nnls_path_equals_enumeration(inst):
+def test_nnls_path_equals_regions(inst):
     layout, values = inst.mpc.bounds(**inst.kwargs)
     qp = inst.mpc.qp(layout)
     enum = ExactSolver(qp)
-    assume(enum.method == "enumeration")
     with solver_path(True):
         ldp = ExactSolver(qp)
-    assert ldp.method == "nnls"
+    assert enum.method == "regions" and ldp.method == "nnls"
     x = np.concatenate([inst.e, values])
     a, b = enum.solve(x), ldp.solve(x)
     scale = 1.0 + float(np.abs(a.u).max())
@@ -599,8 +599,25 @@ def test_refine_mostly_ends_at_the_optimal_active_set():
         solver = ExactSolver(qp)
         guess = solver._independent(tuple(int(i) for i in rng.permutation(m)[: int(rng.integers(0, n + 1))]))
         rows = solver._refine(guess, qp.instance(np.ones(1)))
-        hits += sorted(rows) == sorted(solver._sets[solver._pick(np.ones(1))[0]])
+        hits += sorted(rows) == brute_force_active_set(H, f, A, b)
     assert hits / 300 >= 0.93
+
+
+def brute_force_active_set(H: np.ndarray, f: np.ndarray, A: np.ndarray, b: np.ndarray) -> list[int]:
+    """The optimal active set of a small feasible strictly convex QP, by trying every independent subset:
+    the one whose KKT point has multipliers >= 0 and meets every other row (unique for such a QP)."""
+    n, m = H.shape[0], A.shape[0]
+    for size in range(min(n, m) + 1):
+        for s in itertools.combinations(range(m), size):
+            a_s = A[list(s)]
+            if size and np.linalg.matrix_rank(a_s) < size:
+                continue
+            kkt = np.block([[H, a_s.T], [a_s, np.zeros((size, size))]])
+            sol = np.linalg.solve(kkt, np.r_[-f, b[list(s)]])
+            u, lam = sol[:n], sol[n:]
+            if np.all(lam >= -1e-9) and np.all(A @ u - b <= 1e-9 * (1 + np.abs(b))):
+                return list(s)
+    raise AssertionError("no KKT point: the QP is infeasible")
 
 
 def test_needs_qp_on_the_bound_itself():

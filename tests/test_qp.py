@@ -108,17 +108,12 @@ def test_euler_first_row_is_dropped_and_reported():
 
 
 @given(problems())
-def test_nnls_path_agrees_with_enumeration(p):
+def test_nnls_path_agrees_with_regions(p):
     mpc, e, lower = p
     qp = mpc.constraint_qp
     enum = ExactSolver(qp)
-    original = exact_mod.MAX_CANDIDATES
-    try:
-        exact_mod.MAX_CANDIDATES = 0
-        ldp = ExactSolver(qp)
-    finally:
-        exact_mod.MAX_CANDIDATES = original
-    assert ldp.method == "nnls"
+    ldp = ExactSolver(qp, method="nnls")
+    assert enum.method == "regions" and ldp.method == "nnls"
     x = np.append(e, lower)
     a, b = enum.solve(x), ldp.solve(x)
     assert a.status == b.status
@@ -126,19 +121,17 @@ def test_nnls_path_agrees_with_enumeration(p):
     np.testing.assert_allclose(enum.solve_u(x), a.u, rtol=1e-9, atol=1e-9)
 
 
-def test_large_horizon_uses_nnls_and_is_exact():
+def test_large_horizon_is_exact():
     mpc = g.LinearMPC(g.ErrorModel(0.1, "exact"), P=30, N=20, Q=[500, 500, 1000], R=1.0)
-    solver = mpc.backend("exact")
-    assert solver.method == "nnls"
     e = np.array([-1.99, -5.0, 0.0])  # the closed form dips to -2.09
     r = mpc.solve_constrained(e, lower=-2.0)
     assert r.status == "optimal" and r.active
     np.testing.assert_allclose(r.u, quadprog_solution(mpc, e, -2.0), rtol=1e-7, atol=1e-7)
 
 
-@pytest.mark.parametrize("method_cap", [exact_mod.MAX_CANDIDATES, 0])
-def test_generic_infeasible_qp_reports_and_does_not_raise(method_cap, monkeypatch):
-    monkeypatch.setattr(exact_mod, "MAX_CANDIDATES", method_cap)
+@pytest.mark.parametrize("method", ["regions", "nnls"])
+def test_generic_infeasible_qp_reports_and_does_not_raise(method, monkeypatch):
+    monkeypatch.setattr(exact_mod, "METHOD", method)
     # u <= -1 and u >= 1 cannot both hold
     r = solve_qp(np.eye(1), np.zeros(1), np.array([[1.0], [-1.0]]), np.array([-1.0, -1.0]))
     assert r.status == "softened"
@@ -183,7 +176,7 @@ def test_parametric_qp_drops_only_zero_rows():
 
 def test_nnls_path_on_badly_scaled_random_instances(monkeypatch):
     """Lawson-Hanson's LDP loses digits when |h| >> |G|; the refinement must still end exact."""
-    monkeypatch.setattr(exact_mod, "MAX_CANDIDATES", 0)
+    monkeypatch.setattr(exact_mod, "METHOD", "nnls")
     rng = np.random.default_rng(11)
     for _ in range(200):
         Ts = float(rng.choice([0.005, 0.01, 0.1]))

@@ -1,17 +1,21 @@
 """The built-in exact solver for the fallback QP of eq. (50).
 
-Two exact methods, both ending in a solve of the equality-constrained KKT system of the optimal active set:
+**Critical regions, built lazily** (explicit MPC on the sets met). For an active set ``S`` (linearly
+independent rows) the KKT system gives ``u``, the multipliers ``lambda_S`` and the slacks of the other rows
+as linear maps of the parameter ``x``. They are stacked into one matrix per set, built the first time the
+set is met and cached, so that one matrix product evaluates the candidate answer and every KKT condition.
+For a strictly convex QP exactly one point satisfies them all, so a set whose multipliers and slacks are
+all non-negative (to :data:`~gmt_mpc.qp.kernels.TOL`, relative to each row) gives the optimum. Online:
 
-* **Enumeration** (explicit MPC). For every candidate active set ``S`` (linearly independent rows, at most
-  ``n`` of them) the KKT system gives ``u`` and the multipliers as linear maps of the parameter ``x``;
-  they are precomputed. Online, one matrix product evaluates the multipliers of ``S`` and the slacks of
-  the other rows for every candidate at once, and the candidate whose worst value is largest is taken:
-  for a strictly convex QP exactly one ``u`` satisfies all the KKT conditions, so the candidate with no
-  negative value is the optimum. Used while the number of candidates is small (``P = 3, N = 2``: 4 or 7).
-* **LDP / NNLS** (Lawson & Hanson, *Solving Least Squares Problems*, ch. 23), for large horizons: the QP
-  is turned into a least-distance problem solved by ``scipy.optimize.nnls``; the active set it finds is
-  then re-solved exactly, and checked; a guess that fails the KKT check is finished by a primal active-set
-  method (Nocedal & Wright, *Numerical Optimization*, alg. 16.3).
+1. **Warm start:** the set of the previous call (in MPC it rarely changes).
+2. **Walk:** otherwise the neighbouring set: drop the row of the most negative multiplier, or else add
+   the most violated row (a primal-dual active-set step), until the checks hold; every set visited is
+   cached. A set visited twice or a dependent row ends the walk.
+3. **LDP / NNLS** (Lawson & Hanson, *Solving Least Squares Problems*, ch. 23), the robust path: the QP is
+   turned into a least-distance problem solved by ``scipy.optimize.nnls``; the active set it finds is
+   re-solved exactly and checked; a guess that fails the KKT check is finished by a primal active-set
+   method (Nocedal & Wright, *Numerical Optimization*, alg. 16.3). The set found is cached for the next
+   call.
 
 When no input inside the hard rows (input bounds) meets every soft row (output bounds), the answer is
 the lexicographic one (status ``"softened"``): first the least total violation ``V*`` of the soft rows, a
@@ -21,32 +25,54 @@ half-spaces ``sum_{i in S} (A_i E - b_i) <= V*`` over every subset ``S`` of the 
 the one violated at the current answer (a cutting plane) and re-solves exactly until none is, which takes
 at most one round per distinct ``S`` (capped at :data:`MAX_CUTS`; past it the status is ``"failed"``).
 
-Rows with no input in them (``C B = 0`` under Euler) are left out and reported; see
-:class:`~gmt_mpc.qp.problem.QPResult`.
+Hard simple bounds hold exactly: an active one is copied from the parameter, and an answer is clipped
+into the others. Rows with no input in them (``C B = 0`` under Euler) are left out and reported; see
+:class:`~gmt_mpc.qp.problem.QPResult`. SciPy is imported only by the robust path and the soft phase.
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Mapping
-from itertools import combinations
-from math import comb
 from typing import Any
 
 import numpy as np
-from scipy.linalg import solve_triangular
-from scipy.optimize import nnls
 
 from ..errors import ParameterError, ParameterTypeError, SolverError
 from .kernels import TOL, kkt_holds, kkt_maps, least_violation, primal_active_set, rows_hold
 from .problem import ParametricQP, QPData, QPResult, QPStatus
 
-#: Above this many candidate active sets the solver uses the LDP/NNLS method.
-MAX_CANDIDATES = 4096
-
+#: ``"regions"`` (the default: cached critical regions, then the robust path) or ``"nnls"`` (the robust
+#: path only, a check of the other).
+METHOD = "regions"
 
 #: Most cutting planes of the soft phase; an answer not settled by then is reported as failed.
 MAX_CUTS = 500
+
+#: Smallest scaled check at which an inactive hard bound needs no clip (see ``ExactSolver._from_region``).
+CLIP_MARGIN = 1e-6
+
+#: Most bytes of cached region maps per solver; past it the cache is emptied and refilled.
+CACHE_BYTES = 64 * 2**20
+
+
+_F64 = np.dtype(np.float64)
+#: The fields of a region's record that are the same for every call (see :meth:`QPResult.quick`).
+_RECORD = {"status": QPStatus.OPTIMAL, "slack": 0.0, "solver": "exact", "iterations": None, "message": "region",
+           "max_violation": None, "primal_residual": None, "kkt_residual": None, "validated": None}
+
+
+class _Region:
+    """One active set's maps: ``y = maps @ x`` holds the scaled checks, ``u``, the multipliers, and the
+    bound values used to clip ``u`` (see :meth:`ExactSolver._build`)."""
+
+    __slots__ = ("active", "k", "maps", "order")
+
+    def __init__(self, active: tuple[int, ...], maps: np.ndarray, order: np.ndarray) -> None:
+        self.active = active  # the active rows, sorted
+        self.maps = maps
+        self.order = order  # the row of each check: the active rows (multipliers), then the others (slacks)
+        self.k = len(active)
 
 
 class ExactSolver:
@@ -56,82 +82,174 @@ class ExactSolver:
     ----------
     qp : ParametricQP
         ``H`` must be symmetric positive definite.
+    method : {"regions", "nnls"}, optional
+        Default: :data:`METHOD`. ``"nnls"`` skips the cached regions (every call takes the robust path).
+
+    Attributes
+    ----------
+    hits, walks, robust : int
+        Calls answered by the previous call's set, by a walk, and by the robust path (or the soft phase).
     """
 
     name = "exact"
 
-    def __init__(self, qp: ParametricQP) -> None:
+    def __init__(self, qp: ParametricQP, method: str | None = None) -> None:
         t0 = time.perf_counter()
         self.qp = qp
+        self.method = method or METHOD
+        if self.method not in ("regions", "nnls"):
+            raise ParameterError(f"method ({self.method!r}) must be 'regions' or 'nnls'")
         self.kept = np.array(qp.kept, dtype=int)
         self.dropped = np.array(qp.dropped, dtype=int)
-        self._chol = np.linalg.cholesky(qp.H)  # lower, H = L L'
-        n, k = qp.H.shape[0], self.kept.size
-        self.n_candidates = sum(comb(k, j) for j in range(min(n, k) + 1))
-        self._dropped_violation = -qp.B_q[self.dropped]  # A_j = 0, so A_j u - b_j = -B_q,j x
+        self._chol = np.linalg.cholesky(qp.H)  # lower, H = L L'; raises if H is not positive definite
+        self._n = qp.H.shape[0]
+        self._nc = self.kept.size
         hard = set(qp.hard)
-        self._soft = np.array(qp.soft, dtype=int)
         self._soft_kept = np.array([i for i in qp.kept if i not in hard], dtype=int)
-        # Hard simple bounds, for clipping an answer into them exactly: u[var] <= B_q[row] x (upper), or >=
-        # -B_q[row] x (lower).
-        upper = [(r, j) for r, j, sign in qp.bounds if r in hard and sign > 0]
-        lower = [(r, j) for r, j, sign in qp.bounds if r in hard and sign < 0]
+        # Hard simple bounds: u[var] <= B_q[row] x (sign +1) or u[var] >= -B_q[row] x (sign -1).
+        self._hard_bounds = {r: (j, sign) for r, j, sign in qp.bounds if r in hard}
+        upper = [(r, j) for r, (j, sign) in self._hard_bounds.items() if sign > 0]
+        lower = [(r, j) for r, (j, sign) in self._hard_bounds.items() if sign < 0]
         self._upper_vars = np.array([j for _, j in upper], dtype=int)
         self._upper_map = qp.B_q[[r for r, _ in upper]]
         self._lower_vars = np.array([j for _, j in lower], dtype=int)
         self._lower_map = -qp.B_q[[r for r, _ in lower]]
-        self.method = "enumeration" if self.n_candidates <= MAX_CANDIDATES else "nnls"
-        if self.method == "enumeration":
-            self._build_enumeration()
+        # A bound on every input, each var once, in order (eq. 50's E_min, E_max): a region's maps then give
+        # the bound vectors themselves, and the clip is two vector operations.
+        n = self._n
+        self._box_lo = self._lower_vars.tolist() == list(range(n))
+        self._box_hi = self._upper_vars.tolist() == list(range(n))
+        self._box = bool(self._upper_vars.size or self._lower_vars.size)
+        # Otherwise (some inputs bounded, e.g. by solve_qp) the clip indexes the bounded ones.
+        self._box_vectors = (self._box_lo or not self._lower_vars.size) and (self._box_hi or not self._upper_vars.size)
+        # Rounding of u and of a check is below (p + n + 2) eps |x|_inf in the checks' scaled units.
+        self._x_big = CLIP_MARGIN / (4.0 * (qp.B_q.shape[1] + n + 2) * np.finfo(float).eps)
+        self._dropped_map = -qp.B_q[self.dropped]  # A_j = 0, so A_j u - b_j = -B_q,j x
+        tail = [np.zeros((0, qp.B_q.shape[1]))]
+        if self._box_lo:
+            tail.append(self._lower_map)
+        if self._box_hi:
+            tail.append(self._upper_map)
+        tail.append(self._dropped_map)
+        self._tail = np.vstack(tail)
+        nc, m = self._nc, qp.A.shape[0]
+        self._u = slice(nc, nc + n)
+        self._lam = slice(nc + n, nc + n + m)
+        off = nc + n + m
+        self._lo = slice(off, off + n) if self._box_lo else None
+        off += n if self._box_lo else 0
+        self._hi = slice(off, off + n) if self._box_hi else None
+        self._dv = slice(off + (n if self._box_hi else 0), None)
+        self._regions: dict[tuple[int, ...], _Region | None] = {}
+        self._bytes = 0
+        self._last: _Region | None = None
+        self.hits = self.walks = self.robust = 0
+        if self.method == "regions":
+            self._last = self._region(())
         self.build_s = time.perf_counter() - t0
 
-    # -- enumeration ------------------------------------------------------------------------------------
-    def _build_enumeration(self) -> None:
-        qp, kept = self.qp, self.kept
-        n = qp.H.shape[0]
-        sets, u_maps, lam_maps, checks, scales = [], [], [], [], []
-        for size in range(min(n, kept.size) + 1):
-            for s in combinations(kept.tolist(), size):
-                a_s = qp.A[list(s)]
-                if size and np.linalg.matrix_rank(a_s) < size:
-                    continue
-                u_map, lam_map = kkt_maps(qp.H, a_s, qp.F_q, qp.B_q[list(s)])
-                rest = [j for j in kept.tolist() if j not in s]
-                slack_map = qp.B_q[rest] - qp.A[rest] @ u_map  # b_j - A_j u >= 0
-                check = np.vstack([lam_map, slack_map])
-                sets.append(s)
-                u_maps.append(u_map)
-                lam_maps.append(lam_map)
-                checks.append(check)
-                scales.append(1.0 / np.maximum(np.abs(check).sum(axis=1), 1e-300))
-        self._sets = sets
-        self._u_maps = np.array(u_maps)  # (n_cand, n, nx)
-        self._lam_maps = lam_maps
-        self._set_rows = [np.array(s, dtype=int) for s in sets]
-        self._nk = kept.size
-        # Scale each check row so that candidates compare on the same footing.
-        self._checks = (np.vstack(checks) * np.concatenate(scales)[:, None]) if kept.size else None
-        self._ncand = len(sets)
+    # -- regions ----------------------------------------------------------------------------------------
+    def _region(self, active: tuple[int, ...]) -> _Region | None:
+        """The cached region of a sorted active set, built on first use; None if its rows are dependent."""
+        if active in self._regions:
+            return self._regions[active]
+        reg = self._build(active)
+        if self._bytes > CACHE_BYTES:
+            self._regions.clear()
+            self._bytes = 0
+        self._regions[active] = reg
+        self._bytes += reg.maps.nbytes if reg is not None else 0
+        return reg
 
-    def _pick(self, x: np.ndarray) -> tuple[int, float]:
-        """Index of the optimal candidate and its worst (scaled) check value."""
-        if self._checks is None:
-            return 0, 0.0
-        worst = (self._checks @ x).reshape(self._ncand, self._nk).min(axis=1)
-        i = int(worst.argmax())
-        return i, float(worst[i])
+    def _build(self, active: tuple[int, ...]) -> _Region | None:
+        """``maps`` = ``[checks; u; multipliers; lower bounds; upper bounds; dropped rows]`` as maps of ``x``.
+
+        Checks: the multipliers of ``active``, then the slacks ``b_j - A_j u`` of the other kept rows, each
+        scaled by its row's 1-norm so that one tolerance fits all. An active hard bound's ``u`` is the
+        bound's value itself (so it holds exactly).
+        """
+        qp, rows = self.qp, list(active)
+        if rows and np.linalg.matrix_rank(qp.A[rows]) < len(rows):
+            return None
+        u_map, lam_map = kkt_maps(qp.H, qp.A[rows], qp.F_q, qp.B_q[rows])
+        for r in rows:
+            if r in self._hard_bounds:
+                j, sign = self._hard_bounds[r]
+                u_map[j] = sign * qp.B_q[r]
+        rest = [j for j in self.kept.tolist() if j not in active]
+        check = np.vstack([lam_map, qp.B_q[rest] - qp.A[rest] @ u_map])
+        check /= np.maximum(np.abs(check).sum(axis=1), 1e-300)[:, None]
+        lam_full = np.zeros((qp.A.shape[0], qp.B_q.shape[1]))
+        lam_full[rows] = lam_map
+        maps = np.ascontiguousarray(np.vstack([check, u_map, lam_full, self._tail]))
+        return _Region(active, maps, np.array([*rows, *rest], dtype=int))
+
+    def _walk(self, reg: _Region, y: np.ndarray, x: np.ndarray) -> tuple[_Region, np.ndarray, float] | None:
+        """From ``reg``, whose checks fail at ``x`` (``y = reg.maps @ x``), to the region whose checks hold:
+        ``(region, y, worst check)``, or None when the walk revisits a set or meets a dependent row."""
+        nc = self._nc
+        visited = {reg.active}
+        for _ in range(nc + self._n + 1):
+            c = y[:nc]
+            k = reg.k
+            if k and c[:k].min() < -TOL:  # drop the row of the most negative multiplier
+                drop = reg.order[int(c[:k].argmin())]
+                nxt = tuple(r for r in reg.active if r != drop)
+            else:  # add the most violated row
+                add = int(reg.order[k + int(c[k:].argmin())])
+                nxt = tuple(sorted((*reg.active, add)))
+            if nxt in visited or len(nxt) > self._n:
+                return None
+            cand = self._region(nxt)
+            if cand is None:
+                return None
+            visited.add(nxt)
+            reg = cand
+            y = reg.maps.dot(x)
+            worst = min(y[:nc].tolist())
+            if worst >= -TOL:
+                return reg, y, worst
+        return None
+
+    def _from_region(self, reg: _Region, y: np.ndarray, worst: float, x: np.ndarray) -> QPResult:
+        """The record of a region's answer (no copies: ``u`` and the multipliers are views of ``y``).
+
+        ``worst`` is the smallest scaled check. An active hard bound holds exactly by construction; an
+        inactive one holds exactly when every check is at least :data:`CLIP_MARGIN` and ``|x|`` is below
+        ``self._x_big`` (rounding of ``u`` is then smaller than its slack), else ``u`` is clipped.
+        """
+        u = y[self._u]
+        if self._box and (worst < CLIP_MARGIN or max(map(abs, x.tolist())) > self._x_big):
+            if not self._box_vectors:
+                self._clip(u, x)
+            else:
+                if self._lo is not None:
+                    np.maximum(u, y[self._lo], out=u)
+                if self._hi is not None:
+                    np.minimum(u, y[self._hi], out=u)
+        r = object.__new__(QPResult)  # QPResult.quick, inlined: this is the hot path
+        d = r.__dict__
+        d.update(_RECORD)
+        d["u"] = u
+        d["active"] = reg.active
+        d["multipliers"] = y[self._lam]
+        d["dropped"] = self.qp.dropped
+        if self.dropped.size:
+            worst_dropped = float(y[self._dv].max())
+            if worst_dropped > 0.0:
+                d["slack"], d["status"] = worst_dropped, QPStatus.SOFTENED
+        return r
 
     def solve_u(self, x: np.ndarray) -> np.ndarray:
-        """Only the optimal input sequence for parameter ``x`` (the fast path of the closed loop)."""
-        if self.method == "enumeration":
-            i, worst = self._pick(x)
-            if worst >= -TOL:
-                return self._u_maps[i] @ x
+        """Only the optimal input sequence for parameter ``x``."""
         return self.solve(x).u
 
     # -- nnls -------------------------------------------------------------------------------------------
     def _active_set_nnls(self, data: QPData) -> tuple[int, ...] | None:
         """Active set of the kept rows by LDP -> NNLS; ``None`` if the kept rows are infeasible."""
+        from scipy.linalg import solve_triangular
+        from scipy.optimize import nnls
+
         kept = self.kept
         if kept.size == 0:  # nothing to constrain (and scipy's nnls crashes on an empty matrix)
             return ()
@@ -188,31 +306,37 @@ class ExactSolver:
         QPResult
             ``status`` is ``"optimal"``, ``"softened"`` (see the module docstring) or, only if the hard rows
             themselves cannot hold or an iteration limit is hit, ``"failed"``; ``slack`` is the largest
-            violation of a soft row.
+            violation of a soft row. ``message`` names the path: ``"region"`` or ``"nnls"``.
         """
+        if type(x) is not np.ndarray or x.dtype is not _F64:
+            x = np.asarray(x, dtype=float)
+        reg = self._last
+        if reg is not None:
+            y = reg.maps.dot(x)
+            worst = min(y[: self._nc].tolist()) if self._nc else 1.0
+            if worst >= -TOL:  # the previous call's set: the hot path
+                self.hits += 1
+                return self._from_region(reg, y, worst, x)
+            found = self._walk(reg, y, x)
+            if found is not None:
+                self.walks += 1
+                self._last = found[0]
+                return self._from_region(*found, x)
+        self.robust += 1
         qp = self.qp
-        x = np.asarray(x, dtype=float)
         lam = np.zeros(qp.A.shape[0])
         ok = True
-        if self.method == "enumeration":
-            i, worst = self._pick(x)
-            if worst >= -TOL:  # every kept row holds: this candidate is the optimum (the fast path)
-                lam[self._set_rows[i]] = self._lam_maps[i] @ x
-                return self._result(self._clip(self._u_maps[i] @ x, x), x, lam, self._sets[i], True, True, None)
-            data = qp.instance(x)
-            u, lam, ok = self._soften(data, x)
-            return self._result(self._clip(u, x), x, lam, (), False, ok, data)
         data = qp.instance(x)
-        found = self._active_set_nnls(data)
-        active = found or ()
+        found_set = self._active_set_nnls(data)
+        active = found_set or ()
         # Re-solve the KKT system of the active set found (exact to rounding), then check it: LDP's
         # infeasibility test misses nearly inconsistent rows, and its active set may be a guess.
         rows = list(active)
         u_col, lam_s = kkt_maps(qp.H, qp.A[rows], data.f[:, None], data.b[rows, None])
         u = u_col[:, 0]
         lam[rows] = lam_s[:, 0]
-        feasible = found is not None and kkt_holds(data, self.kept, u, lam)
-        if found is not None and not feasible and rows_hold(data, self.kept, u):
+        feasible = found_set is not None and kkt_holds(data, self.kept, u, lam)
+        if found_set is not None and not feasible and rows_hold(data, self.kept, u):
             u, lam_k, ok = primal_active_set(data.H, data.f, data.A[self.kept], data.b[self.kept], u)
             lam[:] = 0.0
             lam[self.kept] = lam_k
@@ -220,17 +344,24 @@ class ExactSolver:
         if not feasible:  # a kept row that the answer breaks: the soft phase finds the least violation
             u, lam, ok = self._soften(data, x)
             active = ()
+        elif self._last is not None:  # the answer of this set's region, which warm-starts the next call
+            reg = self._region(tuple(sorted(active)))
+            if reg is not None:
+                y = reg.maps.dot(x)
+                worst = min(y[: self._nc].tolist()) if self._nc else 1.0
+                if worst >= -TOL:  # the same answer for the same x, whichever path found the set
+                    self._last = reg
+                    return self._from_region(reg, y, worst, x)
         return self._result(self._clip(u, x), x, lam, active, feasible, ok, data)
 
     def _result(self, u: np.ndarray, x: np.ndarray, lam: np.ndarray, active: tuple[int, ...], feasible: bool,
-                ok: bool, data: QPData | None) -> QPResult:
+                ok: bool, data: QPData) -> QPResult:
         """The record: ``feasible`` says the kept rows were found to hold (else the soft phase answered)."""
         qp = self.qp
         # Rows with no input: their violation is -b_j, whatever u is.
-        dropped = float(np.max(self._dropped_violation @ x, initial=0.0)) if self.dropped.size else 0.0
+        dropped = float(np.max(self._dropped_map @ x, initial=0.0)) if self.dropped.size else 0.0
         slack = dropped
         if not feasible:
-            data = data or qp.instance(x)
             soft_kept = self._soft_kept
             g = data.A[soft_kept] @ u - data.b[soft_kept]
             scale = 1.0 + float(np.max(np.abs(data.b[soft_kept]), initial=0.0))
@@ -243,8 +374,8 @@ class ExactSolver:
             status, slack = QPStatus.OPTIMAL, 0.0
         else:
             status = QPStatus.SOFTENED
-        return QPResult(u=u, status=status, slack=max(slack, 0.0), active=tuple(active), multipliers=lam,
-                        solver=self.name, dropped=qp.dropped, message=self.method)
+        return QPResult(u=u, status=status, slack=max(slack, 0.0), active=tuple(sorted(active)), multipliers=lam,
+                        solver=self.name, dropped=qp.dropped, message="nnls")
 
     def _clip(self, u: np.ndarray, x: np.ndarray) -> np.ndarray:
         """``u`` inside the hard simple bounds exactly (an answer may miss them by rounding)."""
