@@ -95,7 +95,7 @@ class LinearMPC:
         self._pos = np.arange(self.P) * model.nx + POSITION  # rows of Y that are positions
         self._qps: dict[Layout, ParametricQP] = {}
         self._loops: dict[tuple, ConstrainedMPC] = {}
-        self._answers: dict[tuple[Layout, str], Any] = {}  # (layout, solver) -> the policy's answer
+        self._answers: dict[tuple, Any] = {}  # (which scalar bounds, solver) -> the policy's answer
 
     # -- closed form --------------------------------------------------------------------------------
     def solve(self, e: object) -> np.ndarray:
@@ -177,12 +177,21 @@ class LinearMPC:
             ``mpc.constrained(layout, solver).backend.solve(x)``. This method never raises on an
             infeasible problem.
         """
-        fast = _fast_parameter(e, lower, upper, u_min, u_max)
-        layout, x = fast if fast is not None else self._parameter(e, lower, upper, u_min, u_max)
-        loop = self._answers.get((layout, solver))
-        if loop is None:
-            loop = self._answers[(layout, solver)] = self.constrained(layout, solver).policy.answer
-        return loop(x)
+        # The hot path: e a float64 array of shape (3,), the bounds Python floats or None, all finite and
+        # u_min <= u_max (else the general path validates and says what is wrong).
+        if type(e) is np.ndarray and e.shape == (3,) and e.dtype is _F64 and \
+                {type(lower), type(upper), type(u_min), type(u_max)} <= _SCALAR:
+            values = e.tolist() + [b for b in (lower, upper, u_min, u_max) if b is not None]
+            total = sum(values)
+            if total - total == 0.0 and (u_min is None or u_max is None or u_min <= u_max):  # type: ignore[operator]
+                key = (lower is not None, upper is not None, u_min is not None, u_max is not None, solver)
+                answer = self._answers.get(key)
+                if answer is None:
+                    layout = _layout(*(int(k) for k in key[:4]))
+                    answer = self._answers[key] = self.constrained(layout, solver).policy.answer
+                return answer(np.array(values))
+        layout, x = self._parameter(e, lower, upper, u_min, u_max)
+        return self.constrained(layout, solver).policy.answer(x)
 
     def solve_with_fallback(self, e: object, lower: object = None, upper: object = None, u_min: object = None,
                             u_max: object = None, solver: str = "exact", rule: str = "horizon") -> QPResult:
@@ -269,29 +278,14 @@ def parameter(e: np.ndarray, lower: float) -> np.ndarray:
     return x
 
 
-def _fast_parameter(e: object, lower: object, upper: object, u_min: object, u_max: object
-                    ) -> tuple[Layout, np.ndarray] | None:
-    """The hot path of :meth:`LinearMPC._parameter`: ``e`` a float64 array of shape (3,) and every bound a
-    Python float or None, all finite, ``u_min <= u_max``; None when the general path must decide."""
-    if type(e) is not np.ndarray or e.shape != (3,) or e.dtype != np.float64:
-        return None
-    values = e.tolist()
-    for b in (lower, upper, u_min, u_max):
-        if b is not None:
-            if type(b) is not float:
-                return None
-            values.append(b)
-    total = sum(values)
-    if total - total != 0.0 or (u_min is not None and u_max is not None and u_min > u_max):  # type: ignore[operator]
-        return None  # a NaN or an infinity, or crossed input bounds: the general path says which
-    return _layout(int(lower is not None), int(upper is not None), int(u_min is not None), int(u_max is not None)), \
-        np.array(values)
-
-
 @functools.cache
 def _layout(*sizes: int) -> Layout:
     """One Layout object per shape (built once: the hot path hashes it)."""
     return Layout(*sizes)
+
+
+_F64 = np.dtype(np.float64)
+_SCALAR = frozenset({float, type(None)})
 
 
 def _bound(name: str, value: object, size: int) -> np.ndarray:

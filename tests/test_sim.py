@@ -156,6 +156,8 @@ class _Fault:
         good = self.exact.solve(x)
         if self.kind == "garbage":  # says "optimal", but u breaks the KKT conditions
             return dataclasses.replace(good, u=good.u + 5.0)
+        if self.kind == "short":  # says "optimal", but u is one input short
+            return dataclasses.replace(good, u=good.u[:-1])
         time.sleep(0.12)  # longer than the 0.1 s guidance period
         return good
 
@@ -163,7 +165,7 @@ class _Fault:
 
 
 @pytest.mark.parametrize(("kind", "counter"), [("raise", "qp_backend_errors"), ("garbage", "qp_invalid"),
-                                                ("late", "qp_deadline_misses")])
+                                                ("short", "qp_invalid"), ("late", "qp_deadline_misses")])
 def test_a_faulty_backend_falls_back_to_exact_and_is_counted(monkeypatch, kind, counter):
     monkeypatch.setitem(registry._CUSTOM, "faulty", lambda qp, settings: _Fault(qp, settings, kind))
     _, s = summary("paper-nominal", *reference.OVERRIDES, "translational.qp_solver=faulty")

@@ -101,7 +101,10 @@ class ExactSolver:
             raise ParameterError(f"method ({self.method!r}) must be 'regions' or 'nnls'")
         self.kept = np.array(qp.kept, dtype=int)
         self.dropped = np.array(qp.dropped, dtype=int)
-        self._chol = np.linalg.cholesky(qp.H)  # lower, H = L L'; raises if H is not positive definite
+        try:
+            self._chol = np.linalg.cholesky(qp.H)  # lower, H = L L'
+        except np.linalg.LinAlgError:
+            raise ParameterError("H must be symmetric positive definite (eq. 49: R > 0)") from None
         self._n = qp.H.shape[0]
         self._nc = self.kept.size
         hard = set(qp.hard)
@@ -124,6 +127,7 @@ class ExactSolver:
         self._box_vectors = (self._box_lo or not self._lower_vars.size) and (self._box_hi or not self._upper_vars.size)
         # Rounding of u and of a check is below (p + n + 2) eps |x|_inf in the checks' scaled units.
         self._x_big = CLIP_MARGIN / (4.0 * (qp.B_q.shape[1] + n + 2) * np.finfo(float).eps)
+        self._has_dropped = bool(self.dropped.size)
         self._dropped_map = -qp.B_q[self.dropped]  # A_j = 0, so A_j u - b_j = -B_q,j x
         tail = [np.zeros((0, qp.B_q.shape[1]))]
         if self._box_lo:
@@ -234,7 +238,7 @@ class ExactSolver:
         d["active"] = reg.active
         d["multipliers"] = y[self._lam]
         d["dropped"] = self.qp.dropped
-        if self.dropped.size:
+        if self._has_dropped:
             worst_dropped = float(y[self._dv].max())
             if worst_dropped > 0.0:
                 d["slack"], d["status"] = worst_dropped, QPStatus.SOFTENED

@@ -8,7 +8,6 @@ and the checks that keep the solver from reporting success on a wrong answer.
 from __future__ import annotations
 
 import numpy as np
-from scipy.optimize import linprog
 
 from .problem import QPData
 
@@ -30,10 +29,11 @@ def kkt_maps(h: np.ndarray, a_s: np.ndarray, fq: np.ndarray, bq_s: np.ndarray) -
     return sol[:n], sol[n:]
 
 
-
 def least_violation(a_s: np.ndarray, b_s: np.ndarray, a_h: np.ndarray, b_h: np.ndarray, n: int
                      ) -> np.ndarray | None:
     """An input inside ``a_h u <= b_h`` of least ``sum max(0, a_s u - b_s)`` (an LP); None if there is none."""
+    from scipy.optimize import linprog  # the soft phase only: not imported by the hot path
+
     ns, nh = a_s.shape[0], a_h.shape[0]
     a_ub = np.block([[a_s, -np.eye(ns)], [a_h, np.zeros((nh, ns))]])
     res = linprog(np.r_[np.zeros(n), np.ones(ns)], A_ub=a_ub, b_ub=np.r_[b_s, b_h],

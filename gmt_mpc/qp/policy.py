@@ -37,12 +37,12 @@ class Fallback:
         self.exact = exact
         self.trusted = backend is exact  # exact by construction; every other answer is validated
         self.deadline_us = deadline_us
+        if self.trusted and deadline_us == math.inf:  # the policy could only replace its answer by its own
+            self.answer = backend.solve  # type: ignore[method-assign]
 
     def answer(self, x: np.ndarray) -> QPResult:
-        """The result alone, for callers that need no time: the exact solver with no deadline is called
-        directly (the policy could only replace its answer by its own)."""
-        if self.trusted and self.deadline_us == math.inf:
-            return self.backend.solve(x)
+        """The result alone, for callers that need no time (the exact solver with no deadline is then
+        its own ``solve``)."""
         return self.solve(x)[0]
 
     def solve(self, x: np.ndarray) -> tuple[QPResult, QPStatus, float]:

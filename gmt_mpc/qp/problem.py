@@ -90,6 +90,14 @@ class ParametricQP:
     bounds: tuple[tuple[int, int, float], ...] = field(init=False)
 
     def __post_init__(self) -> None:
+        n, m, p = self.H.shape[0], self.A.shape[0], self.F_q.shape[1] if self.F_q.ndim == 2 else -1
+        for name, arr, shape in (("H", self.H, (n, n)), ("A", self.A, (m, n)), ("F_q", self.F_q, (n, p)),
+                                 ("B_q", self.B_q, (m, p))):
+            if arr.shape != shape:
+                raise ParameterError(f"{name} has shape {arr.shape}, must be {shape} for H {self.H.shape}, "
+                                     f"A {self.A.shape}, F_q {self.F_q.shape}")
+            if not np.all(np.isfinite(arr)):
+                raise ParameterError(f"{name} must be finite (it holds NaN or infinity)")
         scale = max(float(np.max(np.abs(self.A), initial=0.0)), 1.0)
         zero = np.max(np.abs(self.A), axis=1, initial=0.0) <= ZERO_ROW_TOL * scale
         if any(zero[i] for i in self.hard):
@@ -232,8 +240,8 @@ def validate(result: QPResult, qp: QPData, tol: float = VALIDATION_TOL) -> QPRes
     soft rows on purpose; it passes when ``u`` is finite and the hard rows hold (its optimality is that of
     a lexicographic problem, checked by the exact solver's tests, not by the KKT conditions of this QP).
     """
-    if not np.all(np.isfinite(result.u)):
-        return replace(result, validated=False)
+    if np.shape(result.u) != (qp.H.shape[0],) or not np.all(np.isfinite(result.u)):
+        return replace(result, validated=False)  # a u of the wrong length or with NaN cannot be used
     if result.status == QPStatus.SOFTENED:
         hard = list(qp.hard)
         worst = float(np.max(qp.A[hard] @ result.u - qp.b[hard], initial=0.0))
