@@ -95,6 +95,7 @@ class LinearMPC:
         self._pos = np.arange(self.P) * model.nx + POSITION  # rows of Y that are positions
         self._qps: dict[Layout, ParametricQP] = {}
         self._loops: dict[tuple, ConstrainedMPC] = {}
+        self._answers: dict[tuple, Any] = {}  # (which scalar bounds, solver) -> the policy's answer
 
     # -- closed form --------------------------------------------------------------------------------
     def solve(self, e: object) -> np.ndarray:
@@ -176,6 +177,19 @@ class LinearMPC:
             ``mpc.constrained(layout, solver).backend.solve(x)``. This method never raises on an
             infeasible problem.
         """
+        # The hot path: e a float64 array of shape (3,), the bounds Python floats or None, all finite and
+        # u_min <= u_max (else the general path validates and says what is wrong).
+        if type(e) is np.ndarray and e.shape == (3,) and e.dtype is _F64 and \
+                {type(lower), type(upper), type(u_min), type(u_max)} <= _SCALAR:
+            values = e.tolist() + [b for b in (lower, upper, u_min, u_max) if b is not None]
+            total = sum(values)
+            if total - total == 0.0 and (u_min is None or u_max is None or u_min <= u_max):  # type: ignore[operator]
+                key = (lower is not None, upper is not None, u_min is not None, u_max is not None, solver)
+                answer = self._answers.get(key)
+                if answer is None:
+                    layout = _layout(*(int(k) for k in key[:4]))
+                    answer = self._answers[key] = self.constrained(layout, solver).policy.answer
+                return answer(np.array(values))
         layout, x = self._parameter(e, lower, upper, u_min, u_max)
         return self.constrained(layout, solver).policy.answer(x)
 
@@ -201,8 +215,6 @@ class LinearMPC:
     def _parameter(self, e: object, lower: object, upper: object, u_min: object, u_max: object
                    ) -> tuple[Layout, np.ndarray]:
         """The layout and the QP parameter ``x = [e, bound values]``, validated."""
-        if type(lower) is float and upper is None and u_min is None and u_max is None and lower - lower == 0:
-            return _layout(1, 0, 0, 0), parameter(_state(e), lower)  # §4.2's problem, the common call
         layout, values = self.bounds(lower, upper, u_min, u_max)
         x = np.empty(3 + values.size)
         x[:3] = _state(e)
@@ -270,6 +282,10 @@ def parameter(e: np.ndarray, lower: float) -> np.ndarray:
 def _layout(*sizes: int) -> Layout:
     """One Layout object per shape (built once: the hot path hashes it)."""
     return Layout(*sizes)
+
+
+_F64 = np.dtype(np.float64)
+_SCALAR = frozenset({float, type(None)})
 
 
 def _bound(name: str, value: object, size: int) -> np.ndarray:
