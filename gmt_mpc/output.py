@@ -286,13 +286,12 @@ def write_run(result: SimResult, folder: Path, plots: bool = True) -> dict[str, 
     then raises one :class:`~gmt_mpc.errors.OutputError` that says what was kept.
     """
     written: list[str] = []
-    summary = summarise(result)
 
     def put(name: str, write: Callable[[Path], None]) -> None:
         atomic_write(folder / name, write)
         written.append(name)
 
-    interrupted, failure = False, None
+    interrupted, failure, notes = False, None, []
     try:
         put("scenario.toml", lambda p: p.write_text(config.dumps(result.scenario), encoding="utf-8"))
         cols, table = guidance_table(result)
@@ -311,17 +310,19 @@ def write_run(result: SimResult, folder: Path, plots: bool = True) -> dict[str, 
             save_figures(result, folder, lambda path, write: put(path.name, write))
     except KeyboardInterrupt:
         interrupted = True
-        summary["notes"].append("interrupted while writing the results; files lists what was written")
+        notes.append("interrupted while writing the results; files lists what was written")
     except OutputError as exc:
         failure = str(exc)
-        summary["notes"].append(f"{failure}; files lists what was written")
-    summary["files"] = list(written)
-    try:
-        with deferred_signals():
+        notes.append(f"{failure}; files lists what was written")
+    with deferred_signals():  # the summary is written whatever arrives now
+        summary = summarise(result)
+        summary["notes"] += notes
+        summary["files"] = list(written)
+        try:
             put(SUMMARY, lambda p: p.write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n",
                                                 encoding="utf-8"))
-    except OutputError as exc:
-        failure = failure or str(exc)
+        except OutputError as exc:
+            failure = failure or str(exc)
     if failure:
         raise OutputError(f"{failure}; kept in {str(folder)!r}: {', '.join(written) or 'nothing'}")
     if interrupted:
