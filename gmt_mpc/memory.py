@@ -57,8 +57,8 @@ def estimate(scenario: Scenario) -> dict[str, tuple[float, str]]:
     out: dict[str, tuple[float, str]] = {}
     for name, loop, Ts in (("translational", scenario.translational, 1.0 / rates.guidance_hz),
                            ("rotational", scenario.rotational, 1.0 / rates.control_hz)):
-        P = float(horizon_steps(f"{name}.P", loop.P, Ts))
-        out[f"{name}.P"] = (MPC_OVERHEAD * 8.0 * (3.0 * P) ** 2, "the MPC's prediction weights (eq. 49)")
+        rows = 3.0 * float(horizon_steps(f"{name}.P", loop.P, Ts))  # rows * rows: inf, not OverflowError
+        out[f"{name}.P"] = (MPC_OVERHEAD * 8.0 * rows * rows, "the MPC's prediction weights (eq. 49)")
     logs = 2.0 * 8.0 * (n_c * (nv * CONTROL_FLOATS + EXOGENOUS_FLOATS) + n_g * nv * GUIDANCE_FLOATS)
     out["duration_s"] = (logs, f"the logs of {n_c:.3g} control steps at rates.control_hz ({rates.control_hz:g})")
     n = rates.steps_per_guidance

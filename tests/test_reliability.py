@@ -508,7 +508,7 @@ def test_a_scenario_name_cannot_become_a_path(capsys, tmp_path, monkeypatch, nam
 @pytest.mark.parametrize(("override", "key"), [
     ("duration_s=1e6", "duration_s"), ("duration_s=1e308", "duration_s"), ("rotational.P=100000", "rotational.P"),
     ("translational.P=1000000", "translational.P"), ("rates.control_hz=1e7", "duration_s"),
-    ("rates.plant_substeps=1000000", "rates.plant_substeps"),
+    ("rates.plant_substeps=1000000", "rates.plant_substeps"), ('translational.P="1e300s"', "translational.P"),
 ])
 def test_sizes_that_cannot_fit_are_refused_before_allocating(capsys, monkeypatch, override, key):
     monkeypatch.setattr(memory, "available", lambda: 16e9)  # the same rule on any machine
