@@ -133,6 +133,8 @@ def plan(scenario: str | Path, grid: Mapping[str, Sequence[Any]], seeds: int | S
         try:
             sc = load(scenario, probe.overrides(overrides))
         except ConfigError as exc:
+            if not values:
+                raise
             raise ConfigError(f"grid {', '.join(f'{k}={v!r}' for k, v in values)}: {exc}") from None
         runs += [Run(point, values, s, sc.vehicles) for s in seed_list]
     return runs
@@ -443,6 +445,8 @@ def sweep(scenario: str | Path = "paper-nominal", grid: Mapping[str, Sequence[An
     SweepResult
         Rows and aggregate as pandas DataFrames.
     """
+    if not isinstance(scenario, str | os.PathLike):
+        raise ParameterTypeError(f"scenario ({scenario!r}) must be a bundled scenario name or a path to a TOML file")
     source = str(scenario)
     grid_map = _grid(grid)
     if "seed" in grid_map:

@@ -485,10 +485,13 @@ def test_grid_seed_gives_each_row_its_own_seed():
     ({"grid": {"translational.N": [2]}, "seeds": [0, -1]}, ConfigError, r"seeds \(-1\) must be an integer >= 0"),
     ({"grid": {"translational.N": [2]}, "seeds": 0}, ConfigError, r"seeds \(0\) must be at least 1"),
     ({"grid": {"translational.N": [2]}, "seeds": "3"}, ParameterTypeError, "must be a count or a list"),
+    ({"grid": ["seed=1"], "scenario": 123}, ParameterTypeError, r"scenario \(123\) must be a bundled scenario"),
+    ({"grid": ["seed=1"], "out": 123}, ParameterTypeError, r"out \(123\) must be a path"),
+    ({"grid": ["seed=1"], "overrides": [3]}, ParameterTypeError, r"overrides \(3\) must be 'KEY=VALUE' strings"),
 ])
 def test_bad_sweep_arguments_raise_the_packages_errors(kw, error, match):
     with pytest.raises(error, match=match):
-        sweep("paper-nominal", **{"overrides": FIXED, "progress": False, **kw})
+        sweep(**{"scenario": "paper-nominal", "overrides": FIXED, "progress": False, **kw})
 
 
 # -- escapes -----------------------------------------------------------------------------------------------
@@ -614,6 +617,9 @@ def test_a_bundled_name_is_the_bundled_scenario_and_says_so(tmp_path, monkeypatc
 def test_api_type_errors_are_the_packages_own():
     with pytest.raises(ParameterTypeError, match=r"source \(123\) must be a bundled scenario name or a path"):
         gmt_mpc.load_scenario(123)
+    with pytest.raises(ParameterTypeError, match=r"overrides \(5\) must be a list of 'KEY=VALUE' strings"):
+        gmt_mpc.load_scenario("paper-nominal", 5)
+    assert gmt_mpc.load_scenario("paper-nominal", "seed=3").seed == 3  # one string is one override
     with pytest.raises(ParameterTypeError, match=r"e \('abc'\) must be a vector of 3 real numbers"):
         gmt_mpc.LinearMPC(gmt_mpc.ErrorModel(0.1), 10, 3, (1.0, 1.0, 1.0), 1.0).solve("abc")
     with pytest.raises(ParameterTypeError, match=r"scenario \(3.5\) must be a Scenario"):

@@ -95,10 +95,14 @@ def load(source: str | Path = "paper-nominal", overrides: tuple[str, ...] | list
     source : str or path
         A bundled scenario name (``gmt_mpc.config.bundled()``) or a TOML file.
     overrides : sequence of str
-        ``"section.key=value"`` assignments (the CLI's ``--set``).
+        ``"section.key=value"`` assignments (the CLI's ``--set``); one string is one assignment.
     **changes
         Top-level fields to replace (``seed=3``, ``duration_s=20.0``).
     """
+    if isinstance(overrides, str):  # one override
+        overrides = [overrides]
+    if not isinstance(overrides, list | tuple) or not all(isinstance(o, str) for o in overrides):
+        raise ParameterTypeError(f"overrides ({overrides!r}) must be a list of 'KEY=VALUE' strings")
     data = read(source)
     for assignment in overrides:
         apply_override(data, assignment)
