@@ -227,20 +227,25 @@ class _Workers:
         try:
             while todo or busy:
                 while todo and len(busy) < self.n:
+                    fresh = not idle
                     proc, conn = idle.pop() if idle else self._start()
                     run = todo.popleft()
-                    conn.send(run)
+                    try:
+                        conn.send(run)
+                    except OSError:  # the worker died: an idle one costs nothing, a fresh one its run
+                        if fresh:
+                            yield run.failed(_death(proc, conn))
+                        else:
+                            _death(proc, conn)
+                            todo.appendleft(run)
+                        continue
                     busy[conn] = (proc, run)
                 for conn in wait(list(busy)):
                     proc, run = busy.pop(conn)  # type: ignore[index]
                     try:
                         rows = conn.recv()  # type: ignore[union-attr]
                     except (EOFError, OSError):  # the worker died with this run
-                        proc.join()
-                        conn.close()  # type: ignore[union-attr]
-                        code = proc.exitcode
-                        how = f"killed by {signal.Signals(-code).name}" if code and code < 0 else f"exit code {code}"
-                        yield run.failed(f"{LOST} ({how}) while running this run")
+                        yield run.failed(_death(proc, conn))  # type: ignore[arg-type]
                         continue
                     idle.append((proc, conn))
                     yield rows
@@ -249,6 +254,15 @@ class _Workers:
                 proc.kill()
             for proc, _ in [*idle, *busy.values()]:
                 proc.join()
+
+
+def _death(proc: Any, conn: Connection) -> str:
+    """Reap a dead worker; the error of the run it held."""
+    proc.join()
+    conn.close()
+    code = proc.exitcode
+    how = f"killed by {signal.Signals(-code).name}" if code and code < 0 else f"exit code {code}"
+    return f"{LOST} ({how}) while running this run"
 
 
 class _Dask:
