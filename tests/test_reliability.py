@@ -217,25 +217,25 @@ def test_ctrl_c_while_the_figures_are_written_keeps_the_summary(capsys, tmp_path
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP])
 def test_sigterm_and_sighup_stop_a_run_like_ctrl_c(tmp_path, sig):
-    """As test_hardening's Ctrl-C test: the partial results are written, exit 128 + the signal."""
-    out = tmp_path / "run"
-    proc = cli_process("run", "--out", out, "--no-plots", "--quiet", "--set", "duration_s=3000",
-                       "--set", "rates.plant_substeps=20")
-    deadline = time.monotonic() + 120
-    while not any(out.iterdir() if out.exists() else ()) and time.monotonic() < deadline:
-        time.sleep(0.2)  # the folder is claimed before the set-up; give the loop time to start
-        if out.exists():
-            time.sleep(6)
+    """As test_hardening's Ctrl-C test: the partial results are written, exit 128 + the signal. A signal that
+    lands in the set-up (a loaded machine) must end cleanly too, with nothing left; then it is tried later."""
+    for attempt, delay in enumerate((4.0, 8.0, 16.0)):
+        out = tmp_path / f"run{attempt}"
+        proc = cli_process("run", "--out", out, "--no-plots", "--quiet", "--set", "duration_s=3000",
+                           "--set", "rates.plant_substeps=20")
+        time.sleep(delay)
+        assert proc.poll() is None, "the run ended before the signal"
+        proc.send_signal(sig)
+        _, err = proc.communicate(timeout=120)
+        assert proc.returncode == 128 + sig, err
+        assert f"stopped by {signal.Signals(sig).name}" in err and "Traceback" not in err
+        if (out / "summary.json").exists():
             break
-    proc.send_signal(sig)
-    _, err = proc.communicate(timeout=120)
-    assert proc.returncode == 128 + sig, err
-    assert f"stopped by {signal.Signals(sig).name}" in err and "Traceback" not in err
-    if (out / "summary.json").exists():
-        s = json.loads((out / "summary.json").read_text())
-        assert s["interrupted"] and not s["complete"] and 0 < s["simulated_s"] < 3000
-    else:  # the signal landed in the set-up (a loaded machine): nothing computed, nothing left
-        assert "before any result was computed" in err and not out.exists()
+        assert "before any result was computed" in err and not out.exists()  # the empty claim is removed
+    else:
+        pytest.fail("every signal landed before the closed loop started")
+    s = json.loads((out / "summary.json").read_text())
+    assert s["interrupted"] and not s["complete"] and 0 < s["simulated_s"] < 3000
 
 
 def test_a_cut_short_run_is_not_a_sweep_result(monkeypatch, tmp_path):
