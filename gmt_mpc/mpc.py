@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import functools
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -27,7 +27,7 @@ from ._validate import horizon_steps
 from .choices import RULES
 from .errors import ParameterError, ParameterTypeError
 from .models.error_dynamics import POSITION, ErrorModel, check_horizons
-from .qp import ParametricQP, QPResult, QPStatus, make_backend
+from .qp import ExactSolver, ParametricQP, QPResult, QPStatus, make_backend
 from .qp.policy import Fallback
 from .qp.registry import Backend
 
@@ -179,19 +179,26 @@ class LinearMPC:
         """
         # The hot path: e a float64 array of shape (3,), the bounds Python floats or None, all finite and
         # u_min <= u_max (else the general path validates and says what is wrong).
-        if type(e) is np.ndarray and e.shape == (3,) and e.dtype is _F64 and \
-                {type(lower), type(upper), type(u_min), type(u_max)} <= _SCALAR:
+        if type(e) is np.ndarray and e.shape == (3,) and e.dtype is _F64 and type(lower) in _SCALAR and \
+                type(upper) in _SCALAR and type(u_min) in _SCALAR and type(u_max) in _SCALAR:
             values = e.tolist() + [b for b in (lower, upper, u_min, u_max) if b is not None]
             total = sum(values)
             if total - total == 0.0 and (u_min is None or u_max is None or u_min <= u_max):  # type: ignore[operator]
                 key = (lower is not None, upper is not None, u_min is not None, u_max is not None, solver)
                 answer = self._answers.get(key)
                 if answer is None:
-                    layout = _layout(*(int(k) for k in key[:4]))
-                    answer = self._answers[key] = self.constrained(layout, solver).policy.answer
-                return answer(np.array(values))
+                    answer = self._answers[key] = self._answer(_layout(*(int(k) for k in key[:4])), solver)
+                return answer(values)
         layout, x = self._parameter(e, lower, upper, u_min, u_max)
         return self.constrained(layout, solver).policy.answer(x)
+
+    def _answer(self, layout: Layout, solver: str) -> Callable[[list[float]], QPResult]:
+        """The call that answers a parameter given as a list: the exact solver's own when nothing can
+        replace its answer, else the fallback policy's."""
+        policy = self.constrained(layout, solver).policy
+        if policy.answer == policy.backend.solve and isinstance(policy.backend, ExactSolver):
+            return policy.backend.solve_values
+        return lambda values: policy.answer(np.array(values))
 
     def solve_with_fallback(self, e: object, lower: object = None, upper: object = None, u_min: object = None,
                             u_max: object = None, solver: str = "exact", rule: str = "horizon") -> QPResult:

@@ -49,6 +49,9 @@ METHOD = "regions"
 #: Most cutting planes of the soft phase; an answer not settled by then is reported as failed.
 MAX_CUTS = 500
 
+#: How many of the regions found last by a walk are tried before walking.
+RECENT = 4
+
 #: Smallest scaled check at which an inactive hard bound needs no clip (see ``ExactSolver._from_region``).
 CLIP_MARGIN = 1e-6
 
@@ -147,6 +150,7 @@ class ExactSolver:
         self._regions: dict[tuple[int, ...], _Region | None] = {}
         self._bytes = 0
         self._last: _Region | None = None
+        self._recent: list[_Region] = []
         self.hits = self.walks = self.robust = 0
         if self.method == "regions":
             self._last = self._region(())
@@ -215,7 +219,7 @@ class ExactSolver:
                 return reg, y, worst
         return None
 
-    def _from_region(self, reg: _Region, y: np.ndarray, worst: float, x: np.ndarray) -> QPResult:
+    def _from_region(self, reg: _Region, y: np.ndarray, worst: float, x: np.ndarray | list[float]) -> QPResult:
         """The record of a region's answer (no copies: ``u`` and the multipliers are views of ``y``).
 
         ``worst`` is the smallest scaled check. An active hard bound holds exactly by construction; an
@@ -223,9 +227,9 @@ class ExactSolver:
         ``self._x_big`` (rounding of ``u`` is then smaller than its slack), else ``u`` is clipped.
         """
         u = y[self._u]
-        if self._box and (worst < CLIP_MARGIN or max(map(abs, x.tolist())) > self._x_big):
+        if self._box and (worst < CLIP_MARGIN or max(map(abs, x if type(x) is list else x.tolist())) > self._x_big):
             if not self._box_vectors:
-                self._clip(u, x)
+                self._clip(u, np.asarray(x, dtype=float))
             else:
                 if self._lo is not None:
                     np.maximum(u, y[self._lo], out=u)
@@ -243,6 +247,19 @@ class ExactSolver:
             if worst_dropped > 0.0:
                 d["slack"], d["status"] = worst_dropped, QPStatus.SOFTENED
         return r
+
+    def solve_values(self, values: list[float]) -> QPResult:
+        """:meth:`solve` for a parameter given as a list of finite floats (the hot path of
+        :meth:`~gmt_mpc.mpc.LinearMPC.solve_constrained`, which has checked them): the previous call's set
+        without building the parameter's array first."""
+        reg = self._last
+        if reg is not None:
+            y = reg.maps.dot(values)
+            worst = min(y[: self._nc].tolist()) if self._nc else 1.0
+            if worst >= -TOL:
+                self.hits += 1
+                return self._from_region(reg, y, worst, values)
+        return self.solve(np.array(values))
 
     def solve_u(self, x: np.ndarray) -> np.ndarray:
         """Only the optimal input sequence for parameter ``x``."""
@@ -321,10 +338,19 @@ class ExactSolver:
             if worst >= -TOL:  # the previous call's set: the hot path
                 self.hits += 1
                 return self._from_region(reg, y, worst, x)
-            found = self._walk(reg, y, x)
+            for other in self._recent:  # the sets met lately (in MPC the set often comes back)
+                if other is not reg:
+                    y = other.maps.dot(x)
+                    worst = min(y[: self._nc].tolist()) if self._nc else 1.0
+                    if worst >= -TOL:
+                        self.walks += 1
+                        self._last = other
+                        return self._from_region(other, y, worst, x)
+            found = self._walk(reg, reg.maps.dot(x), x)
             if found is not None:
                 self.walks += 1
                 self._last = found[0]
+                self._recent = [found[0], *self._recent[: RECENT - 1]]
                 return self._from_region(*found, x)
         self.robust += 1
         qp = self.qp
