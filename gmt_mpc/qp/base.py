@@ -122,14 +122,14 @@ class ExternalBackend:
     def _split_bounds(self, qp: ParametricQP) -> None:
         """Split the kept rows into simple bounds and general rows (see :meth:`box`)."""
         position = {int(row): i for i, row in enumerate(self.kept)}
-        bound = [(position[row], var, sign) for row, var, sign in qp.bounds if row in position]
+        sides = qp.simple_bounds(position)
+        lower, upper = (np.array([(position[row], var) for row, var in side], dtype=int).reshape(-1, 2)
+                        for side in sides)
         is_bound = np.zeros(self.kept.size, dtype=bool)
-        is_bound[[p for p, _, _ in bound]] = True
+        is_bound[lower[:, 0]] = is_bound[upper[:, 0]] = True
         self.general = np.flatnonzero(~is_bound)
-        self.bound_rows = np.array([p for p, _, _ in bound], dtype=int)
+        self.bound_rows = np.flatnonzero(is_bound)
         self.A_general = np.ascontiguousarray(self.A[self.general])
-        upper = np.array([(p, var) for p, var, sign in bound if sign > 0], dtype=int).reshape(-1, 2)
-        lower = np.array([(p, var) for p, var, sign in bound if sign < 0], dtype=int).reshape(-1, 2)
         self._up_rows, self._up_vars = upper[:, 0], upper[:, 1]
         self._lo_rows, self._lo_vars = lower[:, 0], lower[:, 1]
         # Two rows bounding one variable on one side: the tighter holds, and takes the multiplier.

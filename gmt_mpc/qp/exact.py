@@ -113,9 +113,8 @@ class ExactSolver:
         hard = set(qp.hard)
         self._soft_kept = np.array([i for i in qp.kept if i not in hard], dtype=int)
         # Hard simple bounds: u[var] <= B_q[row] x (sign +1) or u[var] >= -B_q[row] x (sign -1).
-        self._hard_bounds = {r: (j, sign) for r, j, sign in qp.bounds if r in hard}
-        upper = [(r, j) for r, (j, sign) in self._hard_bounds.items() if sign > 0]
-        lower = [(r, j) for r, (j, sign) in self._hard_bounds.items() if sign < 0]
+        lower, upper = qp.simple_bounds(hard)
+        self._hard_bounds = {r: (j, -1.0) for r, j in lower} | {r: (j, 1.0) for r, j in upper}
         self._upper_vars = np.array([j for _, j in upper], dtype=int)
         self._upper_map = qp.B_q[[r for r, _ in upper]]
         self._lower_vars = np.array([j for _, j in lower], dtype=int)

@@ -14,6 +14,7 @@ soft rows inside the hard ones, then the cost (see :class:`QPResult`, status ``"
 from __future__ import annotations
 
 import enum
+from collections.abc import Iterable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -110,6 +111,14 @@ class ParametricQP:
             if nz.size == 1 and abs(row[nz[0]]) == 1.0:
                 simple.append((i, int(nz[0]), float(row[nz[0]])))
         object.__setattr__(self, "bounds", tuple(simple))
+
+    def simple_bounds(self, rows: Iterable[int]) -> tuple[list[tuple[int, int]], list[tuple[int, int]]]:
+        """The simple bounds among ``rows``: ``(lower, upper)``, lists of ``(row, variable)`` for the rows
+        ``-E[variable] <= b[row]`` and ``E[variable] <= b[row]`` (in row order)."""
+        among = set(rows)
+        lower = [(r, j) for r, j, sign in self.bounds if r in among and sign < 0]
+        upper = [(r, j) for r, j, sign in self.bounds if r in among and sign > 0]
+        return lower, upper
 
     @property
     def soft(self) -> tuple[int, ...]:
