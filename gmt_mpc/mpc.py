@@ -317,7 +317,7 @@ def _constraint_qp(mpc: LinearMPC, layout: Layout) -> ParametricQP:
         ("u_min", -eye_n, np.zeros((mpc.N, 3)), -1.0, mpc.N), ("u_max", eye_n, np.zeros((mpc.N, 3)), 1.0, mpc.N),
     ]
     n_par = 3 + sum(getattr(layout, name) for name, *_ in blocks)
-    a_rows, b_rows, hard = [], [], []
+    a_rows, b_rows, hard, shift = [], [], [], []
     col, row = 3, 0
     for name, a, b_e, sign, rows in blocks:
         size = getattr(layout, name)
@@ -330,11 +330,12 @@ def _constraint_qp(mpc: LinearMPC, layout: Layout) -> ParametricQP:
             hard.extend(range(row, row + rows))
         a_rows.append(a)
         b_rows.append(b)
+        shift.extend([-1, *range(row, row + rows - 1)])  # step i's row becomes step i - 1's next time
         col, row = col + size, row + rows
     f_q = np.hstack([mpc._fq, np.zeros((mpc.N, n_par - 3))])
     a_all = np.vstack(a_rows) if a_rows else np.zeros((0, mpc.N))
     b_all = np.vstack(b_rows) if b_rows else np.zeros((0, n_par))
-    return ParametricQP(H=mpc.H, A=a_all, F_q=f_q, B_q=b_all, hard=tuple(hard))
+    return ParametricQP(H=mpc.H, A=a_all, F_q=f_q, B_q=b_all, hard=tuple(hard), shift=tuple(shift))
 
 
 class ConstrainedMPC:

@@ -209,3 +209,13 @@ def test_exact_solver_rejects_an_indefinite_hessian():
                            B_q=np.ones((1, 1)))
     with pytest.raises(g.ParameterError, match="positive definite"):
         ExactSolver(qp)
+
+
+def test_shift_moves_each_row_one_step_earlier():
+    """Eq. (50)'s rows for P = 3, N = 2 with a lower and an upper input bound: step i's row becomes step
+    i - 1's at the next call, a first step's none (-1)."""
+    mpc = g.LinearMPC(g.ErrorModel(0.1, "exact"), P=3, N=2, Q=[500, 500, 1000], R=1.0)
+    qp = mpc.qp(g.mpc.Layout(lower=1, u_max=1))
+    assert qp.shift == (-1, 0, 1, -1, 3)
+    with pytest.raises(g.ParameterError, match="shift"):
+        g.qp.ParametricQP(H=qp.H, A=qp.A, F_q=qp.F_q, B_q=qp.B_q, shift=(0, 1))

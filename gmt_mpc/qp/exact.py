@@ -7,7 +7,8 @@ set is met and cached, so that one matrix product evaluates the candidate answer
 For a strictly convex QP exactly one point satisfies them all, so a set whose multipliers and slacks are
 all non-negative (to :data:`~gmt_mpc.qp.kernels.TOL`, relative to each row) gives the optimum. Online:
 
-1. **Warm start:** the set of the previous call (in MPC it rarely changes).
+1. **Warm start:** the set of the previous call (in MPC it rarely changes), then that set shifted one
+   step along the horizon (:attr:`~gmt_mpc.qp.problem.ParametricQP.shift`), the usual change.
 2. **Walk:** otherwise the neighbouring set: drop the row of the most negative multiplier, or else add
    the most violated row (a primal-dual active-set step), until the checks hold; every set visited is
    cached. A set visited twice or a dependent row ends the walk.
@@ -69,13 +70,15 @@ class _Region:
     """One active set's maps: ``y = maps @ x`` holds the scaled checks, ``u``, the multipliers, and the
     bound values used to clip ``u`` (see :meth:`ExactSolver._build`)."""
 
-    __slots__ = ("active", "k", "maps", "order")
+    __slots__ = ("active", "k", "maps", "rows", "shifted")
 
-    def __init__(self, active: tuple[int, ...], maps: np.ndarray, order: np.ndarray) -> None:
+    def __init__(self, active: tuple[int, ...], maps: np.ndarray, rows: list[int],
+                 shifted: tuple[int, ...] | None) -> None:
         self.active = active  # the active rows, sorted
         self.maps = maps
-        self.order = order  # the row of each check: the active rows (multipliers), then the others (slacks)
+        self.rows = rows  # the row of each check: the active rows (multipliers), then the others (slacks)
         self.k = len(active)
+        self.shifted = shifted  # the set one step later along the horizon (None: no shift is known)
 
 
 class ExactSolver:
@@ -149,7 +152,7 @@ class ExactSolver:
         self._regions: dict[tuple[int, ...], _Region | None] = {}
         self._bytes = 0
         self._last: _Region | None = None
-        self._recent: list[_Region] = []
+        self._recent: list[_Region | None] = [None]  # the regions found last by walks, latest first
         self.hits = self.walks = self.robust = 0
         if self.method == "regions":
             self._last = self._region(())
@@ -189,23 +192,29 @@ class ExactSolver:
         lam_full = np.zeros((qp.A.shape[0], qp.B_q.shape[1]))
         lam_full[rows] = lam_map
         maps = np.ascontiguousarray(np.vstack([check, u_map, lam_full, self._tail]))
-        return _Region(active, maps, np.array([*rows, *rest], dtype=int))
+        shifted = tuple(sorted(s for r in rows if (s := qp.shift[r]) >= 0)) if qp.shift else None
+        return _Region(active, maps, [*rows, *rest], shifted)
 
-    def _walk(self, reg: _Region, y: np.ndarray, x: np.ndarray) -> tuple[_Region, np.ndarray, float] | None:
-        """From ``reg``, whose checks fail at ``x`` (``y = reg.maps @ x``), to the region whose checks hold:
-        ``(region, y, worst check)``, or None when the walk revisits a set or meets a dependent row."""
-        nc = self._nc
+    def _walk(self, reg: _Region, checks: list[float], x: np.ndarray) -> tuple[_Region, np.ndarray, float] | None:
+        """From ``reg``, whose ``checks`` fail at ``x``, to the region whose checks hold: ``(region, y, worst
+        check)``, or None when the walk revisits a set or meets a dependent row.
+
+        Each step drops the row of the most negative multiplier, or else adds the most violated row (a
+        primal-dual active-set step); in MPC one or two steps are the rule.
+        """
+        nc, n = self._nc, self._n
         visited = {reg.active}
-        for _ in range(nc + self._n + 1):
-            c = y[:nc]
+        for _ in range(nc + n + 1):
             k = reg.k
-            if k and c[:k].min() < -TOL:  # drop the row of the most negative multiplier
-                drop = reg.order[int(c[:k].argmin())]
+            mults = checks[:k]
+            low = min(mults) if k else 0.0
+            if low < -TOL:  # drop
+                drop = reg.rows[mults.index(low)]
                 nxt = tuple(r for r in reg.active if r != drop)
-            else:  # add the most violated row
-                add = int(reg.order[k + int(c[k:].argmin())])
-                nxt = tuple(sorted((*reg.active, add)))
-            if nxt in visited or len(nxt) > self._n:
+            else:  # add
+                slacks = checks[k:]
+                nxt = tuple(sorted((*reg.active, reg.rows[k + slacks.index(min(slacks))])))
+            if nxt in visited or len(nxt) > n:
                 return None
             cand = self._region(nxt)
             if cand is None:
@@ -213,9 +222,31 @@ class ExactSolver:
             visited.add(nxt)
             reg = cand
             y = reg.maps.dot(x)
-            worst = min(y[:nc].tolist())
+            checks = y[:nc].tolist()
+            worst = min(checks)
             if worst >= -TOL:
                 return reg, y, worst
+        return None
+
+    def _shifted(self, reg: _Region, x: np.ndarray) -> tuple[_Region, np.ndarray, float] | None:
+        """The region of ``reg``'s set moved one step along the horizon (:attr:`ParametricQP.shift`), its
+        ``y`` and worst check at ``x``; None if no shift is known, it is ``reg`` or its rows are dependent."""
+        if reg.shifted is None:
+            return None
+        nxt = self._region(reg.shifted)
+        if nxt is None or nxt is reg:
+            return None
+        y = nxt.maps.dot(x)
+        return nxt, y, min(y[: self._nc].tolist())
+
+    def _recall(self, reg: _Region, x: np.ndarray) -> tuple[_Region, np.ndarray, float] | None:
+        """The first of the regions found last by walks (other than ``reg``) whose checks hold at ``x``."""
+        for other in self._recent:
+            if other is not None and other is not reg:
+                y = other.maps.dot(x)
+                worst = min(y[: self._nc].tolist())
+                if worst >= -TOL:
+                    return other, y, worst
         return None
 
     def _from_region(self, reg: _Region, y: np.ndarray, worst: float, x: np.ndarray | list[float]) -> QPResult:
@@ -333,23 +364,19 @@ class ExactSolver:
         reg = self._last
         if reg is not None:
             y = reg.maps.dot(x)
-            worst = min(y[: self._nc].tolist()) if self._nc else 1.0
+            checks = y[: self._nc].tolist()
+            worst = min(checks) if checks else 1.0
             if worst >= -TOL:  # the previous call's set: the hot path
                 self.hits += 1
                 return self._from_region(reg, y, worst, x)
-            for other in self._recent:  # the sets met lately (in MPC the set often comes back)
-                if other is not reg:
-                    y = other.maps.dot(x)
-                    worst = min(y[: self._nc].tolist()) if self._nc else 1.0
-                    if worst >= -TOL:
-                        self.walks += 1
-                        self._last = other
-                        return self._from_region(other, y, worst, x)
-            found = self._walk(reg, reg.maps.dot(x), x)
+            found = self._shifted(reg, x)  # in MPC the next active set is often the last one, shifted
+            if found is None or found[2] < -TOL:
+                found = self._walk(reg, checks, x) or self._recall(reg, x)
             if found is not None:
                 self.walks += 1
+                if found[0] not in self._recent:
+                    self._recent = [found[0], *self._recent[: RECENT - 1]]
                 self._last = found[0]
-                self._recent = [found[0], *self._recent[: RECENT - 1]]
                 return self._from_region(*found, x)
         self.robust += 1
         qp = self.qp

@@ -71,6 +71,9 @@ class ParametricQP:
         ``(n, n)``, ``(m, n)``, ``(n, p)``, ``(m, p)`` for ``n`` inputs, ``m`` rows, ``p`` parameters.
     hard : tuple of int
         Rows that must hold (input bounds); every other row is soft (output bounds). Default: none.
+    shift : tuple of int
+        For a receding horizon: the row that each row becomes at the next step (the same bound one step
+        earlier; -1 for a first step), a warm-start guess of the next active set. Default: none.
 
     Attributes
     ----------
@@ -87,6 +90,7 @@ class ParametricQP:
     F_q: np.ndarray
     B_q: np.ndarray
     hard: tuple[int, ...] = ()
+    shift: tuple[int, ...] = ()
     dropped: tuple[int, ...] = field(init=False)
     bounds: tuple[tuple[int, int, float], ...] = field(init=False)
 
@@ -99,6 +103,8 @@ class ParametricQP:
                                      f"A {self.A.shape}, F_q {self.F_q.shape}")
             if not np.all(np.isfinite(arr)):
                 raise ParameterError(f"{name} must be finite (it holds NaN or infinity)")
+        if self.shift and (len(self.shift) != m or not all(-1 <= r < m for r in self.shift)):
+            raise ParameterError(f"shift must give one row in -1..{m - 1} for each of the {m} rows")
         scale = max(float(np.max(np.abs(self.A), initial=0.0)), 1.0)
         zero = np.max(np.abs(self.A), axis=1, initial=0.0) <= ZERO_ROW_TOL * scale
         if any(zero[i] for i in self.hard):
