@@ -256,15 +256,7 @@ class ExactSolver:
         inactive one holds exactly when every check is at least :data:`CLIP_MARGIN` and ``|x|`` is below
         ``self._x_big`` (rounding of ``u`` is then smaller than its slack), else ``u`` is clipped.
         """
-        u = y[self._u]
-        if self._box and (worst < CLIP_MARGIN or max(map(abs, x if type(x) is list else x.tolist())) > self._x_big):
-            if not self._box_vectors:
-                self._clip(u, np.asarray(x, dtype=float))
-            else:
-                if self._lo is not None:
-                    np.maximum(u, y[self._lo], out=u)
-                if self._hi is not None:
-                    np.minimum(u, y[self._hi], out=u)
+        u = self._region_u(y, worst, x)
         r = object.__new__(QPResult)  # QPResult.quick, inlined: this is the hot path
         d = r.__dict__
         d.update(_RECORD)
@@ -277,6 +269,19 @@ class ExactSolver:
             if worst_dropped > 0.0:
                 d["slack"], d["status"] = worst_dropped, QPStatus.SOFTENED
         return r
+
+    def _region_u(self, y: np.ndarray, worst: float, x: np.ndarray | list[float]) -> np.ndarray:
+        """A region's ``u`` (a view of ``y``), inside the hard bounds exactly (see :meth:`_from_region`)."""
+        u = y[self._u]
+        if self._box and (worst < CLIP_MARGIN or max(map(abs, x if type(x) is list else x.tolist())) > self._x_big):
+            if not self._box_vectors:
+                self._clip(u, np.asarray(x, dtype=float))
+            else:
+                if self._lo is not None:
+                    np.maximum(u, y[self._lo], out=u)
+                if self._hi is not None:
+                    np.minimum(u, y[self._hi], out=u)
+        return u
 
     def solve_values(self, values: list[float]) -> QPResult:
         """:meth:`solve` for a parameter given as a list of finite floats (the hot path of
@@ -292,7 +297,16 @@ class ExactSolver:
         return self.solve(np.array(values))
 
     def solve_u(self, x: np.ndarray) -> np.ndarray:
-        """Only the optimal input sequence for parameter ``x``."""
+        """Only the optimal input sequence for parameter ``x`` (no record on the previous call's set)."""
+        if type(x) is not np.ndarray or x.dtype is not _F64:
+            x = np.asarray(x, dtype=float)
+        reg = self._last
+        if reg is not None:
+            y = reg.maps.dot(x)
+            worst = min(y[: self._nc].tolist()) if self._nc else 1.0
+            if worst >= -TOL:
+                self.hits += 1
+                return self._region_u(y, worst, x)
         return self.solve(x).u
 
     # -- nnls -------------------------------------------------------------------------------------------
