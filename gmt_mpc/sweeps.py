@@ -21,16 +21,10 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
-import multiprocessing
 import os
-import signal
 import sys
-import threading
-import time
-from collections import deque
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
-from multiprocessing.connection import Connection, wait
 from pathlib import Path
 from typing import Any
 
@@ -41,8 +35,9 @@ from ._validate import integer
 from ._version import __version__
 from .build import load
 from .config import assignment, parse_grid
-from .errors import ConfigError, GmtMpcError, OutputError, ParameterTypeError
-from .output import SIGNALS, Held, atomic_write, deferred_signals, entries, folder_path, hold, write_text
+from .errors import ConfigError, OutputError, ParameterTypeError
+from .output import Held, atomic_write, deferred_signals, entries, folder_path, hold, write_text
+from .workers import DaskWorkers, LocalWorkers, Lost
 
 #: Figures of a vehicle's summary copied into each row (``qp_solve_us`` flattened).
 METRICS = ("gamma_min", "lambda_min", "fov_retention", "first_loss_s", "max_abs_ex", "max_abs_ey", "rms_exy",
@@ -171,128 +166,10 @@ def run_one(scenario: str, overrides: Sequence[str], run: Run) -> list[dict[str,
     return rows
 
 
-def _serial(scenario: str, overrides: Sequence[str], runs: Sequence[Run]) -> Iterator[list[dict]]:
+def _serial(fn: Callable[..., Any], args: tuple[Any, ...], runs: Sequence[Run]) -> Iterator[tuple[Run, Any]]:
+    """The runs in this process, one after the other (Ctrl-C inside one stops them)."""
     for run in runs:
-        yield run_one(scenario, overrides, run)
-
-
-def _worker(conn: Connection, scenario: str, overrides: list[str], parent: int) -> None:
-    """A local worker process: runs what it receives until told to stop, or until its parent is gone."""
-    for s in SIGNALS:  # the sweeping process stops its workers; a signal to the process group is for it
-        signal.signal(s, signal.SIG_IGN)
-    signal.pthread_sigmask(signal.SIG_UNBLOCK, SIGNALS)  # blocked by the parent while it started this one
-    threading.Thread(target=_exit_when_orphaned, args=(parent,), daemon=True).start()
-    while True:
-        try:
-            run = conn.recv()
-        except EOFError:
-            return
-        if run is None:
-            return
-        conn.send(run_one(scenario, overrides, run))
-
-
-def _exit_when_orphaned(parent: int) -> None:
-    while os.getppid() == parent:
-        time.sleep(0.5)
-    os._exit(1)
-
-
-class _Workers:
-    """Local worker processes that each hold one run at a time, so a worker that dies costs exactly its run.
-
-    (``concurrent.futures.ProcessPoolExecutor`` breaks as a whole when one worker dies, and cannot say
-    which run that worker held.)
-    """
-
-    def __init__(self, scenario: str, overrides: Sequence[str], n: int) -> None:
-        self.args, self.n = (scenario, list(overrides)), n
-        self.ctx = multiprocessing.get_context("spawn")
-
-    def _start(self) -> tuple[Any, Connection]:
-        mine, theirs = self.ctx.Pipe()
-        proc = self.ctx.Process(target=_worker, args=(theirs, *self.args, os.getpid()), daemon=True)
-        # blocked (not ignored) here: the child starts with them blocked, a signal for us waits, not lost
-        blocked = signal.pthread_sigmask(signal.SIG_BLOCK, SIGNALS)
-        try:
-            proc.start()
-        finally:
-            signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
-        theirs.close()
-        return proc, mine
-
-    def run(self, runs: Sequence[Run]) -> Iterator[list[dict]]:
-        todo, idle = deque(runs), []
-        busy: dict[Connection, tuple[Any, Run]] = {}
-        try:
-            while todo or busy:
-                while todo and len(busy) < self.n:
-                    fresh = not idle
-                    proc, conn = idle.pop() if idle else self._start()
-                    run = todo.popleft()
-                    try:
-                        conn.send(run)
-                    except OSError:  # the worker died: an idle one costs nothing, a fresh one its run
-                        if fresh:
-                            yield run.failed(_death(proc, conn))
-                        else:
-                            _death(proc, conn)
-                            todo.appendleft(run)
-                        continue
-                    busy[conn] = (proc, run)
-                for conn in wait(list(busy)):
-                    proc, run = busy.pop(conn)  # type: ignore[index]
-                    try:
-                        rows = conn.recv()  # type: ignore[union-attr]
-                    except (EOFError, OSError):  # the worker died with this run
-                        yield run.failed(_death(proc, conn))  # type: ignore[arg-type]
-                        continue
-                    idle.append((proc, conn))
-                    yield rows
-        finally:
-            for proc, _ in [*idle, *busy.values()]:
-                proc.kill()
-            for proc, _ in [*idle, *busy.values()]:
-                proc.join()
-
-
-def _death(proc: Any, conn: Connection) -> str:
-    """Reap a dead worker; the error of the run it held."""
-    proc.join()
-    conn.close()
-    code = proc.exitcode
-    how = f"killed by {signal.Signals(-code).name}" if code and code < 0 else f"exit code {code}"
-    return f"{LOST} ({how}) while running this run"
-
-
-class _Dask:
-    """Runs on a dask.distributed cluster (connected on creation, so a bad address fails before any file)."""
-
-    def __init__(self, address: str) -> None:
-        try:
-            from distributed import Client
-        except ImportError as exc:
-            raise ConfigError("dask needs dask.distributed: pip install 'gmt-mpc[sweep]'") from exc
-        try:
-            self.client = Client(address, timeout=10)
-        except (OSError, TimeoutError, ValueError) as exc:
-            raise GmtMpcError(f"cannot connect to the Dask scheduler at {address!r}: {exc}") from None
-
-    def run(self, scenario: str, overrides: Sequence[str], runs: Sequence[Run]) -> Iterator[list[dict]]:
-        from distributed import as_completed
-
-        futures = {self.client.submit(run_one, scenario, list(overrides), run, pure=False): run for run in runs}
-        try:
-            for fut in as_completed(futures):
-                try:
-                    yield fut.result()
-                except Exception as exc:  # KilledWorker: the run's workers died
-                    yield futures[fut].failed(f"{LOST} ({type(exc).__name__}: {exc})")
-        finally:
-            self.client.cancel(list(futures))
-
-    def close(self) -> None:
-        self.client.close()
+        yield run, fn(*args, run)
 
 
 @dataclass
@@ -527,26 +404,28 @@ def _execute(job: _Job, held: Held | None, done_rows: list[dict], notes: list[st
     done = {r["run_id"] for r in done_rows}
     todo = [r for r in job.runs if r.run_id not in done]
     n_workers = workers or os.cpu_count() or 1
-    cluster = _Dask(dask) if dask is not None else None  # connected before anything is written
+    cluster = DaskWorkers(dask) if dask is not None else None  # connected before anything is written
     folder = held.path if held else None
     meta = {"request": job.request, "request_sha256": _digest(job.request), "runs": len(job.runs)}
     results = list(done_rows)
     interrupted = False
     bar = _bar(len(job.runs), len(done), progress)
     try:
+        args = (job.source, job.fixed)
         if cluster is not None:
-            stream = cluster.run(job.source, job.fixed, todo)
+            stream = cluster.run(run_one, args, todo)
         elif n_workers <= 1 or len(todo) <= 1:
-            stream = _serial(job.source, job.fixed, todo)
+            stream = _serial(run_one, args, todo)
         else:
-            stream = _Workers(job.source, job.fixed, min(n_workers, len(todo))).run(todo)
+            stream = LocalWorkers(min(n_workers, len(todo))).run(run_one, args, todo)
         sink = None
         if folder is not None:
             with deferred_signals():
                 _manifest(folder, meta, results, finished=False, interrupted=False)
                 sink = _open_rows(folder, done_rows)
         try:
-            for rows in stream:
+            for run, out in stream:
+                rows = run.failed(f"{LOST} ({out.why}) while running this run") if isinstance(out, Lost) else out
                 if sink is not None:
                     _append(sink, rows)
                 results += rows
