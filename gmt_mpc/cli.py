@@ -12,7 +12,6 @@ import math
 import re
 import signal
 import sys
-import threading
 import warnings
 from collections.abc import Sequence
 
@@ -240,40 +239,31 @@ def _warning_line(message: Warning | str, category: type[Warning], *_: object, *
 
 
 _SHOWN: set[str] = set()
-#: The signals received during this command, in order (Ctrl-C, SIGTERM and SIGHUP all stop it).
-_RECEIVED: list[int] = []
-
-
-def _interrupt(signum: int, _frame: object) -> None:
-    """SIGINT, SIGTERM and SIGHUP stop the command the same way: KeyboardInterrupt, partial results kept."""
-    _RECEIVED.append(signum)
-    raise KeyboardInterrupt
-
-
 def _stopped() -> str:
     """``interrupted`` or ``stopped by SIGTERM``: what ended the command."""
-    signum = _RECEIVED[-1] if _RECEIVED else signal.SIGINT
+    from .output import stop_requested
+
+    signum = stop_requested() or signal.SIGINT
     return "interrupted" if signum == signal.SIGINT else f"stopped by {signal.Signals(signum).name}"
 
 
 def _interrupted_code() -> int:
     """128 + the signal's number (130 for Ctrl-C), as a shell reports a process its signal stopped."""
-    return 128 + (_RECEIVED[-1] if _RECEIVED else signal.SIGINT)
+    from .output import stop_requested
+
+    return 128 + (stop_requested() or signal.SIGINT)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``gmt-mpc`` console script."""
-    from .output import SIGNALS
+    """Entry point of the ``gmt-mpc`` console script.
+
+    SIGINT, SIGTERM and SIGHUP stop a command the same way (KeyboardInterrupt, partial results kept).
+    """
+    from .output import stopping_on_signals
 
     warnings.showwarning = _warning_line
-    _RECEIVED.clear()
-    main_thread = threading.current_thread() is threading.main_thread()  # only it can set handlers
-    old = {s: signal.signal(s, _interrupt) for s in SIGNALS} if main_thread else {}
-    try:
+    with stopping_on_signals():
         return _main(argv)
-    finally:
-        for s, handler in old.items():
-            signal.signal(s, handler)
 
 
 def _main(argv: Sequence[str] | None) -> int:
@@ -308,6 +298,15 @@ def _main(argv: Sequence[str] | None) -> int:
             raise
         print(f"gmt-mpc: error: {_flags(str(exc))}", file=sys.stderr)
         return EXIT_OUTPUT if isinstance(exc, OutputError) else EXIT_USAGE
+    except Exception as exc:
+        from .output import stop_requested
+
+        if stop_requested() is None or args.debug:
+            raise
+        # a library call turned the signal into its own error (SWIG does), in the set-up
+        print(f"gmt-mpc: {_stopped()} before any result was computed ({type(exc).__name__} in a library call); "
+              "nothing written", file=sys.stderr)
+        return _interrupted_code()
     except KeyboardInterrupt:  # before the closed loop started (it handles Ctrl-C itself): nothing to keep
         print(f"gmt-mpc: {_stopped()} before any result was computed; nothing written", file=sys.stderr)
         return _interrupted_code()

@@ -111,6 +111,50 @@ def deferred_signals() -> Iterator[None]:
             signal.raise_signal(s)
 
 
+_STOPS: list[int] = []  # the stop signals received while stopping_on_signals() is active
+
+
+def _stop(signum: int, _frame: object) -> None:
+    _STOPS.append(signum)
+    raise KeyboardInterrupt
+
+
+@contextlib.contextmanager
+def stopping_on_signals(signals: tuple[int, ...] = SIGNALS, only_default: bool = False) -> Iterator[None]:
+    """While the block runs (main thread), ``signals`` raise KeyboardInterrupt and are recorded.
+
+    The record (:func:`stop_requested`) lets code tell an exception a signal caused from a failure: a C
+    extension may turn the KeyboardInterrupt raised inside its call into an error of its own (SWIG
+    reports a failed argument conversion). With ``only_default``, only signals that have Python's default
+    Ctrl-C handler are taken over (the semantics stay the same).
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    outer = any(signal.getsignal(s) is _stop for s in SIGNALS)
+    if not outer:
+        _STOPS.clear()
+    keep = (signal.default_int_handler, _stop)
+    old = {s: signal.signal(s, _stop) for s in signals if not only_default or signal.getsignal(s) in keep}
+    try:
+        yield
+    finally:
+        for s, handler in old.items():
+            signal.signal(s, handler)
+        if not outer:
+            _STOPS.clear()
+
+
+def stop_requested() -> int | None:
+    """The last stop signal received under :func:`stopping_on_signals`, or None."""
+    return _STOPS[-1] if _STOPS else None
+
+
+def stopped_by_signal(exc: BaseException) -> bool:
+    """Whether ``exc`` is a stop: a KeyboardInterrupt, or any error raised after a stop signal arrived."""
+    return isinstance(exc, KeyboardInterrupt) or stop_requested() is not None
+
+
 def folder_path(param: str, out: str | Path) -> Path:
     """``out`` as a folder path, refused (ParameterError) when it names no folder of its own (``''``, ``.``,
     ``..``, ``/``)."""
@@ -308,12 +352,14 @@ def write_run(result: SimResult, folder: Path, plots: bool = True) -> dict[str, 
             from .plots import save_figures
 
             save_figures(result, folder, lambda path, write: put(path.name, write))
-    except KeyboardInterrupt:
-        interrupted = True
-        notes.append("interrupted while writing the results; files lists what was written")
     except OutputError as exc:
         failure = str(exc)
         notes.append(f"{failure}; files lists what was written")
+    except BaseException as exc:
+        if not stopped_by_signal(exc):
+            raise
+        interrupted = True
+        notes.append("interrupted while writing the results; files lists what was written")
     with deferred_signals():  # the summary is written whatever arrives now
         summary = summarise(result)
         summary["notes"] += notes

@@ -22,6 +22,7 @@ import hashlib
 import itertools
 import json
 import os
+import signal
 import sys
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -36,7 +37,17 @@ from ._version import __version__
 from .build import load
 from .config import assignment, parse_grid
 from .errors import ConfigError, OutputError, ParameterTypeError
-from .output import Held, atomic_write, deferred_signals, entries, folder_path, hold, write_text
+from .output import (
+    Held,
+    atomic_write,
+    deferred_signals,
+    entries,
+    folder_path,
+    hold,
+    stopped_by_signal,
+    stopping_on_signals,
+    write_text,
+)
 from .workers import DaskWorkers, LocalWorkers, Lost
 
 #: Figures of a vehicle's summary copied into each row (``qp_solve_us`` flattened).
@@ -155,6 +166,8 @@ def run_one(scenario: str, overrides: Sequence[str], run: Run) -> list[dict[str,
             raise KeyboardInterrupt
         s = summarise(res)
     except Exception as exc:  # a failed run is a row with its error, never the end of the sweep
+        if stopped_by_signal(exc):  # Ctrl-C turned into a library's own error: not the run's failure
+            raise KeyboardInterrupt from None
         return run.failed(f"{type(exc).__name__}: {exc}")
     error = f"diverged at t = {s['diverged_at_s']} s" if s["diverged_at_s"] is not None else None
     rows = []
@@ -360,8 +373,26 @@ def sweep(scenario: str | Path = "paper-nominal", grid: Mapping[str, Sequence[An
         integer("workers", workers, minimum=1)
     if dask is not None and (not isinstance(dask, str) or not dask.strip()):
         raise ConfigError(f"dask ({dask!r}) must be a scheduler address, e.g. tcp://host:8786")
-    runs = plan(source, grid_map, seed_list, fixed)
-    request = _request(source, grid_map, seed_list, fixed)
+    job = _Job(source, fixed, plan(source, grid_map, seed_list, fixed), list(grid_map),
+               _request(source, grid_map, seed_list, fixed))
+    with stopping_on_signals((signal.SIGINT,), only_default=True):  # tells Ctrl-C from a run's failure
+        return _sweep(job, out, resume, workers, dask, progress)
+
+
+@dataclass(frozen=True)
+class _Job:
+    """A checked sweep request: what to run and what it is recorded as."""
+
+    source: str
+    fixed: list[str]
+    runs: list[Run]
+    keys: list[str]
+    request: dict[str, Any]
+
+
+def _sweep(job: _Job, out: str | Path | None, resume: bool, workers: int | None, dask: str | None,
+           progress: bool | None) -> SweepResult:
+    """:func:`sweep` once its arguments are checked: open the folder (resume: check it), then run."""
     held: Held | None = None
     done_rows: list[dict] = []
     notes: list[str] = []
@@ -376,24 +407,12 @@ def sweep(scenario: str | Path = "paper-nominal", grid: Mapping[str, Sequence[An
             if names and not resume:
                 raise ConfigError(f"out {str(held.path)!r} is not empty; pass resume=True to continue that sweep")
             if names:
-                _differs(held.path, request)
-                done_rows, notes = _read_rows(held.path, runs)
-        return _execute(_Job(source, fixed, runs, list(grid_map), request), held, done_rows, notes, workers, dask,
-                        progress)
+                _differs(held.path, job.request)
+                done_rows, notes = _read_rows(held.path, job.runs)
+        return _execute(job, held, done_rows, notes, workers, dask, progress)
     finally:
         if held is not None:
             held.release()
-
-
-@dataclass(frozen=True)
-class _Job:
-    """A validated sweep request: what to run and what it is recorded as."""
-
-    source: str
-    fixed: list[str]
-    runs: list[Run]
-    keys: list[str]
-    request: dict[str, Any]
 
 
 def _execute(job: _Job, held: Held | None, done_rows: list[dict], notes: list[str], workers: int | None,

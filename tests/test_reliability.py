@@ -238,6 +238,41 @@ def test_sigterm_and_sighup_stop_a_run_like_ctrl_c(tmp_path, sig):
     assert s["interrupted"] and not s["complete"] and 0 < s["simulated_s"] < 3000
 
 
+def _swallowing_library(sig):
+    """A stand-in for a C extension that turns the KeyboardInterrupt raised inside its call into an error of
+    its own (SWIG reports 'Wrong number or type of arguments'): the signal is real, delivered here."""
+    def call(*_a, **_k):
+        try:
+            os.kill(os.getpid(), sig)
+            time.sleep(5)  # the handler runs before this returns
+        except KeyboardInterrupt:
+            raise NotImplementedError("Wrong number or type of arguments for function 'Function_call'") from None
+        raise AssertionError("the signal was not handled")
+
+    return call
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_a_library_turns_into_its_own_error_is_still_a_stop(capsys, tmp_path, monkeypatch, sig):
+    import gmt_mpc.sim.loop as loop
+
+    monkeypatch.setattr(loop, "simulate", _swallowing_library(sig))
+    code, _, err = run_cli(capsys, "run", "--out", tmp_path / "run", *SHORT)
+    assert code == 128 + sig and "before any result was computed (NotImplementedError" in one_line(err)
+    assert not (tmp_path / "run").exists()
+
+
+def test_a_ctrl_c_a_library_turns_into_its_own_error_is_not_a_failed_sweep_row(tmp_path, monkeypatch):
+    """sweep() from Python records Ctrl-C too (only SIGINT: other signals keep their meaning there)."""
+    import gmt_mpc.sim.loop as loop
+
+    monkeypatch.setattr(loop, "simulate", _swallowing_library(signal.SIGINT))
+    res = sweep("paper-nominal", ["seed=0,1"], workers=1, overrides=FIXED, out=tmp_path / "sw", progress=False)
+    assert res.interrupted and len(res.rows) == 0
+    assert (tmp_path / "sw" / "rows.jsonl").read_text() == ""
+    assert output.stop_requested() is None  # the record ends with the sweep
+
+
 def test_a_cut_short_run_is_not_a_sweep_result(monkeypatch, tmp_path):
     """Ctrl-C inside a run of a serial sweep stops the sweep; that run is not stored as finished."""
     import gmt_mpc.sim.loop as loop
