@@ -241,7 +241,7 @@ def _warning_line(message: Warning | str, category: type[Warning], *_: object, *
 _SHOWN: set[str] = set()
 def _stopped() -> str:
     """``interrupted`` or ``stopped by SIGTERM``: what ended the command."""
-    from .output import stop_requested
+    from .stops import stop_requested
 
     signum = stop_requested() or signal.SIGINT
     return "interrupted" if signum == signal.SIGINT else f"stopped by {signal.Signals(signum).name}"
@@ -249,7 +249,7 @@ def _stopped() -> str:
 
 def _interrupted_code() -> int:
     """128 + the signal's number (130 for Ctrl-C), as a shell reports a process its signal stopped."""
-    from .output import stop_requested
+    from .stops import stop_requested
 
     return 128 + (stop_requested() or signal.SIGINT)
 
@@ -259,7 +259,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     SIGINT, SIGTERM and SIGHUP stop a command the same way (KeyboardInterrupt, partial results kept).
     """
-    from .output import stopping_on_signals
+    from .stops import stopping_on_signals
 
     warnings.showwarning = _warning_line
     with stopping_on_signals():
@@ -299,7 +299,7 @@ def _main(argv: Sequence[str] | None) -> int:
         print(f"gmt-mpc: error: {_flags(str(exc))}", file=sys.stderr)
         return EXIT_OUTPUT if isinstance(exc, OutputError) else EXIT_USAGE
     except Exception as exc:
-        from .output import stop_requested
+        from .stops import stop_requested
 
         if stop_requested() is None or args.debug:
             raise

@@ -18,10 +18,8 @@ import errno
 import json
 import os
 import shutil
-import signal
 import tempfile
-import threading
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -38,6 +36,7 @@ from .errors import OutputError, ParameterError, ParameterTypeError
 from .metrics import summarise
 from .models.quadrotor import STATE_NAMES, X, Y, Z
 from .sim.record import CONTROL_COLUMNS, GUIDANCE_COLUMNS, SimResult
+from .stops import deferred_signals, stopped_by_signal
 
 STATE = STATE_NAMES
 #: The files of a run besides its figures (``*.png``), in the order they are written; summary.json is last.
@@ -47,8 +46,6 @@ SUMMARY = "summary.json"
 #: runs of the same scenario and seed. Summary fields as dotted paths (``*``: each vehicle); log columns.
 WALL_TIME_SUMMARY = ("sim_wall_s", "realtime_factor", "vehicles.*.qp_solve_us")
 WALL_TIME_COLUMNS = ("qp_us",)  #: a guidance-log column: in timeseries.csv as ``<vehicle>.qp_us``
-#: The signals that stop a run the way Ctrl-C does (the CLI turns them into KeyboardInterrupt).
-SIGNALS = tuple(getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, name))
 _PART = ".part-"  # marks the temporary files of atomic writes
 
 
@@ -88,71 +85,6 @@ def write_text(path: Path, text: str) -> None:
 def write_json(path: Path, data: Any) -> None:
     """Write ``data`` as indented JSON, atomically."""
     write_text(path, json.dumps(data, indent=2, allow_nan=False) + "\n")
-
-
-@contextlib.contextmanager
-def deferred_signals() -> Iterator[None]:
-    """Hold SIGINT, SIGTERM and SIGHUP for the duration of the block, then deliver them.
-
-    For short writes that must not be cut (a summary, a manifest). Outside the main thread (where Python
-    cannot set handlers) the block runs unprotected.
-    """
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    caught: list[int] = []
-    old = {s: signal.signal(s, lambda signum, _frame: caught.append(signum)) for s in SIGNALS}
-    try:
-        yield
-    finally:
-        for s, handler in old.items():
-            signal.signal(s, handler)
-        for s in dict.fromkeys(caught):
-            signal.raise_signal(s)
-
-
-_STOPS: list[int] = []  # the stop signals received while stopping_on_signals() is active
-
-
-def _stop(signum: int, _frame: object) -> None:
-    _STOPS.append(signum)
-    raise KeyboardInterrupt
-
-
-@contextlib.contextmanager
-def stopping_on_signals(signals: tuple[int, ...] = SIGNALS, only_default: bool = False) -> Iterator[None]:
-    """While the block runs (main thread), ``signals`` raise KeyboardInterrupt and are recorded.
-
-    The record (:func:`stop_requested`) lets code tell an exception a signal caused from a failure: a C
-    extension may turn the KeyboardInterrupt raised inside its call into an error of its own (SWIG
-    reports a failed argument conversion). With ``only_default``, only signals that have Python's default
-    Ctrl-C handler are taken over (the semantics stay the same).
-    """
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    outer = any(signal.getsignal(s) is _stop for s in SIGNALS)
-    if not outer:
-        _STOPS.clear()
-    keep = (signal.default_int_handler, _stop)
-    old = {s: signal.signal(s, _stop) for s in signals if not only_default or signal.getsignal(s) in keep}
-    try:
-        yield
-    finally:
-        for s, handler in old.items():
-            signal.signal(s, handler)
-        if not outer:
-            _STOPS.clear()
-
-
-def stop_requested() -> int | None:
-    """The last stop signal received under :func:`stopping_on_signals`, or None."""
-    return _STOPS[-1] if _STOPS else None
-
-
-def stopped_by_signal(exc: BaseException) -> bool:
-    """Whether ``exc`` is a stop: a KeyboardInterrupt, or any error raised after a stop signal arrived."""
-    return isinstance(exc, KeyboardInterrupt) or stop_requested() is not None
 
 
 def folder_path(param: str, out: str | Path) -> Path:

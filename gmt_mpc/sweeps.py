@@ -40,14 +40,12 @@ from .errors import ConfigError, OutputError, ParameterTypeError
 from .output import (
     Held,
     atomic_write,
-    deferred_signals,
     entries,
     folder_path,
     hold,
-    stopped_by_signal,
-    stopping_on_signals,
     write_text,
 )
+from .stops import deferred_signals, stopped_by_signal, stopping_on_signals
 from .workers import DaskWorkers, LocalWorkers, Lost
 
 #: Figures of a vehicle's summary copied into each row (``qp_solve_us`` flattened).

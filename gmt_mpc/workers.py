@@ -24,7 +24,7 @@ from multiprocessing.connection import Connection, wait
 from typing import Any
 
 from .errors import ConfigError, GmtMpcError
-from .output import SIGNALS
+from .stops import SIGNALS
 
 #: Seconds between a worker's checks that its parent is still there.
 ORPHAN_POLL_S = 0.5

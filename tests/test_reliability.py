@@ -19,7 +19,7 @@ import pandas as pd
 import pytest
 
 import gmt_mpc
-from gmt_mpc import cli, config, memory, output
+from gmt_mpc import cli, config, memory, output, stops
 from gmt_mpc import sweeps as sweep_mod
 from gmt_mpc.errors import ConfigError, GmtMpcError, OutputError, ParameterError, ParameterTypeError
 from gmt_mpc.metrics import summarise
@@ -270,7 +270,7 @@ def test_a_ctrl_c_a_library_turns_into_its_own_error_is_not_a_failed_sweep_row(t
     res = sweep("paper-nominal", ["seed=0,1"], workers=1, overrides=FIXED, out=tmp_path / "sw", progress=False)
     assert res.interrupted and len(res.rows) == 0
     assert (tmp_path / "sw" / "rows.jsonl").read_text() == ""
-    assert output.stop_requested() is None  # the record ends with the sweep
+    assert stops.stop_requested() is None  # the record ends with the sweep
 
 
 def test_a_cut_short_run_is_not_a_sweep_result(monkeypatch, tmp_path):

@@ -1,0 +1,85 @@
+"""Stopping on a signal: Ctrl-C, SIGTERM and SIGHUP as one stop, held during short writes, and recorded.
+
+A batch scheduler sends SIGTERM, a closed terminal SIGHUP; the command treats both like Ctrl-C
+(:func:`stopping_on_signals`). A stop is recorded, so that an error a C extension makes of the
+KeyboardInterrupt raised inside its call (SWIG reports a failed argument conversion) is still known to be
+the stop (:func:`stopped_by_signal`). :func:`deferred_signals` holds them while a summary or a manifest is
+written, then delivers them.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import signal
+import threading
+from collections.abc import Iterator
+
+#: The signals that stop a command the way Ctrl-C does.
+SIGNALS = tuple(getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, name))
+
+
+@contextlib.contextmanager
+def deferred_signals() -> Iterator[None]:
+    """Hold SIGINT, SIGTERM and SIGHUP for the duration of the block, then deliver them.
+
+    For short writes that must not be cut (a summary, a manifest). Outside the main thread (where Python
+    cannot set handlers) the block runs unprotected.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught: list[int] = []
+    old = {s: signal.signal(s, lambda signum, _frame: caught.append(signum)) for s in SIGNALS}
+    try:
+        yield
+    finally:
+        for s, handler in old.items():
+            signal.signal(s, handler)
+        for s in dict.fromkeys(caught):
+            signal.raise_signal(s)
+
+
+_STOPS: list[int] = []  # the stop signals received while stopping_on_signals() is active
+
+
+def _stop(signum: int, _frame: object) -> None:
+    _STOPS.append(signum)
+    raise KeyboardInterrupt
+
+
+@contextlib.contextmanager
+def stopping_on_signals(signals: tuple[int, ...] = SIGNALS, only_default: bool = False) -> Iterator[None]:
+    """While the block runs (main thread), ``signals`` raise KeyboardInterrupt and are recorded.
+
+    The record (:func:`stop_requested`) lets code tell an exception a signal caused from a failure: a C
+    extension may turn the KeyboardInterrupt raised inside its call into an error of its own (SWIG
+    reports a failed argument conversion). With ``only_default``, only signals that have Python's default
+    Ctrl-C handler are taken over (the semantics stay the same).
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    outer = any(signal.getsignal(s) is _stop for s in SIGNALS)
+    if not outer:
+        _STOPS.clear()
+    keep = (signal.default_int_handler, _stop)
+    old = {s: signal.signal(s, _stop) for s in signals if not only_default or signal.getsignal(s) in keep}
+    try:
+        yield
+    finally:
+        for s, handler in old.items():
+            signal.signal(s, handler)
+        if not outer:
+            _STOPS.clear()
+
+
+def stop_requested() -> int | None:
+    """The last stop signal received under :func:`stopping_on_signals`, or None."""
+    return _STOPS[-1] if _STOPS else None
+
+
+def stopped_by_signal(exc: BaseException) -> bool:
+    """Whether ``exc`` is a stop: a KeyboardInterrupt, or any error raised after a stop signal arrived."""
+    return isinstance(exc, KeyboardInterrupt) or stop_requested() is not None
+
+
