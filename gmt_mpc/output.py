@@ -43,7 +43,9 @@ STATE = STATE_NAMES
 DATA_FILES = ("scenario.toml", "timeseries.csv", "timeseries.npz")
 SUMMARY = "summary.json"
 #: What in a run's files measures the machine, not the run: everything else is bit-identical between two
-#: runs of the same scenario and seed. Summary fields as dotted paths (``*``: each vehicle); log columns.
+#: runs of the same scenario and seed, as long as no QP call missed its deadline (``qp_deadline_misses``
+#: is 0; a late call's answer is replaced, so its outcome depends on the machine's load).
+#: Summary fields as dotted paths (``*``: each vehicle); log columns.
 WALL_TIME_SUMMARY = ("sim_wall_s", "realtime_factor", "vehicles.*.qp_solve_us")
 WALL_TIME_COLUMNS = ("qp_us",)  #: a guidance-log column: in timeseries.csv as ``<vehicle>.qp_us``
 _PART = ".part-"  # marks the temporary files of atomic writes

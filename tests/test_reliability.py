@@ -105,14 +105,17 @@ def test_a_run_of_no_guidance_period_is_refused():
 
 
 def test_runs_are_bit_identical_but_for_the_wall_time_fields(capsys, tmp_path):
-    for name in ("a", "b"):
+    """Warm (a first QP call in a process imports the solver's modules, and may miss its deadline: a late
+    call's outcome depends on the machine, docs/reliability.md)."""
+    low = ["--set", "initial.xi=[1.0,0,0.5,0,0.5,0]", "--set", "initial.allow_below_eq19=true"]
+    for name in ("warm-up", "a", "b"):
         assert run_cli(capsys, "run", "--out", tmp_path / name, "--set", "duration_s=5", "--quiet",
-                       "--no-plots", "--set", "initial.xi=[1.0,0,0.5,0,0.5,0]",
-                       "--set", "initial.allow_below_eq19=true")[0] == 0
+                       "--no-plots", *low)[0] == 0
     a, b = tmp_path / "a", tmp_path / "b"
     assert (a / "scenario.toml").read_bytes() == (b / "scenario.toml").read_bytes()
     sa, sb = (json.loads((f / "summary.json").read_text()) for f in (a, b))
     for s in (sa, sb):
+        assert all(v["qp_deadline_misses"] == 0 for v in s["vehicles"].values())
         for path in output.WALL_TIME_SUMMARY:
             *parents, leaf = path.split(".")
             nodes = [s]
