@@ -16,6 +16,7 @@ is solved by:
   bounds;
 * ``numpy gain``: ``gain @ e``, eq. (51)'s closed form, the floor of any call.
 
+The methods take turns on each instance (so that the load of the machine falls alike on all of them).
 Medians and p99 over ``--repeat`` passes, in microseconds; ratios are against DAQP in the same run, on the
 instances both solve (DAQP reports the softened ones, where no input meets the output bounds, as
 infeasible; exact's time on those is shown apart). BLAS threads are capped at one. Run:
@@ -31,11 +32,15 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before numpy: the machine'
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import argparse
+import time
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
 from gmt_mpc.bench import call_times_us
 from gmt_mpc.bench.trajectories import BOUNDS, SIZES, trajectory
+from gmt_mpc.mpc import LinearMPC
 from gmt_mpc.qp import ExactSolver
 
 
@@ -55,6 +60,23 @@ def _daqp_data(mpc, layout, states, values):  # noqa: ANN001, ANN202
     return out
 
 
+def interleaved_us(calls: dict[str, tuple[Callable[[Any], object], list[Any]]], repeat: int
+                   ) -> dict[str, np.ndarray]:
+    """Per-call times in microseconds, the methods taking turns on each instance (so that the machine's
+    load changes alike for all of them), ``repeat`` passes; ``[pass * n + instance]``."""
+    times: dict[str, list[int]] = {name: [] for name in calls}
+    clock = time.perf_counter_ns
+    n = len(next(iter(calls.values()))[1])
+    for _ in range(repeat):
+        for j in range(n):
+            for name, (fn, args) in calls.items():
+                a = args[j]
+                t0 = clock()
+                fn(a)
+                times[name].append(clock() - t0)
+    return {name: np.array(t) / 1e3 for name, t in times.items()}
+
+
 def measure(P: int, N: int, steps: int, repeat: int, daqp: object) -> None:
     """Time and print one size (see the module docstring)."""
     traj = trajectory(P, N, steps=steps)
@@ -67,27 +89,27 @@ def measure(P: int, N: int, steps: int, repeat: int, daqp: object) -> None:
     order = np.random.default_rng(1).permutation(len(states))
     lower, upper, u_min, u_max = (BOUNDS[k] for k in ("lower", "upper", "u_min", "u_max"))
 
-    def call(e: np.ndarray) -> object:
-        return mpc.solve_constrained(e, lower, upper, u_min, u_max)
-
-    n = len(states)
-    rows: dict[str, np.ndarray] = {
-        "numpy gain": call_times_us(mpc.gain.dot, list(states), repeat),
-        "exact": call_times_us(call, list(states), repeat),
-        "exact shuffled": call_times_us(call, list(states[order]), repeat)[
-            np.argsort(np.tile(order, repeat) + n * np.repeat(np.arange(repeat), n))],
-    }
+    shuffled = LinearMPC(mpc.model, mpc.P, mpc.N, mpc.Q, mpc.R)  # its own solver: its own warm start
     xs = [np.concatenate([e, values]) for e in states]
-    solver = mpc.constrained(layout).backend
-    rows["exact solve_u"] = call_times_us(solver.solve_u, xs, repeat)  # x formed: u alone
-    rows["exact solve"] = call_times_us(solver.solve, xs, repeat)  # x formed: the full record
-    rows["exact cold"] = np.array([call_times_us(ExactSolver(qp).solve, [x], 1)[0] for x in xs] * repeat)
+    bare, full = ExactSolver(qp), ExactSolver(qp)
+    calls: dict[str, tuple[Callable[[Any], object], list[Any]]] = {
+        "numpy gain": (mpc.gain.dot, list(states)),
+        "exact": (lambda e: mpc.solve_constrained(e, lower, upper, u_min, u_max), list(states)),
+        "exact shuffled": (lambda e: shuffled.solve_constrained(e, lower, upper, u_min, u_max), list(states[order])),
+        "exact solve_u": (bare.solve_u, xs),  # the parameter formed beforehand: u alone
+        "exact solve": (full.solve, xs),  # the parameter formed beforehand: the full record
+    }
     if daqp is not None:
         data = _daqp_data(mpc, layout, states, values)
-        rows["daqp"] = call_times_us(lambda a: daqp.solve(*a), data, repeat)  # type: ignore[attr-defined]
+        calls["daqp"] = (lambda a: daqp.solve(*a), data)  # type: ignore[attr-defined]
         for i in np.flatnonzero(ok)[:50]:  # the same answers, as a check of the comparison itself
             u_d = daqp.solve(*data[i])[0]  # type: ignore[attr-defined]
             assert np.allclose(u_d, results[i].u, rtol=1e-6, atol=1e-6), (P, N, i, u_d, results[i].u)
+    rows = interleaved_us(calls, repeat)
+    n = len(states)
+    rows["exact shuffled"] = rows["exact shuffled"][
+        np.argsort(np.tile(order, repeat) + n * np.repeat(np.arange(repeat), n))]  # back in instance order
+    rows["exact cold"] = np.array([call_times_us(ExactSolver(qp).solve, [x], 1)[0] for x in xs] * repeat)
     mask = np.tile(ok, repeat)
     print(f"P={P} N={N}: {n} instances, {active.mean():.0%} with an active bound, {(~ok).mean():.0%} "
           f"softened; {repeat} passes")
