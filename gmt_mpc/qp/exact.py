@@ -287,27 +287,30 @@ class ExactSolver:
         """:meth:`solve` for a parameter given as a list of finite floats (the hot path of
         :meth:`~gmt_mpc.mpc.LinearMPC.solve_constrained`, which has checked them): the previous call's set
         without building the parameter's array first."""
-        reg = self._last
-        if reg is not None:
-            y = reg.maps.dot(values)
-            worst = min(y[: self._nc].tolist()) if self._nc else 1.0
+        if self._last is not None:
+            y, _, worst = self._at_last(values)
             if worst >= -TOL:
-                self.hits += 1
-                return self._from_region(reg, y, worst, values)
+                return self._from_region(self._last, y, worst, values)
         return self.solve(np.array(values))
 
     def solve_u(self, x: np.ndarray) -> np.ndarray:
         """Only the optimal input sequence for parameter ``x`` (no record on the previous call's set)."""
         if type(x) is not np.ndarray or x.dtype is not _F64:
             x = np.asarray(x, dtype=float)
-        reg = self._last
-        if reg is not None:
-            y = reg.maps.dot(x)
-            worst = min(y[: self._nc].tolist()) if self._nc else 1.0
+        if self._last is not None:
+            y, _, worst = self._at_last(x)
             if worst >= -TOL:
-                self.hits += 1
                 return self._region_u(y, worst, x)
         return self.solve(x).u
+
+    def _at_last(self, x: np.ndarray | list[float]) -> tuple[np.ndarray, list[float], float]:
+        """``y = maps @ x`` of the previous call's region, its checks and the worst one (a hit counts)."""
+        y = self._last.maps.dot(x)  # type: ignore[union-attr]
+        checks = y[: self._nc].tolist()
+        worst = min(checks) if checks else 1.0
+        if worst >= -TOL:
+            self.hits += 1
+        return y, checks, worst
 
     # -- nnls -------------------------------------------------------------------------------------------
     def _active_set_nnls(self, data: QPData) -> tuple[int, ...] | None:
@@ -377,11 +380,8 @@ class ExactSolver:
             x = np.asarray(x, dtype=float)
         reg = self._last
         if reg is not None:
-            y = reg.maps.dot(x)
-            checks = y[: self._nc].tolist()
-            worst = min(checks) if checks else 1.0
+            y, checks, worst = self._at_last(x)
             if worst >= -TOL:  # the previous call's set: the hot path
-                self.hits += 1
                 return self._from_region(reg, y, worst, x)
             found = self._shifted(reg, x)  # in MPC the next active set is often the last one, shifted
             if found is None or found[2] < -TOL:
