@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import functools
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -27,7 +27,7 @@ from ._validate import horizon_steps
 from .choices import RULES
 from .errors import ParameterError, ParameterTypeError
 from .models.error_dynamics import POSITION, ErrorModel, check_horizons
-from .qp import ParametricQP, QPResult, QPStatus, make_backend
+from .qp import ExactSolver, ParametricQP, QPResult, QPStatus, make_backend
 from .qp.policy import Fallback
 from .qp.registry import Backend
 
@@ -95,6 +95,7 @@ class LinearMPC:
         self._pos = np.arange(self.P) * model.nx + POSITION  # rows of Y that are positions
         self._qps: dict[Layout, ParametricQP] = {}
         self._loops: dict[tuple, ConstrainedMPC] = {}
+        self._answers: dict[tuple, Any] = {}  # (which scalar bounds, solver) -> the policy's answer
 
     # -- closed form --------------------------------------------------------------------------------
     def solve(self, e: object) -> np.ndarray:
@@ -176,8 +177,28 @@ class LinearMPC:
             ``mpc.constrained(layout, solver).backend.solve(x)``. This method never raises on an
             infeasible problem.
         """
+        # The hot path: e a float64 array of shape (3,), the bounds Python floats or None, all finite and
+        # u_min <= u_max (else the general path validates and says what is wrong).
+        if type(e) is np.ndarray and e.shape == (3,) and e.dtype is _F64 and type(lower) in _SCALAR and \
+                type(upper) in _SCALAR and type(u_min) in _SCALAR and type(u_max) in _SCALAR:
+            values = e.tolist() + [b for b in (lower, upper, u_min, u_max) if b is not None]
+            total = sum(values)
+            if total - total == 0.0 and (u_min is None or u_max is None or u_min <= u_max):  # type: ignore[operator]
+                key = (lower is not None, upper is not None, u_min is not None, u_max is not None, solver)
+                answer = self._answers.get(key)
+                if answer is None:
+                    answer = self._answers[key] = self._answer(_layout(*(int(k) for k in key[:4])), solver)
+                return answer(values)
         layout, x = self._parameter(e, lower, upper, u_min, u_max)
         return self.constrained(layout, solver).policy.answer(x)
+
+    def _answer(self, layout: Layout, solver: str) -> Callable[[list[float]], QPResult]:
+        """The call that answers a parameter given as a list: the exact solver's own when nothing can
+        replace its answer, else the fallback policy's."""
+        policy = self.constrained(layout, solver).policy
+        if policy.answer == policy.backend.solve and isinstance(policy.backend, ExactSolver):
+            return policy.backend.solve_values
+        return lambda values: policy.answer(np.array(values))
 
     def solve_with_fallback(self, e: object, lower: object = None, upper: object = None, u_min: object = None,
                             u_max: object = None, solver: str = "exact", rule: str = "horizon") -> QPResult:
@@ -201,8 +222,6 @@ class LinearMPC:
     def _parameter(self, e: object, lower: object, upper: object, u_min: object, u_max: object
                    ) -> tuple[Layout, np.ndarray]:
         """The layout and the QP parameter ``x = [e, bound values]``, validated."""
-        if type(lower) is float and upper is None and u_min is None and u_max is None and lower - lower == 0:
-            return _layout(1, 0, 0, 0), parameter(_state(e), lower)  # §4.2's problem, the common call
         layout, values = self.bounds(lower, upper, u_min, u_max)
         x = np.empty(3 + values.size)
         x[:3] = _state(e)
@@ -272,6 +291,10 @@ def _layout(*sizes: int) -> Layout:
     return Layout(*sizes)
 
 
+_F64 = np.dtype(np.float64)
+_SCALAR = frozenset({float, type(None)})
+
+
 def _bound(name: str, value: object, size: int) -> np.ndarray:
     """A bound given as anything but None or a Python float/int: one value, or ``size`` values; finite."""
     if isinstance(value, bool) or (isinstance(value, list | tuple) and any(isinstance(b, bool) for b in value)) \
@@ -294,7 +317,7 @@ def _constraint_qp(mpc: LinearMPC, layout: Layout) -> ParametricQP:
         ("u_min", -eye_n, np.zeros((mpc.N, 3)), -1.0, mpc.N), ("u_max", eye_n, np.zeros((mpc.N, 3)), 1.0, mpc.N),
     ]
     n_par = 3 + sum(getattr(layout, name) for name, *_ in blocks)
-    a_rows, b_rows, hard = [], [], []
+    a_rows, b_rows, hard, shift = [], [], [], []
     col, row = 3, 0
     for name, a, b_e, sign, rows in blocks:
         size = getattr(layout, name)
@@ -307,11 +330,12 @@ def _constraint_qp(mpc: LinearMPC, layout: Layout) -> ParametricQP:
             hard.extend(range(row, row + rows))
         a_rows.append(a)
         b_rows.append(b)
+        shift.extend([-1, *range(row, row + rows - 1)])  # step i's row becomes step i - 1's next time
         col, row = col + size, row + rows
     f_q = np.hstack([mpc._fq, np.zeros((mpc.N, n_par - 3))])
     a_all = np.vstack(a_rows) if a_rows else np.zeros((0, mpc.N))
     b_all = np.vstack(b_rows) if b_rows else np.zeros((0, n_par))
-    return ParametricQP(H=mpc.H, A=a_all, F_q=f_q, B_q=b_all, hard=tuple(hard))
+    return ParametricQP(H=mpc.H, A=a_all, F_q=f_q, B_q=b_all, hard=tuple(hard), shift=tuple(shift))
 
 
 class ConstrainedMPC:

@@ -214,10 +214,10 @@ class NMPCSolver:
             iterations = int(stats.get("iter_count", -1))
         except RuntimeError:  # CasADi raises on NaN in the problem's functions, e.g. from a NaN parameter
             us, ok, iterations, res = (time.perf_counter() - t0) * 1e6, False, -1, None
-        if not ok or res is None:
-            outcome = Outcome.FAILED
-        elif us > self.deadline_s * 1e6:
+        if us > self.deadline_s * 1e6:  # late whatever it returned (IPOPT stops itself at the deadline)
             outcome = Outcome.LATE
+        elif not ok or res is None:
+            outcome = Outcome.FAILED
         else:
             outcome = Outcome.OK
         if outcome == Outcome.OK:

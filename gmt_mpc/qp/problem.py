@@ -14,6 +14,7 @@ soft rows inside the hard ones, then the cost (see :class:`QPResult`, status ``"
 from __future__ import annotations
 
 import enum
+from collections.abc import Iterable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -70,6 +71,9 @@ class ParametricQP:
         ``(n, n)``, ``(m, n)``, ``(n, p)``, ``(m, p)`` for ``n`` inputs, ``m`` rows, ``p`` parameters.
     hard : tuple of int
         Rows that must hold (input bounds); every other row is soft (output bounds). Default: none.
+    shift : tuple of int
+        For a receding horizon: the row that each row becomes at the next step (the same bound one step
+        earlier; -1 for a first step), a warm-start guess of the next active set. Default: none.
 
     Attributes
     ----------
@@ -86,10 +90,21 @@ class ParametricQP:
     F_q: np.ndarray
     B_q: np.ndarray
     hard: tuple[int, ...] = ()
+    shift: tuple[int, ...] = ()
     dropped: tuple[int, ...] = field(init=False)
     bounds: tuple[tuple[int, int, float], ...] = field(init=False)
 
     def __post_init__(self) -> None:
+        n, m, p = self.H.shape[0], self.A.shape[0], self.F_q.shape[1] if self.F_q.ndim == 2 else -1
+        for name, arr, shape in (("H", self.H, (n, n)), ("A", self.A, (m, n)), ("F_q", self.F_q, (n, p)),
+                                 ("B_q", self.B_q, (m, p))):
+            if arr.shape != shape:
+                raise ParameterError(f"{name} has shape {arr.shape}, must be {shape} for H {self.H.shape}, "
+                                     f"A {self.A.shape}, F_q {self.F_q.shape}")
+            if not np.all(np.isfinite(arr)):
+                raise ParameterError(f"{name} must be finite (it holds NaN or infinity)")
+        if self.shift and (len(self.shift) != m or not all(-1 <= r < m for r in self.shift)):
+            raise ParameterError(f"shift must give one row in -1..{m - 1} for each of the {m} rows")
         scale = max(float(np.max(np.abs(self.A), initial=0.0)), 1.0)
         zero = np.max(np.abs(self.A), axis=1, initial=0.0) <= ZERO_ROW_TOL * scale
         if any(zero[i] for i in self.hard):
@@ -102,6 +117,14 @@ class ParametricQP:
             if nz.size == 1 and abs(row[nz[0]]) == 1.0:
                 simple.append((i, int(nz[0]), float(row[nz[0]])))
         object.__setattr__(self, "bounds", tuple(simple))
+
+    def simple_bounds(self, rows: Iterable[int]) -> tuple[list[tuple[int, int]], list[tuple[int, int]]]:
+        """The simple bounds among ``rows``: ``(lower, upper)``, lists of ``(row, variable)`` for the rows
+        ``-E[variable] <= b[row]`` and ``E[variable] <= b[row]`` (in row order)."""
+        among = set(rows)
+        lower = [(r, j) for r, j, sign in self.bounds if r in among and sign < 0]
+        upper = [(r, j) for r, j, sign in self.bounds if r in among and sign > 0]
+        return lower, upper
 
     @property
     def soft(self) -> tuple[int, ...]:
@@ -168,6 +191,18 @@ class QPResult:
     kkt_residual: float | None = None
     validated: bool | None = None
 
+    @classmethod
+    def quick(cls, u: np.ndarray, status: QPStatus, slack: float, active: tuple[int, ...],
+              multipliers: np.ndarray | None, solver: str, dropped: tuple[int, ...], message: str) -> QPResult:
+        """The same record without the frozen dataclass's ``__init__`` (which sets each of its 13 fields
+        through ``object.__setattr__``): the exact solver's hot path. The values are not checked."""
+        r = object.__new__(cls)
+        object.__setattr__(r, "__dict__", {
+            "u": u, "status": status, "slack": slack, "active": active, "multipliers": multipliers,
+            "solver": solver, "dropped": dropped, "iterations": None, "message": message, "max_violation": None,
+            "primal_residual": None, "kkt_residual": None, "validated": None})
+        return r
+
     def residuals(self, qp: QPData) -> dict[str, float]:
         """KKT residuals of ``u`` and ``multipliers`` for ``qp``, over the rows that were not dropped.
 
@@ -220,8 +255,8 @@ def validate(result: QPResult, qp: QPData, tol: float = VALIDATION_TOL) -> QPRes
     soft rows on purpose; it passes when ``u`` is finite and the hard rows hold (its optimality is that of
     a lexicographic problem, checked by the exact solver's tests, not by the KKT conditions of this QP).
     """
-    if not np.all(np.isfinite(result.u)):
-        return replace(result, validated=False)
+    if np.shape(result.u) != (qp.H.shape[0],) or not np.all(np.isfinite(result.u)):
+        return replace(result, validated=False)  # a u of the wrong length or with NaN cannot be used
     if result.status == QPStatus.SOFTENED:
         hard = list(qp.hard)
         worst = float(np.max(qp.A[hard] @ result.u - qp.b[hard], initial=0.0))
