@@ -183,6 +183,8 @@ def test_the_ocp_follows_the_scenario():
     ('nmpc.solver="sqpmethod:exact"', ["'exact'", "no CasADi conic plugin"]),
     ('nmpc.solver="sqpmethod:cplex"', ["'cplex'", "conic plugin"]),
     ("nmpc.R=0", ["nmpc.R", "> 0"]),
+    ('nmpc.solver="sqpmethod:hpipm"', ["'sqpmethod:hpipm'", "could not be built"]),  # it needs stage structure
+    ('nmpc.settings={nonsense=1}', ["could not be built", "nonsense"]),
 ])
 def test_bad_settings_give_one_line_errors(capsys, setting, words):
     code = cli.main(["run", "--no-plots", "--quiet", "--set", 'vehicles=["nmpc-fov"]', "--set", setting])

@@ -31,7 +31,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from ..errors import BackendUnavailableError, UnknownNameError
+from ..errors import BackendUnavailableError, SolverError, UnknownNameError
 from ..qp import casadi_backend
 from ..qp.base import silent_stdout
 from . import Outcome
@@ -186,10 +186,15 @@ class NMPCSolver:
             opts["ipopt"]["max_wall_time"] = max(deadline_s, 1e-6)  # no point in going on past it
         opts = _merge(opts, settings)
         self._dual = nlp == "sqpmethod"
-        with silent_stdout():
-            self.solver = ca.nlpsol("nmpc", nlp, ocp.nlp, opts)
-            if jit:
-                self.solver = ca.nlpsol("nmpc", nlp, compiled(self.solver), opts)
+        try:
+            with silent_stdout():
+                self.solver = ca.nlpsol("nmpc", nlp, ocp.nlp, opts)
+                if jit:
+                    self.solver = ca.nlpsol("nmpc", nlp, compiled(self.solver), opts)
+        except (RuntimeError, OSError, subprocess.CalledProcessError) as exc:  # e.g. hpipm wants stage structure
+            lines = [ln for ln in str(exc).splitlines() if ln.strip()] or [type(exc).__name__]
+            raise SolverError(f"nmpc.solver ({solver!r}) could not be built with these settings: {lines[-1]}"
+                              ) from None
         P = ocp.P
         self.plan = np.tile(ocp.hover, (P, 1))  #: row 0 is applied at the coming step
         self.slack = np.zeros((P, 2))
