@@ -192,7 +192,8 @@ class NMPCSolver:
                 if jit:
                     self.solver = ca.nlpsol("nmpc", nlp, compiled(self.solver), opts)
         except (RuntimeError, OSError, subprocess.CalledProcessError) as exc:  # e.g. hpipm wants stage structure
-            lines = [ln for ln in str(exc).splitlines() if ln.strip()] or [type(exc).__name__]
+            lines = [ln for ln in str(exc).splitlines() if ln.strip() and "print_options" not in ln]
+            lines = lines or [type(exc).__name__]
             raise SolverError(f"nmpc.solver ({solver!r}) could not be built with these settings: {lines[-1]}"
                               ) from None
         P = ocp.P
