@@ -21,6 +21,7 @@ import functools
 import hashlib
 import math
 import os
+import re
 import subprocess
 import time
 from collections.abc import Mapping
@@ -192,10 +193,9 @@ class NMPCSolver:
                 if jit:
                     self.solver = ca.nlpsol("nmpc", nlp, compiled(self.solver), opts)
         except (RuntimeError, OSError, subprocess.CalledProcessError) as exc:  # e.g. hpipm wants stage structure
-            lines = [ln for ln in str(exc).splitlines() if ln.strip() and "print_options" not in ln]
-            lines = lines or [type(exc).__name__]
-            raise SolverError(f"nmpc.solver ({solver!r}) could not be built with these settings: {lines[-1]}"
-                              ) from None
+            found = re.findall(r"\.cpp:\d+: (.+)", str(exc))  # CasADi's innermost message last
+            why = found[-1] if found else (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+            raise SolverError(f"nmpc.solver ({solver!r}) could not be built with these settings: {why}") from None
         P = ocp.P
         self.plan = np.tile(ocp.hover, (P, 1))  #: row 0 is applied at the coming step
         self.slack = np.zeros((P, 2))
