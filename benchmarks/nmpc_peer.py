@@ -120,7 +120,7 @@ def main() -> None:
         horizon = f'"{args.horizon}"' if args.horizon.endswith("s") else args.horizon
         sc = build.load("paper-nominal", ['vehicles=["nmpc-fov"]', f"nmpc.horizon={horizon}"])
     ocp = build_ocp(sc)
-    ours = {name: NMPCSolver(ocp, name, {}, math.inf, 200, args.tol) for name in args.solvers.split(",")}
+    ours = {name: NMPCSolver(ocp, name, {}, math.inf, sc.nmpc.max_iter, args.tol) for name in args.solvers.split(",")}
     peer = dompc_controller(ocp, sc, args.tol)
     h_pref = 0.9
     state = np.array([0.6, -0.4, 1.3, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])  # r, v, i
