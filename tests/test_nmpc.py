@@ -217,3 +217,18 @@ def test_bench_closed_loop_covers_the_nmpc_solvers(capsys):
     code = cli.main(["bench", "closed-loop", "--solvers", "exact", "--nmpc", "nope", "--set", "duration_s=1"])
     err = capsys.readouterr().err.strip()
     assert code != 0 and len(err.splitlines()) == 1 and "nmpc.solver ('nope')" in err
+
+
+def test_jit_gives_the_same_answer_and_is_compiled_once(tmp_path, monkeypatch):
+    monkeypatch.setenv("GMT_MPC_CACHE", str(tmp_path))
+    problem = FovOCP(TS, 3, Q, QZ, R, (TAN, TAN), (MARGIN, MARGIN), LIMITS, G, 1e4)
+    p = params((0.3, -0.2, 3.0), (0.2, 0.0, 0.0))
+    plain = nsolver.NMPCSolver(problem, "ipopt", {}, math.inf, 50, 1e-10).step(p)
+    jit = nsolver.NMPCSolver(problem, "ipopt", {}, math.inf, 50, 1e-10, jit=True)
+    libs = sorted((tmp_path / "nmpc").glob("*.so"))
+    assert len(libs) == 1
+    stamp = libs[0].stat().st_mtime_ns
+    np.testing.assert_allclose(jit.step(p).u, plain.u, atol=1e-8)
+    nsolver.NMPCSolver(problem, "ipopt", {}, math.inf, 50, 1e-10, jit=True)  # the same problem again
+    assert sorted((tmp_path / "nmpc").glob("*.so")) == libs and libs[0].stat().st_mtime_ns == stamp
+    assert not list((tmp_path / "nmpc").glob("*.c"))
