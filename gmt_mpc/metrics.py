@@ -19,6 +19,10 @@ _MOTORS = ("v1", "v2", "v3", "v4")
 REPLACED = (QPStatus.FAILED, QPStatus.RAISED, QPStatus.INVALID, QPStatus.LATE)
 
 
+#: The floor of ``footprint_margin_min`` (fractions of the footprint's half-side).
+MARGIN_FLOOR = -10.0
+
+
 def _num(x: float) -> float | None:
     """A JSON-safe float (None for NaN, e.g. a metric over no samples)."""
     return None if x is None or not math.isfinite(x) else float(x)
@@ -41,7 +45,8 @@ def vehicle_summary(log: VehicleLog, t: np.ndarray) -> dict[str, Any]:
     backend's solve times.
     ``sensor_holds`` counts the guidance steps that had no valid position fix and held the last one.
     ``footprint_margin_min`` is the least ``1 - max(|c_x|, |c_y|)`` over control steps: the target's
-    distance from the nearest footprint edge as a fraction of the half-side (< 0: outside).
+    distance from the nearest footprint edge as a fraction of the half-side (< 0: outside; clipped at
+    ``MARGIN_FLOOR``, since the image coordinates grow without bound as the height above the target goes to 0).
     ``z_above_z0_mean`` and ``z_above_z0_max`` are the measured altitude minus z_0 (the altitude every
     vehicle prefers), m, over guidance steps: how much higher than z_0 the vehicle flew.
     The ``nlp_*`` fields are the ``nmpc-fov`` vehicle's (0 or None for the others): ``nlp_solves`` NLP
@@ -95,7 +100,7 @@ def vehicle_summary(log: VehicleLog, t: np.ndarray) -> dict[str, Any]:
             "max": _num(float(np.max(qp_us))) if qp_us.size else None,
         },
         "sensor_holds": int(np.sum(col("held") > 0.5)),
-        "footprint_margin_min": _num(float(np.min(1.0 - view))) if view.size else None,
+        "footprint_margin_min": _num(max(float(np.min(1.0 - view)), MARGIN_FLOOR)) if view.size else None,
         "z_above_z0_mean": _num(float(np.mean(above))) if above.size else None,
         "z_above_z0_max": _num(float(np.max(above))) if above.size else None,
         "nlp_solves": int(np.sum(solved)),

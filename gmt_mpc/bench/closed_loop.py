@@ -26,7 +26,7 @@ def closed_loop_benchmark(scenario: str = "paper-nominal", solvers: Sequence[str
 
 
 #: The NMPC solvers ``bench closed-loop`` runs by default (gmt_mpc.nmpc.solver names).
-NMPC_SOLVERS = ("ipopt", "sqpmethod:qpoases", "sqpmethod:qrqp")
+NMPC_SOLVERS = ("ipopt", "sqpmethod:qpoases")
 
 
 def nmpc_closed_loop_benchmark(scenario: str = "paper-nominal", solvers: Sequence[str] = NMPC_SOLVERS,
