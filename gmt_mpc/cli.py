@@ -79,7 +79,7 @@ def _parser() -> argparse.ArgumentParser:
     bcl.add_argument("--solvers", help="comma-separated backend names (default: all available)")
     bcl.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     bcl.add_argument("--nmpc", help="comma-separated NMPC solvers for the nmpc-fov vehicle (default: "
-                     "ipopt and sqpmethod:qpoases; 'none' to skip)")
+                     "ipopt; 'none' to skip)")
     sw = sub.add_parser("sweep", parents=[common],
                         help="a grid of scenario values times seeds, locally or on a Dask cluster")
     sw.add_argument("scenario", help="bundled name or TOML path")

@@ -25,8 +25,8 @@ def closed_loop_benchmark(scenario: str = "paper-nominal", solvers: Sequence[str
     return out
 
 
-#: The NMPC solvers ``bench closed-loop`` runs by default (gmt_mpc.nmpc.solver names).
-NMPC_SOLVERS = ("ipopt", "sqpmethod:qpoases")
+#: The NMPC solvers ``bench closed-loop`` runs by default (gmt_mpc.nmpc.solver names; ``--nmpc`` for others).
+NMPC_SOLVERS = ("ipopt",)
 
 
 def nmpc_closed_loop_benchmark(scenario: str = "paper-nominal", solvers: Sequence[str] = NMPC_SOLVERS,
