@@ -68,7 +68,7 @@ def vehicle_summary(log: VehicleLog, t: np.ndarray) -> dict[str, Any]:
 
     exy = np.column_stack([col("e_x"), col("e_y")])
     nlp_status = col("nlp_status")
-    solved = np.isfinite(nlp_status)
+    solved = nlp_status >= Outcome.OK
     nlp_us, nlp_it = col("nlp_us")[solved], col("nlp_iter")[solved]
     view = np.maximum(np.abs(log.control_column("c_x")), np.abs(log.control_column("c_y")))
     above = col("z_hat") - col("z_0")

@@ -89,7 +89,8 @@ def _build(cls: type, data: dict[str, Any], where: str) -> Any:
         if key not in known:
             near = difflib.get_close_matches(key, known, n=1)
             hint = f" (did you mean {prefix}{near[0]}?)" if near else ""
-            raise ConfigError(f"unknown key {prefix}{key}{hint}")
+            shown = key if key.isprintable() else repr(key)[1:-1]  # a key with a newline stays on one line
+            raise ConfigError(f"unknown key {prefix}{shown}{hint}")
     kwargs = {k: _convert(v, known[k][0], f"{prefix}{k}") for k, v in data.items()}
     try:
         return cls(**kwargs)

@@ -14,6 +14,7 @@ import enum
 class Outcome(enum.IntEnum):
     """What happened to one guidance step's solve (the code stored in the ``nlp_status`` log column)."""
 
+    NONE = -1  #: no NLP (the paper's vehicles)
     OK = 0
     LATE = 1  #: took longer than the deadline: the shifted previous plan was applied
     FAILED = 2  #: the solver failed or raised: the shifted previous plan was applied

@@ -166,8 +166,8 @@ class VehicleGuidance:
                      z_r=z_r, z_0=z_0, fallback=float(st_z != QPStatus.NONE), qp_status=status_code(st_z),
                      slack=slack, qp_us=qp_us, a_x=a_x, a_y=a_y, a_z=a_z, held=float(held),
                      qp_status_x=status_code(st_x), qp_status_y=status_code(st_y), u_min_z=lo_z, u_max_z=hi_z,
-                     u_min_x=lo_x, u_max_x=hi_x, u_min_y=lo_y, u_max_y=hi_y, nlp_us=math.nan,
-                     nlp_iter=math.nan, nlp_status=math.nan)
+                     u_min_x=lo_x, u_max_x=hi_x, u_min_y=lo_y, u_max_y=hi_y, nlp_us=0.0,
+                     nlp_iter=0.0, nlp_status=-1.0)
         return a_x, a_y, a_z
 
 

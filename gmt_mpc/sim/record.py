@@ -32,7 +32,7 @@ LOOPS = ("z", "x", "y")
 #: (NONE when the closed form met every bound); ``qp_us`` is the altitude QP's backend time;
 #: ``u_min_<loop>``/``u_max_<loop>`` are the loop's input bounds (m/s^2; NaN when it has none).
 #: ``nlp_us``, ``nlp_iter`` and ``nlp_status`` (:class:`gmt_mpc.nmpc.solver.Outcome` codes) are the
-#: ``nmpc-fov`` vehicle's NLP solve (NaN for the other vehicles).
+#: ``nmpc-fov`` vehicle's NLP solve (0, 0 and -1, "no NLP", for the other vehicles).
 GUIDANCE_COLUMNS = ("t", "gamma", "lambda", "e_x", "e_y", "e_z", "de_x", "de_y", "de_z", "z_hat", "z_r_law",
                     "z_r", "z_0", "fallback", "qp_status", "slack", "qp_us", "a_x", "a_y", "a_z", "held",
                     "qp_status_x", "qp_status_y", "u_min_z", "u_max_z", "u_min_x", "u_max_x", "u_min_y",
