@@ -143,6 +143,8 @@ class LinearMPC:
     def constrained(self, layout: Layout, solver: str = "exact", settings: Mapping[str, Any] | None = None,
                     rule: str = "horizon", deadline_s: float = math.inf) -> ConstrainedMPC:
         """The loop's eq. (50) for one bound layout with the §4.2 decision rule (cached)."""
+        if not isinstance(solver, str):
+            raise ParameterTypeError(f"solver ({solver!r}) must be a backend name (a string)")
         key = (layout, solver, tuple(sorted(settings.items())) if settings else (), rule, deadline_s)
         if key not in self._loops:
             self._loops[key] = ConstrainedMPC(self, layout, solver, settings, rule, deadline_s)
@@ -179,8 +181,8 @@ class LinearMPC:
         """
         # The hot path: e a float64 array of shape (3,), the bounds Python floats or None, all finite and
         # u_min <= u_max (else the general path validates and says what is wrong).
-        if type(e) is np.ndarray and e.shape == (3,) and e.dtype is _F64 and type(lower) in _SCALAR and \
-                type(upper) in _SCALAR and type(u_min) in _SCALAR and type(u_max) in _SCALAR:
+        if type(e) is np.ndarray and e.shape == (3,) and e.dtype is _F64 and type(solver) is str and \
+                type(lower) in _SCALAR and type(upper) in _SCALAR and type(u_min) in _SCALAR and type(u_max) in _SCALAR:
             values = e.tolist() + [b for b in (lower, upper, u_min, u_max) if b is not None]
             total = sum(values)
             if total - total == 0.0 and (u_min is None or u_max is None or u_min <= u_max):  # type: ignore[operator]
@@ -362,7 +364,7 @@ class ConstrainedMPC:
         self.mpc = mpc
         self.layout = layout
         self.qp = mpc.qp(layout)
-        self.exact = make_backend("exact", self.qp)
+        self.exact = ExactSolver(self.qp)
         self.backend = self.exact if solver == "exact" and not settings else make_backend(solver, self.qp, settings)
         self.policy = Fallback(self.qp, self.backend, self.exact, deadline_s * 1e6)
         # Closed form: E = K x with K = [gain, 0]; it meets row i iff (A K - B_q)_i x < 0.

@@ -500,10 +500,9 @@ def test_backends_through_fallback(name, inst):
         # (validation accepts a violation below its tolerance, so a near-feasible instance may pass as optimal)
         assert outcome in ("optimal", "softened"), (outcome, res)
         atol = 1e-7 * scale
-        if outcome == "optimal":
-            assert res.solver == loop.backend.name
+        if res.solver == loop.backend.name:  # the backend's answer was accepted (optimal, or softened by a
+            # dropped row alone): it may break a row by the validation tolerance, i.e. move u by it over the row norm
             assert g.qp.validate(res, data).validated
-            # an accepted answer may break a row by the validation tolerance, i.e. move u by it over the row norm
             kept = list(mpc.qp(layout).kept)
             norms = np.linalg.norm(data.A[kept], axis=1) if kept else np.ones(1)
             atol += VALIDATION_TOL * (1.0 + float(np.abs(data.b).max(initial=0.0))) / float(norms.min())

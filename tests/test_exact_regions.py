@@ -6,10 +6,12 @@ quadprog and DAQP on the same numbers, and the KKT conditions evaluated on the h
 
 from __future__ import annotations
 
+import dataclasses
+
 import daqp
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 import gmt_mpc as g
@@ -71,6 +73,8 @@ def sized_instances(draw):
 
 @settings(max_examples=80, deadline=None)
 @given(sized_instances())
+@example(Instance(g.LinearMPC(g.ErrorModel(0.1, "exact"), P=30, N=20, Q=[500.0, 0.0, 1000.0], R=7.437442085900491),
+                  np.zeros(3), -2.03125, -0.5745203658985054, -5.03125, 5.0, False))  # cutting planes cycled
 def test_exact_at_every_size_against_quadprog_and_daqp(inst):
     r = inst.mpc.solve_constrained(inst.e, **inst.kwargs)
     ref = Reference(inst)
@@ -219,3 +223,151 @@ def test_shift_moves_each_row_one_step_earlier():
     assert qp.shift == (-1, 0, 1, -1, 3)
     with pytest.raises(g.ParameterError, match="shift"):
         g.qp.ParametricQP(H=qp.H, A=qp.A, F_q=qp.F_q, B_q=qp.B_q, shift=(0, 1))
+
+
+def test_long_horizon_with_pinned_inputs_does_not_crash():
+    """P = 300 (a 30 s horizon, its position rows nearly parallel) with u_min == u_max, as the altitude loop
+    meets it when the lift floor passes the thrust ceiling: a nearly dependent row once blocked the primal
+    active set and made its KKT matrix singular (LinAlgError from simulate). The pinned input is the answer."""
+    mpc = g.LinearMPC(g.ErrorModel(0.1, "exact"), P=300, N=3, Q=[30, 10, 30], R=1.0)
+    pinned = -2.468868207149522
+    e = np.array([-0.6360883580328189, -0.2470012035587784, -0.07982305789174489])
+    r = mpc.solve_constrained(e, lower=-1.7745491833881166, u_min=pinned, u_max=pinned)
+    assert r.status in ("optimal", "softened")
+    assert np.all(r.u == pinned)
+
+
+def test_a_loop_with_a_deadline_imports_the_robust_path_when_built():
+    """The closed loop times each QP against its deadline: the exact solver's first robust call must not pay
+    for importing SciPy (0.3-0.5 s, a 'late' outcome in the first run of a process only)."""
+    import subprocess
+    import sys
+
+    code = ("import sys, gmt_mpc as g\n"
+            "mpc = g.LinearMPC(g.ErrorModel(0.1, 'exact'), 3, 2, [1, 1, 1], 1.0)\n"
+            "mpc.constrained(g.mpc.Layout(lower=1))\n"
+            "before = 'scipy.optimize' in sys.modules\n"
+            "mpc.constrained(g.mpc.Layout(lower=1), deadline_s=0.1)\n"
+            "print(before, 'scipy.optimize' in sys.modules)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    assert out == ["False", "True"]
+
+
+# -- the review's findings (each failed before its fix) ------------------------------------------------------
+def test_tiny_parameters_give_the_same_answer_whatever_the_call_before():
+    """Checks scaled by their rows' 1-norms made the tolerance absolute: at |x| ~ 1e-8 a neighbouring region
+    passed. Eq. (50) is homogeneous in x, so the answer is the scale-1 answer times the scale, on any path."""
+    def mpc():
+        return g.LinearMPC(g.ErrorModel(0.1, "exact"), P=10, N=3, Q=[500, 500, 1000], R=1.0)
+    unit = np.array([1.3970583262775846, 0.5079874066883245, -2.947776914452279])
+    other = np.array([-0.1984964374241352, 2.9470645620004605, -3.9223028182868176])
+    bounds = {"lower": -2.0, "upper": 3.0, "u_min": -4.0, "u_max": 4.0}
+    reference = mpc().solve_constrained(unit, **bounds).u
+    for s in (1e-6, 1e-8, 1e-10):
+        scaled = {k: v * s for k, v in bounds.items()}
+        warm = mpc()
+        warm.solve_constrained(other * s, **scaled)
+        r = warm.solve_constrained(unit * s, **scaled)
+        np.testing.assert_allclose(r.u / s, reference, rtol=1e-9, atol=1e-9)
+    # A large parameter that no check depends on much (an inactive u_max) must not loosen the others' test.
+    free = {k: v for k, v in bounds.items() if k != "u_max"}
+    reference = mpc().solve_constrained(unit, **free).u
+    for s in (1e-6, 1e-8):
+        scaled = {k: v * s for k, v in free.items()} | {"u_max": 1e3}
+        warm = mpc()
+        warm.solve_constrained(other * s, **scaled)
+        r = warm.solve_constrained(unit * s, **scaled)
+        np.testing.assert_allclose(r.u / s, reference, rtol=1e-9, atol=1e-9)
+
+
+def test_hard_bound_holds_when_the_answer_is_rounding_away_from_it():
+    """u = w.x lies 4.8e-12 below the bound x[3] at |x| ~ 4e5: the check's row is tiny, its scaled value
+    large, yet u's rounding crosses the bound. The clip always runs."""
+    w = np.array([8.527726934581975e-17, 9.216018620669584e-17, -9.093853340784976e-17, 1.0, -2.67551556647487e-16,
+                  -5.846105654231311e-16, 8.836433957755603e-17, 6.65161170480894e-16])
+    x = np.array([395189.5482994411, 394870.67341912637, 395104.79350867507, 395094.6512024117, 394839.0501163724,
+                  395461.40973254346, 395370.38559982495, 395255.3849842321])
+    qp = g.qp.ParametricQP(H=np.eye(1), A=np.array([[1.0]]), F_q=-w[None, :], B_q=np.eye(8)[3][None, :], hard=(0,))
+    solver = ExactSolver(qp)
+    assert solver.solve(x).u[0] <= x[3] and solver.solve_u(x)[0] <= x[3]
+
+
+def test_two_hard_bounds_on_one_input_the_tighter_holds_in_either_order():
+    for b in ([0.3, 2.0], [2.0, 0.3]):
+        r = g.qp.solve_qp(np.eye(1), np.array([-1.0]), np.array([[1.0], [1.0]]), np.array(b), hard=(0, 1))
+        assert r.u[0] == 0.3
+
+
+def test_a_bound_exactly_on_the_dropped_euler_row_gets_one_status_on_every_path():
+    rng = np.random.default_rng(0)
+    mpc = g.LinearMPC(g.ErrorModel(0.1, "euler"), P=3, N=2, Q=[500, 500, 1000], R=1.0)
+    for _ in range(500):
+        e = rng.uniform(-1, 1, 3)
+        layout, values = mpc.bounds(lower=float(mpc.F[0] @ e), u_min=-4.0, u_max=4.0)
+        x = np.r_[e, values]
+        a = ExactSolver(mpc.qp(layout)).solve(x)
+        b = ExactSolver(mpc.qp(layout), method="nnls").solve(x)
+        assert a.status == b.status and a.slack == b.slack
+
+
+@pytest.mark.parametrize(("x", "match"), [(np.array([np.nan, 1.0, 0.0, 0.0]), "finite"),
+                                          (np.array([np.inf, 1.0, 0.0, 0.0]), "finite"),
+                                          (np.zeros(3), r"shape \(3,\), must be \(4,\)"), ("abc", "real numbers")])
+def test_bad_parameters_are_one_line_errors(x, match):
+    mpc = g.LinearMPC(g.ErrorModel(0.1, "exact"), P=3, N=2, Q=[500, 500, 1000], R=1.0)
+    solver = ExactSolver(mpc.constraint_qp)
+    for call in (solver.solve, solver.solve_u):
+        with pytest.raises(g.errors.GmtMpcError, match=match):
+            call(x)
+
+
+@pytest.mark.filterwarnings("ignore:overflow:RuntimeWarning")
+def test_an_overflowing_parameter_fails_and_says_so():
+    mpc = g.LinearMPC(g.ErrorModel(0.1, "exact"), P=3, N=2, Q=[500, 500, 1000], R=1.0)
+    r = mpc.solve_constrained(np.zeros(3), lower=1e308, upper=1e308)
+    assert r.status == "failed"
+    r = mpc.solve_constrained(np.array([1e308, 1e308, 0.0]), lower=-1.0)
+    assert r.status == "failed"
+
+
+@pytest.mark.parametrize(("kwargs", "match"), [({"hard": (5,)}, "hard"), ({"shift": (0.5,)}, "shift"),
+                                               ({"H": [[1.0, 2.0], [0.0, 1.0]]}, "symmetric")])
+def test_bad_qp_data_are_one_line_errors(kwargs, match):
+    data = {"H": np.eye(2), "A": np.array([[1.0, 0.0]]), "F_q": np.ones((2, 1)), "B_q": np.ones((1, 1))} | kwargs
+    with pytest.raises(g.ParameterError, match=match):
+        ExactSolver(g.qp.ParametricQP(**data))
+
+
+def test_solver_must_be_a_name():
+    mpc = g.LinearMPC(g.ErrorModel(0.1, "exact"), P=3, N=2, Q=[500, 500, 1000], R=1.0)
+    with pytest.raises(g.ParameterTypeError, match="solver"):
+        mpc.solve_constrained(np.zeros(3), -2.0, solver=["exact"])
+
+
+def test_each_path_is_used_and_the_walk_never_needs_the_robust_path_on_feasible_steps():
+    """Along a closed loop the warm start, the shift and the walk answer every feasible step: the robust path
+    runs only for the softened ones. A region's record has every field of QPResult."""
+    traj = trajectory(20, 10, steps=200, seed=2)
+    layout, values = traj.mpc.bounds(**BOUNDS)
+    solver = ExactSolver(traj.mpc.qp(layout))
+    softened = 0
+    for e in traj.states:
+        r = solver.solve(np.concatenate([e, values]))
+        softened += r.status == "softened"
+        if r.message == "region":
+            assert set(vars(r)) == {f.name for f in dataclasses.fields(g.qp.QPResult)}
+    assert solver.hits > 0 and solver.shifts > 0 and solver.walks > 0
+    assert solver.robust == softened
+
+
+def test_the_robust_path_warm_starts_the_next_call(monkeypatch):
+    mpc = g.LinearMPC(g.ErrorModel(0.1, "exact"), P=10, N=3, Q=[500, 500, 1000], R=1.0)
+    layout, values = mpc.bounds(**BOUNDS)
+    solver = ExactSolver(mpc.qp(layout))
+    x = np.concatenate([[-1.0, -2.0, 0.0], values])  # u_max active at every step
+    monkeypatch.setattr(solver, "_walk", lambda *a: None)
+    monkeypatch.setattr(solver, "_shifted", lambda *a: None)
+    first = solver.solve(x)
+    assert solver.robust == 1 and first.active and solver._last.active == first.active
+    second = solver.solve(x)
+    assert solver.hits == 1 and np.array_equal(second.u, first.u)

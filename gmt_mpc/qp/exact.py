@@ -5,7 +5,8 @@ independent rows) the KKT system gives ``u``, the multipliers ``lambda_S`` and t
 as linear maps of the parameter ``x``. They are stacked into one matrix per set, built the first time the
 set is met and cached, so that one matrix product evaluates the candidate answer and every KKT condition.
 For a strictly convex QP exactly one point satisfies them all, so a set whose multipliers and slacks are
-all non-negative (to :data:`~gmt_mpc.qp.kernels.TOL`, relative to each row) gives the optimum. Online:
+all non-negative (to :data:`~gmt_mpc.qp.kernels.TOL` relative to the size of each check's terms) gives the
+optimum. Online:
 
 1. **Warm start:** the set of the previous call (in MPC it rarely changes), then that set shifted one
    step along the horizon (:attr:`~gmt_mpc.qp.problem.ParametricQP.shift`), the usual change.
@@ -33,6 +34,8 @@ into the others. Rows with no input in them (``C B = 0`` under Euler) are left o
 
 from __future__ import annotations
 
+import importlib
+import math
 import time
 from collections.abc import Mapping
 from typing import Any
@@ -53,9 +56,6 @@ MAX_CUTS = 500
 #: How many of the regions found last by a walk are tried before walking.
 RECENT = 4
 
-#: Smallest scaled check at which an inactive hard bound needs no clip (see ``ExactSolver._from_region``).
-CLIP_MARGIN = 1e-6
-
 #: Most bytes of cached region maps per solver; past it the cache is emptied and refilled.
 CACHE_BYTES = 64 * 2**20
 
@@ -64,6 +64,11 @@ _F64 = np.dtype(np.float64)
 #: The fields of a region's record that are the same for every call (see :meth:`QPResult.quick`).
 _RECORD = {"status": QPStatus.OPTIMAL, "slack": 0.0, "solver": "exact", "iterations": None, "message": "region",
            "max_violation": None, "primal_residual": None, "kkt_residual": None, "validated": None}
+
+
+def _size(x: np.ndarray | list[float]) -> float:
+    """``max |x_j|``: with rows of 1-norm 1, no term of a check is larger."""
+    return max(map(abs, x if type(x) is list else x.tolist()), default=0.0)
 
 
 class _Region:
@@ -93,8 +98,9 @@ class ExactSolver:
 
     Attributes
     ----------
-    hits, walks, robust : int
-        Calls answered by the previous call's set, by a walk, and by the robust path (or the soft phase).
+    hits, shifts, walks, recalls, robust : int
+        Calls answered by the previous call's set, by that set shifted, by a walk, by a set found lately,
+        and by the robust path (or the soft phase).
     """
 
     name = "exact"
@@ -107,6 +113,8 @@ class ExactSolver:
             raise ParameterError(f"method ({self.method!r}) must be 'regions' or 'nnls'")
         self.kept = np.array(qp.kept, dtype=int)
         self.dropped = np.array(qp.dropped, dtype=int)
+        if not np.allclose(qp.H, qp.H.T, rtol=1e-12, atol=1e-12 * max(1.0, float(np.abs(qp.H).max(initial=0.0)))):
+            raise ParameterError("H must be symmetric (eq. 49's Hessian G'QG + R)")
         try:
             self._chol = np.linalg.cholesky(qp.H)  # lower, H = L L'
         except np.linalg.LinAlgError:
@@ -130,8 +138,6 @@ class ExactSolver:
         self._box = bool(self._upper_vars.size or self._lower_vars.size)
         # Otherwise (some inputs bounded, e.g. by solve_qp) the clip indexes the bounded ones.
         self._box_vectors = (self._box_lo or not self._lower_vars.size) and (self._box_hi or not self._upper_vars.size)
-        # Rounding of u and of a check is below (p + n + 2) eps |x|_inf in the checks' scaled units.
-        self._x_big = CLIP_MARGIN / (4.0 * (qp.B_q.shape[1] + n + 2) * np.finfo(float).eps)
         self._has_dropped = bool(self.dropped.size)
         self._dropped_map = -qp.B_q[self.dropped]  # A_j = 0, so A_j u - b_j = -B_q,j x
         tail = [np.zeros((0, qp.B_q.shape[1]))]
@@ -139,7 +145,6 @@ class ExactSolver:
             tail.append(self._lower_map)
         if self._box_hi:
             tail.append(self._upper_map)
-        tail.append(self._dropped_map)
         self._tail = np.vstack(tail)
         nc, m = self._nc, qp.A.shape[0]
         self._u = slice(nc, nc + n)
@@ -148,15 +153,21 @@ class ExactSolver:
         self._lo = slice(off, off + n) if self._box_lo else None
         off += n if self._box_lo else 0
         self._hi = slice(off, off + n) if self._box_hi else None
-        self._dv = slice(off + (n if self._box_hi else 0), None)
         self._regions: dict[tuple[int, ...], _Region | None] = {}
         self._bytes = 0
         self._last: _Region | None = None
         self._recent: list[_Region | None] = [None]  # the regions found last by walks, latest first
-        self.hits = self.walks = self.robust = 0
+        self.hits = self.shifts = self.walks = self.recalls = self.robust = 0
         if self.method == "regions":
             self._last = self._region(())
         self.build_s = time.perf_counter() - t0
+
+    @staticmethod
+    def warm_up() -> None:
+        """Import what the robust path and the soft phase use (SciPy, about 0.3-0.5 s the first time), so
+        that a timed first call does not pay for it (the closed loop's deadline)."""
+        for module in ("scipy.linalg", "scipy.optimize"):
+            importlib.import_module(module)
 
     # -- regions ----------------------------------------------------------------------------------------
     def _region(self, active: tuple[int, ...]) -> _Region | None:
@@ -195,25 +206,26 @@ class ExactSolver:
         shifted = tuple(sorted(s for r in rows if (s := qp.shift[r]) >= 0)) if qp.shift else None
         return _Region(active, maps, [*rows, *rest], shifted)
 
-    def _walk(self, reg: _Region, checks: list[float], x: np.ndarray) -> tuple[_Region, np.ndarray, float] | None:
-        """From ``reg``, whose ``checks`` fail at ``x``, to the region whose checks hold: ``(region, y, worst
-        check)``, or None when the walk revisits a set or meets a dependent row.
+    def _walk(self, reg: _Region, checks: list[float], x: np.ndarray) -> tuple[_Region, np.ndarray] | None:
+        """From ``reg``, whose ``checks`` fail at ``x``, to the region whose checks hold: ``(region, y)``, or
+        None when the walk revisits a set or meets a dependent row.
 
         Each step drops the row of the most negative multiplier, or else adds the most violated row (a
         primal-dual active-set step); in MPC one or two steps are the rule.
         """
         nc, n = self._nc, self._n
         visited = {reg.active}
+        significant = -TOL * _size(x)  # below this a check is negative beyond its rounding
         for _ in range(nc + n + 1):
             k = reg.k
-            mults = checks[:k]
-            low = min(mults) if k else 0.0
-            if low < -TOL:  # drop
+            mults, slacks = checks[:k], checks[k:]
+            low = min(mults) if mults else 0.0
+            least = min(slacks) if slacks else 0.0
+            if low < 0.0 and (low < significant or least >= 0.0):  # drop
                 drop = reg.rows[mults.index(low)]
                 nxt = tuple(r for r in reg.active if r != drop)
             else:  # add
-                slacks = checks[k:]
-                nxt = tuple(sorted((*reg.active, reg.rows[k + slacks.index(min(slacks))])))
+                nxt = tuple(sorted((*reg.active, reg.rows[k + slacks.index(least)])))
             if nxt in visited or len(nxt) > n:
                 return None
             cand = self._region(nxt)
@@ -221,42 +233,38 @@ class ExactSolver:
                 return None
             visited.add(nxt)
             reg = cand
-            y = reg.maps.dot(x)
-            checks = y[:nc].tolist()
-            worst = min(checks)
-            if worst >= -TOL:
-                return reg, y, worst
+            y, checks, holds = self._evaluate(reg, x)
+            if holds:
+                return reg, y
         return None
 
-    def _shifted(self, reg: _Region, x: np.ndarray) -> tuple[_Region, np.ndarray, float] | None:
-        """The region of ``reg``'s set moved one step along the horizon (:attr:`ParametricQP.shift`), its
-        ``y`` and worst check at ``x``; None if no shift is known, it is ``reg`` or its rows are dependent."""
+    def _shifted(self, reg: _Region, x: np.ndarray) -> tuple[_Region, np.ndarray] | None:
+        """The region of ``reg``'s set moved one step along the horizon (:attr:`ParametricQP.shift`) and its
+        ``y`` at ``x``, if its checks hold there."""
         if reg.shifted is None:
             return None
         nxt = self._region(reg.shifted)
         if nxt is None or nxt is reg:
             return None
-        y = nxt.maps.dot(x)
-        return nxt, y, min(y[: self._nc].tolist())
+        y, _, holds = self._evaluate(nxt, x)
+        return (nxt, y) if holds else None
 
-    def _recall(self, reg: _Region, x: np.ndarray) -> tuple[_Region, np.ndarray, float] | None:
+    def _recall(self, reg: _Region, x: np.ndarray) -> tuple[_Region, np.ndarray] | None:
         """The first of the regions found last by walks (other than ``reg``) whose checks hold at ``x``."""
         for other in self._recent:
             if other is not None and other is not reg:
-                y = other.maps.dot(x)
-                worst = min(y[: self._nc].tolist())
-                if worst >= -TOL:
-                    return other, y, worst
+                y, _, holds = self._evaluate(other, x)
+                if holds:
+                    return other, y
         return None
 
-    def _from_region(self, reg: _Region, y: np.ndarray, worst: float, x: np.ndarray | list[float]) -> QPResult:
+    def _from_region(self, reg: _Region, y: np.ndarray, x: np.ndarray | list[float]) -> QPResult:
         """The record of a region's answer (no copies: ``u`` and the multipliers are views of ``y``).
 
-        ``worst`` is the smallest scaled check. An active hard bound holds exactly by construction; an
-        inactive one holds exactly when every check is at least :data:`CLIP_MARGIN` and ``|x|`` is below
-        ``self._x_big`` (rounding of ``u`` is then smaller than its slack), else ``u`` is clipped.
+        An active hard bound holds exactly by construction, and ``u`` is clipped into the others (its
+        rounding may cross one by an ulp).
         """
-        u = self._region_u(y, worst, x)
+        u = self._region_u(y, x)
         r = object.__new__(QPResult)  # QPResult.quick, inlined: this is the hot path
         d = r.__dict__
         d.update(_RECORD)
@@ -264,16 +272,16 @@ class ExactSolver:
         d["active"] = reg.active
         d["multipliers"] = y[self._lam]
         d["dropped"] = self.qp.dropped
-        if self._has_dropped:
-            worst_dropped = float(y[self._dv].max())
+        if self._has_dropped:  # the same product as the robust path's, so that both say the same
+            worst_dropped = float(self._dropped_map.dot(x).max())
             if worst_dropped > 0.0:
                 d["slack"], d["status"] = worst_dropped, QPStatus.SOFTENED
         return r
 
-    def _region_u(self, y: np.ndarray, worst: float, x: np.ndarray | list[float]) -> np.ndarray:
+    def _region_u(self, y: np.ndarray, x: np.ndarray | list[float]) -> np.ndarray:
         """A region's ``u`` (a view of ``y``), inside the hard bounds exactly (see :meth:`_from_region`)."""
         u = y[self._u]
-        if self._box and (worst < CLIP_MARGIN or max(map(abs, x if type(x) is list else x.tolist())) > self._x_big):
+        if self._box:
             if not self._box_vectors:
                 self._clip(u, np.asarray(x, dtype=float))
             else:
@@ -288,29 +296,54 @@ class ExactSolver:
         :meth:`~gmt_mpc.mpc.LinearMPC.solve_constrained`, which has checked them): the previous call's set
         without building the parameter's array first."""
         if self._last is not None:
-            y, _, worst = self._at_last(values)
-            if worst >= -TOL:
-                return self._from_region(self._last, y, worst, values)
+            y, _, holds = self._evaluate(self._last, values)
+            if holds:
+                self.hits += 1
+                return self._from_region(self._last, y, values)
         return self.solve(np.array(values))
 
     def solve_u(self, x: np.ndarray) -> np.ndarray:
         """Only the optimal input sequence for parameter ``x`` (no record on the previous call's set)."""
-        if type(x) is not np.ndarray or x.dtype is not _F64:
-            x = np.asarray(x, dtype=float)
+        x = self._parameter(x)
         if self._last is not None:
-            y, _, worst = self._at_last(x)
-            if worst >= -TOL:
-                return self._region_u(y, worst, x)
+            y, _, holds = self._evaluate(self._last, x)
+            if holds:
+                self.hits += 1
+                return self._region_u(y, x)
         return self.solve(x).u
 
-    def _at_last(self, x: np.ndarray | list[float]) -> tuple[np.ndarray, list[float], float]:
-        """``y = maps @ x`` of the previous call's region, its checks and the worst one (a hit counts)."""
-        y = self._last.maps.dot(x)  # type: ignore[union-attr]
-        checks = y[: self._nc].tolist()
+    def _parameter(self, x: object) -> np.ndarray:
+        """``x`` as a finite float64 vector of the QP's parameter length, or a one-line ParameterError."""
+        if type(x) is np.ndarray and x.dtype is _F64:
+            arr = x
+        else:
+            try:
+                arr = np.asarray(x, dtype=float)
+            except (TypeError, ValueError):
+                raise ParameterTypeError(f"x ({x!r}) must be a vector of real numbers") from None
+        p = self.qp.B_q.shape[1]
+        if arr.shape != (p,):
+            raise ParameterError(f"x has shape {arr.shape}, must be ({p},): the QP's parameter")
+        total = sum(arr.tolist())
+        if total - total != 0.0 and not np.all(np.isfinite(arr)):  # the sum is the cheap test
+            raise ParameterError(f"x ({arr.tolist()}) must be finite")
+        return arr
+
+    def _evaluate(self, reg: _Region, x: np.ndarray | list[float]) -> tuple[np.ndarray, list[float], bool]:
+        """``y = maps @ x``, the checks, and whether they hold: every check >= 0, or each
+        >= -TOL times the size of its terms ``sum_j |maps_rj x_j|`` (the scale of its rounding; tested only
+        when a check is negative)."""
+        y = reg.maps.dot(x)
+        values = y.tolist()
+        checks = values[: self._nc]
         worst = min(checks) if checks else 1.0
-        if worst >= -TOL:
-            self.hits += 1
-        return y, checks, worst
+        if worst >= 0.0:
+            total = sum(values)  # an overflow (inf or NaN in y) is not a hit: the robust path reports it
+            return y, checks, total - total == 0.0
+        if worst < -TOL * _size(x):  # beyond any term's size (the rows are scaled to 1-norm 1)
+            return y, checks, False
+        terms = np.abs(reg.maps[: self._nc]).dot(np.abs(np.asarray(x, dtype=float)))
+        return y, checks, bool(np.all(np.asarray(checks) >= -TOL * terms))
 
     # -- nnls -------------------------------------------------------------------------------------------
     def _active_set_nnls(self, data: QPData) -> tuple[int, ...] | None:
@@ -376,18 +409,25 @@ class ExactSolver:
             themselves cannot hold or an iteration limit is hit, ``"failed"``; ``slack`` is the largest
             violation of a soft row. ``message`` names the path: ``"region"`` or ``"nnls"``.
         """
-        if type(x) is not np.ndarray or x.dtype is not _F64:
-            x = np.asarray(x, dtype=float)
+        x = self._parameter(x)
         reg = self._last
         if reg is not None:
-            y, checks, worst = self._at_last(x)
-            if worst >= -TOL:  # the previous call's set: the hot path
-                return self._from_region(reg, y, worst, x)
-            found = self._shifted(reg, x)  # in MPC the next active set is often the last one, shifted
-            if found is None or found[2] < -TOL:
-                found = self._walk(reg, checks, x) or self._recall(reg, x)
+            y, checks, holds = self._evaluate(reg, x)
+            if holds:  # the previous call's set: the hot path
+                self.hits += 1
+                return self._from_region(reg, y, x)
+            # in MPC the next active set is often the last one, shifted
+            found = self._shifted(reg, x)
             if found is not None:
-                self.walks += 1
+                self.shifts += 1
+            else:
+                found = self._walk(reg, checks, x)
+                if found is not None:
+                    self.walks += 1
+                else:
+                    found = self._recall(reg, x)
+                    self.recalls += found is not None
+            if found is not None:
                 if found[0] not in self._recent:
                     self._recent = [found[0], *self._recent[: RECENT - 1]]
                 self._last = found[0]
@@ -397,7 +437,12 @@ class ExactSolver:
         lam = np.zeros(qp.A.shape[0])
         ok = True
         data = qp.instance(x)
-        found_set = self._active_set_nnls(data)
+        if not (np.all(np.isfinite(data.f)) and np.all(np.isfinite(data.b))):  # f = F_q x or b = B_q x overflowed
+            return self._overflow()
+        try:
+            found_set = self._active_set_nnls(data)
+        except ValueError:  # an overflow inside LDP (SciPy's nnls refuses infinities)
+            return self._overflow()
         active = found_set or ()
         # Re-solve the KKT system of the active set found (exact to rounding), then check it: LDP's
         # infeasibility test misses nearly inconsistent rows, and its active set may be a guess.
@@ -417,12 +462,16 @@ class ExactSolver:
         elif self._last is not None:  # the answer of this set's region, which warm-starts the next call
             reg = self._region(tuple(sorted(active)))
             if reg is not None:
-                y = reg.maps.dot(x)
-                worst = min(y[: self._nc].tolist()) if self._nc else 1.0
-                if worst >= -TOL:  # the same answer for the same x, whichever path found the set
+                y, _, holds = self._evaluate(reg, x)
+                if holds:  # the same answer for the same x, whichever path found the set
                     self._last = reg
-                    return self._from_region(reg, y, worst, x)
+                    return self._from_region(reg, y, x)
         return self._result(self._clip(u, x), x, lam, active, feasible, ok, data)
+
+    def _overflow(self) -> QPResult:
+        """The record of a parameter so large that the QP's data overflow: failed, with NaN inputs."""
+        return QPResult(u=np.full(self._n, np.nan), status=QPStatus.FAILED, slack=math.inf, active=(),
+                        multipliers=None, solver=self.name, dropped=self.qp.dropped, message="overflow")
 
     def _result(self, u: np.ndarray, x: np.ndarray, lam: np.ndarray, active: tuple[int, ...], feasible: bool,
                 ok: bool, data: QPData) -> QPResult:
@@ -449,10 +498,10 @@ class ExactSolver:
 
     def _clip(self, u: np.ndarray, x: np.ndarray) -> np.ndarray:
         """``u`` inside the hard simple bounds exactly (an answer may miss them by rounding)."""
-        if self._upper_vars.size:
-            u[self._upper_vars] = np.minimum(u[self._upper_vars], self._upper_map @ x)
+        if self._upper_vars.size:  # .at: two bound rows on one input both apply (the tighter wins)
+            np.minimum.at(u, self._upper_vars, self._upper_map @ x)
         if self._lower_vars.size:
-            u[self._lower_vars] = np.maximum(u[self._lower_vars], self._lower_map @ x)
+            np.maximum.at(u, self._lower_vars, self._lower_map @ x)
         return u
 
     # -- soft rows --------------------------------------------------------------------------------------
@@ -473,13 +522,28 @@ class ExactSolver:
         u = self._clip(u, x)  # the LP meets the hard bounds to its tolerance; the active set needs them exactly
         violation = np.maximum(a_s @ u - b_s, 0.0)
         v_star = float(violation.sum())
+        # the cuts hold to TOL relative to their right-hand sides V* + sum(b_S): the same scale here
+        tol = TOL * (1.0 + v_star + float(np.abs(b_s).sum()))
+        # Every cut is tight at the answer, so the working set is degenerate and the active-set method can
+        # cycle. If it does, the cuts are solved again with distinct slacks within the tolerance, which break
+        # the ties (a perturbation of b, Wolfe 1963), at the price of an answer exact to the tolerance only.
         start = u
+        for spread in (0.0, tol / (2 * MAX_CUTS)):
+            u, lam_all, ok = self._cuts(data, a_s, b_s, a_h, b_h, start, v_star, tol, spread)
+            if ok:
+                break
+        lam[hard] = lam_all[: hard.size]
+        return u, lam, ok
+
+    @staticmethod
+    def _cuts(data: QPData, a_s: np.ndarray, b_s: np.ndarray, a_h: np.ndarray, b_h: np.ndarray, start: np.ndarray,
+              v_star: float, tol: float, spread: float) -> tuple[np.ndarray, np.ndarray, bool]:
+        """The least cost among the inputs of total violation ``V*`` by cutting planes (module docstring):
+        ``(u, multipliers of the rows and cuts, settled)``; cut ``j`` gets ``j * spread`` more slack."""
         cut_a: list[np.ndarray] = []
         cut_b: list[float] = []
         seen: set[bytes] = set()
-        ok = False
-        # the cuts hold to TOL relative to their right-hand sides V* + sum(b_S): the same scale here
-        tol = TOL * (1.0 + v_star + float(np.abs(b_s).sum()))
+        u = start
         for _ in range(MAX_CUTS):
             u, lam_all, solved = primal_active_set(data.H, data.f, np.vstack([a_h, *cut_a]) if cut_a else a_h,
                                                    np.concatenate([b_h, cut_b]), start)
@@ -487,15 +551,13 @@ class ExactSolver:
             broken = viol > 0.0
             key = np.packbits(broken).tobytes()
             if solved and float(viol[broken].sum()) <= v_star + tol:
-                ok = True
-                break
+                return u, lam_all, True
             if not solved or key in seen:  # no progress: report a failure rather than a wrong answer
                 break
             seen.add(key)
             cut_a.append(a_s[broken].sum(axis=0))
-            cut_b.append(v_star + float(b_s[broken].sum()))
-        lam[hard] = lam_all[: hard.size]
-        return u, lam, ok
+            cut_b.append(v_star + float(b_s[broken].sum()) + spread * (len(cut_b) + 1))
+        return u, lam_all, False
 
     def _independent(self, rows: tuple[int, ...]) -> tuple[int, ...]:
         """A linearly independent subset of ``rows`` (greedy, in order)."""

@@ -73,13 +73,17 @@ def primal_active_set(H: np.ndarray, f: np.ndarray, A: np.ndarray, b: np.ndarray
         if np.linalg.matrix_rank(A[[*working, int(i)]]) == len(working) + 1 and len(working) < n:
             working.append(int(i))
     lam_full = np.zeros(m)
+    dependent: set[int] = set()  # rows found in the span of the working rows when they would block
     for _ in range(max_iter or 20 * (m + n) + 50):
         k = len(working)
         kkt = np.zeros((n + k, n + k))
         kkt[:n, :n] = H
         kkt[:n, n:] = A[working].T
         kkt[n:, :n] = A[working]
-        sol = np.linalg.solve(kkt, np.r_[-(H @ u + f), np.zeros(k)])
+        try:
+            sol = np.linalg.solve(kkt, np.r_[-(H @ u + f), np.zeros(k)])
+        except np.linalg.LinAlgError:  # the working rows are independent by construction; a failure is reported
+            return u, lam_full, False
         p, lam = sol[:n], sol[n:]
         if np.max(np.abs(p), initial=0.0) <= TOL * (1.0 + np.max(np.abs(u), initial=0.0)):
             if k == 0 or lam.min() >= -TOL * (1.0 + np.abs(lam).max()):
@@ -87,16 +91,24 @@ def primal_active_set(H: np.ndarray, f: np.ndarray, A: np.ndarray, b: np.ndarray
                 lam_full[working] = lam
                 return u, lam_full, True
             working.pop(int(lam.argmin()))
+            dependent.clear()
             continue
         ap = A @ p
         alpha, block = 1.0, None
+        # A row in the span of the working rows cannot block (a_i p = 0 in exact arithmetic); with many
+        # nearly parallel rows (long horizons) rounding can say otherwise, so the blocking row is checked.
         for i in np.flatnonzero(ap > TOL * np.linalg.norm(A, axis=1) * np.linalg.norm(p)):
-            if int(i) in working:
+            if int(i) in working or int(i) in dependent:
                 continue
             step = max(b[i] - A[i] @ u, 0.0) / ap[i]
             if step < alpha:
                 alpha, block = step, int(i)
+        if block is not None and (len(working) >= n or
+                                  np.linalg.matrix_rank(A[[*working, block]]) < len(working) + 1):
+            dependent.add(block)
+            continue
         u = u + alpha * p
         if block is not None:
             working.append(block)
+            dependent.clear()
     return u, lam_full, False

@@ -15,6 +15,7 @@ import warnings
 
 import numpy as np
 
+from .exact import ExactSolver
 from .problem import ParametricQP, QPResult, QPStatus, validate
 from .registry import Backend
 
@@ -25,18 +26,22 @@ class Fallback:
     Parameters
     ----------
     qp : ParametricQP
-    backend, exact : Backend
-        The chosen backend, and the exact solver of the same QP (they may be the same object).
+    backend : Backend
+        The chosen backend.
+    exact : ExactSolver
+        The exact solver of the same QP (it may be ``backend`` itself).
     deadline_us : float
         An answer that takes longer than this, in microseconds, counts as late.
     """
 
-    def __init__(self, qp: ParametricQP, backend: Backend, exact: Backend, deadline_us: float = np.inf) -> None:
+    def __init__(self, qp: ParametricQP, backend: Backend, exact: ExactSolver, deadline_us: float = np.inf) -> None:
         self.qp = qp
         self.backend = backend
         self.exact = exact
         self.trusted = backend is exact  # exact by construction; every other answer is validated
         self.deadline_us = deadline_us
+        if deadline_us < math.inf:  # the exact solver's first robust call must not be late for an import
+            exact.warm_up()
         if self.trusted and deadline_us == math.inf:  # the policy could only replace its answer by its own
             self.answer = backend.solve  # type: ignore[method-assign]
 

@@ -95,6 +95,13 @@ class ParametricQP:
     bounds: tuple[tuple[int, int, float], ...] = field(init=False)
 
     def __post_init__(self) -> None:
+        for name in ("H", "A", "F_q", "B_q"):
+            try:
+                object.__setattr__(self, name, np.asarray(getattr(self, name), dtype=float))
+            except (TypeError, ValueError):
+                raise ParameterError(f"{name} must be an array of real numbers") from None
+        if self.H.ndim != 2 or self.A.ndim != 2:
+            raise ParameterError(f"H and A must be matrices (got {self.H.ndim} and {self.A.ndim} dimensions)")
         n, m, p = self.H.shape[0], self.A.shape[0], self.F_q.shape[1] if self.F_q.ndim == 2 else -1
         for name, arr, shape in (("H", self.H, (n, n)), ("A", self.A, (m, n)), ("F_q", self.F_q, (n, p)),
                                  ("B_q", self.B_q, (m, p))):
@@ -103,7 +110,10 @@ class ParametricQP:
                                      f"A {self.A.shape}, F_q {self.F_q.shape}")
             if not np.all(np.isfinite(arr)):
                 raise ParameterError(f"{name} must be finite (it holds NaN or infinity)")
-        if self.shift and (len(self.shift) != m or not all(-1 <= r < m for r in self.shift)):
+        for name, rows, low in (("hard", self.hard, 0), ("shift", self.shift, -1)):
+            if any(isinstance(r, bool) or not isinstance(r, int | np.integer) or not low <= r < m for r in rows):
+                raise ParameterError(f"{name} ({rows!r}) must hold row indices in {low}..{m - 1}")
+        if self.shift and len(self.shift) != m:
             raise ParameterError(f"shift must give one row in -1..{m - 1} for each of the {m} rows")
         scale = max(float(np.max(np.abs(self.A), initial=0.0)), 1.0)
         zero = np.max(np.abs(self.A), axis=1, initial=0.0) <= ZERO_ROW_TOL * scale
