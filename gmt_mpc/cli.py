@@ -70,6 +70,8 @@ def _parser() -> argparse.ArgumentParser:
     start.add_argument("--warm", action="store_true", help="only warm starts (backends that can)")
     start.add_argument("--cold", action="store_true", help="only cold starts (backends that can warm start)")
     bqp.add_argument("--no-tight", action="store_true", help="skip the tight-tolerance profile")
+    bqp.add_argument("--export", metavar="DIR", help="also write the instances as a qpbenchmark test set in DIR")
+    bqp.add_argument("--quiet", action="store_true", help="no progress bar")
     bcl = bsub.add_parser("closed-loop", parents=[common], help="each backend drives the same scenario")
     bcl.add_argument("scenario", nargs="?", default="paper-nominal")
     bcl.add_argument("--solvers", help="comma-separated backend names (default: all available)")
@@ -170,24 +172,9 @@ def _bench(args: argparse.Namespace) -> int:
             low = " ".join(f"--set '{o}'" for o in bench.LOW_START)
             print(f"note: no QP was needed in this scenario; {low} starts low")
         return EXIT_OK
-    result = bench.qp_benchmark(solvers, quick=args.quick, budget_us=args.budget_us, warm=not args.cold,
-                                cold=not args.warm, tight=not args.no_tight)
-    print(bench.markdown(result))
-    overhead = bench.wrapper_overhead(repeat=2 if args.quick else 10)
-    print()
-    print(bench.overhead_markdown(overhead))
-    result["wrapper_overhead"] = overhead
-    if args.json:
-        from pathlib import Path
+    from .bench.command import bench_qp
 
-        from .output import write_json
-
-        path = Path(args.json)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        bench.ecdf_png(result, path.with_suffix(".png"))
-        write_json(path, {k: v for k, v in result.items() if not k.startswith("_")})
-        print(f"wrote {path} and {path.with_suffix('.png')}")
-    return EXIT_OK
+    return bench_qp(args, solvers)
 
 
 def _print_summary(summary: dict, folder: object) -> None:

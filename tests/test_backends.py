@@ -214,13 +214,13 @@ def test_bench_qp_quick_json(tmp_path, capsys):
     path = tmp_path / "bench.json"
     code = cli.main(["bench", "qp", "--quick", "--solvers", "exact,daqp,qpsolvers:quadprog", "--json", str(path)])
     out = capsys.readouterr().out
-    assert code == 0 and "| backend |" in out
+    assert code == 0 and "| backend [start] |" in out
     data = json.loads(path.read_text())
     assert {"instances", "reference", "budget_us", "backends"} <= set(data)
     assert data["reference"] == "exact" and data["instances"] > 400
-    keys = {"median_us", "p95_us", "p99_us", "max_us", "shgeom_us", "success_rate", "max_violation", "max_deviation",
-            "failures", "within_budget"}
-    for name in ("exact", "daqp", "qpsolvers:quadprog"):
+    keys = {"call_median_us", "call_p95_us", "call_p99_us", "call_max_us", "call_shgeom_us", "solver_median_us",
+            "success_rate", "max_violation", "max_deviation", "failures", "within_budget"}
+    for name in ("exact [cold]", "daqp [cold]", "daqp [warm]", "qpsolvers:quadprog [cold]"):
         assert keys <= set(data["backends"][name])
         assert data["backends"][name]["success_rate"] == 1.0
     assert path.with_suffix(".png").is_file()

@@ -13,10 +13,21 @@ the tables and the ECDF plot, :mod:`.closed_loop` runs a scenario with each back
 """
 
 from .closed_loop import closed_loop_benchmark, closed_loop_markdown, same_outcome
-from .instances import LOW_START, InstanceSet, random_sets, recorded
-from .report import ecdf_png, markdown, overhead_markdown
-from .timing import COLD, SHIFT_US, SUCCESS_TOL, TIGHT, call_times_us, qp_benchmark, wrapper_overhead
+from .instances import LOW_START, InstanceSet, random_sets, random_states, recorded
+from .report import claims, ecdf_figure, ecdf_png, machine, markdown, save_raw, sizes_markdown
+from .timing import (
+                     SHIFT_US,
+                     SIZES,
+                     SUCCESS_TOL,
+                     TIGHT,
+                     call_times_us,
+                     can_warm_start,
+                     exact_against_daqp,
+                     qp_benchmark,
+                     variants,
+)
 
-__all__ = ["COLD", "LOW_START", "SHIFT_US", "SUCCESS_TOL", "TIGHT", "InstanceSet", "call_times_us",
-           "closed_loop_benchmark", "closed_loop_markdown", "ecdf_png", "markdown", "overhead_markdown",
-           "qp_benchmark", "random_sets", "recorded", "same_outcome", "wrapper_overhead"]
+__all__ = ["LOW_START", "SHIFT_US", "SIZES", "SUCCESS_TOL", "TIGHT", "InstanceSet", "call_times_us", "can_warm_start",
+           "claims", "closed_loop_benchmark", "closed_loop_markdown", "ecdf_figure", "ecdf_png", "exact_against_daqp",
+           "machine", "markdown", "qp_benchmark", "random_sets", "random_states", "recorded", "same_outcome",
+           "save_raw", "sizes_markdown", "variants"]

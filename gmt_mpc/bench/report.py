@@ -1,72 +1,183 @@
-"""The QP benchmark's reports: Markdown tables and the solve-time ECDF plot."""
+"""The QP benchmark's reports: Markdown tables with every column explained, the ECDF plot, raw times, machine."""
 
 from __future__ import annotations
 
 import math
+import os
+import platform
+from importlib import metadata
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-
-def overhead_markdown(table: dict[str, dict[str, float]]) -> str:
-    """The wrapper-overhead table."""
-    lines = ["| backend (P=3, N=2) | own API us | solve_u us | +% | solve us | +% |", "|---|---|---|---|---|---|"]
-    for name, r in table.items():
-        if "own_us" in r:
-            lines.append(f"| {name} | {r['own_us']:.2f} | {r['solve_u_us']:.2f} | {100 * r['solve_u_overhead']:.0f} | "
-                         f"{r['solve_us']:.2f} | {100 * r['solve_overhead']:.0f} |")
-        else:
-            lines.append(f"| {name} | - | {r['solve_u_us']:.2f} | - | {r['solve_us']:.2f} | - |")
-    own = next((table[k]["own_us"] for k in ("daqp", "qpsolvers:daqp") if "own_us" in table.get(k, {})), None)
-    if own:
-        exact = table["exact"]["solve_u_us"]
-        verdict = f"{own / exact:.1f}x faster" if exact < own else f"{exact / own:.1f}x slower"
-        lines.append(f"\nexact solve_u ({exact:.2f} us) against DAQP's own API ({own:.2f} us), same run: "
-                     f"exact is {verdict}")
-    return "\n".join(lines)
+#: Every column of :func:`markdown`'s table and what it means (printed above the table).
+COLUMNS = {
+    "backend [start]": "registry name; [warm]: each solve starts from the previous answer, [cold]: from scratch; "
+                       "@tight: tight tolerances (bench.TIGHT)",
+    "solver us": "median wall time of the solver's own call (column 'solver API'), arguments formed beforehand",
+    "call us": "median wall time of the toolkit's call backend.solve(x): forms f and b, calls the solver, "
+               "builds the QPResult with its residuals",
+    "wrapper us": "call us - solver us: the toolkit's share of each call",
+    "p99 call": "99th percentile of call us",
+    "max call": "slowest call, us",
+    "shgeom call": f"shifted geometric mean of call us (shift {10:g} us, as qpbenchmark)",
+    "call / exact call": "median call us over exact's median call us, same run (> 1: slower than exact)",
+    "success": "fraction of instances with exact's status, rows holding to 1e-6 and u within 1e-6 of exact's",
+    "max viol": "largest violation of a kept row over all answers",
+    "max dev": "largest |u - u_exact| over all answers",
+    "failures": "instances that were not a success",
+    "in budget": "fraction of toolkit calls within the budget",
+    "warnings": "warnings and printed lines of the solver, counted (not shown; the JSON lists them)",
+    "build ms": "median set-up time of one backend object (once per QP, not per solve)",
+    "solver API": "what 'solver us' times",
+}
 
 
 def markdown(result: dict[str, Any]) -> str:
-    """The benchmark as a Markdown table, fastest median first, with same-run ratios to ``exact``."""
+    """The benchmark as a Markdown table, fastest median call first, with every column explained."""
     backends = result["backends"]
-    base = backends.get("exact", {}).get("median_us")
+    base = next((b["call_median_us"] for k, b in backends.items() if b["backend"] == "exact"), None)
     sets = ", ".join(f"{k}: {v['instances']}" for k, v in result["sets"].items())
     lines = [f"{result['instances']} instances ({sets})",
-             f"reference: exact; success = same status, violation and deviation <= {result['success_tol']:g}; "
-             f"budget {result['budget_us']:g} us", "",
-             "| backend | median us | p95 | p99 | max | shgeom | x exact | success | max viol | max dev | "
-             "failures | in budget | build ms |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             f"reference: exact; budget {result['budget_us']:g} us; times in microseconds, medians unless named", "",
+             "Columns:", *[f"- **{k}**: {v}" for k, v in COLUMNS.items()], "",
+             "| " + " | ".join(COLUMNS) + " |", "|---" * len(COLUMNS) + "|"]
+
     def speed(item: tuple[str, dict]) -> float:
-        med = item[1]["median_us"]
+        med = item[1]["call_median_us"]
         return med if math.isfinite(med) else math.inf
 
     for label, b in sorted(backends.items(), key=speed):
-        ratio = f"{b['median_us'] / base:.1f}" if base and math.isfinite(b["median_us"]) else "-"
-        lines.append(f"| {label} | {b['median_us']:.1f} | {b['p95_us']:.1f} | {b['p99_us']:.1f} | {b['max_us']:.0f} | "
-                     f"{b['shgeom_us']:.1f} | {ratio} | {b['success_rate']:.3f} | {_fmt(b['max_violation'])} | "
-                     f"{_fmt(b['max_deviation'])} | {b['failures']} | {b['within_budget']:.3f} | "
-                     f"{_fmt(b['build_ms'], '.2f')} |")
+        ratio = f"{b['call_median_us'] / base:.2f}" if base and math.isfinite(b["call_median_us"]) else "-"
+        lines.append(f"| {label} | {b['solver_median_us']:.2f} | {b['call_median_us']:.2f} | {b['wrapper_us']:.2f} | "
+                     f"{b['call_p99_us']:.1f} | {b['call_max_us']:.0f} | {b['call_shgeom_us']:.1f} | {ratio} | "
+                     f"{b['success_rate']:.3f} | {_fmt(b['max_violation'])} | {_fmt(b['max_deviation'])} | "
+                     f"{b['failures']} | {b['within_budget']:.3f} | {b['warning_count']} | "
+                     f"{_fmt(b['build_ms'], '.2f')} | {b['solver_api']} |")
     return "\n".join(lines)
+
+
+def sizes_markdown(rows: list[dict[str, Any]]) -> str:
+    """Issue 11's table: exact's bare solve against DAQP's own call at each (P, N), with the same-run ratio."""
+    lines = ["exact against DAQP's own call, same run, same instances (random altitude QPs, lower bound, half "
+             "active), medians in us:", "",
+             "| P | N | exact.solve_u | exact.solve | daqp.Model cold | daqp.Model warm | daqp.solve (one-shot) | "
+             "exact.solve_u / daqp.Model cold |", "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['P']} | {r['N']} | {r['exact_solve_u_us']:.2f} | {r['exact_solve_us']:.2f} | "
+                     f"{r['daqp_model_cold_us']:.2f} | {r['daqp_model_warm_us']:.2f} | {r['daqp_solve_us']:.2f} | "
+                     f"{r['ratio']:.2f} |")
+    return "\n".join(lines)
+
+
+def claims(result: dict[str, Any], sizes: list[dict[str, Any]]) -> list[str]:
+    """The speed claims the command prints, each naming both sides and what was timed."""
+    out = []
+    for r in sizes:
+        exact, daqp = r["exact_solve_u_us"], r["daqp_model_cold_us"]
+        verdict = f"{daqp / exact:.2f}x faster" if exact < daqp else f"{exact / daqp:.2f}x slower"
+        out.append(f"P={r['P']}, N={r['N']}: exact's bare solve (exact.solve_u, {exact:.2f} us) is {verdict} than "
+                   f"DAQP's own call (daqp.Model update + solve, cold, {daqp:.2f} us), same run")
+    b = result["backends"]
+    ex = next((v for v in b.values() if v["backend"] == "exact"), None)
+    dq = b.get("daqp [cold]")
+    if ex and dq:
+        out.append(f"all instances: exact's toolkit call {ex['call_median_us']:.2f} us against daqp's toolkit call "
+                   f"{dq['call_median_us']:.2f} us (cold), medians; their own calls: {ex['solver_median_us']:.2f} "
+                   f"against {dq['solver_median_us']:.2f} us")
+    return out
 
 
 def _fmt(v: float | None, spec: str = ".1e") -> str:
     return "-" if v is None else format(v, spec)
 
 
-def ecdf_png(result: dict[str, Any], path: Path) -> None:
-    """Solve-time ECDF per backend (log time axis)."""
+def machine() -> dict[str, Any]:
+    """CPU model, cores, Python, BLAS threads and the version of every solver package."""
+    from threadpoolctl import threadpool_info
+
+    from ..qp.qpsolvers_backend import PACKAGES
+
+    cpu = platform.processor() or "unknown"
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as fh:
+            cpu = next((ln.split(":", 1)[1].strip() for ln in fh if ln.startswith("model name")), cpu)
+    except OSError:
+        pass
+    versions = {}
+    for pkg in sorted({"casadi", "numpy", "scipy", "qpsolvers", "osqp", "daqp", "gmt-mpc", *PACKAGES.values()}):
+        try:
+            versions[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            versions[pkg] = "not installed"
+    usable = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return {"cpu": cpu, "cores": os.cpu_count(), "usable_cores": usable, "python": platform.python_version(),
+            "platform": platform.platform(), "blas_threads_during_timing": 1,
+            "blas": [{k: i.get(k) for k in ("internal_api", "version", "num_threads")} for i in threadpool_info()],
+            "versions": versions}
+
+
+def save_raw(result: dict[str, Any], path: Path) -> None:
+    """The per-instance times (``<row>.call_us``, ``<row>.solver_us``; ``set``: each instance's set index,
+    ``set_labels``: the sets in that order) as NPZ, written atomically."""
+    from ..output import atomic_write
+
+    arrays = {k: np.asarray(v) for k, v in result["_raw"].items()}
+    arrays["set_labels"] = np.array(list(result["sets"]))
+    atomic_write(path, lambda p: np.savez(p, **arrays))
+
+
+#: ECDF panels: backend family -> title.
+FAMILY_TITLES = {"exact": "exact (ours)", "daqp": "DAQP (own API)", "osqp": "OSQP (own API)",
+                 "qpsolvers": "qpsolvers", "casadi": "CasADi conic plugins"}
+
+
+def ecdf_figure(result: dict[str, Any]) -> Any:
+    """Toolkit-call time ECDF, one panel per backend family, exact's curve in grey in each, the budget line.
+
+    Warm profiles are solid, cold dashed, tight tolerances dotted; the legend sits under each panel.
+    """
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(9, 5.5))
-    ax = fig.subplots()
-    for label, t in sorted(result["_times"].items()):
-        ts = np.sort(np.asarray(t))
-        ax.step(ts, np.arange(1, ts.size + 1) / ts.size, where="post", lw=1, label=label)
-    ax.axvline(result["budget_us"], color="k", ls="--", lw=0.8, label="budget")
-    ax.set(xscale="log", xlabel="solve time (us)", ylabel="fraction of solves", title="QP backends: solve-time ECDF")
-    ax.legend(fontsize=6, ncol=2)
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    raw, backends = result["_raw"], result["backends"]
+    families = [f for f in FAMILY_TITLES if any(b["backend"].partition(":")[0] == f for b in backends.values())]
+    cols = min(2, len(families))
+    rows = math.ceil(len(families) / cols)
+    fig = Figure(figsize=(6.0 * cols, 4.6 * rows), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(rows, cols, sharex=True, sharey=True, squeeze=False)).ravel()
+    exact = next((lb for lb, b in backends.items() if b["backend"] == "exact"), None)
+    times = [t for k, t in raw.items() if k.endswith(".call_us")]
+    finite = np.concatenate([t[np.isfinite(t)] for t in times]) if times else np.array([1.0])
+    lo, hi = max(float(np.min(finite)) * 0.8, 0.1), max(float(np.max(finite)) * 1.25, result["budget_us"] * 1.5)
+    for ax, family in zip(axes, families, strict=False):
+        labels = [lb for lb, b in backends.items() if b["backend"].partition(":")[0] == family]
+        if exact and family != "exact":
+            _ecdf(ax, raw[f"{exact}.call_us"], color="0.6", lw=2.2, label=f"{exact} (reference)")
+        for i, label in enumerate(labels):
+            style = ":" if "@tight" in label else ("-" if "[warm]" in label else "--")
+            _ecdf(ax, raw[f"{label}.call_us"], color=f"C{i % 10}", ls=style, lw=1.3, label=label)
+        ax.axvline(result["budget_us"], color="k", ls="-.", lw=1.0, label=f"budget {result['budget_us']:g} us")
+        ax.set(xscale="log", xlim=(lo, hi), ylim=(0, 1.02), title=FAMILY_TITLES[family])
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=2, frameon=False)
+    for ax in axes[len(families):]:
+        ax.set_visible(False)
+    fig.supxlabel("toolkit call time backend.solve(x) (us, log)")
+    fig.supylabel("fraction of instances solved within")
+    fig.suptitle("QP backends on the eq. (50) instances: call-time ECDF per family (solid warm, dashed cold)")
+    return fig
+
+
+def _ecdf(ax: Any, t: np.ndarray, **kw: Any) -> None:
+    ts = np.sort(t[np.isfinite(t)])
+    if ts.size:
+        ax.step(ts, np.arange(1, ts.size + 1) / t.size, where="post", **kw)
+
+
+def ecdf_png(result: dict[str, Any], path: Path) -> None:
+    """:func:`ecdf_figure` as a PNG, written atomically."""
+    from ..output import atomic_write
+
+    fig = ecdf_figure(result)
+    atomic_write(path, lambda p: fig.savefig(p, dpi=130, format="png"))

@@ -1,23 +1,39 @@
 """Timing and scoring of the QP backends on the instance sets, against the exact solver.
 
 Times are measured here and reported; tests never assert on them. Every answer is validated and
-compared with the exact solver's.
+compared with the exact solver's. For each backend and start profile two times are taken on the same
+instances, in the same order, by two objects of the backend built alike (so both see the same warm
+starts):
+
+* ``solver_us``: the solver's own call (:meth:`~gmt_mpc.qp.base.ExternalBackend.own_call`: DAQP's
+  ``Model.update`` + ``solve``, OSQP's ``update`` + ``solve``, ``qpsolvers.solve_problem`` on a built
+  problem, the CasADi Function's evaluation; for ``exact``, its bare ``solve_u``), its arguments formed
+  beforehand, outside the clock;
+* ``call_us``: the toolkit's call ``backend.solve(x)`` (forming ``f`` and ``b`` from ``x``, the solver
+  call, the record with its residuals).
+
+BLAS runs on one thread (``threadpoolctl``), the solvers' printing is captured, and their warnings and
+printed lines are counted instead of shown.
 """
 
 from __future__ import annotations
 
+import contextlib
+import functools
 import math
+import os
+import tempfile
 import time
 import warnings
-from collections.abc import Sequence
+from collections import Counter
+from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
 import numpy as np
 
 from ..qp import available, make_backend, validate
-from ..qp.base import silent_stdout
-from ..qp.problem import QPResult, QPStatus
-from .instances import random_sets, recorded
+from ..qp.problem import QPStatus
+from .instances import InstanceSet, random_sets, random_states, recorded
 
 #: Tight solver settings, for the backends whose defaults miss 1e-6 (names as each solver spells them).
 TIGHT: dict[str, dict[str, Any]] = {
@@ -34,162 +50,262 @@ TIGHT: dict[str, dict[str, Any]] = {
     "casadi:proxqp": {"proxqp": {"eps_abs": 1e-10}},
     "casadi:superscs": {"superscs": {"eps": 1e-10}},
 }
-#: Backends that warm-start from their previous answer, and the setting that turns it off.
-COLD = {"osqp": {"warm_starting": False}}
+#: qpsolvers solvers whose qpsolvers interface passes ``initvals`` on (the others warn that they ignore it).
+WARM_QPSOLVERS = ("cvxopt", "daqp", "osqp", "proxqp", "qpalm", "scs")
 SUCCESS_TOL = 1e-6
 SHIFT_US = 10.0  # shift of the shifted geometric mean, as qpbenchmark
+DEADLINE_US = 1e5  # the guidance period
+#: The (P, N) of issue 11's comparison of exact with DAQP's own call.
+SIZES = ((3, 2), (10, 3), (20, 10), (30, 20))
 
 
-def _stats(t_us: np.ndarray) -> dict[str, float]:
-    return {"median_us": float(np.median(t_us)), "p95_us": float(np.percentile(t_us, 95)),
-            "p99_us": float(np.percentile(t_us, 99)), "max_us": float(np.max(t_us)),
-            "shgeom_us": float(np.exp(np.mean(np.log(t_us + SHIFT_US))) - SHIFT_US)}
+def can_warm_start(name: str) -> bool:
+    """Whether backend ``name`` takes a warm start (its ``warm_start`` setting changes what it does)."""
+    family, _, solver = name.partition(":")
+    return family in ("osqp", "daqp", "casadi") or (family == "qpsolvers" and solver in WARM_QPSOLVERS)
 
 
-def _variants(solvers: Sequence[str], warm: bool, cold: bool, tight: bool) -> list[tuple[str, str, dict]]:
-    """(row label, backend name, settings) for each backend, start (warm/cold) and tolerance profile."""
+def solver_api(name: str) -> str:
+    """What ``solver_us`` times for backend ``name``."""
+    family = name.partition(":")[0]
+    return {"exact": "exact.solve_u (the bare solve)", "daqp": "daqp.Model update + solve",
+            "osqp": "osqp.OSQP update + solve", "qpsolvers": "qpsolvers.solve_problem (built Problem)",
+            "casadi": "casadi Function (conic) evaluation"}.get(family, "backend._solve")
+
+
+def _stats(t_us: np.ndarray, prefix: str) -> dict[str, float]:
+    return {f"{prefix}_median_us": float(np.median(t_us)), f"{prefix}_p95_us": float(np.percentile(t_us, 95)),
+            f"{prefix}_p99_us": float(np.percentile(t_us, 99)), f"{prefix}_max_us": float(np.max(t_us)),
+            f"{prefix}_shgeom_us": float(np.exp(np.mean(np.log(t_us + SHIFT_US))) - SHIFT_US)}
+
+
+def variants(solvers: Sequence[str], warm: bool, cold: bool, tight: bool) -> list[tuple[str, str, str, dict]]:
+    """(row label, backend name, start, settings) for each backend, start profile and tolerance profile.
+
+    A backend that cannot warm-start has only the cold profile (it is always cold).
+    """
     rows = []
     for name in solvers:
-        both = [("", {})] * warm + [("[cold]", COLD.get(name, {}))] * cold
-        starts = (both or [("", {})]) if name in COLD else [("", {})]
-        for suffix, start in starts:
-            rows.append((f"{name}{suffix}", name, dict(start)))
+        starts = [s for s, on in (("warm", warm), ("cold", cold)) if on] if can_warm_start(name) else ["cold"]
+        for start in starts or ["cold"]:
+            settings = {"warm_start": start == "warm"} if can_warm_start(name) else {}
+            rows.append((f"{name} [{start}]", name, start, settings))
             if tight and name in TIGHT:
-                rows.append((f"{name}{suffix}@tight", name, {**start, **TIGHT[name]}))
+                rows.append((f"{name} [{start}] @tight", name, start, {**settings, **TIGHT[name]}))
     return rows
 
 
-def _solve_all(backend: Any, xs: np.ndarray) -> tuple[np.ndarray, list[QPResult | Exception]]:
-    """Time each solve; the solvers' printing and warnings are silenced (failures are counted instead)."""
-    with silent_stdout(), warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        return _timed(backend, xs)
+@contextlib.contextmanager
+def captured(counts: Counter) -> Iterator[None]:
+    """Count the warnings and the printed lines (stdout and stderr, C level included) instead of showing them."""
+    import sys
+
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = os.dup(1), os.dup(2)
+    with tempfile.TemporaryFile(mode="w+") as sink, warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            os.dup2(sink.fileno(), 1)
+            os.dup2(sink.fileno(), 2)
+            with contextlib.redirect_stdout(sink), contextlib.redirect_stderr(sink):
+                yield
+        finally:
+            import ctypes
+
+            sys.stdout.flush()
+            ctypes.CDLL(None).fflush(None)
+            os.dup2(saved[0], 1)
+            os.dup2(saved[1], 2)
+            for fd in saved:
+                os.close(fd)
+            sink.seek(0)
+            for line in sink.read().splitlines():
+                if line.strip():
+                    counts[f"printed: {line.strip()[:100]}"] += 1
+            for w in caught:
+                counts[f"{w.category.__name__}: {str(w.message).splitlines()[0][:100]}"] += 1
 
 
-def _timed(backend: Any, xs: np.ndarray) -> tuple[np.ndarray, list[QPResult | Exception]]:
-    times, results = np.zeros(len(xs)), []
-    for i, x in enumerate(xs):
+def _times(calls: Iterator[Callable[[], Any]]) -> tuple[np.ndarray, list[Any]]:
+    """Wall time of each call (microseconds) and its result (an exception is a result)."""
+    times, results = [], []
+    for fn in calls:
         t0 = time.perf_counter_ns()
         try:
-            res: QPResult | Exception = backend.solve(x)
+            res = fn()
         except Exception as exc:  # a backend that raises is a failure, never a crash of the benchmark
             res = exc
-        times[i] = (time.perf_counter_ns() - t0) / 1e3
+        times.append((time.perf_counter_ns() - t0) / 1e3)
         results.append(res)
-    return times, results
+    return np.array(times), results
+
+
+def _own_calls(backend: Any, xs: np.ndarray) -> Iterator[Callable[[], Any]]:
+    """The solver's own call for each instance, prepared (outside the clock) just before it runs."""
+    own = getattr(backend, "own_call", None)
+    for x in xs:
+        yield own(x) if own is not None else (lambda x=x: backend.solve_u(x))
+
+
+def _score(a: dict[str, Any], results: list[Any], refs: list[Any], datas: list[Any]) -> None:
+    """Add one set's answers to a row's accumulator: success, worst violation and deviation."""
+    for res, ref, data in zip(results, refs, datas, strict=True):
+        a["n"] += 1
+        if isinstance(res, Exception):
+            a["failures"] += 1
+            a["errors"].append(f"{type(res).__name__}: {res}")
+            continue
+        # external backends get the hard QP: where it has no point (softened), "failed" is right,
+        # and its u is not an answer (no deviation or violation is recorded for it)
+        if ref.status == QPStatus.SOFTENED and res.status == QPStatus.FAILED and res.solver != "exact":
+            a["ok"] += 1
+            continue
+        checked = validate(res, data, SUCCESS_TOL)
+        dev = float(np.max(np.abs(res.u - ref.u))) if np.all(np.isfinite(res.u)) else math.inf
+        viol = checked.max_violation if checked.max_violation is not None else math.inf
+        a["viol"], a["dev"] = max(a["viol"], viol), max(a["dev"], dev)
+        good = res.status == ref.status and viol <= SUCCESS_TOL and dev <= SUCCESS_TOL
+        a["ok"] += good
+        a["failures"] += not good
+
+
+def instance_sets(quick: bool, seed: int) -> list[InstanceSet]:
+    """The benchmark's instances: recorded closed-loop QPs and seeded random ones (quick: fewer)."""
+    return recorded([0] if quick else list(range(5))) + random_sets(100 if quick else 500, seed)
 
 
 def qp_benchmark(solvers: Sequence[str] | None = None, quick: bool = False, budget_us: float = 1000.0,
-                 warm: bool = True, cold: bool = True, tight: bool = True, seed: int = 0) -> dict[str, Any]:
+                 warm: bool = True, cold: bool = True, tight: bool = True, seed: int = 0,
+                 progress: bool | None = None, sets: Sequence[InstanceSet] | None = None) -> dict[str, Any]:
     """Solve every instance with every backend; the result has the JSON shape of ``gmt-mpc bench qp``.
 
     Success of one solve: status as the exact solver's, the kept rows hold to 1e-6, and ``u`` agrees with
-    the exact solution to 1e-6 (absolute). ``within_budget`` is the fraction of solves under
-    ``budget_us``; ``deadline_misses`` counts solves over the guidance period (0.1 s).
+    the exact solution to 1e-6 (absolute). ``within_budget`` is the fraction of toolkit calls under
+    ``budget_us``; ``deadline_misses`` counts those over the guidance period (0.1 s). The raw times are in
+    ``result["_raw"]`` (per row, ``call_us`` and ``solver_us`` in instance order; ``set`` gives each
+    instance's set).
     """
+    from threadpoolctl import threadpool_limits
+    from tqdm.auto import tqdm
+
     names = list(solvers) if solvers else list(available())
-    sets = recorded([0] if quick else list(range(5))) + random_sets(100 if quick else 500, seed)
-    rows = _variants(names, warm, cold, tight)
-    acc: dict[str, dict[str, Any]] = {label: {"t": [], "ok": 0, "n": 0, "viol": 0.0, "dev": 0.0, "failures": 0,
-                                              "errors": [], "build_s": [], "solver": name}
-                                      for label, name, _ in rows}
-    deadline_us = 1e5
-    for iset in sets:
-        qp = iset.loop.qp
-        exact = make_backend("exact", qp)
-        refs = [exact.solve(x) for x in iset.xs]
-        datas = [qp.instance(x) for x in iset.xs]
-        for label, name, settings in rows:
-            a = acc[label]
-            try:
-                backend = make_backend(name, qp, settings)
-            except Exception as exc:  # unusable with these settings: every instance fails
-                a["errors"].append(f"build: {exc}")
-                a["n"] += len(iset.xs)
-                a["failures"] += len(iset.xs)
-                continue
-            a["build_s"].append(backend.build_s)
-            times, results = _solve_all(backend, iset.xs)
-            a["t"].append(times)
-            for res, ref, data in zip(results, refs, datas, strict=True):
-                a["n"] += 1
-                if isinstance(res, Exception):
-                    a["failures"] += 1
-                    a["errors"].append(f"{type(res).__name__}: {res}")
-                    continue
-                # external backends get the hard QP: where it has no point (softened), "failed" is right,
-                # and its u is not an answer (no deviation or violation is recorded for it)
-                if ref.status == QPStatus.SOFTENED and res.status == QPStatus.FAILED and res.solver != "exact":
-                    a["ok"] += 1
-                    continue
-                checked = validate(res, data, SUCCESS_TOL)
-                dev = float(np.max(np.abs(res.u - ref.u))) if np.all(np.isfinite(res.u)) else math.inf
-                viol = checked.max_violation if checked.max_violation is not None else math.inf
-                a["viol"], a["dev"] = max(a["viol"], viol), max(a["dev"], dev)
-                good = res.status == ref.status and viol <= SUCCESS_TOL and dev <= SUCCESS_TOL
-                a["ok"] += good
-                a["failures"] += not good
+    sets = list(sets) if sets is not None else instance_sets(quick, seed)
+    rows = variants(names, warm, cold, tight)
+    acc: dict[str, dict[str, Any]] = {
+        label: {"call": [], "own": [], "ok": 0, "n": 0, "viol": 0.0, "dev": 0.0, "failures": 0, "errors": [],
+                "build_s": [], "solver": name, "start": start, "warnings": Counter()}
+        for label, name, start, _ in rows}
+    bar = tqdm(total=len(sets) * len(rows), desc="bench qp", unit="backend-set", disable=progress is False,
+               leave=False)
+    with threadpool_limits(limits=1), bar:
+        for iset in sets:
+            qp = iset.loop.qp
+            exact = make_backend("exact", qp)
+            refs = [exact.solve(x) for x in iset.xs]
+            datas = [qp.instance(x) for x in iset.xs]
+            for label, name, _start, settings in rows:
+                bar.set_postfix_str(f"{label} on {iset.label}", refresh=False)
+                a = acc[label]
+                with captured(a["warnings"]):
+                    try:
+                        backend, own = make_backend(name, qp, settings), make_backend(name, qp, settings)
+                    except Exception as exc:  # unusable with these settings: every instance fails
+                        backend = None
+                        a["errors"].append(f"build: {exc}")
+                    if backend is not None:
+                        a["build_s"].append(backend.build_s)
+                        own_t, _ = _times(_own_calls(own, iset.xs))
+                        call_t, results = _times(functools.partial(backend.solve, x) for x in iset.xs)
+                if backend is None:
+                    a["n"] += len(iset.xs)
+                    a["failures"] += len(iset.xs)
+                    a["call"].append(np.full(len(iset.xs), math.nan))
+                    a["own"].append(np.full(len(iset.xs), math.nan))
+                else:
+                    a["call"].append(call_t)
+                    a["own"].append(own_t)
+                    _score(a, results, refs, datas)
+                bar.update()
     out: dict[str, Any] = {"instances": int(sum(len(s.xs) for s in sets)), "reference": "exact",
-                           "budget_us": budget_us, "success_tol": SUCCESS_TOL,
-                           "sets": {s.label: {"source": s.source, "instances": len(s.xs),
+                           "budget_us": budget_us, "success_tol": SUCCESS_TOL, "quick": quick, "seed": seed,
+                           "sets": {s.label: {"source": s.source, "family": s.family, "instances": len(s.xs),
+                                              "layout": s.layout_name,
                                               "active_fraction": float(np.mean([s.loop.needs_qp(x)
                                                                                 for x in s.xs]))}
                                     for s in sets},
                            "backends": {}}
     for label, a in acc.items():
-        t = np.concatenate(a["t"]) if a["t"] else np.array([math.nan])
-        entry = {**_stats(t), "success_rate": a["ok"] / a["n"] if a["n"] else 0.0,
+        call, own = np.concatenate(a["call"]), np.concatenate(a["own"])
+        timed = np.isfinite(call)
+        c, o = (call[timed], own[timed]) if timed.any() else (np.array([math.nan]), np.array([math.nan]))
+        entry = {"backend": a["solver"], "start": a["start"], "solver_api": solver_api(a["solver"]),
+                 **_stats(o, "solver"), **_stats(c, "call"),
+                 "wrapper_us": float(np.median(c) - np.median(o)),
+                 "success_rate": a["ok"] / a["n"] if a["n"] else 0.0,
                  "max_violation": _finite(a["viol"]), "max_deviation": _finite(a["dev"]), "failures": a["failures"],
-                 "within_budget": float(np.mean(t <= budget_us)), "deadline_misses": int(np.sum(t > deadline_us)),
+                 "within_budget": float(np.mean(c <= budget_us)), "deadline_misses": int(np.sum(c > DEADLINE_US)),
                  "build_ms": float(np.median(a["build_s"]) * 1e3) if a["build_s"] else None,
+                 "warnings": dict(a["warnings"].most_common()), "warning_count": int(sum(a["warnings"].values())),
                  "errors": sorted(set(a["errors"]))[:3]}
         out["backends"][label] = entry
-    out["_times"] = {label: np.concatenate(a["t"]).tolist() for label, a in acc.items() if a["t"]}
+    out["_raw"] = {"set": np.concatenate([np.full(len(s.xs), i) for i, s in enumerate(sets)]),
+                   **{f"{label}.call_us": np.concatenate(a["call"]) for label, a in acc.items()},
+                   **{f"{label}.solver_us": np.concatenate(a["own"]) for label, a in acc.items()}}
     return out
 
 
-def wrapper_overhead(repeat: int = 5, seed: int = 0) -> dict[str, dict[str, float]]:
-    """Median time of each wrapper against the solver's own API on the same QPs (P=3, N=2, exact ZOH).
+def exact_against_daqp(quick: bool = False, seed: int = 0, sizes: Sequence[tuple[int, int]] = SIZES
+                       ) -> list[dict[str, Any]]:
+    """Issue 11's comparison: exact's bare solve against DAQP's own call at each (P, N), same run.
 
-    ``own_us``: the solver's API on precomputed (H, f, A, b); ``solve_u_us``: our backend's ``solve_u``
-    (which also forms f and b from x); ``solve_us``: ``solve`` (the full record). Ratios are same-run.
+    Instances: seeded random error states of the altitude QP (exact ZOH, lower bound ``e_z >= lower``),
+    half with the bound active. Per size, medians (microseconds) of ``exact.solve_u`` and ``exact.solve``,
+    of DAQP's reusable workspace cold and warm (``daqp.Model``: ``update`` + ``solve``) and of the one-shot
+    ``daqp.solve``; ``ratio`` is exact's bare solve over DAQP's cold ``Model`` call (< 1: exact faster).
     """
-    import daqp
-    import osqp
-    import qpsolvers
-    import quadprog
-    import scipy.sparse as sp
+    from threadpoolctl import threadpool_limits
 
-    iset = next(s for s in random_sets(200, seed) if s.label == "random (exact, P=3, N=2)")
-    qp = iset.mpc.constraint_qp
-    datas = [qp.instance(x) for x in iset.xs]
+    rng = np.random.default_rng(seed)
+    n, repeat = (60, 3) if quick else (300, 5)
+    with threadpool_limits(limits=1), warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return [_size_row(P, N, random_states_for(P, N, n, rng), repeat) for P, N in sizes]
+
+
+def random_states_for(P: int, N: int, n: int, rng: np.random.Generator) -> tuple[Any, np.ndarray]:
+    """The altitude loop (exact ZOH, shipped Q and R, lower bound only) at (P, N) and ``n`` random parameters."""
+    from ..models.error_dynamics import ErrorModel
+    from ..mpc import Layout, LinearMPC
+
+    loop = LinearMPC(ErrorModel(0.1, "exact"), P, N, (30.0, 10.0, 30.0), 1.0).constrained(Layout(lower=1))
+    return loop, random_states(loop, n, rng, Layout(lower=1))
+
+
+def _size_row(P: int, N: int, instances: tuple[Any, np.ndarray], repeat: int) -> dict[str, Any]:
+    """One row of :func:`exact_against_daqp`."""
+    import daqp
+
+    loop, xs = instances
+    qp = loop.qp
+    datas = [qp.instance(x) for x in xs]
     m = qp.A.shape[0]
     lower, sense = np.full(m, -1e30), np.zeros(m, dtype=np.int32)
-    prob = osqp.OSQP()
-    prob.setup(P=sp.csc_matrix(np.triu(qp.H)), q=np.zeros(qp.H.shape[0]), A=sp.csc_matrix(qp.A),
-               l=np.full(m, -np.inf), u=np.full(m, np.inf), verbose=False)
-
-    def own_osqp(d: Any) -> Any:
-        prob.update(q=d.f, u=d.b)
-        return prob.solve()
-
-    own = {"daqp": lambda d: daqp.solve(d.H, d.f, d.A, d.b, lower, sense),
-           "qpsolvers:daqp": lambda d: qpsolvers.solve_problem(qpsolvers.Problem(d.H, d.f, d.A, d.b), solver="daqp"),
-           "qpsolvers:quadprog": lambda d: quadprog.solve_qp(d.H, -d.f, -d.A.T, -d.b, 0),
-           "osqp": own_osqp}
-    out = {}
-    for name, fn in own.items():
-        backend = make_backend(name, qp)
-        fn(datas[0]), backend.solve(iset.xs[0])
-        t_own = _median_us(fn, datas, repeat)
-        t_u = _median_us(backend.solve_u, iset.xs, repeat)
-        t_full = _median_us(backend.solve, iset.xs, repeat)
-        out[name] = {"own_us": t_own, "solve_u_us": t_u, "solve_us": t_full, "solve_u_overhead": t_u / t_own - 1,
-                     "solve_overhead": t_full / t_own - 1}
     exact = make_backend("exact", qp)
-    out["exact"] = {"solve_u_us": _median_us(exact.solve_u, iset.xs, repeat),
-                    "solve_us": _median_us(exact.solve, iset.xs, repeat)}
-    return out
+    cold, warm = make_backend("daqp", qp, {"warm_start": False}), make_backend("daqp", qp, {"warm_start": True})
+
+    def median(calls: Callable[[], Iterator[Callable[[], Any]]]) -> float:
+        return float(np.median(np.concatenate([_times(calls())[0] for _ in range(repeat)])))
+
+    row = {"P": P, "N": N, "instances": len(xs),
+           "exact_solve_u_us": median(lambda: (functools.partial(exact.solve_u, x) for x in xs)),
+           "exact_solve_us": median(lambda: (functools.partial(exact.solve, x) for x in xs)),
+           "daqp_model_cold_us": median(lambda: _own_calls(cold, xs)),
+           "daqp_model_warm_us": median(lambda: _own_calls(warm, xs)),
+           "daqp_solve_us": median(lambda: (functools.partial(daqp.solve, d.H, d.f, d.A, d.b, lower, sense)
+                                            for d in datas))}
+    row["ratio"] = row["exact_solve_u_us"] / row["daqp_model_cold_us"]
+    return row
 
 
 def call_times_us(fn: Any, args: Sequence[Any], repeat: int) -> np.ndarray:
@@ -201,10 +317,6 @@ def call_times_us(fn: Any, args: Sequence[Any], repeat: int) -> np.ndarray:
             fn(a)
             times.append(time.perf_counter_ns() - t0)
     return np.array(times) / 1e3
-
-
-def _median_us(fn: Any, args: Sequence[Any], repeat: int) -> float:
-    return float(np.median(call_times_us(fn, args, repeat)))
 
 
 def _finite(v: float) -> float | None:

@@ -82,7 +82,8 @@ class ExternalBackend:
     ----------
     qp : ParametricQP
     settings : mapping, optional
-        Solver options passed through to the solver (names as the solver spells them).
+        Solver options passed through to the solver (names as the solver spells them), except
+        ``warm_start`` (bool), taken here: start each solve from the previous answer, where the solver can.
 
     Attributes
     ----------
@@ -106,6 +107,7 @@ class ExternalBackend:
     def __init__(self, qp: ParametricQP, settings: Mapping[str, Any] | None = None) -> None:
         self.qp = qp
         self.settings = dict(settings or {})
+        self.warm = bool(self.settings.pop("warm_start", self.warm))
         self.kept = np.array(qp.kept, dtype=int)
         self.dropped = np.array(qp.dropped, dtype=int)
         self.H = np.ascontiguousarray(qp.H)
@@ -242,6 +244,16 @@ class ExternalBackend:
 
     def _solve(self, x: np.ndarray, f: np.ndarray, b: np.ndarray) -> Answer:
         raise NotImplementedError
+
+    def own_call(self, x: np.ndarray) -> Callable[[], object]:
+        """The solver's own call on the QP of ``x``, its arguments already in the solver's form.
+
+        What ``gmt-mpc bench qp`` times as ``solver_us``: nothing of this package runs inside the returned
+        function. The default is the whole :meth:`_solve` (a backend with no cheaper own call).
+        """
+        fb = self._fbq @ x
+        f, b = fb[: self._n], fb[self._n :]
+        return lambda: self._solve(x, f, b)
 
     def solve(self, x: np.ndarray) -> QPResult:
         """Solve for parameter ``x``; the answer is not validated here (see :func:`~gmt_mpc.qp.validate`)."""

@@ -4,7 +4,9 @@
 :attr:`CasadiBackend.function` maps the error state (and bound) straight to the input sequence and the
 multipliers. It is evaluated through a zero-copy ``FunctionBuffer``; the plugin's own success flag and
 iteration count come from the buffer's stats. A plugin that reports failure gives status ``"failed"``,
-with its answer kept, so that validation can tell a false alarm from a real failure.
+with its answer kept, so that validation can tell a false alarm from a real failure. With
+``warm_start=True`` the previous answer and multipliers go in as conic's ``x0``, ``lam_a0`` and ``lam_x0``
+(whether a plugin uses them is the plugin's choice).
 """
 
 from __future__ import annotations
@@ -93,10 +95,12 @@ class CasadiBackend(ExternalBackend):
         b = ca.mtimes(ca.DM(bq), x)  # the kept rows' b
         uba = b[self.general.tolist()] if m else ca.inf
         lbx, ubx = self._symbolic_box(b)
-        sol = solver(h=h, g=ca.mtimes(ca.DM(fq), x), a=a, lba=-ca.inf, uba=uba, lbx=lbx, ubx=ubx)
-        #: e (and the bounds) -> (u, multipliers of the general rows, signed multipliers of the bounds).
-        self.function = ca.Function(f"qp_{self.plugin}", [x], [sol["x"], sol["lam_a"], sol["lam_x"]], ["x"],
-                                    ["u", "lam", "lam_x"])
+        starts = [ca.MX.sym("x0", n), ca.MX.sym("lam_a0", a.shape[0]), ca.MX.sym("lam_x0", n)] if self.warm else []
+        warm = dict(zip(("x0", "lam_a0", "lam_x0"), starts, strict=True)) if self.warm else {}
+        sol = solver(h=h, g=ca.mtimes(ca.DM(fq), x), a=a, lba=-ca.inf, uba=uba, lbx=lbx, ubx=ubx, **warm)
+        #: e (and the bounds; warm: the previous answer) -> (u, the general rows' and the bounds' multipliers).
+        self.function = ca.Function(f"qp_{self.plugin}", [x, *starts], [sol["x"], sol["lam_a"], sol["lam_x"]],
+                                    ["x", *warm], ["u", "lam", "lam_x"])
         self._x = np.zeros(x.shape[0])
         self._u = np.zeros(n)
         self._lam = np.zeros(a.shape[0])
@@ -104,9 +108,24 @@ class CasadiBackend(ExternalBackend):
         self._m = m
         self._buf, self._eval = self.function.buffer()
         self._buf.set_arg(0, memoryview(self._x))
+        self._starts = [np.zeros(n), np.zeros(a.shape[0]), np.zeros(n)] if self.warm else []
+        for i, start in enumerate(self._starts, 1):
+            self._buf.set_arg(i, memoryview(start))
         self._buf.set_res(0, memoryview(self._u))
         self._buf.set_res(1, memoryview(self._lam))
         self._buf.set_res(2, memoryview(self._lam_x))
+
+    def _call(self) -> None:
+        """CasADi's call of the plugin on the bound buffers (warm: the answer kept as the next start)."""
+        self._eval()
+        if self._starts:
+            for start, out in zip(self._starts, (self._u, self._lam, self._lam_x), strict=True):
+                start[:] = out
+
+    def own_call(self, x: np.ndarray) -> Any:
+        """The CasADi Function's evaluation, ``x`` already in its input buffer."""
+        self._x[:] = x
+        return self._call
 
     def _symbolic_box(self, b: ca.MX) -> tuple[ca.MX | float, ca.MX | float]:
         """``lbx``, ``ubx`` from the bound rows of ``b`` (the tighter of two rows on one side; +-inf if none)."""
@@ -124,7 +143,7 @@ class CasadiBackend(ExternalBackend):
         if self.crossed(b):  # conic raises on lbx > ubx; as rows it was an infeasible QP
             return self.failure("crossed bounds (lbx > ubx)")
         self._x[:] = x
-        self._eval()
+        self._call()
         stats = self._buf.stats()
         ok = self._buf.ret() == 0 and bool(stats.get("success", False))
         lam = None

@@ -1,4 +1,4 @@
-"""DAQP used directly (``daqp.solve``), without qpsolvers' problem checks: the lean dual active-set path."""
+"""DAQP used directly through its reusable workspace (``daqp.Model``), without qpsolvers' problem checks."""
 
 from __future__ import annotations
 
@@ -18,7 +18,11 @@ INF = 1e30
 
 
 class DaqpBackend(ExternalBackend):
-    """``daqp.solve(H, f, A, b_upper, b_lower, sense)``; no settings.
+    """DAQP's reusable workspace: ``daqp.Model.setup`` once, then ``update(f, bupper, blower)`` and ``solve()``.
+
+    The only setting is ``warm_start`` (default False): warm, each solve starts from the previous solve's
+    working set (DAQP keeps it when ``update`` gets no ``sense``); cold, ``sense`` is reset to zeros, so every
+    solve starts from the empty working set, as the one-shot ``daqp.solve`` does.
 
     With simple-bound rows, ``b_upper`` and ``b_lower`` start with the ``n`` bounds on ``u`` (DAQP's simple
     bounds) and ``A`` holds only the general rows. DAQP's multipliers are signed (positive: upper bound
@@ -30,7 +34,6 @@ class DaqpBackend(ExternalBackend):
     def _setup(self) -> None:
         import daqp
 
-        self._daqp = daqp
         n = self.H.shape[0]
         self._nb = n if self.has_bounds else 0
         mg = self.general.size
@@ -42,8 +45,12 @@ class DaqpBackend(ExternalBackend):
             self._upper = np.empty(self._nb + mg)
         self._lower = np.full(self._upper.size, -INF)
         self._sense = np.zeros(self._upper.size, dtype=np.int32)
+        self._upper[:] = INF
+        self._model = daqp.Model()
+        self._model.setup(self.H, np.zeros(n), self._a, self._upper, self._lower, self._sense.copy())
 
-    def _solve(self, x: np.ndarray, f: np.ndarray, b: np.ndarray) -> Answer:
+    def _bounds(self, b: np.ndarray) -> None:
+        """Fill DAQP's upper and lower bounds from the kept rows' ``b``."""
         nb = self._nb
         if nb:
             lb, ub = self.box(b)
@@ -51,7 +58,26 @@ class DaqpBackend(ExternalBackend):
             self._lower[:nb] = lb
         if self.general.size:
             self._upper[nb:] = b[self.general]
-        u, _, flag, info = self._daqp.solve(self.H, f, self._a, self._upper, self._lower, self._sense)
+
+    def _call(self, f: np.ndarray) -> tuple[np.ndarray, float, int, dict[str, Any]]:
+        """DAQP's own call: update the workspace and solve."""
+        if self.warm:
+            self._model.update(f=f, bupper=self._upper, blower=self._lower)
+        else:
+            self._model.update(f=f, bupper=self._upper, blower=self._lower, sense=self._sense)
+        return self._model.solve()
+
+    def own_call(self, x: np.ndarray) -> Any:
+        """``update`` and ``solve`` of DAQP's workspace, the bounds already in DAQP's form."""
+        fb = self._fbq @ x
+        self._bounds(fb[self._n :])
+        f = fb[: self._n]
+        return lambda: self._call(f)
+
+    def _solve(self, x: np.ndarray, f: np.ndarray, b: np.ndarray) -> Answer:
+        nb = self._nb
+        self._bounds(b)
+        u, _, flag, info = self._call(f)
         lam = None
         if b.size:
             z = np.asarray(info["lam"], dtype=float)

@@ -27,7 +27,10 @@ class OsqpBackend(ExternalBackend):
     name = "osqp"
 
     def __init__(self, qp: ParametricQP, settings: Mapping[str, Any] | None = None) -> None:
-        super().__init__(qp, {**DEFAULTS, **(settings or {})})
+        merged = {**DEFAULTS, **(settings or {})}
+        if "warm_start" in merged:  # the package's name for it, as every backend takes it
+            merged["warm_starting"] = bool(merged.pop("warm_start"))
+        super().__init__(qp, merged)
 
     def _setup(self) -> None:
         import osqp
@@ -47,21 +50,36 @@ class OsqpBackend(ExternalBackend):
                            u=self._u.copy(), **self.settings)
         self._solved = osqp.SolverStatus.OSQP_SOLVED
 
+    def _args(self, f: np.ndarray, b: np.ndarray) -> dict[str, np.ndarray] | None:
+        """OSQP's ``update`` arguments (``q`` and the bounds) for ``f`` and ``b``; None when some ``lb > ub``."""
+        mg = self.general.size
+        if not self._m:
+            return {"q": f}
+        self._u[:mg] = b[self.general]
+        if not self.bounded.size:
+            return {"q": f, "u": self._u}
+        lb, ub = self.box(b)
+        if np.any(lb > ub):  # OSQP would call l > u solved
+            return None
+        self._l[mg:] = lb[self.bounded]
+        self._u[mg:] = ub[self.bounded]
+        return {"q": f, "l": self._l, "u": self._u}
+
+    def own_call(self, x: np.ndarray) -> Any:
+        """OSQP's ``update`` and ``solve()``, the arguments already in OSQP's form (call it before the next)."""
+        fb = self._fbq @ x
+        args = self._args(fb[: self._n], fb[self._n :])
+        solver = self._solver
+        if args is None:
+            return lambda: None
+        return lambda: (solver.update(**args), solver.solve(raise_error=False))
+
     def _solve(self, x: np.ndarray, f: np.ndarray, b: np.ndarray) -> Answer:
         mg = self.general.size
-        if self._m:
-            self._u[:mg] = b[self.general]
-            if self.bounded.size:
-                lb, ub = self.box(b)
-                if np.any(lb > ub):  # OSQP would call l > u solved
-                    return self.failure("crossed bounds (lb > ub)")
-                self._l[mg:] = lb[self.bounded]
-                self._u[mg:] = ub[self.bounded]
-                self._solver.update(q=f, l=self._l, u=self._u)
-            else:
-                self._solver.update(q=f, u=self._u)
-        else:
-            self._solver.update(q=f)
+        args = self._args(f, b)
+        if args is None:
+            return self.failure("crossed bounds (lb > ub)")
+        self._solver.update(**args)
         res = self._solver.solve(raise_error=False)
         ok = res.info.status_val == self._solved
         lam = None

@@ -41,7 +41,10 @@ def known() -> tuple[str, ...]:
 
 
 class QpsolversBackend(ExternalBackend):
-    """``qpsolvers.solve_problem`` with one solver; dense matrices, no warm start.
+    """``qpsolvers.solve_problem`` with one solver; dense matrices.
+
+    With ``warm_start=True`` each solve passes the previous answer as ``initvals`` (solvers that cannot use
+    it say so in a warning, which the benchmark counts).
 
     Simple-bound rows go in as ``lb``/``ub`` (qpsolvers passes them to solvers that take bounds and turns
     them into rows for the others), the other kept rows as ``G u <= h``. The multipliers come back as
@@ -61,15 +64,37 @@ class QpsolversBackend(ExternalBackend):
             if self._G is not None:
                 self._G = sp.csc_matrix(self._G)
         self._has_lb, self._has_ub = self._lo_rows.size > 0, self._up_rows.size > 0
+        self._previous: np.ndarray | None = None
 
-    def _solve(self, x: np.ndarray, f: np.ndarray, b: np.ndarray) -> Answer:
+    def problem(self, f: np.ndarray, b: np.ndarray) -> Any:
+        """The ``qpsolvers.Problem`` for ``f`` and the kept rows' ``b``."""
         h = b[self.general] if self._G is not None else None
         lb = ub = None
         if self.has_bounds:
             lb, ub = self.box(b)
             lb, ub = (lb if self._has_lb else None), (ub if self._has_ub else None)
-        problem = qpsolvers.Problem(self.H, f, self._G, h, lb=lb, ub=ub)
-        sol = qpsolvers.solve_problem(problem, solver=self.solver, **self.settings)
+        return qpsolvers.Problem(self.H, f, self._G, h, lb=lb, ub=ub)
+
+    def _call(self, problem: Any) -> Any:
+        """qpsolvers' call, from the previous answer when warm-started (and kept for the next)."""
+        if not self.warm:
+            return qpsolvers.solve_problem(problem, solver=self.solver, **self.settings)
+        sol = qpsolvers.solve_problem(problem, solver=self.solver, initvals=self._previous, **self.settings)
+        self._previous = sol.x if sol.found and sol.x is not None and np.all(np.isfinite(sol.x)) else None
+        return sol
+
+    def problem_at(self, x: np.ndarray) -> Any:
+        """The ``qpsolvers.Problem`` of parameter ``x`` (its kept rows; the bound rows as ``lb``/``ub``)."""
+        fb = self._fbq @ x
+        return self.problem(fb[: self._n], fb[self._n :])
+
+    def own_call(self, x: np.ndarray) -> Any:
+        """``qpsolvers.solve_problem`` on the problem already built (the solver through qpsolvers' API)."""
+        problem = self.problem_at(x)
+        return lambda: self._call(problem)
+
+    def _solve(self, x: np.ndarray, f: np.ndarray, b: np.ndarray) -> Answer:
+        sol = self._call(self.problem(f, b))
         ok = bool(sol.found) and sol.x is not None
         u = sol.x if sol.x is not None else np.full(self.H.shape[0], np.nan)
         lam = None
