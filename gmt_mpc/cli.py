@@ -88,6 +88,8 @@ def _parser() -> argparse.ArgumentParser:
     sw.add_argument("--resume", action="store_true", help="skip the runs already in OUT/rows.jsonl")
     sw.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="fixed overrides")
     sw.add_argument("--quiet", action="store_true", help="no progress bar and no table")
+    sub.add_parser("solvers", parents=[common], help="every QP backend: installed, version, warm start, caveats")
+    sub.add_parser("schema", parents=[common], help="print the JSON Schema of summary.json (units and meanings)")
     poles = sub.add_parser("poles", parents=[common],
                            help="closed-loop poles of each loop and the cascade's separation")
     poles.add_argument("scenario", nargs="?", default="paper-nominal", help="bundled name or TOML path")
@@ -223,6 +225,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             return EXIT_OK
         if args.command == "bench":
             return _bench(args)
+        if args.command in ("solvers", "schema"):
+            from .bench.catalog import table
+            from .schema import dumps
+
+            sys.stdout.write(table() + "\n" if args.command == "solvers" else dumps())
+            return EXIT_OK
         if args.command == "sweep":
             return _sweep(args)
         if args.command == "poles":

@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from ._version import __version__
+from .models.quadrotor import X, Y
 from .qp.problem import QPStatus
 from .sim.record import LOOPS, SimResult, VehicleLog
 
@@ -29,7 +30,8 @@ def vehicle_summary(log: VehicleLog, t: np.ndarray) -> dict[str, Any]:
     ``fov_retention`` is the fraction of control steps with the true target inside the true footprint;
     ``first_loss_s`` the first such step's time (None if never lost). ``gamma_min`` and ``lambda_min``
     are over guidance steps; ``max_abs_ex``, ``max_abs_ey`` and ``rms_exy`` over the measured errors
-    (eq. 9). ``motor_min``/``motor_max`` are the commanded voltages before clipping to [0, 1], and
+    (eq. 9, sensor errors included); :func:`true_errors` adds the same over the true errors.
+    ``motor_min``/``motor_max`` are the commanded voltages before clipping to [0, 1], and
     ``saturated_steps`` counts the control steps where a command was outside it. ``fallback_count``
     counts the altitude loop's QP calls (eq. 50); ``qp_softened`` those where no input within the input
     bounds met the output bounds (the answer is then the least-violation one). ``qp_failures`` counts the
@@ -86,10 +88,24 @@ def vehicle_summary(log: VehicleLog, t: np.ndarray) -> dict[str, Any]:
     }
 
 
+def true_errors(log: VehicleLog, target_xy: np.ndarray) -> dict[str, float | None]:
+    """``max_abs_ex_true``, ``max_abs_ey_true``, ``rms_exy_true``: eq. (9) on the true positions, every control step.
+
+    ``target_xy`` holds the target's true x and y at the logged control steps.
+    """
+    exy = np.column_stack([log.control_column("x"), log.control_column("y")]) - target_xy
+    if not exy.size:
+        return {"max_abs_ex_true": None, "max_abs_ey_true": None, "rms_exy_true": None}
+    return {"max_abs_ex_true": _num(float(np.max(np.abs(exy[:, 0])))),
+            "max_abs_ey_true": _num(float(np.max(np.abs(exy[:, 1])))),
+            "rms_exy_true": _num(float(np.sqrt(np.mean(np.sum(exy**2, axis=1)))))}
+
+
 def summarise(result: SimResult) -> dict[str, Any]:
     """The whole ``summary.json`` dict of a run (wall-time fields: ``sim_wall_s``, ``realtime_factor``)."""
     sc = result.scenario
     simulated = float(result.steps / sc.rates.control_hz)
+    target_xy = result.exo.target[: result.steps][:, [X, Y]]
     return {
         "scenario": sc.name,
         "seed": sc.seed,
@@ -104,7 +120,8 @@ def summarise(result: SimResult) -> dict[str, Any]:
         "realtime_factor": simulated / result.sim_wall_s if result.sim_wall_s > 0 else None,
         "qp_solver": sc.translational.qp_solver,
         "qp_solver_version": backend_version(sc.translational.qp_solver),
-        "vehicles": {name: vehicle_summary(log, result.t) for name, log in result.vehicles.items()},
+        "vehicles": {name: {**vehicle_summary(log, result.t), **true_errors(log, target_xy)}
+                     for name, log in result.vehicles.items()},
         "versions": versions(),
     }
 

@@ -10,12 +10,14 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pandas as pd
 
 from . import config
 from .errors import GmtMpcError
 from .metrics import summarise
 from .models.quadrotor import STATE_NAMES, X, Y, Z
-from .sim.record import CONTROL_COLUMNS, GUIDANCE_COLUMNS, SimResult
+from .qp.problem import QPStatus
+from .sim.record import CONTROL_COLUMNS, GUIDANCE_COLUMNS, STATUS_COLUMN, SimResult
 
 STATE = STATE_NAMES
 
@@ -86,12 +88,15 @@ def write_run(result: SimResult, folder: Path, plots: bool = True) -> dict[str, 
     folder.mkdir(parents=True, exist_ok=True)
     write_text(folder / "scenario.toml", config.dumps(result.scenario))
     cols, table = guidance_table(result)
-    header = ",".join(cols)
-    atomic_write(folder / "timeseries.csv",
-            lambda p: np.savetxt(p, table, delimiter=",", header=header, comments="", fmt="%.10g"))
+    frame = pd.DataFrame(table, columns=cols)
+    names = np.array([s.value for s in QPStatus])  # code = index
+    for col in cols:  # QP outcomes as their status strings, not codes
+        if col.rpartition(".")[2] in STATUS_COLUMN.values():
+            frame[col] = names[frame[col].to_numpy(dtype=int)]
+    atomic_write(folder / "timeseries.csv", lambda p: frame.to_csv(p, index=False, float_format="%.10g"))
     arrays: dict[str, np.ndarray] = {"t": result.t, "target": result.exo.target[: result.steps],
                                      "control_rows": np.array(CONTROL_COLUMNS),
-                                     "guidance_columns": np.array(GUIDANCE_COLUMNS)}
+                                     "guidance_columns": np.array(GUIDANCE_COLUMNS), "qp_status_names": names}
     for name, log in result.vehicles.items():
         arrays[f"{name}.control"] = log.control
         arrays[f"{name}.guidance"] = log.guidance
