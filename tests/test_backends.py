@@ -220,7 +220,7 @@ def test_bench_qp_quick_json(tmp_path, capsys):
     assert data["reference"] == "exact" and data["instances"] > 400
     keys = {"call_median_us", "call_p95_us", "call_p99_us", "call_max_us", "call_shgeom_us", "solver_median_us",
             "success_rate", "max_violation", "max_deviation", "failures", "within_budget"}
-    for name in ("exact [cold]", "daqp [cold]", "daqp [warm]", "qpsolvers:quadprog [cold]"):
+    for name in ("exact [warm]", "daqp [cold]", "daqp [warm]", "qpsolvers:quadprog [cold]"):
         assert keys <= set(data["backends"][name])
         assert data["backends"][name]["success_rate"] == 1.0
     assert path.with_suffix(".png").is_file()

@@ -61,9 +61,9 @@ def test_export_module_is_a_qpbenchmark_test_set(small_sets, tmp_path):
 def test_profiles_warm_and_cold_only_where_the_backend_can_warm_start():
     rows = bench.variants(["exact", "daqp", "osqp", "qpsolvers:quadprog", "qpsolvers:proxqp"], True, True, False)
     labels = {label: settings for label, _, _, settings in rows}
-    assert set(labels) == {"exact [cold]", "daqp [warm]", "daqp [cold]", "osqp [warm]", "osqp [cold]",
+    assert set(labels) == {"exact [warm]", "daqp [warm]", "daqp [cold]", "osqp [warm]", "osqp [cold]",
                            "qpsolvers:quadprog [cold]", "qpsolvers:proxqp [warm]", "qpsolvers:proxqp [cold]"}
-    assert labels["daqp [warm]"] == {"warm_start": True} and labels["exact [cold]"] == {}
+    assert labels["daqp [warm]"] == {"warm_start": True} and labels["exact [warm]"] == {}
 
 
 @pytest.mark.parametrize("name", ["daqp", "osqp", "qpsolvers:daqp", "casadi:qpoases"])
@@ -152,5 +152,6 @@ def test_bench_qp_cli_writes_raw_times_machine_and_explains_every_column(tmp_pat
     for r in data["exact_against_daqp"]:
         assert r["ratio"] == pytest.approx(r["exact_solve_u_us"] / r["daqp_model_cold_us"])
     claims = [line for line in out.splitlines() if line.startswith("- P=")]
-    assert len(claims) == len(bench.SIZES) and all("exact.solve_u" in c and "daqp.Model" in c for c in claims)
+    assert len(claims) == len(bench.SIZES)
+    assert all("exact.solve_u" in c and "daqp.Model" in c and "first pass" in c for c in claims)
     assert (tmp_path / "qpb" / MODULE).is_file() and (tmp_path / "b.png").is_file()

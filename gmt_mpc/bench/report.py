@@ -13,7 +13,8 @@ import numpy as np
 
 #: Every column of :func:`markdown`'s table and what it means (printed above the table).
 COLUMNS = {
-    "backend [start]": "registry name; [warm]: each solve starts from the previous answer, [cold]: from scratch; "
+    "backend [start]": "registry name; [warm]: each solve starts from the previous answer (exact: always, from "
+                       "the previous call's active set and its cached regions), [cold]: from scratch; "
                        "@tight: tight tolerances (bench.TIGHT)",
     "solver us": "median wall time of the solver's own call (column 'solver API'), arguments formed beforehand",
     "call us": "median wall time of the toolkit's call backend.solve(x): forms f and b, calls the solver, "
@@ -61,11 +62,13 @@ def markdown(result: dict[str, Any]) -> str:
 def sizes_markdown(rows: list[dict[str, Any]]) -> str:
     """Issue 11's table: exact's bare solve against DAQP's own call at each (P, N), with the same-run ratio."""
     lines = ["exact against DAQP's own call, same run, same instances (random altitude QPs, lower bound, half "
-             "active), medians in us:", "",
-             "| P | N | exact.solve_u | exact.solve | daqp.Model cold | daqp.Model warm | daqp.solve (one-shot) | "
-             "exact.solve_u / daqp.Model cold |", "|---|---|---|---|---|---|---|---|"]
+             "active), medians in us. exact keeps the critical regions it meets: its first pass over the instances "
+             "meets them, later passes find them cached (as a closed loop revisiting its active sets does).", "",
+             "| P | N | exact.solve_u, first pass | exact.solve_u | exact.solve | daqp.Model cold | daqp.Model warm | "
+             "daqp.solve (one-shot) | exact.solve_u / daqp.Model cold |", "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        lines.append(f"| {r['P']} | {r['N']} | {r['exact_solve_u_us']:.2f} | {r['exact_solve_us']:.2f} | "
+        lines.append(f"| {r['P']} | {r['N']} | {r['exact_first_pass_us']:.2f} | {r['exact_solve_u_us']:.2f} | "
+                     f"{r['exact_solve_us']:.2f} | "
                      f"{r['daqp_model_cold_us']:.2f} | {r['daqp_model_warm_us']:.2f} | {r['daqp_solve_us']:.2f} | "
                      f"{r['ratio']:.2f} |")
     return "\n".join(lines)
@@ -77,15 +80,18 @@ def claims(result: dict[str, Any], sizes: list[dict[str, Any]]) -> list[str]:
     for r in sizes:
         exact, daqp = r["exact_solve_u_us"], r["daqp_model_cold_us"]
         verdict = f"{daqp / exact:.2f}x faster" if exact < daqp else f"{exact / daqp:.2f}x slower"
-        out.append(f"P={r['P']}, N={r['N']}: exact's bare solve (exact.solve_u, {exact:.2f} us) is {verdict} than "
-                   f"DAQP's own call (daqp.Model update + solve, cold, {daqp:.2f} us), same run")
+        out.append(f"P={r['P']}, N={r['N']}: exact (exact.solve_u, regions cached, {exact:.2f} us; first pass "
+                   f"{r['exact_first_pass_us']:.2f} us) is {verdict} than DAQP's own call (daqp.Model update + solve, "
+                   f"cold, {daqp:.2f} us), same run")
     b = result["backends"]
     ex = next((v for v in b.values() if v["backend"] == "exact"), None)
-    dq = b.get("daqp [cold]")
-    if ex and dq:
-        out.append(f"all instances: exact's toolkit call {ex['call_median_us']:.2f} us against daqp's toolkit call "
-                   f"{dq['call_median_us']:.2f} us (cold), medians; their own calls: {ex['solver_median_us']:.2f} "
-                   f"against {dq['solver_median_us']:.2f} us")
+    for start in ("warm", "cold"):
+        dq = b.get(f"daqp [{start}]")
+        if ex and dq:
+            out.append(f"all instances: exact's toolkit call (exact.solve) {ex['call_median_us']:.2f} us against "
+                       f"daqp's toolkit call ({start}) {dq['call_median_us']:.2f} us, medians; their own calls: "
+                       f"exact.solve_u {ex['solver_median_us']:.2f} us against daqp.Model ({start}) "
+                       f"{dq['solver_median_us']:.2f} us")
     return out
 
 

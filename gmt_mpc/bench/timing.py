@@ -50,6 +50,9 @@ TIGHT: dict[str, dict[str, Any]] = {
     "casadi:proxqp": {"proxqp": {"eps_abs": 1e-10}},
     "casadi:superscs": {"superscs": {"eps": 1e-10}},
 }
+#: Backends that always start from their previous call (exact: the previous call's active set and its
+#: cached critical regions); they have only the warm profile.
+ALWAYS_WARM = ("exact",)
 #: qpsolvers solvers whose qpsolvers interface passes ``initvals`` on (the others warn that they ignore it).
 WARM_QPSOLVERS = ("cvxopt", "daqp", "osqp", "proxqp", "qpalm", "scs")
 SUCCESS_TOL = 1e-6
@@ -68,7 +71,7 @@ def can_warm_start(name: str) -> bool:
 def solver_api(name: str) -> str:
     """What ``solver_us`` times for backend ``name``."""
     family = name.partition(":")[0]
-    return {"exact": "exact.solve_u (the bare solve)", "daqp": "daqp.Model update + solve",
+    return {"exact": "exact.solve_u", "daqp": "daqp.Model update + solve",
             "osqp": "osqp.OSQP update + solve", "qpsolvers": "qpsolvers.solve_problem (built Problem)",
             "casadi": "casadi Function (conic) evaluation"}.get(family, "backend._solve")
 
@@ -82,11 +85,14 @@ def _stats(t_us: np.ndarray, prefix: str) -> dict[str, float]:
 def variants(solvers: Sequence[str], warm: bool, cold: bool, tight: bool) -> list[tuple[str, str, str, dict]]:
     """(row label, backend name, start, settings) for each backend, start profile and tolerance profile.
 
-    A backend that cannot warm-start has only the cold profile (it is always cold).
+    A backend that cannot warm-start has only the cold profile (it is always cold); one that always does
+    (:data:`ALWAYS_WARM`) only the warm one.
     """
     rows = []
     for name in solvers:
         starts = [s for s, on in (("warm", warm), ("cold", cold)) if on] if can_warm_start(name) else ["cold"]
+        if name in ALWAYS_WARM:
+            starts = ["warm"]
         for start in starts or ["cold"]:
             settings = {"warm_start": start == "warm"} if can_warm_start(name) else {}
             rows.append((f"{name} [{start}]", name, start, settings))
@@ -293,11 +299,12 @@ def _size_row(P: int, N: int, instances: tuple[Any, np.ndarray], repeat: int) ->
     lower, sense = np.full(m, -1e30), np.zeros(m, dtype=np.int32)
     exact = make_backend("exact", qp)
     cold, warm = make_backend("daqp", qp, {"warm_start": False}), make_backend("daqp", qp, {"warm_start": True})
+    first = float(np.median(_times(functools.partial(exact.solve_u, x) for x in xs)[0]))
 
     def median(calls: Callable[[], Iterator[Callable[[], Any]]]) -> float:
         return float(np.median(np.concatenate([_times(calls())[0] for _ in range(repeat)])))
 
-    row = {"P": P, "N": N, "instances": len(xs),
+    row = {"P": P, "N": N, "instances": len(xs), "exact_first_pass_us": first,
            "exact_solve_u_us": median(lambda: (functools.partial(exact.solve_u, x) for x in xs)),
            "exact_solve_us": median(lambda: (functools.partial(exact.solve, x) for x in xs)),
            "daqp_model_cold_us": median(lambda: _own_calls(cold, xs)),
