@@ -299,30 +299,15 @@ def _write(folder: Path, rows: Any, agg: Any, keys: Sequence[str], meta: dict[st
 
 
 def retention_png(agg: Any, keys: Sequence[str], path: Path) -> None:
-    """Retention probability (with its Wilson interval) against the first swept key, per vehicle."""
-    from matplotlib.figure import Figure
+    """:func:`gmt_mpc.plots.retention` (retention with Wilson intervals, gamma_min quantiles) as a PNG."""
+    import matplotlib.pyplot as plt
 
-    x_key, others = keys[0], list(keys[1:])
-    vehicles = sorted(agg["vehicle"].unique())
-    fig = Figure(figsize=(5 * len(vehicles), 4))
-    axes = fig.subplots(1, len(vehicles), squeeze=False, sharey=True)
-    for ax, vehicle in zip(axes.ravel(), vehicles, strict=True):
-        sub = agg[agg["vehicle"] == vehicle]
-        groups = sub.groupby(others) if others else [((), sub)]
-        for label, grp in groups:
-            xs = [str(v) for v in grp[x_key]]
-            p = grp["retention_p"].to_numpy()
-            err = np.vstack([p - grp["retention_lo"].to_numpy(), grp["retention_hi"].to_numpy() - p])
-            name = ", ".join(f"{k}={v}" for k, v in zip(others, label if isinstance(label, tuple) else (label,),
-                                                       strict=False)) or "retention"
-            ax.errorbar(xs, p, yerr=err, marker="o", capsize=3, label=name)
-        title = {"proposed": "Quad1 (proposed)", "fixed-altitude": "Quad2 (fixed altitude)"}.get(vehicle, vehicle)
-        ax.set(title=title, xlabel=x_key, ylim=(-0.05, 1.05))
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=7)
-    axes.ravel()[0].set_ylabel("P(target never lost), Wilson 95 %")
+    from .plots import retention
+
+    fig = retention(agg, keys)
     fig.tight_layout()
     atomic_write(path, lambda p: fig.savefig(p, dpi=110, format="png"))
+    plt.close(fig)
 
 
 __all__ = ["METRICS", "WALL_FIELDS", "SweepResult", "aggregate", "parse_grid", "plan", "run_one", "sweep"]
