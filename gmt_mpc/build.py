@@ -78,7 +78,8 @@ def z0_above_target_m(scenario: Scenario, warn: bool = False) -> float:
 
 
 def check(scenario: Scenario) -> Scenario:
-    """Every rule: the schema's, the solver being usable here, Lemma 1 (a warning) and eq. (19) at k = 0.
+    """Every rule: the schema's, the solver being usable here, Lemma 1 (a warning, unless the scenario's
+    description mentions "Lemma 1": it says why it breaks it) and eq. (19) at k = 0.
 
     Returns ``scenario`` so that calls chain; raises :class:`~gmt_mpc.errors.ConfigError` naming the key.
     """
@@ -95,7 +96,8 @@ def check(scenario: Scenario) -> Scenario:
                           f"fraction m g / (4 k1) = {hover:.3g} (quadrotor.m, quadrotor.k1): outside it the "
                           "altitude bounds (eq. 50) cannot hold the vehicle up or let it down")
     g = scenario.guidance
-    z0_above = z0_above_target_m(scenario, warn=True)
+    # Lemma 1: a scenario whose description says why it breaks it (the bundled ones, Table 3) is not warned about
+    z0_above = z0_above_target_m(scenario, warn="Lemma 1" not in scenario.description)
     z, _, x, _, y, _ = scenario.initial.xi
     xm, ym = scenario.target.position_m
     z_mt = terrain(scenario)(xm, ym)

@@ -14,6 +14,7 @@ import os
 import sys
 from collections.abc import Iterator, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -93,11 +94,31 @@ def run_one(scenario: str, overrides: Sequence[str], run: Run) -> list[dict[str,
     return rows
 
 
+#: What a sweep says when its worker processes die (most often: a script without a ``__main__`` guard).
+GUARD_HINT = ("sweep: a worker process died; with workers > 1 each worker re-runs your script, so put the "
+              "sweep call under `if __name__ == \"__main__\":` (or pass workers=1)")
+
+
+def _reimported() -> bool:
+    """Whether this is a spawned worker still starting up, re-running the user's script (multiprocessing's
+    own test, ``_check_not_importing_main``)."""
+    import multiprocessing
+
+    return bool(getattr(multiprocessing.current_process(), "_inheriting", False))
+
+
 def _local(scenario: str, overrides: Sequence[str], runs: Sequence[Run], workers: int) -> Iterator[list[dict]]:
     if workers <= 1:
         for run in runs:
             yield run_one(scenario, overrides, run)
         return
+    try:
+        yield from _pool(scenario, overrides, runs, workers)
+    except BrokenProcessPool:
+        raise GmtMpcError(GUARD_HINT) from None
+
+
+def _pool(scenario: str, overrides: Sequence[str], runs: Sequence[Run], workers: int) -> Iterator[list[dict]]:
     import multiprocessing
 
     with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
@@ -212,6 +233,9 @@ def sweep(scenario: str | Path = "paper-nominal", grid: Mapping[str, Sequence[An
         Rows and aggregate as pandas DataFrames.
     """
     import pandas as pd
+
+    if _reimported():  # a worker re-running an unguarded script: leave quietly, the parent says why (GUARD_HINT)
+        raise SystemExit(3)
 
     grid_map = parse_grid(list(grid)) if not isinstance(grid, Mapping) else {k: list(v) for k, v in grid.items()}
     source = str(scenario)

@@ -82,8 +82,9 @@ def test_more_rules_name_the_key(overrides, match):
 
 
 def test_lemma1_warning_names_the_key():
+    # the bundled scenarios say in their description why they break Lemma 1; a scenario that does not is warned
     with pytest.warns(LemmaWarning, match=r"guidance.dz0_m \(2.8\) is below L_C \(3 m\)"):
-        build.load("paper-nominal")
+        build.load("paper-nominal", ['description="mine"'])
     with warnings.catch_warnings():
         warnings.simplefilter("error", LemmaWarning)
         build.load("paper-nominal", ["guidance.z0_mode=lemma1"])  # Lemma 1 holds: no warning
