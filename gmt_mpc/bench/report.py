@@ -139,10 +139,11 @@ FAMILY_TITLES = {"exact": "exact (ours)", "daqp": "DAQP (own API)", "osqp": "OSQ
                  "qpsolvers": "qpsolvers", "casadi": "CasADi conic plugins"}
 
 
-def ecdf_figure(result: dict[str, Any]) -> Any:
+def ecdf_figure(result: dict[str, Any], fig: Any = None) -> Any:
     """Toolkit-call time ECDF, one panel per backend family, exact's curve in grey in each, the budget line.
 
-    Warm profiles are solid, cold dashed, tight tolerances dotted; the legend sits under each panel.
+    Warm profiles are solid, cold dashed, tight tolerances dotted; the legend sits under each panel. ``fig``:
+    an empty figure to draw into (e.g. ``plt.figure()`` in a notebook); default a new, unmanaged one.
     """
     from matplotlib.figure import Figure
 
@@ -150,7 +151,12 @@ def ecdf_figure(result: dict[str, Any]) -> Any:
     families = [f for f in FAMILY_TITLES if any(b["backend"].partition(":")[0] == f for b in backends.values())]
     cols = min(2, len(families))
     rows = math.ceil(len(families) / cols)
-    fig = Figure(figsize=(6.0 * cols, 4.6 * rows), layout="constrained")
+    size = (6.0 * cols, 4.6 * rows)
+    if fig is None:
+        fig = Figure(figsize=size, layout="constrained")
+    else:
+        fig.set_size_inches(*size)
+        fig.set_layout_engine("constrained")
     axes = np.atleast_1d(fig.subplots(rows, cols, sharex=True, sharey=True, squeeze=False)).ravel()
     exact = next((lb for lb, b in backends.items() if b["backend"] == "exact"), None)
     times = [t for k, t in raw.items() if k.endswith(".call_us")]
