@@ -39,5 +39,5 @@ def bench_qp(args: argparse.Namespace, solvers: list[str] | None) -> int:
         counts = export(sets, Path(args.export))
         print(f"wrote a qpbenchmark test set to {args.export}: {counts['exported']} problems "
               f"({counts['skipped_softened']} softened instances left out); run it with "
-              f"python {Path(args.export) / 'gmt_mpc_qpbenchmark.py'} run")
+              f"python {Path(args.export) / 'gmt_mpc_qpbenchmark.py'} run --author NAME")
     return 0

@@ -32,8 +32,8 @@ MODULE = "gmt_mpc_qpbenchmark.py"
 
 _TEST_SET = '''"""gmt-mpc's eq. (50) QPs as a qpbenchmark test set (written by ``gmt-mpc bench qp --export``).
 
-    python {module} run                  # results in results/gmt_mpc_qpbenchmark.csv beside this file
-    qpbenchmark --results-path results/gmt_mpc_qpbenchmark.csv {module} run
+    python {module} run --author NAME    # results and report in results/ beside this file
+    qpbenchmark --results-path results/gmt_mpc_qpbenchmark.csv {module} run --author NAME
 """
 
 import json
