@@ -155,3 +155,17 @@ def test_bench_qp_cli_writes_raw_times_machine_and_explains_every_column(tmp_pat
     assert len(claims) == len(bench.SIZES)
     assert all("exact.solve_u" in c and "daqp.Model" in c and "first pass" in c for c in claims)
     assert (tmp_path / "qpb" / MODULE).is_file() and (tmp_path / "b.png").is_file()
+
+
+def test_ecdf_panels_cover_every_row_once_and_stay_readable():
+    from gmt_mpc.bench.report import PER_PANEL, ecdf_panels
+
+    names = ["exact", "daqp", "osqp", *[f"qpsolvers:s{i}" for i in range(12)], "casadi:qpoases"]
+    rows = {f"{n} [{s}]": {"backend": n} for n in names for s in ("warm", "cold")}
+    panels = ecdf_panels(rows)
+    labels = [lb for _, lbs in panels for lb in lbs]
+    assert sorted(labels) == sorted(rows)
+    for _, lbs in panels:
+        assert len({rows[lb]["backend"] for lb in lbs}) <= PER_PANEL
+    assert [t for t, _ in panels if t.startswith("qpsolvers")] == ["qpsolvers (1/3)", "qpsolvers (2/3)",
+                                                                    "qpsolvers (3/3)"]

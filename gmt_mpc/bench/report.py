@@ -139,19 +139,36 @@ FAMILY_TITLES = {"exact": "exact (ours)", "daqp": "DAQP (own API)", "osqp": "OSQ
                  "qpsolvers": "qpsolvers", "casadi": "CasADi conic plugins"}
 
 
+#: At most this many backends share an ECDF panel (a larger family is split over several panels).
+PER_PANEL = 5
+
+
+def ecdf_panels(backends: dict[str, dict[str, Any]]) -> list[tuple[str, list[str]]]:
+    """(title, row labels) of each ECDF panel: one per backend family, split by :data:`PER_PANEL` backends."""
+    panels = []
+    for family, title in FAMILY_TITLES.items():
+        names = list(dict.fromkeys(b["backend"] for b in backends.values() if b["backend"].partition(":")[0] == family))
+        chunks = [names[i:i + PER_PANEL] for i in range(0, len(names), PER_PANEL)]
+        for k, chunk in enumerate(chunks):
+            labels = [lb for lb, b in backends.items() if b["backend"] in chunk]
+            panels.append((title if len(chunks) == 1 else f"{title} ({k + 1}/{len(chunks)})", labels))
+    return panels
+
+
 def ecdf_figure(result: dict[str, Any], fig: Any = None) -> Any:
     """Toolkit-call time ECDF, one panel per backend family, exact's curve in grey in each, the budget line.
 
-    Warm profiles are solid, cold dashed, tight tolerances dotted; the legend sits under each panel. ``fig``:
-    an empty figure to draw into (e.g. ``plt.figure()`` in a notebook); default a new, unmanaged one.
+    A family of more than :data:`PER_PANEL` backends gets several panels. Each backend has one colour,
+    its profiles a line style (warm solid, cold dashed, tight tolerances dotted); the legend sits under each
+    panel. ``fig``: an empty figure to draw into (e.g. ``plt.figure()`` in a notebook); default a new one.
     """
     from matplotlib.figure import Figure
 
     raw, backends = result["_raw"], result["backends"]
-    families = [f for f in FAMILY_TITLES if any(b["backend"].partition(":")[0] == f for b in backends.values())]
-    cols = min(2, len(families))
-    rows = math.ceil(len(families) / cols)
-    size = (6.0 * cols, 4.6 * rows)
+    panels = ecdf_panels(backends)
+    cols = min(2, len(panels))
+    rows = math.ceil(len(panels) / cols)
+    size = (6.0 * cols, 4.8 * rows)
     if fig is None:
         fig = Figure(figsize=size, layout="constrained")
     else:
@@ -162,22 +179,24 @@ def ecdf_figure(result: dict[str, Any], fig: Any = None) -> Any:
     times = [t for k, t in raw.items() if k.endswith(".call_us")]
     finite = np.concatenate([t[np.isfinite(t)] for t in times]) if times else np.array([1.0])
     lo, hi = max(float(np.min(finite)) * 0.8, 0.1), max(float(np.max(finite)) * 1.25, result["budget_us"] * 1.5)
-    for ax, family in zip(axes, families, strict=False):
-        labels = [lb for lb, b in backends.items() if b["backend"].partition(":")[0] == family]
-        if exact and family != "exact":
+    for ax, (title, labels) in zip(axes, panels, strict=False):
+        if exact and exact not in labels:
             _ecdf(ax, raw[f"{exact}.call_us"], color="0.6", lw=2.2, label=f"{exact} (reference)")
-        for i, label in enumerate(labels):
+        colours = {name: f"C{i % 10}" for i, name in enumerate(dict.fromkeys(backends[lb]["backend"] for lb in labels))}
+        for label in labels:
             style = ":" if "@tight" in label else ("-" if "[warm]" in label else "--")
-            _ecdf(ax, raw[f"{label}.call_us"], color=f"C{i % 10}", ls=style, lw=1.3, label=label)
+            _ecdf(ax, raw[f"{label}.call_us"], color=colours[backends[label]["backend"]], ls=style, lw=1.3,
+                  label=label)
         ax.axvline(result["budget_us"], color="k", ls="-.", lw=1.0, label=f"budget {result['budget_us']:g} us")
-        ax.set(xscale="log", xlim=(lo, hi), ylim=(0, 1.02), title=FAMILY_TITLES[family])
+        ax.set(xscale="log", xlim=(lo, hi), ylim=(0, 1.02), title=title)
         ax.grid(alpha=0.3, which="both")
         ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=2, frameon=False)
-    for ax in axes[len(families):]:
+    for ax in axes[len(panels):]:
         ax.set_visible(False)
     fig.supxlabel("toolkit call time backend.solve(x) (us, log)")
     fig.supylabel("fraction of instances solved within")
-    fig.suptitle("QP backends on the eq. (50) instances: call-time ECDF per family (solid warm, dashed cold)")
+    fig.suptitle("QP backends on the eq. (50) instances: call-time ECDF per family (solid warm, dashed cold, "
+                 "dotted tight)")
     return fig
 
 
