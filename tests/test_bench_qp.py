@@ -169,3 +169,15 @@ def test_ecdf_panels_cover_every_row_once_and_stay_readable():
         assert len({rows[lb]["backend"] for lb in lbs}) <= PER_PANEL
     assert [t for t, _ in panels if t.startswith("qpsolvers")] == ["qpsolvers (1/3)", "qpsolvers (2/3)",
                                                                     "qpsolvers (3/3)"]
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--budget-us", "-5"], "--budget-us (-5) must be > 0 microseconds"),
+    (["--export", "FILE"], "--export ('FILE'): 'FILE' exists and is not a folder"),
+])
+def test_bench_qp_bad_input_is_one_line(args, message, tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "FILE").write_text("x")
+    assert cli.main(["bench", "qp", "--solvers", "exact", *args]) == 2
+    err = capsys.readouterr().err
+    assert err == f"gmt-mpc: error: {message}\n"
