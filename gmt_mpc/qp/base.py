@@ -281,10 +281,12 @@ class ExternalBackend:
         broken = False
         if self.kept.size:
             g = self.A @ u - b
-            active = tuple(self.kept[np.abs(g) <= ACTIVE_TOL * (1.0 + np.abs(b))].tolist())
+            scale = np.abs(b)
+            scale += 1.0
+            active = tuple(self.kept[np.abs(g) <= ACTIVE_TOL * scale].tolist())
             slack = max(float(g.max()), 0.0)
             # "solved" with a kept row broken beyond the validation tolerance is no solution
-            broken = not bool(np.all(g <= VALIDATION_TOL * (1.0 + np.abs(b))))
+            broken = not (g <= VALIDATION_TOL * scale).all()
         if self.dropped.size:
             slack_dropped = max(float((self._dropped_violation @ x).max()), 0.0)
             slack = max(slack, slack_dropped)
