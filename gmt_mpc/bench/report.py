@@ -61,9 +61,10 @@ def markdown(result: dict[str, Any]) -> str:
 
 def sizes_markdown(rows: list[dict[str, Any]]) -> str:
     """Issue 11's table: exact's bare solve against DAQP's own call at each (P, N), with the same-run ratio."""
-    lines = ["exact against DAQP's own call, same run, same instances (random altitude QPs, lower bound, half "
-             "active), medians in us. exact keeps the critical regions it meets: its first pass over the instances "
-             "meets them, later passes find them cached (as a closed loop revisiting its active sets does).", "",
+    lines = ["exact against DAQP's own call, same run, same instances (closed-loop sequences of eq. (50) in full, "
+             "bench.trajectories, as benchmarks/mpc_solve.py; the instances exact solves as optimal), medians in us. "
+             "exact keeps the critical regions it meets: its first pass meets them, later passes find them cached "
+             "(as a closed loop revisiting its active sets does).", "",
              "| P | N | exact.solve_u, first pass | exact.solve_u | exact.solve | daqp.Model cold | daqp.Model warm | "
              "daqp.solve (one-shot) | exact.solve_u / daqp.Model cold |", "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:

@@ -33,7 +33,8 @@ import numpy as np
 
 from ..qp import available, make_backend, validate
 from ..qp.problem import QPStatus
-from .instances import InstanceSet, random_sets, random_states, recorded
+from .instances import InstanceSet, random_sets, recorded
+from .trajectories import BOUNDS, SIZES, trajectory
 
 #: Tight solver settings, for the backends whose defaults miss 1e-6 (names as each solver spells them).
 TIGHT: dict[str, dict[str, Any]] = {
@@ -58,8 +59,6 @@ WARM_QPSOLVERS = ("cvxopt", "daqp", "osqp", "proxqp", "qpalm", "scs")
 SUCCESS_TOL = 1e-6
 SHIFT_US = 10.0  # shift of the shifted geometric mean, as qpbenchmark
 DEADLINE_US = 1e5  # the guidance period
-#: The (P, N) of issue 11's comparison of exact with DAQP's own call.
-SIZES = ((3, 2), (10, 3), (20, 10), (30, 20))
 
 
 def can_warm_start(name: str) -> bool:
@@ -261,56 +260,50 @@ def qp_benchmark(solvers: Sequence[str] | None = None, quick: bool = False, budg
     return out
 
 
-def exact_against_daqp(quick: bool = False, seed: int = 0, sizes: Sequence[tuple[int, int]] = SIZES
-                       ) -> list[dict[str, Any]]:
-    """Issue 11's comparison: exact's bare solve against DAQP's own call at each (P, N), same run.
+def exact_against_daqp(quick: bool = False, sizes: Sequence[tuple[int, int]] = SIZES) -> list[dict[str, Any]]:
+    """Issue 11's comparison: exact against DAQP's own call at each (P, N), same run, same instances.
 
-    Instances: seeded random error states of the altitude QP (exact ZOH, lower bound ``e_z >= lower``),
-    half with the bound active. Per size, medians (microseconds) of ``exact.solve_u`` and ``exact.solve``,
-    of DAQP's reusable workspace cold and warm (``daqp.Model``: ``update`` + ``solve``) and of the one-shot
-    ``daqp.solve``; ``ratio`` is exact's bare solve over DAQP's cold ``Model`` call (< 1: exact faster).
+    Instances: the closed-loop sequences of eq. (50) in full of :mod:`.trajectories` (output bounds [-2, 3],
+    input bounds [-4, 4]; the ones ``benchmarks/mpc_solve.py`` uses), in order. Per size, medians in
+    microseconds over the instances exact solves as optimal (DAQP calls the softened ones infeasible):
+    ``exact.solve_u`` on its first pass (``exact_first_pass_us``: its regions not met yet) and over the next
+    passes; ``exact.solve`` (the record); DAQP's reusable workspace (``daqp.Model`` ``update`` + ``solve``,
+    the data in DAQP's form beforehand) cold and warm; the one-shot ``daqp.solve``. ``ratio`` is exact's
+    ``solve_u`` over DAQP's cold ``Model`` call (< 1: exact faster).
     """
     from threadpoolctl import threadpool_limits
 
-    rng = np.random.default_rng(seed)
-    n, repeat = (60, 3) if quick else (300, 5)
+    steps, repeat = (100, 3) if quick else (500, 5)
     with threadpool_limits(limits=1), warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        return [_size_row(P, N, random_states_for(P, N, n, rng), repeat) for P, N in sizes]
+        return [_size_row(P, N, steps, repeat) for P, N in sizes]
 
 
-def random_states_for(P: int, N: int, n: int, rng: np.random.Generator) -> tuple[Any, np.ndarray]:
-    """The altitude loop (exact ZOH, shipped Q and R, lower bound only) at (P, N) and ``n`` random parameters."""
-    from ..models.error_dynamics import ErrorModel
-    from ..mpc import Layout, LinearMPC
-
-    loop = LinearMPC(ErrorModel(0.1, "exact"), P, N, (30.0, 10.0, 30.0), 1.0).constrained(Layout(lower=1))
-    return loop, random_states(loop, n, rng, Layout(lower=1))
-
-
-def _size_row(P: int, N: int, instances: tuple[Any, np.ndarray], repeat: int) -> dict[str, Any]:
+def _size_row(P: int, N: int, steps: int, repeat: int) -> dict[str, Any]:
     """One row of :func:`exact_against_daqp`."""
     import daqp
 
-    loop, xs = instances
-    qp = loop.qp
-    datas = [qp.instance(x) for x in xs]
-    m = qp.A.shape[0]
-    lower, sense = np.full(m, -1e30), np.zeros(m, dtype=np.int32)
+    traj = trajectory(P, N, steps=steps)
+    layout, values = traj.mpc.bounds(**BOUNDS)
+    qp = traj.mpc.qp(layout)
+    xs = [np.concatenate([e, values]) for e in traj.states]
     exact = make_backend("exact", qp)
+    ok = np.array([exact.solve(x).status == QPStatus.OPTIMAL for x in xs])
     cold, warm = make_backend("daqp", qp, {"warm_start": False}), make_backend("daqp", qp, {"warm_start": True})
-    first = float(np.median(_times(functools.partial(exact.solve_u, x) for x in xs)[0]))
+    one_shot = [cold.arguments(x) for x in xs]  # the one-shot daqp.solve's arguments, the workspace's problem
+    first_solver = make_backend("exact", qp)
+    first = _times(functools.partial(first_solver.solve_u, x) for x in xs)[0]
 
     def median(calls: Callable[[], Iterator[Callable[[], Any]]]) -> float:
-        return float(np.median(np.concatenate([_times(calls())[0] for _ in range(repeat)])))
+        return float(np.median(np.concatenate([_times(calls())[0][ok] for _ in range(repeat)])))
 
-    row = {"P": P, "N": N, "instances": len(xs), "exact_first_pass_us": first,
-           "exact_solve_u_us": median(lambda: (functools.partial(exact.solve_u, x) for x in xs)),
+    row = {"P": P, "N": N, "instances": len(xs), "softened": int(np.sum(~ok)),
+           "exact_first_pass_us": float(np.median(first[ok])),
+           "exact_solve_u_us": median(lambda: (functools.partial(first_solver.solve_u, x) for x in xs)),
            "exact_solve_us": median(lambda: (functools.partial(exact.solve, x) for x in xs)),
-           "daqp_model_cold_us": median(lambda: _own_calls(cold, xs)),
-           "daqp_model_warm_us": median(lambda: _own_calls(warm, xs)),
-           "daqp_solve_us": median(lambda: (functools.partial(daqp.solve, d.H, d.f, d.A, d.b, lower, sense)
-                                            for d in datas))}
+           "daqp_model_cold_us": median(lambda: _own_calls(cold, np.array(xs))),
+           "daqp_model_warm_us": median(lambda: _own_calls(warm, np.array(xs))),
+           "daqp_solve_us": median(lambda: (functools.partial(daqp.solve, *a) for a in one_shot))}
     row["ratio"] = row["exact_solve_u_us"] / row["daqp_model_cold_us"]
     return row
 

@@ -67,6 +67,13 @@ class DaqpBackend(ExternalBackend):
             self._model.update(f=f, bupper=self._upper, blower=self._lower, sense=self._sense)
         return self._model.solve()
 
+    def arguments(self, x: np.ndarray) -> tuple[np.ndarray, ...]:
+        """``(H, f, A, bupper, blower, sense)`` of ``x`` in DAQP's form (new arrays): the one-shot
+        ``daqp.solve``'s arguments, the same problem as the workspace's."""
+        fb = self._fbq @ x
+        self._bounds(fb[self._n :])
+        return self.H, fb[: self._n], self._a, self._upper.copy(), self._lower.copy(), np.zeros_like(self._sense)
+
     def own_call(self, x: np.ndarray) -> Any:
         """``update`` and ``solve`` of DAQP's workspace, the bounds already in DAQP's form."""
         fb = self._fbq @ x
