@@ -16,6 +16,14 @@ CAVEATS = {
     "qpsolvers:scs": "first-order: needs tight settings and is slow to 1e-6",
     "casadi:qpoases": "prints its banner once per process (captured by the benchmark)",
     "casadi:fatrop": "left out: as a conic it printed its matrices on every call and gave wrong answers",
+    "casadi:superscs": "about 30 ms per solve and short of 1e-6 even at tight tolerances; not in bench qp by default",
+    "casadi:qrqp": "reported wrong answers as solved on some instances (deviations to 1e2); slower warm-started",
+    "casadi:hpipm": "reports 'failed' on about a third of instances whose answers are within 5e-7",
+    "qpsolvers:clarabel": "short of 1e-6 on a few percent of instances even at tight tolerances",
+    "qpsolvers:highs": "short of 1e-6 on a few percent of instances even at tight tolerances; ms per solve",
+    "qpsolvers:piqp": "short of 1e-6 on under 1 % of instances even at tight tolerances",
+    "qpsolvers:cvxopt": "raises ('domain error') on some instances; short of 1e-6 even at tight tolerances",
+    "qpsolvers:qpalm": "default tolerances miss the 1e-6 check: use bench.TIGHT's settings",
 }
 
 

@@ -7,7 +7,7 @@ from pathlib import Path
 
 from .export import export
 from .report import claims, ecdf_png, machine, markdown, save_raw, sizes_markdown
-from .timing import exact_against_daqp, instance_sets, qp_benchmark
+from .timing import SLOW, exact_against_daqp, instance_sets, qp_benchmark
 
 
 def bench_qp(args: argparse.Namespace, solvers: list[str] | None) -> int:
@@ -29,6 +29,9 @@ def bench_qp(args: argparse.Namespace, solvers: list[str] | None) -> int:
     result = qp_benchmark(solvers, quick=args.quick, budget_us=args.budget_us, warm=not args.cold,
                           cold=not args.warm, tight=not args.no_tight, progress=progress, sets=sets)
     print(markdown(result))
+    left_out = {n: why for n, why in SLOW.items() if solvers is None and n in available()}
+    for name, why in left_out.items():
+        print(f"note: {name} left out by default ({why}); --solvers {name} includes it")
     sizes = exact_against_daqp(quick=args.quick) if "daqp" in available() else []
     if sizes:
         print()

@@ -54,8 +54,14 @@ TIGHT: dict[str, dict[str, Any]] = {
 #: Backends that always start from their previous call (exact: the previous call's active set and its
 #: cached critical regions); they have only the warm profile.
 ALWAYS_WARM = ("exact",)
-#: qpsolvers solvers whose qpsolvers interface passes ``initvals`` on (the others warn that they ignore it).
-WARM_QPSOLVERS = ("cvxopt", "daqp", "osqp", "proxqp", "qpalm", "scs")
+#: qpsolvers solvers whose qpsolvers interface passes ``initvals`` on (the others warn that they ignore it;
+#: scs takes it but solved a closed-loop sequence in the same iterations warm as cold: left out).
+WARM_QPSOLVERS = ("cvxopt", "daqp", "osqp", "proxqp", "qpalm")
+#: CasADi plugins that start from conic's ``x0``/``lam_a0``/``lam_x0`` (on a closed-loop sequence the
+#: others, qpoases, hpipm, highs, piqp, ipqp and superscs, took the same iterations or only longer).
+WARM_CASADI = ("daqp", "osqp", "proxqp", "qrqp")
+#: Backends left out of the default list (name them in ``solvers`` to include them), and why.
+SLOW = {"casadi:superscs": "about 30 ms per solve here and short of 1e-6 (docs/paper-notes.md)"}
 SUCCESS_TOL = 1e-6
 SHIFT_US = 10.0  # shift of the shifted geometric mean, as qpbenchmark
 DEADLINE_US = 1e5  # the guidance period
@@ -64,7 +70,8 @@ DEADLINE_US = 1e5  # the guidance period
 def can_warm_start(name: str) -> bool:
     """Whether backend ``name`` takes a warm start (its ``warm_start`` setting changes what it does)."""
     family, _, solver = name.partition(":")
-    return family in ("osqp", "daqp", "casadi") or (family == "qpsolvers" and solver in WARM_QPSOLVERS)
+    return (family in ("osqp", "daqp") or (family == "qpsolvers" and solver in WARM_QPSOLVERS)
+            or (family == "casadi" and solver in WARM_CASADI))
 
 
 def solver_api(name: str) -> str:
@@ -187,14 +194,15 @@ def qp_benchmark(solvers: Sequence[str] | None = None, quick: bool = False, budg
 
     Success of one solve: status as the exact solver's, the kept rows hold to 1e-6, and ``u`` agrees with
     the exact solution to 1e-6 (absolute). ``within_budget`` is the fraction of toolkit calls under
-    ``budget_us``; ``deadline_misses`` counts those over the guidance period (0.1 s). The raw times are in
+    ``budget_us``; ``deadline_misses`` counts those over the guidance period (0.1 s). Without ``solvers``,
+    every available backend but the :data:`SLOW` ones. The raw times are in
     ``result["_raw"]`` (per row, ``call_us`` and ``solver_us`` in instance order; ``set`` gives each
     instance's set).
     """
     from threadpoolctl import threadpool_limits
     from tqdm.auto import tqdm
 
-    names = list(solvers) if solvers else list(available())
+    names = list(solvers) if solvers else [n for n in available() if n not in SLOW]
     sets = list(sets) if sets is not None else instance_sets(quick, seed)
     rows = variants(names, warm, cold, tight)
     acc: dict[str, dict[str, Any]] = {
