@@ -181,3 +181,25 @@ def test_bench_qp_bad_input_is_one_line(args, message, tmp_path, monkeypatch, ca
     assert cli.main(["bench", "qp", "--solvers", "exact", *args]) == 2
     err = capsys.readouterr().err
     assert err == f"gmt-mpc: error: {message}\n"
+
+
+class _Broken:
+    """A backend that cannot be built: every instance fails, and the report still writes (no NaN in JSON)."""
+
+    def __init__(self, qp, settings=None):
+        raise RuntimeError("no such solver here")
+
+
+def test_a_backend_that_cannot_be_built_fails_every_instance_and_the_json_is_valid(small_sets, tmp_path):
+    import math
+
+    from gmt_mpc.output import write_json
+
+    register("broken", _Broken)
+    result = bench.qp_benchmark(["exact", "broken"], sets=small_sets[:1], progress=False, tight=False)
+    row = result["backends"]["broken [cold]"]
+    assert row["failures"] == len(small_sets[0].xs) and row["success_rate"] == 0.0
+    assert row["call_median_us"] is None and any("no such solver here" in e for e in row["errors"])
+    assert all(not (isinstance(v, float) and math.isnan(v)) for v in row.values())
+    write_json(tmp_path / "b.json", {k: v for k, v in result.items() if not k.startswith("_")})
+    assert "| broken [cold] | - | - |" in bench.markdown(result)

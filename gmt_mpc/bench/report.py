@@ -38,7 +38,7 @@ COLUMNS = {
 def markdown(result: dict[str, Any]) -> str:
     """The benchmark as a Markdown table, fastest median call first, with every column explained."""
     backends = result["backends"]
-    base = next((b["call_median_us"] for k, b in backends.items() if b["backend"] == "exact"), None)
+    base = next((b["call_median_us"] for b in backends.values() if b["backend"] == "exact"), None)
     sets = ", ".join(f"{k}: {v['instances']}" for k, v in result["sets"].items())
     lines = [f"{result['instances']} instances ({sets})",
              f"reference: exact; budget {result['budget_us']:g} us; times in microseconds, medians unless named", "",
@@ -47,12 +47,14 @@ def markdown(result: dict[str, Any]) -> str:
 
     def speed(item: tuple[str, dict]) -> float:
         med = item[1]["call_median_us"]
-        return med if math.isfinite(med) else math.inf
+        return med if med is not None else math.inf
 
     for label, b in sorted(backends.items(), key=speed):
-        ratio = f"{b['call_median_us'] / base:.2f}" if base and math.isfinite(b["call_median_us"]) else "-"
-        lines.append(f"| {label} | {b['solver_median_us']:.2f} | {b['call_median_us']:.2f} | {b['wrapper_us']:.2f} | "
-                     f"{b['call_p99_us']:.1f} | {b['call_max_us']:.0f} | {b['call_shgeom_us']:.1f} | {ratio} | "
+        ratio = f"{b['call_median_us'] / base:.2f}" if base and b["call_median_us"] is not None else "-"
+        times = " | ".join(_fmt(b[k], spec) for k, spec in (("solver_median_us", ".2f"), ("call_median_us", ".2f"),
+                                                            ("wrapper_us", ".2f"), ("call_p99_us", ".1f"),
+                                                            ("call_max_us", ".0f"), ("call_shgeom_us", ".1f")))
+        lines.append(f"| {label} | {times} | {ratio} | "
                      f"{b['success_rate']:.3f} | {_fmt(b['max_violation'])} | {_fmt(b['max_deviation'])} | "
                      f"{b['failures']} | {b['within_budget']:.3f} | {b['warning_count']} | "
                      f"{_fmt(b['build_ms'], '.2f')} | {b['solver_api']} |")
@@ -88,7 +90,7 @@ def claims(result: dict[str, Any], sizes: list[dict[str, Any]]) -> list[str]:
     ex = next((v for v in b.values() if v["backend"] == "exact"), None)
     for start in ("warm", "cold"):
         dq = b.get(f"daqp [{start}]")
-        if ex and dq:
+        if ex and dq and None not in (ex["call_median_us"], dq["call_median_us"]):
             out.append(f"all instances: exact's toolkit call (exact.solve) {ex['call_median_us']:.2f} us against "
                        f"daqp's toolkit call ({start}) {dq['call_median_us']:.2f} us, medians; their own calls: "
                        f"exact.solve_u {ex['solver_median_us']:.2f} us against daqp.Model ({start}) "

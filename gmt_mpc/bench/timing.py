@@ -261,7 +261,7 @@ def qp_benchmark(solvers: Sequence[str] | None = None, quick: bool = False, budg
                  "build_ms": float(np.median(a["build_s"]) * 1e3) if a["build_s"] else None,
                  "warnings": dict(a["warnings"].most_common()), "warning_count": int(sum(a["warnings"].values())),
                  "errors": sorted(set(a["errors"]))[:3]}
-        out["backends"][label] = entry
+        out["backends"][label] = {k: _finite(v) if isinstance(v, float) else v for k, v in entry.items()}
     out["_raw"] = {"set": np.concatenate([np.full(len(s.xs), i) for i, s in enumerate(sets)]),
                    **{f"{label}.call_us": np.concatenate(a["call"]) for label, a in acc.items()},
                    **{f"{label}.solver_us": np.concatenate(a["own"]) for label, a in acc.items()}}
