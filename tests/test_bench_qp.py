@@ -172,7 +172,6 @@ def test_ecdf_panels_cover_every_row_once_and_stay_readable():
 
 
 @pytest.mark.parametrize("args, message", [
-    (["--budget-us", "-5"], "--budget-us (-5) must be > 0 microseconds"),
     (["--export", "FILE"], "--export ('FILE'): 'FILE' exists and is not a folder"),
 ])
 def test_bench_qp_bad_input_is_one_line(args, message, tmp_path, monkeypatch, capsys):

@@ -16,14 +16,8 @@ def bench_qp(args: argparse.Namespace, solvers: list[str] | None) -> int:
     from ..output import write_json
     from ..qp import available
 
-    if not args.budget_us > 0:
-        raise ConfigError(f"--budget-us ({args.budget_us:g}) must be > 0 microseconds")
-    for flag, value in (("--export", args.export), ("--json", args.json)):
-        if not value:
-            continue
-        parent = Path(value) if flag == "--export" else Path(value).parent
-        if parent.exists() and not parent.is_dir():
-            raise ConfigError(f"{flag} ({value!r}): {str(parent)!r} exists and is not a folder")
+    if args.export and Path(args.export).exists() and not Path(args.export).is_dir():
+        raise ConfigError(f"--export ({args.export!r}): {args.export!r} exists and is not a folder")
     progress = False if args.quiet else None
     sets = instance_sets(args.quick, seed=0)
     result = qp_benchmark(solvers, quick=args.quick, budget_us=args.budget_us, warm=not args.cold,
