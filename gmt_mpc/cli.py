@@ -74,6 +74,8 @@ def _parser() -> argparse.ArgumentParser:
     start.add_argument("--warm", action="store_true", help="only warm starts (backends that can)")
     start.add_argument("--cold", action="store_true", help="only cold starts (backends that can warm start)")
     bqp.add_argument("--no-tight", action="store_true", help="skip the tight-tolerance profile")
+    bqp.add_argument("--export", metavar="DIR", help="also write the instances as a qpbenchmark test set in DIR")
+    bqp.add_argument("--quiet", action="store_true", help="no progress bar")
     bcl = bsub.add_parser("closed-loop", parents=[common], help="each backend drives the same scenario")
     bcl.add_argument("scenario", nargs="?", default="paper-nominal")
     bcl.add_argument("--solvers", help="comma-separated backend names (default: all available)")
@@ -90,6 +92,8 @@ def _parser() -> argparse.ArgumentParser:
     sw.add_argument("--resume", action="store_true", help="skip the runs already in OUT/rows.jsonl")
     sw.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="fixed overrides")
     sw.add_argument("--quiet", action="store_true", help="no progress bar and no table")
+    sub.add_parser("solvers", parents=[common], help="every QP backend: installed, version, warm start, caveats")
+    sub.add_parser("schema", parents=[common], help="print the JSON Schema of summary.json (units and meanings)")
     poles = sub.add_parser("poles", parents=[common],
                            help="closed-loop poles of each loop and the cascade's separation")
     poles.add_argument("scenario", nargs="?", default="paper-nominal", help="bundled name or TOML path")
@@ -197,23 +201,9 @@ def _bench(args: argparse.Namespace) -> int:
             low = " ".join(f"--set '{o}'" for o in bench.LOW_START)
             print(f"note: no QP was needed in this scenario; {low} starts low")
         return EXIT_OK
-    result = bench.qp_benchmark(solvers, quick=args.quick, budget_us=args.budget_us, warm=not args.cold,
-                                cold=not args.warm, tight=not args.no_tight)
-    print(bench.markdown(result))
-    overhead = bench.wrapper_overhead(repeat=2 if args.quick else 10)
-    print()
-    print(bench.overhead_markdown(overhead))
-    result["wrapper_overhead"] = overhead
-    if args.json:
-        from pathlib import Path
+    from .bench.command import bench_qp
 
-        from .output import write_json
-
-        path = Path(args.json)
-        bench.ecdf_png(result, path.with_suffix(".png"))
-        write_json(path, {k: v for k, v in result.items() if not k.startswith("_")})
-        print(f"wrote {path} and {path.with_suffix('.png')}")
-    return EXIT_OK
+    return bench_qp(args, solvers)
 
 
 def _print_summary(summary: dict, folder: object) -> None:
@@ -285,6 +275,12 @@ def _main(argv: Sequence[str] | None) -> int:
             return EXIT_OK
         if args.command == "bench":
             return _bench(args)
+        if args.command in ("solvers", "schema"):
+            from .bench.catalog import table
+            from .schema import dumps
+
+            sys.stdout.write(table() + "\n" if args.command == "solvers" else dumps())
+            return EXIT_OK
         if args.command == "sweep":
             return _sweep(args)
         if args.command == "poles":

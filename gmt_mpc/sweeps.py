@@ -36,7 +36,7 @@ from ._validate import integer
 from ._version import __version__
 from .build import load
 from .config import assignment, parse_grid
-from .errors import ConfigError, OutputError, ParameterTypeError
+from .errors import ConfigError, GmtMpcError, OutputError, ParameterTypeError
 from .output import (
     Held,
     atomic_write,
@@ -317,6 +317,21 @@ def aggregate(rows: Any, keys: Sequence[str]) -> Any:
     return pd.DataFrame(out, columns=AGGREGATE_COLUMNS[:2] + tuple(keys) + AGGREGATE_COLUMNS[2:])
 
 
+#: The exit code of a spawned worker that found itself re-running the user's script (no ``__main__`` guard).
+REIMPORT_EXIT = 87
+#: What a sweep says then, in one line.
+GUARD_HINT = ("sweep: the worker processes re-run your script, which calls sweep at import: put the call "
+              "under `if __name__ == \"__main__\":` (or pass workers=1)")
+
+
+def _reimported() -> bool:
+    """Whether this is a spawned worker still starting up, re-running the user's script (multiprocessing's
+    own test, as in its ``_check_not_importing_main``)."""
+    import multiprocessing
+
+    return bool(getattr(multiprocessing.current_process(), "_inheriting", False))
+
+
 def sweep(scenario: str | Path = "paper-nominal", grid: Mapping[str, Sequence[Any]] | Sequence[str] = (),
           seeds: int | Sequence[int] | None = None, workers: int | None = None, dask: str | None = None,
           out: str | Path | None = None, resume: bool = False, overrides: Sequence[str] = (),
@@ -347,6 +362,8 @@ def sweep(scenario: str | Path = "paper-nominal", grid: Mapping[str, Sequence[An
     SweepResult
         Rows and aggregate as pandas DataFrames.
     """
+    if _reimported():  # a worker re-running an unguarded script: leave quietly, the parent says why
+        raise SystemExit(REIMPORT_EXIT)
     if not isinstance(scenario, str | os.PathLike):
         raise ParameterTypeError(f"scenario ({scenario!r}) must be a bundled scenario name or a path to a TOML file")
     source = str(scenario)
@@ -442,6 +459,8 @@ def _execute(job: _Job, held: Held | None, done_rows: list[dict], notes: list[st
                 sink = _open_rows(folder, done_rows)
         try:
             for run, out in stream:
+                if isinstance(out, Lost) and out.why == f"exit code {REIMPORT_EXIT}":
+                    raise GmtMpcError(GUARD_HINT)
                 rows = run.failed(f"{LOST} ({out.why}) while running this run") if isinstance(out, Lost) else out
                 if sink is not None:
                     _append(sink, rows)
@@ -517,30 +536,15 @@ def _write(folder: Path, rows: Any, agg: Any, keys: Sequence[str]) -> None:
 
 
 def retention_png(agg: Any, keys: Sequence[str], path: Path) -> None:
-    """Retention probability (with its Wilson interval) against the first swept key, per vehicle."""
-    from matplotlib.figure import Figure
+    """:func:`gmt_mpc.plots.retention` (retention with Wilson intervals, gamma_min quantiles) as a PNG."""
+    import matplotlib.pyplot as plt
 
-    x_key, others = keys[0], list(keys[1:])
-    vehicles = sorted(agg["vehicle"].unique())
-    fig = Figure(figsize=(5 * len(vehicles), 4))
-    axes = fig.subplots(1, len(vehicles), squeeze=False, sharey=True)
-    for ax, vehicle in zip(axes.ravel(), vehicles, strict=True):
-        sub = agg[agg["vehicle"] == vehicle]
-        groups = sub.groupby(others) if others else [((), sub)]
-        for label, grp in groups:
-            xs = [str(v) for v in grp[x_key]]
-            p = grp["retention_p"].to_numpy()
-            err = np.vstack([p - grp["retention_lo"].to_numpy(), grp["retention_hi"].to_numpy() - p])
-            name = ", ".join(f"{k}={v}" for k, v in zip(others, label if isinstance(label, tuple) else (label,),
-                                                       strict=False)) or "retention"
-            ax.errorbar(xs, p, yerr=err, marker="o", capsize=3, label=name)
-        title = {"proposed": "Quad1 (proposed)", "fixed-altitude": "Quad2 (fixed altitude)"}.get(vehicle, vehicle)
-        ax.set(title=title, xlabel=x_key, ylim=(-0.05, 1.05))
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=7)
-    axes.ravel()[0].set_ylabel("P(target never lost), Wilson 95 %")
+    from .plots import retention
+
+    fig = retention(agg, keys)
     fig.tight_layout()
     atomic_write(path, lambda p: fig.savefig(p, dpi=110, format="png"))
+    plt.close(fig)
 
 
 __all__ = ["METRICS", "WALL_FIELDS", "SweepResult", "aggregate", "parse_grid", "plan", "run_one", "sweep"]
