@@ -12,8 +12,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 
+from . import _scalar as sc
 from . import _validate as v
 from .errors import LemmaWarning
 
@@ -130,8 +130,11 @@ def z0_offset(z_mt_hat: float, dz0: float, L_C: float, warn: bool = True, name: 
 
 
 def z_reference(e_x: float, e_y: float, z_0: float, adjust: bool = True) -> float:
-    """Altitude reference: eq. (20) ``2 max(|e_x|, |e_y|) + z_0`` (proposed), or eq. (29) ``z_0``."""
-    return 2.0 * max(abs(e_x), abs(e_y)) + z_0 if adjust else z_0
+    """Altitude reference: eq. (20) ``2 max(|e_x|, |e_y|) + z_0`` (proposed), or eq. (29) ``z_0``.
+
+    Works on floats and on CasADi symbols (``adjust`` is a Python bool in both).
+    """
+    return 2.0 * sc.fmax(abs(e_x), abs(e_y)) + z_0 if adjust else z_0
 
 
 def gamma(e_z: float, epsilon: float) -> float:
@@ -140,8 +143,11 @@ def gamma(e_z: float, epsilon: float) -> float:
 
 
 def lam(e_z: float, e_x: float, e_y: float, epsilon: float) -> float:
-    """Lemma 4's criterion ``lambda = e_z + epsilon - 2 min(|e_x|, |e_y|)`` (< 0: target lost), eq. (28)."""
-    return e_z + epsilon - 2.0 * min(abs(e_x), abs(e_y))
+    """Lemma 4's criterion ``lambda = e_z + epsilon - 2 min(|e_x|, |e_y|)`` (< 0: target lost), eq. (28).
+
+    Works on floats and on CasADi symbols.
+    """
+    return e_z + epsilon - 2.0 * sc.fmin(abs(e_x), abs(e_y))
 
 
 def loss_margin(bounds: ErrorBounds) -> float:
@@ -193,9 +199,13 @@ class ReferenceFilter:
         for i in range(n):
             chain[i, i] = -self.a
             chain[i, i - 1 if i else n] = self.a
+        import scipy.linalg  # here, not at import: loading a scenario needs no scipy
+
         phi = scipy.linalg.expm(chain * self.Ts)
         self.Ad = phi[:n, :n]
         self.Bd = phi[:n, n]
+        self._ad = tuple(tuple(float(a) for a in row) for row in self.Ad)
+        self._bd = tuple(float(b) for b in self.Bd)
         self.x = np.full(n, v.real("initial", initial))
 
     def derivatives(self, x: Sequence, r: object) -> tuple:
@@ -204,8 +214,13 @@ class ReferenceFilter:
         prev2 = r if n == 2 else x[n - 3]
         return x[n - 1], a * (x[n - 2] - x[n - 1]), a * a * (prev2 - 2 * x[n - 2] + x[n - 1])
 
+    def advance(self, x: Sequence, r: object) -> list:
+        """The state one period later, ``Ad x + Bd r`` (input ``r`` held); works on floats and CasADi symbols."""
+        return [sum((a * xj for a, xj in zip(row, x, strict=True)), b * r)  # type: ignore[operator]
+                for row, b in zip(self._ad, self._bd, strict=True)]
+
     def update(self, r: float) -> tuple[float, float, float]:
         """Output for input ``r`` (held for the coming period), then advance the state one period."""
         out = tuple(float(o) for o in self.derivatives(self.x, r))
-        self.x = self.Ad @ self.x + self.Bd * r
+        self.x = np.array(self.advance(self.x.tolist(), float(r)))
         return out  # type: ignore[return-value]

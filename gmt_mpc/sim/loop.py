@@ -19,17 +19,14 @@ import casadi as ca
 import numpy as np
 
 from .. import _validate as v_
-from .. import guidance
-from ..build import check, translational_mpc, z0_above_target_m
+from ..build import check, translational_mpc
 from ..config import Scenario
 from ..errors import LemmaWarning, SimulationError
-from ..guidance import ReferenceFilter
-from ..models.quadrotor import DX, DY, DZ, PHI, PSI, THETA, X, Y, Z
-from ..mpc import ConstrainedMPC, Layout, LinearMPC
-from ..qp.problem import QPStatus
+from ..models.quadrotor import PHI, PSI, THETA, X, Y, Z
 from .exogenous import generate
 from .inner import FILTER_ORDER, ReferencePeriod, initial_state, period_function
-from .record import CONTROL_COLUMNS, GUIDANCE_COLUMNS, SimResult, VehicleLog, guidance_row, status_code
+from .record import CONTROL_COLUMNS, GUIDANCE_COLUMNS, SimResult, VehicleLog
+from .vehicle import VehicleGuidance
 
 __all__ = ["GUIDANCE_COLUMNS", "SimResult", "VehicleLog", "simulate", "translational_mpc"]
 
@@ -37,137 +34,6 @@ __all__ = ["GUIDANCE_COLUMNS", "SimResult", "VehicleLog", "simulate", "translati
 DIVERGED_TILT = math.pi / 2
 #: Distance from the target beyond which the plant counts as diverged, m.
 DIVERGED_RANGE = 1e4
-#: Relative margin within which a tilt command at the limit counts as not saturated (anti-windup).
-SATURATION_TOL = 1e-9
-
-
-class VehicleGuidance:
-    """Guidance and translational control of one vehicle (its integral states and reference filter).
-
-    Parameters
-    ----------
-    scenario : Scenario
-    adjust : bool
-        True for the proposed law (eq. 20), False for the fixed-altitude baseline (eq. 29).
-    mpc : LinearMPC
-        The translational MPC (the same for the three axes).
-
-    Notes
-    -----
-    The loops' bounds (docs/paper-notes.md, "Input bounds"): the altitude loop's output bound is
-    eq. (19), ``e_z >= -epsilon`` for eq. (20)'s z_r; with ``translational.input_bounds`` its relative
-    acceleration ``e_a`` is kept where the collective thrust stays in ``collective_range`` (given the x-y
-    commands of the same step, since eq. 54 uses the thrust magnitude), and the x-y loops' where the tilt
-    stays within ``tilt_fraction * g tan(limit)``; the feed-forward terms of eq. (52) are subtracted.
-    """
-
-    def __init__(self, scenario: Scenario, adjust: bool, mpc: LinearMPC) -> None:
-        tr = scenario.translational
-        self.adjust = adjust
-        self.Ts = 1.0 / scenario.rates.guidance_hz
-        self.eps = scenario.guidance.epsilon_m
-        self.z0_above = z0_above_target_m(scenario)  # z_0 = z_mt_hat + this (Lemma 1 or Table 3)
-        self.alpha = tr.alpha
-        self.filter: ReferenceFilter | None = None
-        self.ix = self.iy = self.iz = 0.0
-        self.qp_calls: list[np.ndarray] = []  #: the parameter x of every altitude QP call
-        self._fix: tuple[float, ...] | None = None  # the last valid position fix (z, x, y, z_mt, x_mt, y_mt)
-        q = scenario.quadrotor
-        self.g = q.g
-        lim = q.attitude_limits
-        self.tan_phi, self.tan_theta = math.tan(min(lim[0], 1.5)), math.tan(min(lim[1], 1.5))
-        self.bounded = tr.input_bounds
-        full = 4.0 * q.k1 / q.m  # the largest thrust acceleration, m/s^2
-        self.thrust_min, self.thrust_max = (c * full for c in tr.collective_range)
-        self.a_x_max = tr.tilt_fraction * q.g * self.tan_theta
-        self.a_y_max = tr.tilt_fraction * q.g * self.tan_phi
-        deadline = 1.0 / scenario.rates.guidance_hz
-        inputs = 1 if self.bounded else 0
-        self.z_loop: ConstrainedMPC = mpc.constrained(Layout(lower=1, u_min=inputs, u_max=inputs), tr.qp_solver,
-                                                      tr.qp_settings, tr.fallback_rule, deadline)
-        self.xy_loop: ConstrainedMPC = mpc.constrained(Layout(u_min=inputs, u_max=inputs), tr.qp_solver,
-                                                       tr.qp_settings, tr.fallback_rule, deadline)
-
-    def _measure(self, x: np.ndarray, target: np.ndarray, nu: np.ndarray, nm: np.ndarray
-                 ) -> tuple[tuple[float, ...], bool]:
-        """The position fix (eq. 10), or the last valid one when it is missing (flagged ``held``).
-
-        The target state has the translational layout of the quadrotor's (``Z, DZ, X, DX, Y, DY``).
-        """
-        fix = (x[Z] + nu[2], x[X] + nu[0], x[Y] + nu[1], target[Z] + nm[2], target[X] + nm[0], target[Y] + nm[1])
-        if all(map(math.isfinite, fix)):
-            self._fix = fix
-            return fix, False
-        if self._fix is None:  # before the first fix: the exact initial positions
-            self._fix = (x[Z], x[X], x[Y], target[Z], target[X], target[Y])
-        return self._fix, True
-
-    def _axis(self, e: float, de: float, integral: float, feed: float, a_max: float
-              ) -> tuple[float, QPStatus, float, float]:
-        """One x-y loop: ``(e_a, outcome, u_min, u_max)`` with ``|feed + e_a| <= a_max`` when bounded."""
-        if not self.bounded:
-            u, status, _, _ = self.xy_loop.first_move(np.array([e, de, integral]))
-            return u, status, math.nan, math.nan
-        lo, hi = -a_max - feed, a_max - feed
-        u, status, _, _ = self.xy_loop.first_move(np.array([e, de, integral, lo, hi]))
-        return u, status, lo, hi
-
-    def step(self, t: float, x: np.ndarray, target: np.ndarray, a_mt: np.ndarray, nu: np.ndarray,
-             nm: np.ndarray, da: np.ndarray, row: np.ndarray) -> tuple[float, float, float]:
-        """Desired accelerations ``(a_x, a_y, a_z)`` (eq. 52); fills the guidance-log ``row``."""
-        (z_hat, x_hat, y_hat, zm_hat, xm_hat, ym_hat), held = self._measure(x, target, nu, nm)
-        e_x, e_y = x_hat - xm_hat, y_hat - ym_hat  # eq. (9)
-        de_x, de_y = x[DX] - target[DX], x[DY] - target[DY]
-        z_0 = zm_hat + self.z0_above
-        z_r_law = guidance.z_reference(e_x, e_y, z_0)  # eq. (20)
-        law = guidance.z_reference(e_x, e_y, z_0, adjust=self.adjust)  # eq. (29) for the baseline
-        if self.filter is None:
-            self.filter = ReferenceFilter(self.alpha, self.Ts, initial=law)
-        z_r, dz_r, ddz_r = self.filter.update(law)
-        e_z, de_z = z_hat - z_r, x[DZ] - dz_r
-        feed_x, feed_y = a_mt[0] + da[0], a_mt[1] + da[1]  # eq. (52), (53)
-        u_x, st_x, lo_x, hi_x = self._axis(e_x, de_x, self.ix, feed_x, self.a_x_max)
-        u_y, st_y, lo_y, hi_y = self._axis(e_y, de_y, self.iy, feed_y, self.a_y_max)
-        a_x, a_y = feed_x + u_x, feed_y + u_y
-        # Eq. (19) is about the law's z_r (eq. 20), the MPC tracks the filtered one: in the MPC's error
-        # coordinates, z_hat - z_r_law >= -epsilon reads e_z >= -epsilon + (z_r_law - z_r).
-        lower = -self.eps + (law - z_r)
-        if self.bounded:
-            # The thrust magnitude |a + g e_z| of eq. (54) within the collective range, and enough lift
-            # for this step's x-y commands within the tilt limits (tan(theta) = a_x / (g + a_z)): the x-y
-            # loops come first, since losing them loses the target.
-            lateral = a_x * a_x + a_y * a_y
-            hi = math.sqrt(max(self.thrust_max**2 - lateral, 0.0)) - self.g
-            lo = max(math.sqrt(max(self.thrust_min**2 - lateral, 0.0)),
-                     abs(a_x) / self.tan_theta, abs(a_y) / self.tan_phi) - self.g
-            lo_z, hi_z = min(lo, hi) - ddz_r, hi - ddz_r
-            xz = np.array([e_z, de_z, self.iz, lower, lo_z, hi_z])
-        else:
-            lo_z = hi_z = math.nan
-            xz = np.array([e_z, de_z, self.iz, lower])
-        u_z, st_z, slack, qp_us = self.z_loop.first_move(xz)
-        if st_z != QPStatus.NONE:
-            self.qp_calls.append(xz)
-        a_z = ddz_r + u_z
-        # Anti-windup (the paper is silent): an axis whose command asks for more tilt than the attitude
-        # limit allows does not integrate, so a saturated burst does not wind the integral up. A command at
-        # the limit itself is not saturated (the altitude bound's lift floor puts it exactly there; without
-        # the tolerance, rounding would decide).
-        lift = max(self.g + a_z, 1e-6) * (1.0 + SATURATION_TOL)
-        if abs(a_x) <= self.tan_theta * lift:
-            self.ix += self.Ts * e_x
-        if abs(a_y) <= self.tan_phi * lift:
-            self.iy += self.Ts * e_y
-        self.iz += self.Ts * e_z
-        guidance_row(row, t=t, gamma=guidance.gamma(z_hat - z_r_law, self.eps),  # Lemma 3 with eq. (20)'s z_r
-                     # Lemma 4 with z_r = z_0
-                     **{"lambda": guidance.lam(z_hat - z_0, e_x, e_y, self.eps)},
-                     e_x=e_x, e_y=e_y, e_z=e_z, de_x=de_x, de_y=de_y, de_z=de_z, z_hat=z_hat, z_r_law=z_r_law,
-                     z_r=z_r, z_0=z_0, fallback=float(st_z != QPStatus.NONE), qp_status=status_code(st_z),
-                     slack=slack, qp_us=qp_us, a_x=a_x, a_y=a_y, a_z=a_z, held=float(held),
-                     qp_status_x=status_code(st_x), qp_status_y=status_code(st_y), u_min_z=lo_z, u_max_z=hi_z,
-                     u_min_x=lo_x, u_max_x=hi_x, u_min_y=lo_y, u_max_y=hi_y)
-        return a_x, a_y, a_z
 
 
 def _diverged(x: np.ndarray, target: np.ndarray) -> bool:
