@@ -7,13 +7,14 @@ the acceleration-estimate errors (eq. 53) are computed up front from the scenari
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import functools
+from dataclasses import dataclass, replace
 
 import casadi as ca
 import numpy as np
 
 from ..build import terrain
-from ..config import Channel, Scenario, Sensors
+from ..config import Channel, Scenario, Sensors, TerrainConfig
 from ..models.target import TargetModel
 
 
@@ -40,19 +41,38 @@ class Exogenous:
     accel_error: np.ndarray
 
 
-def _columns(fn: ca.Function, *rows: np.ndarray, chunk: int = 4096) -> list[np.ndarray]:
-    """``fn`` evaluated on each row of the inputs, through one fixed-size map (its cost does not grow)."""
+@functools.lru_cache(maxsize=8)
+def _target_map(terrain_config: TerrainConfig, size: int) -> ca.Function:
+    """The target's full state (eq. 8 on the terrain) mapped over ``size`` rows, built once per terrain."""
+    return TargetModel(terrain(replace(Scenario(), terrain=terrain_config))).full_state.map(size)
+
+
+def _columns(mapped: ca.Function, *rows: np.ndarray) -> list[np.ndarray]:
+    """``mapped`` (a map over ``size`` rows) on every row of the inputs, ``size`` rows per call.
+
+    Each chunk of rows is C-contiguous, which is the column-major matrix the map reads, so the inputs and
+    outputs are bound to numpy memory without conversions.
+    """
     n = rows[0].shape[0]
-    mapped = fn.map(min(chunk, n))
-    size = mapped.size2_in(0) // fn.size2_in(0)
-    outs: list[list[np.ndarray]] = [[] for _ in range(fn.n_out())]
+    size = mapped.size2_in(0)
+    outs = [np.empty((n, mapped.size1_out(i))) for i in range(mapped.n_out())]
+    buf, evaluate = mapped.buffer()
     for start in range(0, n, size):
-        part = [r[start:start + size] for r in rows]
-        pad = size - part[0].shape[0]
-        args = [np.vstack([p, np.repeat(p[-1:], pad, axis=0)]).T if pad else p.T for p in part]
-        for i, o in enumerate(mapped.call(args)):
-            outs[i].append(np.array(o).T[: size - pad])
-    return [np.vstack(o) for o in outs]
+        stop = min(start + size, n)
+        args = [np.ascontiguousarray(r[start:stop]) for r in rows]
+        res = [o[start:stop] for o in outs]
+        if stop - start < size:  # the last chunk: padded with its last row
+            args = [np.vstack([a, np.repeat(a[-1:], size - a.shape[0], axis=0)]) for a in args]
+            res = [np.empty((size, o.shape[1])) for o in outs]
+        for i, a in enumerate(args):
+            buf.set_arg(i, memoryview(a.reshape(-1)))
+        for i, o in enumerate(res):
+            buf.set_res(i, memoryview(o.reshape(-1)))
+        evaluate()
+        for o, r in zip(outs, res, strict=True):
+            if r.base is not o:
+                o[start:stop] = r[: stop - start]
+    return outs
 
 
 def _channel(ch: Channel, t: np.ndarray) -> np.ndarray:
@@ -98,8 +118,7 @@ def generate(scenario: Scenario) -> Exogenous:
     vel = planar[0, [1, 3]] + np.vstack([np.zeros(2), np.cumsum(accel[:-1] * h, axis=0)])
     pos = planar[0, [0, 2]] + np.vstack([np.zeros(2), np.cumsum(vel[:-1] * h + 0.5 * accel[:-1] * h * h, axis=0)])
     planar[:, [0, 2]], planar[:, [1, 3]] = pos, vel
-    model = TargetModel(terrain(scenario))
-    target, az = _columns(model.full_state, planar, accel)
+    target, az = _columns(_target_map(scenario.terrain, min(4096, n_c + 1)), planar, accel)
     target_accel = np.column_stack([accel, az.ravel()])
     # Disturbances, held over each control step.
     d = scenario.disturbance

@@ -1,15 +1,22 @@
-"""The multi-rate closed loop (§5): guidance at ``rates.guidance_hz``, the compiled inner loop in between.
+"""The multi-rate closed loop (§5): guidance at ``rates.guidance_hz``, the inner loop in between.
 
 At each guidance step every vehicle measures (eq. 9-10), computes its altitude reference (eq. 20 for
 ``proposed``, eq. 29 for ``fixed-altitude``) through the reference filter, runs the translational MPCs
 (eq. 51, or the QP of eq. 50 when the closed form breaks a bound: §4.2's rule, generalised) and forms the
-desired accelerations (eq. 52). The inner loop then runs one guidance period for all vehicles in one call.
-The vehicles share the target, disturbance and sensor sequences.
+desired accelerations (eq. 52); the inner loop then runs one guidance period. The vehicles share the
+target, disturbance and sensor sequences. Three engines run the same definitions
+(:func:`~gmt_mpc.sim.vehicle.guidance_law`, :func:`~gmt_mpc.sim.inner.period_function`):
+
+* ``"compiled"``: a whole guidance period of every vehicle is one compiled CasADi Function
+  (:mod:`gmt_mpc.sim.compiled`); the exact QP solver only.
+* ``"python"``: guidance in Python (any QP backend of the registry, timed per call), the inner loop one
+  compiled CasADi call per period for all vehicles.
+* ``"stepwise"``: as ``"python"``, with the inner loop evaluated step by step from Python
+  (:class:`~gmt_mpc.sim.inner.ReferencePeriod`): a slow, independent check of the inner-loop graph.
 """
 
 from __future__ import annotations
 
-import math
 import sys
 import time
 import warnings
@@ -21,42 +28,47 @@ import numpy as np
 from .. import _validate as v_
 from ..build import check, translational_mpc
 from ..config import Scenario
-from ..errors import LemmaWarning, SimulationError
+from ..errors import LemmaWarning, ParameterError, SimulationError
 from ..models.quadrotor import PHI, PSI, THETA, X, Y, Z
-from .exogenous import generate
+from . import compiled
+from .exogenous import Exogenous, generate
 from .inner import FILTER_ORDER, ReferencePeriod, initial_state, period_function
 from .record import CONTROL_COLUMNS, GUIDANCE_COLUMNS, SimResult, VehicleLog
-from .vehicle import VehicleGuidance
+from .vehicle import VehicleGuidance, diverged
 
-__all__ = ["GUIDANCE_COLUMNS", "SimResult", "VehicleLog", "simulate", "translational_mpc"]
+__all__ = ["ENGINES", "GUIDANCE_COLUMNS", "SimResult", "VehicleGuidance", "VehicleLog", "choose_engine", "simulate",
+           "translational_mpc"]
 
-#: Attitude beyond which the plant counts as diverged (the vehicle has flipped), rad.
-DIVERGED_TILT = math.pi / 2
-#: Distance from the target beyond which the plant counts as diverged, m.
-DIVERGED_RANGE = 1e4
+ENGINES = ("compiled", "python", "stepwise")
 
 
-def _diverged(x: np.ndarray, target: np.ndarray) -> bool:
-    if not np.all(np.isfinite(x)):
-        return True
-    if abs(x[PHI]) > DIVERGED_TILT or abs(x[THETA]) > DIVERGED_TILT:
-        return True
-    return max(abs(x[X] - target[X]), abs(x[Y] - target[Y]), abs(x[Z] - target[Z])) > DIVERGED_RANGE
+def choose_engine(scenario: Scenario, engine: str | None = None) -> str:
+    """The engine that runs ``scenario``: ``engine`` if given (checked), else the fastest that supports it.
+
+    ``"compiled"`` supports the exact QP solver (without settings) and the vehicles ``proposed`` and
+    ``fixed-altitude``; every other scenario runs on ``"python"``.
+    """
+    if engine is None or engine == "auto":
+        return "compiled" if compiled.supports(scenario) else "python"
+    name = v_.choice("engine", engine, (*ENGINES, "auto"))
+    if name == "compiled" and not compiled.supports(scenario):
+        tr = scenario.translational
+        raise ParameterError(f"engine ('compiled') needs translational.qp_solver = 'exact' without qp_settings and "
+                             f"the vehicles proposed, fixed-altitude (got {tr.qp_solver!r}, "
+                             f"{dict(tr.qp_settings)}, {list(scenario.vehicles)}); use engine 'python'")
+    return name
 
 
-ENGINES = ("compiled", "reference")
-
-
-def simulate(scenario: Scenario, progress: bool | None = None, engine: str = "compiled") -> SimResult:
+def simulate(scenario: Scenario, progress: bool | None = None, engine: str | None = None) -> SimResult:
     """Run the scenario's closed loop for every vehicle in ``scenario.vehicles``.
 
     Parameters
     ----------
     progress : bool, optional
         Show a progress bar; default: when stderr is a terminal.
-    engine : {"compiled", "reference"}
-        How the inner loop runs: one compiled CasADi call per guidance period for all vehicles (default),
-        or :class:`~gmt_mpc.sim.inner.ReferencePeriod`, step by step from Python (a baseline and a check).
+    engine : {"compiled", "python", "stepwise", "auto"}, optional
+        See the module docstring; default (None, "auto"): :func:`choose_engine`. The engines agree to
+        1e-9 (tests/test_engines.py).
 
     Returns
     -------
@@ -67,63 +79,86 @@ def simulate(scenario: Scenario, progress: bool | None = None, engine: str = "co
     with warnings.catch_warnings():  # load_scenario has warned already
         warnings.simplefilter("ignore", LemmaWarning)
         check(scenario)
+    name = choose_engine(scenario, engine)
     exo = generate(scenario)
-    params = scenario.quadrotor
     names = list(scenario.vehicles)
     nv = len(names)
-    mpc = translational_mpc(scenario)
-    guid = [VehicleGuidance(scenario, name == "proposed", mpc) for name in names]
-    n = scenario.rates.steps_per_guidance
     n_c = exo.w.shape[0]
     n_g = exo.uav_error.shape[0]
     ctrl = np.full((nv, n_c, len(CONTROL_COLUMNS)), np.nan)
     glog = np.full((nv, n_g, len(GUIDANCE_COLUMNS)), np.nan)
     x0 = np.array([*scenario.initial.xi, *scenario.initial.eta], dtype=float)
-    if v_.choice("engine", engine, ENGINES) == "compiled":
-        period = period_function(scenario, params)
-        io: _PeriodBuffers | _ReferenceBuffers = _PeriodBuffers(period.map(nv) if nv > 1 else period, nv, n)
+    result = SimResult(scenario, exo, {}, 0, 0.0, engine=name)
+    qp_calls: list[list[np.ndarray]] = [[] for _ in names]
+    outcome = compiled.Outcome()
+    if name == "compiled":
+        eng = compiled.engine(scenario)
+        widths = [k.z_loop.qp.B_q.shape[1] for k in eng.guid]
     else:
-        io = _ReferenceBuffers(ReferencePeriod(scenario, params), nv, n)
-    io.x[:] = x0
-    io.s[:] = initial_state((x0[PHI], x0[THETA], x0[PSI]))
-    result = SimResult(scenario, exo, {}, 0, 0.0)
+        guid = [VehicleGuidance(scenario, v == "proposed", translational_mpc(scenario)) for v in names]
+        widths = [k.z_loop.qp.B_q.shape[1] for k in guid]
     bar = _progress_bar(n_g, progress)
     t_start = time.perf_counter()
-    done = 0
     try:
-        for j in range(n_g):
-            k0 = j * n
-            k1 = min(k0 + n, n_c)
-            t = exo.t[k0]
-            for v in range(nv):
-                io.cmd[v, :3] = guid[v].step(t, io.x[v], exo.target[k0], exo.target_accel[k0], exo.uav_error[j],
-                                             exo.mt_error[j], exo.accel_error[j], glog[v, j])
-            io.w[:] = _pad(exo.w[k0:k1], n)
-            io.tp[:] = _pad(exo.target[k0:k1][:, [X, Y, Z]], n)
-            io.evaluate()
-            ctrl[:, k0:k1] = io.log[:, : k1 - k0]
-            done = k1
-            if bar is not None and j % 25 == 0:
-                bar.update(min(25, n_g - bar.n))
-            bad = [names[v] for v in range(nv) if _diverged(io.x[v], exo.target[k1])]
-            if bad:
-                result.diverged_at_s = float(exo.t[k1])
-                result.diverged_vehicle = bad[0]
-                result.notes.append(f"{', '.join(bad)} diverged at t = {exo.t[k1]:.2f} s; the run stopped there")
-                break
+        if name == "compiled":
+            compiled.run(eng, exo, x0, ctrl, glog, qp_calls, outcome, bar)
+        else:
+            _run_python(scenario, guid, name, exo, x0, ctrl, glog, outcome, bar)
+            qp_calls = [k.qp_calls for k in guid]
     except KeyboardInterrupt:
         result.interrupted = True
+        done = min(outcome.periods * scenario.rates.steps_per_guidance, n_c)
         result.notes.append(f"interrupted at t = {exo.t[done]:.2f} s; logs kept up to there")
     finally:
         result.sim_wall_s = time.perf_counter() - t_start
         if bar is not None:
             bar.close()
-    n_gd = -(-done // n)
+    done = min(outcome.periods * scenario.rates.steps_per_guidance, n_c)
+    if outcome.diverged:
+        bad = [names[v] for v in outcome.diverged]
+        result.diverged_at_s = float(exo.t[done])
+        result.diverged_vehicle = bad[0]
+        result.notes.append(f"{', '.join(bad)} diverged at t = {exo.t[done]:.2f} s; the run stopped there")
     result.steps = done
-    result.vehicles = {name: VehicleLog(ctrl[v, :done], glog[v, :n_gd]) for v, name in enumerate(names)}
-    result.qp_calls = {name: np.array(guid[v].qp_calls).reshape(-1, guid[v].z_loop.qp.B_q.shape[1])
-                       for v, name in enumerate(names)}
+    result.python_qp_steps = outcome.python_qp_steps
+    result.vehicles = {v: VehicleLog(ctrl[i, :done], glog[i, :outcome.periods]) for i, v in enumerate(names)}
+    result.qp_calls = {v: np.array(qp_calls[i]).reshape(-1, widths[i]) for i, v in enumerate(names)}
     return result
+
+
+def _run_python(scenario: Scenario, guid: list[VehicleGuidance], engine: str, exo: Exogenous, x0: np.ndarray,
+                ctrl: np.ndarray, glog: np.ndarray, outcome: compiled.Outcome, bar: Any) -> None:
+    """The Python engines: guidance step by step in Python, the inner loop per period."""
+    nv = len(guid)
+    n = scenario.rates.steps_per_guidance
+    n_c = exo.w.shape[0]
+    n_g = exo.uav_error.shape[0]
+    if engine == "python":
+        period = period_function(scenario, scenario.quadrotor)
+        io: _PeriodBuffers | _ReferenceBuffers = _PeriodBuffers(period.map(nv) if nv > 1 else period, nv, n)
+    else:
+        io = _ReferenceBuffers(ReferencePeriod(scenario, scenario.quadrotor), nv, n)
+    io.x[:] = x0
+    io.s[:] = initial_state((x0[PHI], x0[THETA], x0[PSI]))
+    for j in range(n_g):
+        k0 = j * n
+        k1 = min(k0 + n, n_c)
+        t = exo.t[k0]
+        for v in range(nv):
+            io.cmd[v, :3] = guid[v].step(t, io.x[v], exo.target[k0], exo.target_accel[k0], exo.uav_error[j],
+                                         exo.mt_error[j], exo.accel_error[j], glog[v, j])
+        io.w[:] = _pad(exo.w[k0:k1], n)
+        io.tp[:] = _pad(exo.target[k0:k1][:, [X, Y, Z]], n)
+        io.evaluate()
+        ctrl[:, k0:k1] = io.log[:, : k1 - k0]
+        outcome.periods = j + 1
+        if bar is not None and j % 25 == 0:
+            bar.update(min(25, n_g - bar.n))
+        end = exo.target[k1]
+        bad = [v for v in range(nv) if diverged(io.x[v], end[X], end[Y], end[Z])]
+        if bad:
+            outcome.diverged = bad
+            return
 
 
 class _PeriodBuffers:

@@ -88,6 +88,9 @@ class SimResult:
     notes: list[str] = field(default_factory=list)
     #: per vehicle, the parameter x = [e_z state, lower(, u_min, u_max)] of every altitude QP call
     qp_calls: dict[str, np.ndarray] = field(default_factory=dict)
+    engine: str = "python"  #: the engine that ran it (:data:`gmt_mpc.sim.loop.ENGINES`)
+    #: loop-steps whose QP the compiled graph could not settle, solved in Python (0 for other engines)
+    python_qp_steps: int = 0
 
     @property
     def t(self) -> np.ndarray:

@@ -23,11 +23,15 @@ from .. import guidance
 from ..build import z0_above_target_m
 from ..config import Scenario
 from ..guidance import ReferenceFilter
-from ..models.quadrotor import DX, DY, DZ, X, Y, Z
+from ..models.quadrotor import DX, DY, DZ, PHI, THETA, X, Y, Z
 from ..mpc import ConstrainedMPC, Layout, LinearMPC
 from ..qp.problem import QPStatus
 from .record import guidance_row, status_code
 
+#: Attitude beyond which the plant counts as diverged (the vehicle has flipped), rad.
+DIVERGED_TILT = math.pi / 2
+#: Distance from the target beyond which the plant counts as diverged, m.
+DIVERGED_RANGE = 1e4
 #: Relative margin within which a tilt command at the limit counts as not saturated (anti-windup).
 SATURATION_TOL = 1e-9
 #: The log code of "no QP" (the closed form met every bound).
@@ -230,3 +234,12 @@ def guidance_law(k: VehicleGuidance, state: Sequence[Any], meas: Sequence[Any], 
               "held": sc.where(valid, 0.0, 1.0), "qp_status_x": st_x, "qp_status_y": st_y, "u_min_z": lo_z,
               "u_max_z": hi_z, "u_min_x": lo_x, "u_max_x": hi_x, "u_min_y": lo_y, "u_max_y": hi_y}
     return new_state, values, (a_x, a_y, a_z)
+
+
+def diverged(x: Sequence[Any], x_mt: Any, y_mt: Any, z_mt: Any) -> Any:
+    """Whether the plant state ``x`` has diverged: not finite, flipped (a tilt beyond
+    :data:`DIVERGED_TILT`), or farther than :data:`DIVERGED_RANGE` from the target on an axis."""
+    finite = sc.all_of(*(sc.isfinite(xi) for xi in x))
+    far = sc.fmax(sc.fmax(abs(x[X] - x_mt), abs(x[Y] - y_mt)), abs(x[Z] - z_mt))
+    calm = sc.all_of(abs(x[PHI]) <= DIVERGED_TILT, abs(x[THETA]) <= DIVERGED_TILT, far <= DIVERGED_RANGE)
+    return sc.where(finite, sc.where(calm, 0.0, 1.0), 1.0)

@@ -1,0 +1,458 @@
+"""The compiled engine: one guidance period of every vehicle as one CasADi Function.
+
+The graph holds, per vehicle, :func:`~gmt_mpc.sim.vehicle.guidance_law` built on CasADi symbols (the same
+definitions the Python engine runs on floats: eq. 10, 9, 20/29, z_0, the reference filter, gamma, lambda,
+the input bounds, eq. 52 and anti-windup), each loop's MPC with §4.2's decision rule, and the inner loop
+(:func:`~gmt_mpc.sim.inner.period_function`), then the divergence test.
+
+**The QP inside.** Each loop's eq. (50) is solved in the graph by the exact solver's own enumeration
+(:mod:`gmt_mpc.qp.exact`, "explicit MPC"): for every candidate active set the KKT system gives the
+multipliers and the slacks of the other rows as linear maps of the parameter; the candidate whose worst
+(scaled) value is largest is taken, and it is the optimum when that value is >= -TOL. The candidates,
+their maps and the scaling are read from the :class:`~gmt_mpc.qp.exact.ExactSolver` of the same QP, so the
+graph picks what the exact solver picks. The enumeration sits behind a ``Function.conditional``: it is
+evaluated only on the steps where the closed form breaks a bound. When no candidate holds (the QP has no
+feasible point, the soft phase is needed) or the solver uses its NNLS method (too many candidates to
+enumerate), the graph raises a flag; Python then solves that loop's QP with the exact solver
+(:class:`~gmt_mpc.mpc.ConstrainedMPC`) and evaluates the period again with that command given
+(``override``). Those steps are counted (:attr:`SimResult.python_qp_steps`).
+
+**Periods in chunks.** :data:`CHUNK` periods run in one call (``mapaccum``); a chunk stops being used at
+the first period that raised a flag (an unresolved QP, or a divergence), which is then evaluated alone.
+
+**Compilation.** With a C compiler (``$CC``, else ``cc``, ``gcc`` or ``clang`` on the path) the graph is
+generated as C, compiled once and cached on disk under a hash of the generated source
+(:func:`cache_dir`), so a change to the graph gives a new binary and a sweep compiles once. Without one
+the same graph runs in CasADi's virtual machine.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from ..build import translational_mpc
+from ..config import Scenario
+from ..errors import SimulationError
+from ..models.quadrotor import PHI, PSI, THETA, X, Y, Z
+from ..mpc import ConstrainedMPC
+from ..qp.kernels import TOL
+from ..qp.problem import QPStatus
+from . import vehicle as veh
+from .inner import initial_state as inner_initial_state
+from .inner import period_function
+from .record import GUIDANCE_COLUMNS, status_code
+from .vehicle import VehicleGuidance
+
+#: Periods per chunk call.
+CHUNK = 32
+#: The loops in the order they are solved (the altitude loop's bounds depend on the x-y commands).
+LOOPS = ("x", "y", "z")
+#: Per loop and vehicle, the override of a QP answer: ``[given, e_a, status code, slack, us]``.
+OVERRIDE = 5
+#: Longest QP parameter of a loop (``[e, de, int e, lower, u_min, u_max]``).
+PARAM = 6
+#: Exogenous values of a period before the W and TP blocks: t, target[6], a_mt[3], nu[3], nm[3], da[3].
+HEAD = 19
+OPTIMAL_CODE = status_code(QPStatus.OPTIMAL)
+
+
+def cache_dir() -> Path:
+    """Where compiled graphs are kept: ``$GMT_MPC_CACHE``, else ``$XDG_CACHE_HOME/gmt-mpc`` (``~/.cache``)."""
+    env = os.environ.get("GMT_MPC_CACHE")
+    if env:
+        return Path(env)
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "gmt-mpc"
+
+
+def compiler() -> str | None:
+    """The C compiler used for the graph, or None (``GMT_MPC_CC=none`` turns compilation off)."""
+    name = os.environ.get("GMT_MPC_CC") or os.environ.get("CC")
+    if name == "none":
+        return None
+    for cand in ([name] if name else ["cc", "gcc", "clang"]):
+        path = shutil.which(cand)
+        if path:
+            return path
+    return None
+
+
+def supports(scenario: Scenario) -> bool:
+    """Whether the compiled engine runs this scenario: the exact QP solver without settings, and vehicles the
+    graph knows (``proposed``, ``fixed-altitude``)."""
+    tr = scenario.translational
+    return tr.qp_solver == "exact" and not tr.qp_settings and set(scenario.vehicles) <= {"proposed", "fixed-altitude"}
+
+
+# -- the QP of one loop, in the graph ------------------------------------------------------------------
+def _enumeration(loop: ConstrainedMPC) -> ca.Function:
+    """``p -> (e_a(k), ok)``: the exact solver's enumeration of ``loop``'s QP, first move only.
+
+    ``ok`` is 0 when the QP needs the soft phase (no candidate holds, or a row with no input in it is
+    broken), or when the solver does not enumerate (too many candidates).
+    """
+    solver = loop.exact
+    p = ca.MX.sym("p", loop.qp.B_q.shape[1])
+    if getattr(solver, "method", None) != "enumeration":
+        return ca.Function("qp_python", [p], [ca.MX(np.nan), ca.MX(0.0)])
+    # The exact solver's candidate maps (ExactSolver._build_enumeration), read, not rebuilt.
+    ncand, nk = solver._ncand, solver._nk
+    u_first = ca.mtimes(ca.DM(np.array(solver._u_maps)[:, 0, :]), p)  # each candidate's e_a(k)
+    if nk:
+        vals = ca.reshape(ca.mtimes(ca.DM(solver._checks), p), nk, ncand)
+        v = ca.SX.sym("v", nk)
+        worst = ca.Function("worst", [v], [ca.mmin(v)]).map(ncand)(vals)
+    else:
+        worst = ca.MX.zeros(1, ncand)
+    w, u = ca.SX.sym("w", ncand), ca.SX.sym("u", ncand)
+    best, pick = w[0], u[0]
+    for c in range(1, ncand):  # numpy's argmax: the first largest
+        better = w[c] > best
+        best, pick = ca.if_else(better, w[c], best), ca.if_else(better, u[c], pick)
+    choose = ca.Function("argmax", [w, u], [best, pick])
+    best, e_a = choose(ca.transpose(worst), u_first)
+    # ExactSolver._clip: the first move inside its hard simple bounds exactly.
+    for vars_, maps, op in ((solver._upper_vars, solver._upper_map, ca.fmin),
+                            (solver._lower_vars, solver._lower_map, ca.fmax)):
+        for var, row in zip(np.asarray(vars_).tolist(), np.atleast_2d(maps), strict=False):
+            if var == 0:
+                e_a = op(e_a, ca.mtimes(ca.DM(row[None, :]), p))
+    ok = best >= -TOL
+    if solver.dropped.size:
+        ok = ca.logic_and(ok, ca.mmax(ca.mtimes(ca.DM(solver._dropped_violation), p)) <= 0.0)
+    return ca.Function("qp_enumeration", [p], [e_a, ok])
+
+
+def _loop_function(loop: ConstrainedMPC, name: str) -> ca.Function:
+    """``(p, override[5]) -> (e_a, code, slack, us, unresolved, called)``: §4.2's rule and the QP of one loop.
+
+    As :meth:`~gmt_mpc.mpc.ConstrainedMPC.first_move`: the closed form (eq. 51) when it meets every checked
+    bound, else the QP (status OPTIMAL when the graph settles it; QP time NaN, it is not timed apart). A
+    given override replaces the answer; ``unresolved`` asks Python for one.
+    """
+    p = ca.MX.sym("p", loop.qp.B_q.shape[1])
+    ovr = ca.vertsplit(ca.MX.sym("override", OVERRIDE))
+    given = ca.vertcat(*ovr)
+    closed = ca.mtimes(ca.DM(loop._k[:1]), p)  # eq. (51), first move
+    needs = ca.mmax(ca.mtimes(ca.DM(loop._check), p)) >= 0.0 if loop._check.shape[0] else ca.MX(0.0)
+    cf = ca.Function(f"{name}_closed", [p], [closed, ca.MX(1.0)])
+    branch = ca.Function.conditional(f"{name}_qp", [cf], _enumeration(loop))
+    e_a, ok = branch(needs * (1 - ovr[0]), p)
+    code = ca.if_else(needs, OPTIMAL_CODE, veh.NONE_CODE)
+    outs = [ca.if_else(ovr[0], ovr[1], e_a), ca.if_else(ovr[0], ovr[2], code), ca.if_else(ovr[0], ovr[3], 0.0),
+            ca.if_else(ovr[0], ovr[4], ca.if_else(needs, np.nan, 0.0)),
+            ca.logic_and(ca.logic_and(needs, ca.logic_not(ok)), ca.logic_not(ovr[0])),
+            ca.if_else(ovr[0], ovr[2] != veh.NONE_CODE, needs)]
+    return ca.Function(f"{name}_loop", [p, given], outs)
+
+
+# -- the period ----------------------------------------------------------------------------------------
+@dataclass
+class Layout:
+    """Sizes and offsets of the period Function's vectors (per vehicle unless said otherwise)."""
+
+    nv: int
+    n: int  #: control steps per period
+    ns: int  #: inner-loop state
+    ng: int  #: guidance state
+
+    @property
+    def width(self) -> int:
+        """State per vehicle: plant, inner loop, guidance."""
+        return 12 + self.ns + self.ng
+
+    @property
+    def exo(self) -> int:
+        """Exogenous values of a period (shared by the vehicles)."""
+        return HEAD + 9 * self.n + 3
+
+    @property
+    def aux(self) -> int:
+        """``[alert, diverged[nv], unresolved[nv, 3], called[nv, 3], param[nv, 3, PARAM]]``."""
+        return 1 + self.nv * (1 + 6 + 3 * PARAM)
+
+    def offsets(self) -> tuple[int, int, int, int]:
+        """Start of ``diverged``, ``unresolved``, ``called`` and ``param`` in the aux vector."""
+        d = 1
+        u = d + self.nv
+        c = u + 3 * self.nv
+        return d, u, c, c + 3 * self.nv
+
+
+def _period(scenario: Scenario, guid: list[VehicleGuidance]) -> tuple[ca.Function, Layout]:
+    """``(state, exo, override) -> (state_end, control_log, guidance_rows, aux)`` for every vehicle."""
+    n = scenario.rates.steps_per_guidance
+    inner = period_function(scenario, scenario.quadrotor)
+    lay = Layout(len(guid), n, inner.size1_in(1), len(veh.state_names(guid[0].filter.order)))
+    S = ca.MX.sym("state", lay.nv * lay.width)
+    E = ca.MX.sym("exo", lay.exo)
+    O = ca.MX.sym("override", lay.nv * 3 * OVERRIDE)
+    head = ca.vertsplit(E[:HEAD])
+    t, target, a_mt, nu, nm, da = head[0], head[1:7], head[7:10], head[10:13], head[13:16], head[16:19]
+    W = ca.reshape(E[HEAD:HEAD + 6 * n], 6, n)
+    TP = ca.reshape(E[HEAD + 6 * n:HEAD + 9 * n], 3, n)
+    t_end = ca.vertsplit(E[HEAD + 9 * n:])
+    loops: dict[int, ca.Function] = {}
+    states, ctrl, rows, diverged, unresolved, called, params = [], [], [], [], [], [], []
+    for v, k in enumerate(guid):
+        base = v * lay.width
+        x = S[base:base + 12]
+        s = S[base + 12:base + 12 + lay.ns]
+        g = ca.vertsplit(S[base + 12 + lay.ns:base + lay.width])
+        flags: dict[str, tuple[Any, Any, Any]] = {}
+
+        def solve(name: str, p: list[Any], v: int = v, k: VehicleGuidance = k,
+                  flags: dict[str, tuple[Any, Any, Any]] = flags) -> tuple[Any, Any, Any, Any]:
+            loop = k.loop(name)
+            if id(loop) not in loops:
+                loops[id(loop)] = _loop_function(loop, f"loop{len(loops)}")
+            i = LOOPS.index(name)
+            o = O[(v * 3 + i) * OVERRIDE:(v * 3 + i + 1) * OVERRIDE]
+            pv = ca.vertcat(*p)
+            e_a, code, slack, us, unres, call = loops[id(loop)](pv, o)
+            flags[name] = (unres, call, ca.vertcat(pv, ca.MX.zeros(PARAM - len(p))))
+            return e_a, code, slack, us
+
+        new, values, (a_x, a_y, a_z) = veh.guidance_law(k, g, (t, ca.vertsplit(x), target, a_mt, nu, nm, da), solve)
+        x_end, s_end, log = inner(x, s, ca.vertcat(a_x, a_y, a_z, 0.0), W, TP)
+        states.append(ca.vertcat(x_end, s_end, *new))
+        ctrl.append(ca.vec(log))
+        rows.append(ca.vertcat(*(values[c] for c in GUIDANCE_COLUMNS)))
+        diverged.append(veh.diverged(ca.vertsplit(x_end), *t_end))
+        for name in LOOPS:
+            unresolved.append(flags[name][0])
+            called.append(flags[name][1])
+            params.append(flags[name][2])
+    alert = ca.logic_or(ca.mmax(ca.vertcat(*diverged)), ca.mmax(ca.vertcat(*unresolved)))
+    aux = ca.vertcat(alert, *diverged, *unresolved, *called, *params)
+    fn = ca.Function("gmt_period", [S, E, O], [ca.vertcat(*states), ca.vertcat(*ctrl), ca.vertcat(*rows), aux],
+                     ["state", "exo", "override"], ["state_end", "control", "guidance", "aux"])
+    return fn, lay
+
+
+# -- building and compiling ----------------------------------------------------------------------------
+@dataclass
+class Engine:
+    """A scenario's compiled period: the single-period and chunk Functions, the vehicles' constants."""
+
+    period: ca.Function
+    chunk: ca.Function
+    layout: Layout
+    guid: list[VehicleGuidance]
+    binary: Path | None  #: the shared library, or None when the graph runs uncompiled
+    compile_s: float  #: time spent compiling for this engine (0 when the binary was cached)
+    build_s: float  #: time to build the graph and generate its code
+
+
+_ENGINES: dict[str, Engine] = {}
+
+
+def graph_key(scenario: Scenario) -> str:
+    """What the graph depends on: the scenario without its seed, duration, world and sensors."""
+    plain = replace(scenario, name="", description="", seed=0, duration_s=1.0, target=Scenario.target,
+                    terrain=Scenario.terrain, disturbance=Scenario.disturbance, sensors=Scenario.sensors,
+                    initial=Scenario.initial)
+    return repr(plain)
+
+
+def engine(scenario: Scenario) -> Engine:
+    """The compiled engine of a scenario, built (and compiled) once per process and graph."""
+    key = graph_key(scenario)
+    if key not in _ENGINES:
+        _ENGINES[key] = _build(scenario)
+    return _ENGINES[key]
+
+
+def _build(scenario: Scenario) -> Engine:
+    t0 = time.perf_counter()
+    mpc = translational_mpc(scenario)
+    guid = [VehicleGuidance(scenario, name == "proposed", mpc) for name in scenario.vehicles]
+    period, lay = _period(scenario, guid)
+    chunk = period.mapaccum("gmt_chunk", CHUNK)
+    cc = compiler()
+    if cc is None:
+        return Engine(period, chunk, lay, guid, None, 0.0, time.perf_counter() - t0)
+    gen = ca.CodeGenerator("gmt_period.c", {"with_header": False})
+    gen.add(period)
+    gen.add(chunk)
+    source = gen.dump()
+    build_s = time.perf_counter() - t0
+    binary, compile_s = compile_source(source, cc)
+    return Engine(ca.external("gmt_period", str(binary)), ca.external("gmt_chunk", str(binary)), lay, guid,
+                  binary, compile_s, build_s)
+
+
+def compile_source(source: str, cc: str) -> tuple[Path, float]:
+    """The shared library of a generated C source, from the cache or compiled now: ``(path, seconds)``.
+
+    The file name is a hash of the source and of the compiler, so any change to the graph is a new binary.
+    Written atomically: a library is complete or absent.
+    """
+    digest = hashlib.sha256(f"{cc}\n{source}".encode()).hexdigest()[:24]
+    out = cache_dir() / f"gmt_period_{digest}.so"
+    if out.exists():
+        return out, 0.0
+    out.parent.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory(dir=out.parent) as tmp:
+        c_file = Path(tmp) / "gmt_period.c"
+        c_file.write_text(source)
+        lib = Path(tmp) / "lib.so"
+        cmd = [cc, "-O2", "-shared", "-fPIC", "-o", str(lib), str(c_file), "-lm"]
+        proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
+        if proc.returncode != 0:
+            raise SimulationError(f"compiling the period graph with {cc} failed: {proc.stderr.strip()[:500]}")
+        os.replace(lib, out)
+    return out, time.perf_counter() - t0
+
+
+# -- running -------------------------------------------------------------------------------------------
+class _Call:
+    """A Function bound once to numpy buffers (CasADi's FunctionBuffer); inputs 1 is re-pointed per call."""
+
+    def __init__(self, fn: ca.Function) -> None:
+        self.args = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
+        self.res = [np.zeros(fn.nnz_out(i)) for i in range(fn.n_out())]
+        self._buf, self._eval = fn.buffer()
+        for i, a in enumerate(self.args):
+            self._buf.set_arg(i, memoryview(a))
+        for i, a in enumerate(self.res):
+            self._buf.set_res(i, memoryview(a))
+
+    def point(self, i: int, a: np.ndarray) -> None:
+        """Read input ``i`` from ``a`` (C-contiguous, the input's size) from now on."""
+        self._buf.set_arg(i, memoryview(a.reshape(-1)))
+
+    def __call__(self) -> None:
+        self._eval()
+        if self._buf.ret() != 0:
+            raise SimulationError(f"the compiled period failed to evaluate (CasADi code {self._buf.ret()})")
+
+
+def exo_rows(exo: Any, n: int, start: int, stop: int, pad_to: int) -> np.ndarray:
+    """The exogenous vectors of periods ``start .. stop - 1`` (:attr:`Layout.exo` each), then copies of the
+    last up to ``pad_to`` rows (the chunk is always full)."""
+    n_c = exo.w.shape[0]
+    j = np.arange(start, stop)
+    k0 = j * n
+    k1 = np.minimum(k0 + n, n_c)
+    # the padded steps of a short (last) period repeat its last one, as the Python engine's _pad does
+    steps = np.minimum(k0[:, None] + np.arange(n)[None, :], (k1 - 1)[:, None])
+    rows = np.concatenate([exo.t[k0, None], exo.target[k0], exo.target_accel[k0], exo.uav_error[j], exo.mt_error[j],
+                           exo.accel_error[j], exo.w[steps].reshape(len(j), -1),
+                           exo.target[steps][:, :, [X, Y, Z]].reshape(len(j), -1), exo.target[k1][:, [X, Y, Z]]],
+                          axis=1)
+    if pad_to > len(j):
+        rows = np.vstack([rows, np.repeat(rows[-1:], pad_to - len(j), axis=0)])
+    return np.ascontiguousarray(rows)
+
+
+@dataclass
+class Outcome:
+    """What a compiled run adds to the logs: how far it got and what Python solved."""
+
+    periods: int = 0  #: guidance periods done
+    diverged: list[int] | None = None  #: vehicles that diverged in the last period
+    python_qp_steps: int = 0  #: loop-steps whose QP the graph could not settle (solved in Python)
+
+
+def initial_vector(eng: Engine, x0: np.ndarray) -> np.ndarray:
+    """The state vector at the start: every vehicle at ``x0``, the inner loop at rest, no fix yet."""
+    lay = eng.layout
+    one = np.concatenate([x0, inner_initial_state((x0[PHI], x0[THETA], x0[PSI])),
+                          veh.initial_state(eng.guid[0].filter.order)])
+    return np.tile(one, lay.nv)
+
+
+def run(eng: Engine, exo: Any, x0: np.ndarray, ctrl: np.ndarray, glog: np.ndarray, qp_calls: list[list[np.ndarray]],
+        outcome: Outcome, bar: Any = None) -> None:
+    """Fill the logs period by period (in chunks); stops at a divergence. ``outcome`` is kept current, so
+    an interruption (Ctrl-C) leaves it saying how far the run got."""
+    lay = eng.layout
+    n, nv = lay.n, lay.nv
+    n_c, n_g = exo.w.shape[0], exo.uav_error.shape[0]
+    single, chunk = _Call(eng.period), _Call(eng.chunk)
+    state = initial_vector(eng, x0)
+    d_off, u_off, c_off, p_off = lay.offsets()
+    block = CHUNK * 32
+    rows = exo_rows(exo, n, 0, min(block, n_g), block)
+    row0 = 0
+
+    def commit(j: int, c: np.ndarray, g: np.ndarray, aux: np.ndarray) -> None:
+        m = c.shape[0]
+        k0 = j * n
+        k1 = min(k0 + m * n, n_c)
+        ctrl[:, k0:k1] = c.reshape(m, nv, n, -1).transpose(1, 0, 2, 3).reshape(nv, m * n, -1)[:, : k1 - k0]
+        glog[:, j:j + m] = g.reshape(m, nv, -1).transpose(1, 0, 2)
+        calls = aux[:, c_off:c_off + 3 * nv].reshape(m, nv, 3)[:, :, 2]
+        if calls.any():
+            par = aux[:, p_off:].reshape(m, nv, 3, PARAM)[:, :, 2]
+            width = [k.z_loop.qp.B_q.shape[1] for k in eng.guid]
+            for i, v in zip(*np.nonzero(calls), strict=True):
+                qp_calls[v].append(par[i, v, :width[v]].copy())
+        outcome.periods = j + m
+
+    j = 0
+    while j < n_g:
+        if j + CHUNK > row0 + rows.shape[0]:
+            row0 = j
+            rows = exo_rows(exo, n, j, min(j + block, n_g), max(block, CHUNK))
+        chunk.args[0][:] = state
+        chunk.point(1, rows[j - row0:j - row0 + CHUNK])
+        chunk()
+        aux = chunk.res[3].reshape(CHUNK, -1)
+        m = min(CHUNK, n_g - j)
+        alerts = np.flatnonzero(aux[:m, 0])
+        good = m if alerts.size == 0 else int(alerts[0])
+        if good:
+            commit(j, chunk.res[1].reshape(CHUNK, -1)[:good], chunk.res[2].reshape(CHUNK, -1)[:good], aux[:good])
+            state = chunk.res[0].reshape(CHUNK, -1)[good - 1].copy()
+            j += good
+        if bar is not None:
+            bar.update(good)
+        if good == m:
+            continue
+        # one period alone: Python settles the QPs the graph could not, then it is evaluated again
+        single.args[0][:] = state
+        single.point(1, rows[j - row0])
+        o = single.args[2]
+        o[:] = 0.0
+        for _ in range(len(LOOPS) + 1):
+            single()
+            a = single.res[3]
+            unres = a[u_off:u_off + 3 * nv].reshape(nv, 3)
+            if not unres.any():
+                break
+            par = a[p_off:].reshape(nv, 3, PARAM)
+            for v in range(nv):
+                todo = [i for i in (0, 1) if unres[v, i]] or ([2] if unres[v, 2] else [])
+                for i in todo:  # the x-y loops first: the altitude loop's bounds depend on them
+                    loop = eng.guid[v].loop(LOOPS[i])
+                    p = par[v, i, :loop.qp.B_q.shape[1]]
+                    u, status, slack, us = loop.first_move(p.copy())
+                    o[(v * 3 + i) * OVERRIDE:(v * 3 + i + 1) * OVERRIDE] = [1.0, u, status_code(status), slack, us]
+                    outcome.python_qp_steps += 1
+        else:
+            raise SimulationError("the compiled period kept asking for QP answers it was given")
+        commit(j, single.res[1][None, :], single.res[2][None, :], single.res[3][None, :])
+        state = single.res[0].copy()
+        j += 1
+        if bar is not None:
+            bar.update(1)
+        div = single.res[3][d_off:d_off + nv]
+        if div.any():
+            outcome.diverged = [int(v) for v in np.flatnonzero(div)]
+            return
+
+
+
