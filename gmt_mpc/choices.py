@@ -4,3 +4,5 @@
 DISCRETIZATIONS = ("euler", "exact")
 #: Decision rules of §4.2 for when to call the QP.
 RULES = ("horizon", "paper")
+#: How simulate() runs the closed loop (gmt_mpc.sim.loop); "auto" picks the fastest that supports the scenario.
+ENGINES = ("compiled", "python", "stepwise")

@@ -13,6 +13,7 @@ import warnings
 from collections.abc import Sequence
 
 from . import __version__, config
+from .choices import ENGINES
 from .errors import ConfigError, GmtMpcError
 
 EXIT_OK, EXIT_DIVERGED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
@@ -48,6 +49,9 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--out", help="output folder (default: runs/<scenario>-seed<seed>)")
     run.add_argument("--seed", type=int, help="random seed of the sensor errors")
     run.add_argument("--qp-solver", help="QP backend for the altitude constraint (eq. 50)")
+    run.add_argument("--engine", choices=("auto", *ENGINES), default="auto",
+                     help="compiled: a guidance period per compiled call (exact QP solver only); python: guidance "
+                          "in Python (any backend); stepwise: a slow check; auto (default): the fastest that fits")
     run.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                      help="override a scenario value, e.g. --set translational.N=2 (repeatable)")
     run.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
@@ -112,7 +116,7 @@ def _run(args: argparse.Namespace) -> int:
     folder, note = run_folder(args.out, scenario, args.force)
     if note and not args.quiet:
         print(f"note: {_flags(note)}", file=sys.stderr)
-    result = simulate(scenario, progress=None if not args.quiet else False)
+    result = simulate(scenario, progress=None if not args.quiet else False, engine=args.engine)
     summary = write_run(result, folder, plots=not args.no_plots)
     if not args.quiet:
         _print_summary(summary, folder)

@@ -87,7 +87,12 @@ def vehicle_summary(log: VehicleLog, t: np.ndarray) -> dict[str, Any]:
 
 
 def summarise(result: SimResult) -> dict[str, Any]:
-    """The whole ``summary.json`` dict of a run (wall-time fields: ``sim_wall_s``, ``realtime_factor``)."""
+    """The whole ``summary.json`` dict of a run (wall-time fields: ``sim_wall_s``, ``realtime_factor``).
+
+    ``engine`` is the engine that ran it (:data:`gmt_mpc.choices.ENGINES`); ``python_qp_steps`` counts the
+    loop-steps whose QP the compiled graph could not settle (infeasible QPs: the exact solver's soft phase),
+    solved in Python (0 for the Python engines).
+    """
     sc = result.scenario
     simulated = float(result.steps / sc.rates.control_hz)
     return {
@@ -102,6 +107,8 @@ def summarise(result: SimResult) -> dict[str, Any]:
         "notes": list(result.notes),
         "sim_wall_s": result.sim_wall_s,
         "realtime_factor": simulated / result.sim_wall_s if result.sim_wall_s > 0 else None,
+        "engine": result.engine,
+        "python_qp_steps": result.python_qp_steps,
         "qp_solver": sc.translational.qp_solver,
         "qp_solver_version": backend_version(sc.translational.qp_solver),
         "vehicles": {name: vehicle_summary(log, result.t) for name, log in result.vehicles.items()},

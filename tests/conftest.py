@@ -1,5 +1,7 @@
 """Shared test settings."""
 
+import os
+
 from hypothesis import settings
 
 #: Overrides that start 1 m up (gamma(0) < 0), so that the altitude QP is needed from the first steps. The
@@ -8,3 +10,7 @@ LOW_START = ("initial.xi=[1.0,0.0,0.5,0.0,0.5,0.0]", "initial.allow_below_eq19=t
 
 settings.register_profile("default", deadline=None, max_examples=60, derandomize=True)
 settings.load_profile("default")
+
+# The compiled engine's graph runs uncompiled in the tests (the same graph in CasADi's virtual machine):
+# compiling one takes about a minute per scenario variant. tests/test_engines.py compiles one on purpose.
+os.environ.setdefault("GMT_MPC_CC", "none")

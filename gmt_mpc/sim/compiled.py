@@ -275,21 +275,25 @@ def engine(scenario: Scenario) -> Engine:
 
 def _build(scenario: Scenario) -> Engine:
     t0 = time.perf_counter()
-    mpc = translational_mpc(scenario)
-    guid = [VehicleGuidance(scenario, name == "proposed", mpc) for name in scenario.vehicles]
+    guid = [VehicleGuidance(scenario, name == "proposed", translational_mpc(scenario)) for name in scenario.vehicles]
     period, lay = _period(scenario, guid)
     chunk = period.mapaccum("gmt_chunk", CHUNK)
     cc = compiler()
     if cc is None:
         return Engine(period, chunk, lay, guid, None, 0.0, time.perf_counter() - t0)
-    gen = ca.CodeGenerator("gmt_period.c", {"with_header": False})
-    gen.add(period)
-    gen.add(chunk)
-    source = gen.dump()
+    source = c_source(period, chunk)
     build_s = time.perf_counter() - t0
     binary, compile_s = compile_source(source, cc)
     return Engine(ca.external("gmt_period", str(binary)), ca.external("gmt_chunk", str(binary)), lay, guid,
                   binary, compile_s, build_s)
+
+
+def c_source(*functions: ca.Function) -> str:
+    """The C code CasADi generates for ``functions`` (one file, no header)."""
+    gen = ca.CodeGenerator("gmt_period.c", {"with_header": False})
+    for fn in functions:
+        gen.add(fn)
+    return gen.dump()
 
 
 def compile_source(source: str, cc: str) -> tuple[Path, float]:

@@ -27,6 +27,7 @@ import numpy as np
 
 from .. import _validate as v_
 from ..build import check, translational_mpc
+from ..choices import ENGINES
 from ..config import Scenario
 from ..errors import LemmaWarning, ParameterError, SimulationError
 from ..models.quadrotor import PHI, PSI, THETA, X, Y, Z
@@ -38,9 +39,6 @@ from .vehicle import VehicleGuidance, diverged
 
 __all__ = ["ENGINES", "GUIDANCE_COLUMNS", "SimResult", "VehicleGuidance", "VehicleLog", "choose_engine", "simulate",
            "translational_mpc"]
-
-ENGINES = ("compiled", "python", "stepwise")
-
 
 def choose_engine(scenario: Scenario, engine: str | None = None) -> str:
     """The engine that runs ``scenario``: ``engine`` if given (checked), else the fastest that supports it.
