@@ -1,43 +1,74 @@
-"""Wall time and real-time factor of a closed-loop scenario (default: paper-nominal, 250 s, two vehicles).
+"""Real-time factor of a closed-loop scenario on both engines, in the same run (default: paper-nominal, 250 s,
+two vehicles).
 
-The baseline, measured in the same run, is the same closed loop with the inner loop evaluated step by step
-from Python (``engine="reference"``: one CasADi call per model function per control step), over the first
-``--baseline-s`` seconds and scaled to the whole run. Run:
+Each run is timed around the whole ``simulate()`` call: the per-run set-up (exogenous sequences, buffers)
+is included, the compilation is not (the compiled engine is built once first, as a sweep worker does; its
+build and compile times are reported, and how many runs they take to pay back). Run:
 
-    python benchmarks/closed_loop.py [SCENARIO] [--repeat 5] [--baseline-s 25]
+    python benchmarks/closed_loop.py [SCENARIO] [--repeat 9] [--python-repeat 3] [--set KEY=VALUE ...]
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import time
 
-import numpy as np
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 
-from gmt_mpc import config
-from gmt_mpc.sim.loop import simulate
+import numpy as np  # noqa: E402
+
+from gmt_mpc import config  # noqa: E402
+from gmt_mpc.sim import compiled  # noqa: E402
+from gmt_mpc.sim.loop import simulate  # noqa: E402
+
+
+def _walls(sc: config.Scenario, engine: str, repeat: int) -> tuple[np.ndarray, np.ndarray]:
+    """Wall time of ``repeat`` whole simulate() calls, and of their loops alone."""
+    total, loop = [], []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        res = simulate(sc, progress=False, engine=engine)
+        total.append(time.perf_counter() - t0)
+        loop.append(res.sim_wall_s)
+    return np.array(total), np.array(loop)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("scenario", nargs="?", default="paper-nominal")
-    ap.add_argument("--repeat", type=int, default=5)
-    ap.add_argument("--baseline-s", type=float, default=25.0, help="simulated seconds of the slow baseline")
+    ap.add_argument("--repeat", type=int, default=9, help="runs of the compiled engine")
+    ap.add_argument("--python-repeat", type=int, default=3, help="runs of the Python engine")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     args = ap.parse_args()
-    sc = config.load(args.scenario)
-    simulate(sc, progress=False)  # warm-up run (imports, first allocations)
-    walls = np.array([simulate(sc, progress=False).sim_wall_s for _ in range(args.repeat)])
-    short = config.load(args.scenario, [f"duration_s={args.baseline_s}"])
-    base_short = simulate(short, progress=False, engine="reference").sim_wall_s
-    fast_short = np.median([simulate(short, progress=False).sim_wall_s for _ in range(args.repeat)])
-    base = base_short * sc.duration_s / args.baseline_s
-    med = float(np.median(walls))
-    nveh = len(sc.vehicles)
-    print(f"{sc.name}: {sc.duration_s:.0f} s simulated, {nveh} vehicles, {args.repeat} runs")
-    print(f"compiled:  median {med:.3f} s, max {walls.max():.3f} s, real-time factor {sc.duration_s / med:.0f} "
-          f"({nveh * sc.duration_s / med:.0f} vehicle-seconds per second)")
-    print(f"reference (step by step, {args.baseline_s:.0f} s scaled): {base:.2f} s, real-time factor "
-          f"{sc.duration_s / base:.0f}")
-    print(f"speed-up over the reference, same {args.baseline_s:.0f} s: {base_short / fast_short:.1f}x")
+    sc = config.load(args.scenario, args.set)
+    t0 = time.perf_counter()
+    eng = compiled.engine(sc)
+    first = time.perf_counter() - t0
+    simulate(sc, progress=False, engine="python")  # warm-up (imports, first allocations)
+    simulate(sc, progress=False, engine="compiled")
+    fast, fast_loop = _walls(sc, "compiled", args.repeat)
+    slow, slow_loop = _walls(sc, "python", args.python_repeat)
+    d, nveh = sc.duration_s, len(sc.vehicles)
+    print(f"{sc.name}: {d:.0f} s simulated, {nveh} vehicles; compiled x{args.repeat}, python x{args.python_repeat}")
+    for name, tot, lp in (("compiled", fast, fast_loop), ("python", slow, slow_loop)):
+        med = float(np.median(tot))
+        print(f"{name:9s} whole run median {med * 1e3:8.1f} ms (max {tot.max() * 1e3:.1f}), loop alone "
+              f"{np.median(lp) * 1e3:.1f} ms: real-time factor {d / med:,.0f} ({nveh * d / med:,.0f} vehicle-s/s)")
+    ratio = float(np.median(slow) / np.median(fast))
+    print(f"speed-up of compiled over python, same run: {ratio:.1f}x")
+    if eng.binary is None:
+        print("no C compiler: the compiled engine ran its graph uncompiled (CasADi's virtual machine)")
+        return
+    rec = compiled.compile_record(eng.binary)
+    when = "now" if eng.compile_s else "earlier (cached)"
+    saved = float(np.median(slow) - np.median(fast))
+    print(f"graph build + C generation {eng.build_s:.2f} s per process; compiled {when} in "
+          f"{rec.get('compile_s', eng.compile_s):.1f} s ({rec.get('source_lines', '?')} lines of C, "
+          f"{rec.get('compiler', '?')}); first engine call {first:.2f} s")
+    print(f"binary: {eng.binary}; the compile pays back after {rec.get('compile_s', 0.0) / saved:.0f} runs, "
+          f"the per-process build after {eng.build_s / saved:.1f} runs")
 
 
 if __name__ == "__main__":

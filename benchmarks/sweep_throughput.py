@@ -1,34 +1,51 @@
-"""Sweep throughput: full 250 s paper-nominal runs per hour on the local process pool, and the parent's
-peak memory. Run: ``python benchmarks/sweep_throughput.py [--runs 40] [--workers 2]``.
+"""Sweep throughput: full 250 s paper-nominal runs (two vehicles each) per hour on the local process pool,
+with the peak memory of a worker. BLAS and OpenMP are capped at one thread (set here, before numpy loads,
+and inherited by the spawned workers): on busy cores, threads fight each other. Each worker builds the
+compiled engine once (the binary is compiled once, on disk) and reuses it for every seed.
+
+    python benchmarks/sweep_throughput.py [--runs 200] [--workers 2] [--engine auto]
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import resource
 import tempfile
 import time
 
-from gmt_mpc.sweeps import sweep
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ[_var] = "1"
+
+from gmt_mpc.sim import compiled  # noqa: E402
+from gmt_mpc.sweeps import sweep  # noqa: E402
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--runs", type=int, default=40, help="runs (seeds) in the sweep")
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--runs", type=int, default=200, help="runs (seeds) in the sweep")
     ap.add_argument("--workers", type=int, default=2)
     args = ap.parse_args()
+    from gmt_mpc import config
+
+    t0 = time.perf_counter()
+    compiled.engine(config.load("paper-nominal"))  # compiles the binary if it is not cached yet
+    print(f"engine ready in {time.perf_counter() - t0:.1f} s (the workers find the binary on disk)")
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         res = sweep("paper-nominal", {"translational.N": [3]}, seeds=args.runs, workers=args.workers,
                     out=f"{tmp}/sweep", progress=False)
         wall = time.perf_counter() - t0
     runs = res.rows["run_id"].nunique()
-    peak_mib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    sim = res.rows["sim_wall_s"].median()
-    print(f"{runs} full 250 s runs (2 vehicles each) on {args.workers} workers in {wall:.1f} s: "
-          f"{3600 * runs / wall:.0f} runs/hour (goal >= 1000)")
-    print(f"per run: simulation loop median {sim:.2f} s; the rest is set-up, I/O and process start-up")
-    print(f"parent peak RSS: {peak_mib:.0f} MiB")
+    errors = int(res.rows["error"].notna().sum()) if "error" in res.rows else 0
+    worker_mib = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+    parent_mib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    sim = res.rows.drop_duplicates("run_id")["sim_wall_s"]
+    print(f"{runs} full 250 s runs on {args.workers} workers in {wall:.1f} s, worker start-up included: "
+          f"{3600 * runs / wall:,.0f} runs/hour (goal >= 100,000); {errors} rows with an error")
+    print(f"per run, simulation loop: median {sim.median() * 1e3:.1f} ms, p99 {sim.quantile(0.99) * 1e3:.1f} ms; "
+          f"the rest is scenario loading, exogenous sequences, summaries, I/O and process start-up")
+    print(f"peak RSS: largest worker {worker_mib:.0f} MiB, parent {parent_mib:.0f} MiB")
 
 
 if __name__ == "__main__":

@@ -170,7 +170,7 @@ def test_compiled_binary_cache_is_keyed_by_the_graph(tmp_path, monkeypatch):
     f = compiled.ca.external("gmt_period", str(path_b))
     assert float(f([1.0, 2.0])[1]) == 6.0
     # the real graph: its source changes with a parameter of the graph, not with the seed
-    key = [compiled.c_source(compiled._period(sc, compiled.engine(sc).guid)[0])
+    key = [compiled.c_source(*compiled.graph(sc)[:2])
            for sc in (config.load("paper-nominal", ["seed=4"]), config.load("paper-nominal", ["seed=5"]),
                       config.load("paper-nominal", ["guidance.epsilon_m=2.5"]))]
     assert key[0] == key[1] != key[2]

@@ -29,6 +29,7 @@ the same graph runs in CasADi's virtual machine.
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import shutil
 import subprocess
@@ -273,11 +274,17 @@ def engine(scenario: Scenario) -> Engine:
     return _ENGINES[key]
 
 
+def graph(scenario: Scenario) -> tuple[ca.Function, ca.Function, Layout, list[VehicleGuidance]]:
+    """The scenario's period and chunk Functions (uncompiled), their layout and the vehicles' constants."""
+    mpc = translational_mpc(scenario)
+    guid = [VehicleGuidance(scenario, name == "proposed", mpc) for name in scenario.vehicles]
+    period, lay = _period(scenario, guid)
+    return period, period.mapaccum("gmt_chunk", CHUNK), lay, guid
+
+
 def _build(scenario: Scenario) -> Engine:
     t0 = time.perf_counter()
-    guid = [VehicleGuidance(scenario, name == "proposed", translational_mpc(scenario)) for name in scenario.vehicles]
-    period, lay = _period(scenario, guid)
-    chunk = period.mapaccum("gmt_chunk", CHUNK)
+    period, chunk, lay, guid = graph(scenario)
     cc = compiler()
     if cc is None:
         return Engine(period, chunk, lay, guid, None, 0.0, time.perf_counter() - t0)
@@ -316,8 +323,20 @@ def compile_source(source: str, cc: str) -> tuple[Path, float]:
         proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
         if proc.returncode != 0:
             raise SimulationError(f"compiling the period graph with {cc} failed: {proc.stderr.strip()[:500]}")
+        secs = time.perf_counter() - t0
+        record = Path(tmp) / "record.json"
+        record.write_text(json.dumps({"compile_s": secs, "compiler": cc, "source_lines": source.count("\n")}))
+        os.replace(record, out.with_suffix(".json"))
         os.replace(lib, out)
-    return out, time.perf_counter() - t0
+    return out, secs
+
+
+def compile_record(binary: Path) -> dict[str, Any]:
+    """What was recorded when ``binary`` was compiled (``compile_s``, ``compiler``, ``source_lines``)."""
+    try:
+        return json.loads(binary.with_suffix(".json").read_text())
+    except (OSError, ValueError):
+        return {}
 
 
 # -- running -------------------------------------------------------------------------------------------

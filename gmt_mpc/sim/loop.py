@@ -93,7 +93,8 @@ def simulate(scenario: Scenario, progress: bool | None = None, engine: str | Non
         eng = compiled.engine(scenario)
         widths = [k.z_loop.qp.B_q.shape[1] for k in eng.guid]
     else:
-        guid = [VehicleGuidance(scenario, v == "proposed", translational_mpc(scenario)) for v in names]
+        mpc = translational_mpc(scenario)
+        guid = [VehicleGuidance(scenario, v == "proposed", mpc) for v in names]
         widths = [k.z_loop.qp.B_q.shape[1] for k in guid]
     bar = _progress_bar(n_g, progress)
     t_start = time.perf_counter()
