@@ -97,11 +97,11 @@ def test_vehicles_share_exogenous_sequences_and_differ_only_in_altitude_law():
 
 
 @pytest.mark.parametrize("name", ["paper-nominal", "paper-accel-error"])
-def test_compiled_engine_equals_the_step_by_step_reference(name):
-    """One compiled call per period == attitude_step, clip, RK4 and footprint called step by step."""
+def test_inner_loop_graph_equals_the_step_by_step_reference(name):
+    """One inner-loop call per period == attitude_step, clip, RK4 and footprint called step by step."""
     sc = config.load(name, ["duration_s=6", *LOW_START, "rotational.alpha=0.5"])
-    a = simulate(sc, progress=False)
-    b = simulate(sc, progress=False, engine="reference")
+    a = simulate(sc, progress=False, engine="python")
+    b = simulate(sc, progress=False, engine="stepwise")
     assert a.steps == b.steps == 600
     for v in a.vehicles:
         np.testing.assert_allclose(a.vehicles[v].control, b.vehicles[v].control, rtol=1e-10, atol=1e-11)

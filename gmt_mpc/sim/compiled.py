@@ -63,7 +63,7 @@ LOOPS = ("x", "y", "z")
 OVERRIDE = 5
 #: Longest QP parameter of a loop (``[e, de, int e, lower, u_min, u_max]``).
 PARAM = 6
-#: Exogenous values of a period before the W and TP blocks: t, target[6], a_mt[3], nu[3], nm[3], da[3].
+#: Exogenous values of a period besides W, TP and the end: t, target[6], a_mt[3], nu[3], nm[3], da[3].
 HEAD = 19
 OPTIMAL_CODE = status_code(QPStatus.OPTIMAL)
 
@@ -173,11 +173,6 @@ class Layout:
         return 12 + self.ns + self.ng
 
     @property
-    def exo(self) -> int:
-        """Exogenous values of a period (shared by the vehicles)."""
-        return HEAD + 9 * self.n + 3
-
-    @property
     def aux(self) -> int:
         """``[alert, diverged[nv], unresolved[nv, 3], called[nv, 3], param[nv, 3, PARAM]]``."""
         return 1 + self.nv * (1 + 6 + 3 * PARAM)
@@ -191,18 +186,24 @@ class Layout:
 
 
 def _period(scenario: Scenario, guid: list[VehicleGuidance]) -> tuple[ca.Function, Layout]:
-    """``(state, exo, override) -> (state_end, control_log, guidance_rows, aux)`` for every vehicle."""
+    """``(state, head, W, TP, target_end, override) -> (state_end, control_log, guidance_rows, aux)``.
+
+    ``head`` is ``[t, target(k0)[6], a_mt(k0)[3], nu[3], nm[3], da[3]]``, ``W`` and ``TP`` the period's
+    disturbances and true target positions (as :func:`~gmt_mpc.sim.inner.period_function`), ``target_end``
+    the true target position at the period's end (for the divergence test).
+    """
     n = scenario.rates.steps_per_guidance
     inner = period_function(scenario, scenario.quadrotor)
     lay = Layout(len(guid), n, inner.size1_in(1), len(veh.state_names(guid[0].filter.order)))
     S = ca.MX.sym("state", lay.nv * lay.width)
-    E = ca.MX.sym("exo", lay.exo)
+    H = ca.MX.sym("head", HEAD)
+    W = ca.MX.sym("W", 6, n)
+    TP = ca.MX.sym("TP", 3, n)
+    T_end = ca.MX.sym("target_end", 3)
     O = ca.MX.sym("override", lay.nv * 3 * OVERRIDE)
-    head = ca.vertsplit(E[:HEAD])
+    head = ca.vertsplit(H)
     t, target, a_mt, nu, nm, da = head[0], head[1:7], head[7:10], head[10:13], head[13:16], head[16:19]
-    W = ca.reshape(E[HEAD:HEAD + 6 * n], 6, n)
-    TP = ca.reshape(E[HEAD + 6 * n:HEAD + 9 * n], 3, n)
-    t_end = ca.vertsplit(E[HEAD + 9 * n:])
+    t_end = ca.vertsplit(T_end)
     loops: dict[int, ca.Function] = {}
     states, ctrl, rows, diverged, unresolved, called, params = [], [], [], [], [], [], []
     for v, k in enumerate(guid):
@@ -236,8 +237,10 @@ def _period(scenario: Scenario, guid: list[VehicleGuidance]) -> tuple[ca.Functio
             params.append(flags[name][2])
     alert = ca.logic_or(ca.mmax(ca.vertcat(*diverged)), ca.mmax(ca.vertcat(*unresolved)))
     aux = ca.vertcat(alert, *diverged, *unresolved, *called, *params)
-    fn = ca.Function("gmt_period", [S, E, O], [ca.vertcat(*states), ca.vertcat(*ctrl), ca.vertcat(*rows), aux],
-                     ["state", "exo", "override"], ["state_end", "control", "guidance", "aux"])
+    fn = ca.Function("gmt_period", [S, H, W, TP, T_end, O],
+                     [ca.vertcat(*states), ca.vertcat(*ctrl), ca.vertcat(*rows), aux],
+                     ["state", "head", "W", "TP", "target_end", "override"],
+                     ["state_end", "control", "guidance", "aux"])
     return fn, lay
 
 
@@ -341,7 +344,7 @@ def compile_record(binary: Path) -> dict[str, Any]:
 
 # -- running -------------------------------------------------------------------------------------------
 class _Call:
-    """A Function bound once to numpy buffers (CasADi's FunctionBuffer); inputs 1 is re-pointed per call."""
+    """A Function bound once to numpy buffers (CasADi's FunctionBuffer); inputs may be re-pointed."""
 
     def __init__(self, fn: ca.Function) -> None:
         self.args = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
@@ -362,22 +365,31 @@ class _Call:
             raise SimulationError(f"the compiled period failed to evaluate (CasADi code {self._buf.ret()})")
 
 
-def exo_rows(exo: Any, n: int, start: int, stop: int, pad_to: int) -> np.ndarray:
-    """The exogenous vectors of periods ``start .. stop - 1`` (:attr:`Layout.exo` each), then copies of the
-    last up to ``pad_to`` rows (the chunk is always full)."""
-    n_c = exo.w.shape[0]
-    j = np.arange(start, stop)
-    k0 = j * n
-    k1 = np.minimum(k0 + n, n_c)
-    # the padded steps of a short (last) period repeat its last one, as the Python engine's _pad does
-    steps = np.minimum(k0[:, None] + np.arange(n)[None, :], (k1 - 1)[:, None])
-    rows = np.concatenate([exo.t[k0, None], exo.target[k0], exo.target_accel[k0], exo.uav_error[j], exo.mt_error[j],
-                           exo.accel_error[j], exo.w[steps].reshape(len(j), -1),
-                           exo.target[steps][:, :, [X, Y, Z]].reshape(len(j), -1), exo.target[k1][:, [X, Y, Z]]],
-                          axis=1)
-    if pad_to > len(j):
-        rows = np.vstack([rows, np.repeat(rows[-1:], pad_to - len(j), axis=0)])
-    return np.ascontiguousarray(rows)
+class _Inputs:
+    """The exogenous inputs of periods ``j0 .. j0 + size - 1``, each a C-contiguous block whose rows are the
+    columns the chunk Function reads (the last rows repeated past the run's end, as the Python engine pads
+    a short period)."""
+
+    def __init__(self, exo: Any, n: int, j0: int, size: int) -> None:
+        n_c, n_g = exo.w.shape[0], exo.uav_error.shape[0]
+        j = np.minimum(np.arange(j0, j0 + size), n_g - 1)
+        k0 = j * n
+        k1 = np.minimum(k0 + n, n_c)
+        steps = np.minimum(np.arange(j0 * n, (j0 + size) * n), n_c - 1)
+        self.head = np.ascontiguousarray(np.concatenate(
+            [exo.t[k0, None], exo.target[k0], exo.target_accel[k0], exo.uav_error[j], exo.mt_error[j],
+             exo.accel_error[j]], axis=1))
+        self.w = exo.w[steps]
+        self.tp = np.ascontiguousarray(exo.target[steps][:, [X, Y, Z]])
+        self.end = np.ascontiguousarray(exo.target[k1][:, [X, Y, Z]])
+        self.j0, self.n = j0, n
+
+    def point(self, call: _Call, j: int, count: int) -> None:
+        """Bind ``call``'s inputs 1-4 to periods ``j .. j + count - 1``."""
+        a, n = j - self.j0, self.n
+        for i, arr in enumerate((self.head[a:a + count], self.w[a * n:(a + count) * n],
+                                 self.tp[a * n:(a + count) * n], self.end[a:a + count]), start=1):
+            call.point(i, arr)
 
 
 @dataclass
@@ -408,8 +420,7 @@ def run(eng: Engine, exo: Any, x0: np.ndarray, ctrl: np.ndarray, glog: np.ndarra
     state = initial_vector(eng, x0)
     d_off, u_off, c_off, p_off = lay.offsets()
     block = CHUNK * 32
-    rows = exo_rows(exo, n, 0, min(block, n_g), block)
-    row0 = 0
+    inputs = _Inputs(exo, n, 0, block)
 
     def commit(j: int, c: np.ndarray, g: np.ndarray, aux: np.ndarray) -> None:
         m = c.shape[0]
@@ -427,11 +438,10 @@ def run(eng: Engine, exo: Any, x0: np.ndarray, ctrl: np.ndarray, glog: np.ndarra
 
     j = 0
     while j < n_g:
-        if j + CHUNK > row0 + rows.shape[0]:
-            row0 = j
-            rows = exo_rows(exo, n, j, min(j + block, n_g), max(block, CHUNK))
+        if j + CHUNK > inputs.j0 + block:
+            inputs = _Inputs(exo, n, j, block)
         chunk.args[0][:] = state
-        chunk.point(1, rows[j - row0:j - row0 + CHUNK])
+        inputs.point(chunk, j, CHUNK)
         chunk()
         aux = chunk.res[3].reshape(CHUNK, -1)
         m = min(CHUNK, n_g - j)
@@ -447,8 +457,8 @@ def run(eng: Engine, exo: Any, x0: np.ndarray, ctrl: np.ndarray, glog: np.ndarra
             continue
         # one period alone: Python settles the QPs the graph could not, then it is evaluated again
         single.args[0][:] = state
-        single.point(1, rows[j - row0])
-        o = single.args[2]
+        inputs.point(single, j, 1)
+        o = single.args[5]
         o[:] = 0.0
         for _ in range(len(LOOPS) + 1):
             single()

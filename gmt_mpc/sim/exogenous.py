@@ -111,8 +111,13 @@ def generate(scenario: Scenario) -> Exogenous:
     # Target: exact double integrator, acceleration sampled at the start of each control step.
     tgt = scenario.target
     accel = np.zeros((n_c + 1, 2))
-    for seg in tgt.segments:
-        accel[t >= seg.start_s - 1e-12] = seg.accel_mps2
+    starts = np.array([seg.start_s - 1e-12 for seg in tgt.segments])
+    if starts.size and np.all(np.diff(starts) >= 0):  # the usual case: each step's segment by bisection
+        table = np.vstack([np.zeros(2), [seg.accel_mps2 for seg in tgt.segments]])
+        accel[:] = table[np.searchsorted(starts, t, side="right")]
+    else:  # later segments win where they overlap
+        for seg in tgt.segments:
+            accel[t >= seg.start_s - 1e-12] = seg.accel_mps2
     planar = np.zeros((n_c + 1, 4))
     planar[0] = [tgt.position_m[0], tgt.velocity_mps[0], tgt.position_m[1], tgt.velocity_mps[1]]
     vel = planar[0, [1, 3]] + np.vstack([np.zeros(2), np.cumsum(accel[:-1] * h, axis=0)])
