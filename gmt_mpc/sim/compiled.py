@@ -186,11 +186,12 @@ class Layout:
 
 
 def _period(scenario: Scenario, guid: list[VehicleGuidance]) -> tuple[ca.Function, Layout]:
-    """``(state, head, W, TP, target_end, override) -> (state_end, control_log, guidance_rows, aux)``.
+    """``(state, head, W, TP, target_end, override) -> (state_end, control_v..., guidance_v..., aux)``.
 
     ``head`` is ``[t, target(k0)[6], a_mt(k0)[3], nu[3], nm[3], da[3]]``, ``W`` and ``TP`` the period's
     disturbances and true target positions (as :func:`~gmt_mpc.sim.inner.period_function`), ``target_end``
-    the true target position at the period's end (for the divergence test).
+    the true target position at the period's end (for the divergence test). Each vehicle's logs are an
+    output of their own, so that a chunk writes them straight into the run's log arrays.
     """
     n = scenario.rates.steps_per_guidance
     inner = period_function(scenario, scenario.quadrotor)
@@ -237,10 +238,10 @@ def _period(scenario: Scenario, guid: list[VehicleGuidance]) -> tuple[ca.Functio
             params.append(flags[name][2])
     alert = ca.logic_or(ca.mmax(ca.vertcat(*diverged)), ca.mmax(ca.vertcat(*unresolved)))
     aux = ca.vertcat(alert, *diverged, *unresolved, *called, *params)
-    fn = ca.Function("gmt_period", [S, H, W, TP, T_end, O],
-                     [ca.vertcat(*states), ca.vertcat(*ctrl), ca.vertcat(*rows), aux],
+    fn = ca.Function("gmt_period", [S, H, W, TP, T_end, O], [ca.vertcat(*states), *ctrl, *rows, aux],
                      ["state", "head", "W", "TP", "target_end", "override"],
-                     ["state_end", "control", "guidance", "aux"])
+                     ["state_end", *(f"control{v}" for v in range(lay.nv)), *(f"guidance{v}" for v in range(lay.nv)),
+                      "aux"])
     return fn, lay
 
 
@@ -359,6 +360,10 @@ class _Call:
         """Read input ``i`` from ``a`` (C-contiguous, the input's size) from now on."""
         self._buf.set_arg(i, memoryview(a.reshape(-1)))
 
+    def point_res(self, i: int, a: np.ndarray) -> None:
+        """Write output ``i`` into ``a`` (C-contiguous, the output's size) from now on."""
+        self._buf.set_res(i, memoryview(a.reshape(-1)))
+
     def __call__(self) -> None:
         self._eval()
         if self._buf.ret() != 0:
@@ -409,32 +414,43 @@ def initial_vector(eng: Engine, x0: np.ndarray) -> np.ndarray:
     return np.tile(one, lay.nv)
 
 
+def padded_periods(n_g: int) -> int:
+    """Periods the log arrays must hold: a chunk, started at any period, writes past the run's end."""
+    return n_g + CHUNK
+
+
 def run(eng: Engine, exo: Any, x0: np.ndarray, ctrl: np.ndarray, glog: np.ndarray, qp_calls: list[list[np.ndarray]],
         outcome: Outcome, bar: Any = None) -> None:
     """Fill the logs period by period (in chunks); stops at a divergence. ``outcome`` is kept current, so
-    an interruption (Ctrl-C) leaves it saying how far the run got."""
+    an interruption (Ctrl-C) leaves it saying how far the run got.
+
+    ``ctrl`` and ``glog`` are ``(nv, rows, columns)`` arrays with room for :func:`padded_periods` periods.
+    """
     lay = eng.layout
     n, nv = lay.n, lay.nv
-    n_c, n_g = exo.w.shape[0], exo.uav_error.shape[0]
+    n_g = exo.uav_error.shape[0]
     single, chunk = _Call(eng.period), _Call(eng.chunk)
     state = initial_vector(eng, x0)
     d_off, u_off, c_off, p_off = lay.offsets()
     block = CHUNK * 32
     inputs = _Inputs(exo, n, 0, block)
 
-    def commit(j: int, c: np.ndarray, g: np.ndarray, aux: np.ndarray) -> None:
-        m = c.shape[0]
-        k0 = j * n
-        k1 = min(k0 + m * n, n_c)
-        ctrl[:, k0:k1] = c.reshape(m, nv, n, -1).transpose(1, 0, 2, 3).reshape(nv, m * n, -1)[:, : k1 - k0]
-        glog[:, j:j + m] = g.reshape(m, nv, -1).transpose(1, 0, 2)
+    width = [k.z_loop.qp.B_q.shape[1] for k in eng.guid]
+
+    def commit(j: int, aux: np.ndarray) -> None:
+        """Periods ``j ..`` (the rows of ``aux``) are done: their logs are in place; keep their QP calls."""
+        m = aux.shape[0]
         calls = aux[:, c_off:c_off + 3 * nv].reshape(m, nv, 3)[:, :, 2]
         if calls.any():
             par = aux[:, p_off:].reshape(m, nv, 3, PARAM)[:, :, 2]
-            width = [k.z_loop.qp.B_q.shape[1] for k in eng.guid]
             for i, v in zip(*np.nonzero(calls), strict=True):
                 qp_calls[v].append(par[i, v, :width[v]].copy())
         outcome.periods = j + m
+
+    def logs_at(call: _Call, j: int, count: int) -> None:
+        for v in range(nv):
+            call.point_res(1 + v, ctrl[v, j * n:(j + count) * n])
+            call.point_res(1 + nv + v, glog[v, j:j + count])
 
     j = 0
     while j < n_g:
@@ -442,13 +458,14 @@ def run(eng: Engine, exo: Any, x0: np.ndarray, ctrl: np.ndarray, glog: np.ndarra
             inputs = _Inputs(exo, n, j, block)
         chunk.args[0][:] = state
         inputs.point(chunk, j, CHUNK)
+        logs_at(chunk, j, CHUNK)
         chunk()
-        aux = chunk.res[3].reshape(CHUNK, -1)
+        aux = chunk.res[-1].reshape(CHUNK, -1)
         m = min(CHUNK, n_g - j)
         alerts = np.flatnonzero(aux[:m, 0])
         good = m if alerts.size == 0 else int(alerts[0])
         if good:
-            commit(j, chunk.res[1].reshape(CHUNK, -1)[:good], chunk.res[2].reshape(CHUNK, -1)[:good], aux[:good])
+            commit(j, aux[:good])
             state = chunk.res[0].reshape(CHUNK, -1)[good - 1].copy()
             j += good
         if bar is not None:
@@ -458,11 +475,12 @@ def run(eng: Engine, exo: Any, x0: np.ndarray, ctrl: np.ndarray, glog: np.ndarra
         # one period alone: Python settles the QPs the graph could not, then it is evaluated again
         single.args[0][:] = state
         inputs.point(single, j, 1)
+        logs_at(single, j, 1)
         o = single.args[5]
         o[:] = 0.0
         for _ in range(len(LOOPS) + 1):
             single()
-            a = single.res[3]
+            a = single.res[-1]
             unres = a[u_off:u_off + 3 * nv].reshape(nv, 3)
             if not unres.any():
                 break
@@ -477,12 +495,12 @@ def run(eng: Engine, exo: Any, x0: np.ndarray, ctrl: np.ndarray, glog: np.ndarra
                     outcome.python_qp_steps += 1
         else:
             raise SimulationError("the compiled period kept asking for QP answers it was given")
-        commit(j, single.res[1][None, :], single.res[2][None, :], single.res[3][None, :])
+        commit(j, single.res[-1][None, :])
         state = single.res[0].copy()
         j += 1
         if bar is not None:
             bar.update(1)
-        div = single.res[3][d_off:d_off + nv]
+        div = single.res[-1][d_off:d_off + nv]
         if div.any():
             outcome.diverged = [int(v) for v in np.flatnonzero(div)]
             return

@@ -83,8 +83,10 @@ def simulate(scenario: Scenario, progress: bool | None = None, engine: str | Non
     nv = len(names)
     n_c = exo.w.shape[0]
     n_g = exo.uav_error.shape[0]
-    ctrl = np.full((nv, n_c, len(CONTROL_COLUMNS)), np.nan)
-    glog = np.full((nv, n_g, len(GUIDANCE_COLUMNS)), np.nan)
+    periods = compiled.padded_periods(n_g) if name == "compiled" else n_g  # room for whole chunks
+    n = scenario.rates.steps_per_guidance
+    ctrl = np.empty((nv, max(n_c, periods * n), len(CONTROL_COLUMNS)))  # every row up to the end is written
+    glog = np.empty((nv, periods, len(GUIDANCE_COLUMNS)))
     x0 = np.array([*scenario.initial.xi, *scenario.initial.eta], dtype=float)
     result = SimResult(scenario, exo, {}, 0, 0.0, engine=name)
     qp_calls: list[list[np.ndarray]] = [[] for _ in names]
@@ -106,13 +108,13 @@ def simulate(scenario: Scenario, progress: bool | None = None, engine: str | Non
             qp_calls = [k.qp_calls for k in guid]
     except KeyboardInterrupt:
         result.interrupted = True
-        done = min(outcome.periods * scenario.rates.steps_per_guidance, n_c)
+        done = min(outcome.periods * n, n_c)
         result.notes.append(f"interrupted at t = {exo.t[done]:.2f} s; logs kept up to there")
     finally:
         result.sim_wall_s = time.perf_counter() - t_start
         if bar is not None:
             bar.close()
-    done = min(outcome.periods * scenario.rates.steps_per_guidance, n_c)
+    done = min(outcome.periods * n, n_c)
     if outcome.diverged:
         bad = [names[v] for v in outcome.diverged]
         result.diverged_at_s = float(exo.t[done])
