@@ -20,7 +20,7 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 import numpy as np  # noqa: E402
 
 from gmt_mpc import config  # noqa: E402
-from gmt_mpc.sim import compiled  # noqa: E402
+from gmt_mpc.sim import compiled, jit  # noqa: E402
 from gmt_mpc.sim.loop import simulate  # noqa: E402
 
 
@@ -61,7 +61,7 @@ def main() -> None:
     if eng.binary is None:
         print("no C compiler: the compiled engine ran its graph uncompiled (CasADi's virtual machine)")
         return
-    rec = compiled.compile_record(eng.binary)
+    rec = jit.compile_record(eng.binary)
     when = "now" if eng.compile_s else "earlier (cached)"
     saved = float(np.median(slow) - np.median(fast))
     print(f"graph build + C generation {eng.build_s:.2f} s per process; compiled {when} in "

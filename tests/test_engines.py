@@ -8,6 +8,7 @@ CasADi graph with the exact solver's enumeration inside. Most tests run the grap
 
 import math
 
+import casadi as ca
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -17,7 +18,7 @@ from gmt_mpc import config
 from gmt_mpc.config import sources
 from gmt_mpc.errors import GmtMpcError
 from gmt_mpc.metrics import WALL_TIME_FIELDS, summarise
-from gmt_mpc.sim import compiled
+from gmt_mpc.sim import compiled, jit
 from gmt_mpc.sim.loop import GUIDANCE_COLUMNS, choose_engine, simulate
 from tests import reference
 from tests.conftest import LOW_START
@@ -149,28 +150,28 @@ def test_a_sweep_reuses_the_built_graph_across_seeds():
 
 
 def _tiny(gain):
-    x = compiled.ca.SX.sym("x", 2)
-    return compiled.ca.Function("gmt_period", [x], [gain * x])
+    x = ca.SX.sym("x", 2)
+    return ca.Function("gmt_period", [x], [gain * x])
 
 
 def test_compiled_binary_cache_is_keyed_by_the_graph(tmp_path, monkeypatch):
     """A binary is compiled once per graph and reused; a changed graph gets a new one."""
     monkeypatch.delenv("GMT_MPC_CC", raising=False)
-    cc = compiled.compiler()
+    cc = jit.compiler()
     if cc is None:
         pytest.skip("no C compiler")
     monkeypatch.setenv("GMT_MPC_CACHE", str(tmp_path))
-    src_a, src_b = compiled.c_source(_tiny(2.0)), compiled.c_source(_tiny(3.0))
-    path_a, secs = compiled.compile_source(src_a, cc)
+    src_a, src_b = jit.c_source(_tiny(2.0)), jit.c_source(_tiny(3.0))
+    path_a, secs = jit.compile_source(src_a, cc)
     assert secs > 0 and path_a.exists()
-    again, secs2 = compiled.compile_source(src_a, cc)
+    again, secs2 = jit.compile_source(src_a, cc)
     assert again == path_a and secs2 == 0.0  # cached
-    path_b, secs3 = compiled.compile_source(src_b, cc)
+    path_b, secs3 = jit.compile_source(src_b, cc)
     assert path_b != path_a and secs3 > 0  # the graph changed: a new binary
-    f = compiled.ca.external("gmt_period", str(path_b))
+    f = ca.external("gmt_period", str(path_b))
     assert float(f([1.0, 2.0])[1]) == 6.0
     # the real graph: its source changes with a parameter of the graph, not with the seed
-    key = [compiled.c_source(*compiled.graph(sc)[:2])
+    key = [jit.c_source(*compiled.graph(sc)[:2])
            for sc in (config.load("paper-nominal", ["seed=4"]), config.load("paper-nominal", ["seed=5"]),
                       config.load("paper-nominal", ["guidance.epsilon_m=2.5"]))]
     assert key[0] == key[1] != key[2]
@@ -179,7 +180,7 @@ def test_compiled_binary_cache_is_keyed_by_the_graph(tmp_path, monkeypatch):
 def test_compiled_binary_agrees(monkeypatch):
     """The compiled binary (not the virtual machine) against the Python engine."""
     monkeypatch.delenv("GMT_MPC_CC", raising=False)
-    if compiled.compiler() is None:
+    if jit.compiler() is None:
         pytest.skip("no C compiler")
     sc = config.load("paper-nominal", ["duration_s=10", *LOW_START])
     eng = compiled._build(sc)

@@ -20,20 +20,14 @@ enumerate), the graph raises a flag; Python then solves that loop's QP with the 
 **Periods in chunks.** :data:`CHUNK` periods run in one call (``mapaccum``); a chunk stops being used at
 the first period that raised a flag (an unresolved QP, or a divergence), which is then evaluated alone.
 
-**Compilation.** With a C compiler (``$CC``, else ``cc``, ``gcc`` or ``clang`` on the path) the graph is
-generated as C, compiled once and cached on disk under a hash of the generated source
-(:func:`cache_dir`), so a change to the graph gives a new binary and a sweep compiles once. Without one
-the same graph runs in CasADi's virtual machine.
+**Compilation.** :mod:`gmt_mpc.sim.jit`: with a C compiler the graph is generated as C, compiled once and
+cached on disk under a hash of the generated source, so a change to the graph gives a new binary and a
+sweep compiles once. Without one the same graph runs in CasADi's virtual machine. Each process builds a
+scenario's graph once (:func:`graph_key`) and reuses it for every seed.
 """
 
 from __future__ import annotations
 
-import hashlib
-import json
-import os
-import shutil
-import subprocess
-import tempfile
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -49,6 +43,7 @@ from ..models.quadrotor import PHI, PSI, THETA, X, Y, Z
 from ..mpc import ConstrainedMPC
 from ..qp.kernels import TOL
 from ..qp.problem import QPStatus
+from . import jit
 from . import vehicle as veh
 from .inner import initial_state as inner_initial_state
 from .inner import period_function
@@ -66,26 +61,6 @@ PARAM = 6
 #: Exogenous values of a period besides W, TP and the end: t, target[6], a_mt[3], nu[3], nm[3], da[3].
 HEAD = 19
 OPTIMAL_CODE = status_code(QPStatus.OPTIMAL)
-
-
-def cache_dir() -> Path:
-    """Where compiled graphs are kept: ``$GMT_MPC_CACHE``, else ``$XDG_CACHE_HOME/gmt-mpc`` (``~/.cache``)."""
-    env = os.environ.get("GMT_MPC_CACHE")
-    if env:
-        return Path(env)
-    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "gmt-mpc"
-
-
-def compiler() -> str | None:
-    """The C compiler used for the graph, or None (``GMT_MPC_CC=none`` turns compilation off)."""
-    name = os.environ.get("GMT_MPC_CC") or os.environ.get("CC")
-    if name == "none":
-        return None
-    for cand in ([name] if name else ["cc", "gcc", "clang"]):
-        path = shutil.which(cand)
-        if path:
-            return path
-    return None
 
 
 def supports(scenario: Scenario) -> bool:
@@ -257,6 +232,13 @@ class Engine:
     binary: Path | None  #: the shared library, or None when the graph runs uncompiled
     compile_s: float  #: time spent compiling for this engine (0 when the binary was cached)
     build_s: float  #: time to build the graph and generate its code
+    _calls: tuple[_Call, _Call] | None = None
+
+    def calls(self) -> tuple[_Call, _Call]:
+        """The single-period and chunk Functions bound to their buffers (once per engine)."""
+        if self._calls is None:
+            self._calls = (_Call(self.period), _Call(self.chunk))
+        return self._calls
 
 
 _ENGINES: dict[str, Engine] = {}
@@ -289,58 +271,8 @@ def graph(scenario: Scenario) -> tuple[ca.Function, ca.Function, Layout, list[Ve
 def _build(scenario: Scenario) -> Engine:
     t0 = time.perf_counter()
     period, chunk, lay, guid = graph(scenario)
-    cc = compiler()
-    if cc is None:
-        return Engine(period, chunk, lay, guid, None, 0.0, time.perf_counter() - t0)
-    source = c_source(period, chunk)
-    build_s = time.perf_counter() - t0
-    binary, compile_s = compile_source(source, cc)
-    return Engine(ca.external("gmt_period", str(binary)), ca.external("gmt_chunk", str(binary)), lay, guid,
-                  binary, compile_s, build_s)
-
-
-def c_source(*functions: ca.Function) -> str:
-    """The C code CasADi generates for ``functions`` (one file, no header)."""
-    gen = ca.CodeGenerator("gmt_period.c", {"with_header": False})
-    for fn in functions:
-        gen.add(fn)
-    return gen.dump()
-
-
-def compile_source(source: str, cc: str) -> tuple[Path, float]:
-    """The shared library of a generated C source, from the cache or compiled now: ``(path, seconds)``.
-
-    The file name is a hash of the source and of the compiler, so any change to the graph is a new binary.
-    Written atomically: a library is complete or absent.
-    """
-    digest = hashlib.sha256(f"{cc}\n{source}".encode()).hexdigest()[:24]
-    out = cache_dir() / f"gmt_period_{digest}.so"
-    if out.exists():
-        return out, 0.0
-    out.parent.mkdir(parents=True, exist_ok=True)
-    t0 = time.perf_counter()
-    with tempfile.TemporaryDirectory(dir=out.parent) as tmp:
-        c_file = Path(tmp) / "gmt_period.c"
-        c_file.write_text(source)
-        lib = Path(tmp) / "lib.so"
-        cmd = [cc, "-O2", "-shared", "-fPIC", "-o", str(lib), str(c_file), "-lm"]
-        proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
-        if proc.returncode != 0:
-            raise SimulationError(f"compiling the period graph with {cc} failed: {proc.stderr.strip()[:500]}")
-        secs = time.perf_counter() - t0
-        record = Path(tmp) / "record.json"
-        record.write_text(json.dumps({"compile_s": secs, "compiler": cc, "source_lines": source.count("\n")}))
-        os.replace(record, out.with_suffix(".json"))
-        os.replace(lib, out)
-    return out, secs
-
-
-def compile_record(binary: Path) -> dict[str, Any]:
-    """What was recorded when ``binary`` was compiled (``compile_s``, ``compiler``, ``source_lines``)."""
-    try:
-        return json.loads(binary.with_suffix(".json").read_text())
-    except (OSError, ValueError):
-        return {}
+    (period, chunk), binary, compile_s = jit.compiled(period, chunk)
+    return Engine(period, chunk, lay, guid, binary, compile_s, time.perf_counter() - t0 - compile_s)
 
 
 # -- running -------------------------------------------------------------------------------------------
@@ -429,7 +361,7 @@ def run(eng: Engine, exo: Any, x0: np.ndarray, ctrl: np.ndarray, glog: np.ndarra
     lay = eng.layout
     n, nv = lay.n, lay.nv
     n_g = exo.uav_error.shape[0]
-    single, chunk = _Call(eng.period), _Call(eng.chunk)
+    single, chunk = eng.calls()
     state = initial_vector(eng, x0)
     d_off, u_off, c_off, p_off = lay.offsets()
     block = CHUNK * 32

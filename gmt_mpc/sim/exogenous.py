@@ -16,6 +16,7 @@ import numpy as np
 from ..build import terrain
 from ..config import Channel, Scenario, Sensors, TerrainConfig
 from ..models.target import TargetModel
+from . import jit
 
 
 @dataclass(frozen=True)
@@ -41,10 +42,16 @@ class Exogenous:
     accel_error: np.ndarray
 
 
+#: Rows of the target map per call (fixed, so that one compiled map serves every duration).
+TARGET_ROWS = 4096
+
+
 @functools.lru_cache(maxsize=8)
 def _target_map(terrain_config: TerrainConfig, size: int) -> ca.Function:
-    """The target's full state (eq. 8 on the terrain) mapped over ``size`` rows, built once per terrain."""
-    return TargetModel(terrain(replace(Scenario(), terrain=terrain_config))).full_state.map(size)
+    """The target's full state (eq. 8 on the terrain) mapped over ``size`` rows, built (and compiled, where
+    a C compiler is present: :mod:`gmt_mpc.sim.jit`) once per terrain."""
+    mapped = TargetModel(terrain(replace(Scenario(), terrain=terrain_config))).full_state.map(size)
+    return jit.compiled(mapped)[0][0]
 
 
 def _columns(mapped: ca.Function, *rows: np.ndarray) -> list[np.ndarray]:
@@ -123,7 +130,7 @@ def generate(scenario: Scenario) -> Exogenous:
     vel = planar[0, [1, 3]] + np.vstack([np.zeros(2), np.cumsum(accel[:-1] * h, axis=0)])
     pos = planar[0, [0, 2]] + np.vstack([np.zeros(2), np.cumsum(vel[:-1] * h + 0.5 * accel[:-1] * h * h, axis=0)])
     planar[:, [0, 2]], planar[:, [1, 3]] = pos, vel
-    target, az = _columns(_target_map(scenario.terrain, min(4096, n_c + 1)), planar, accel)
+    target, az = _columns(_target_map(scenario.terrain, TARGET_ROWS), planar, accel)
     target_accel = np.column_stack([accel, az.ravel()])
     # Disturbances, held over each control step.
     d = scenario.disturbance
