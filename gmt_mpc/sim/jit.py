@@ -23,6 +23,10 @@ import casadi as ca
 
 from ..errors import SimulationError
 
+#: Compiler flags. ``-fno-math-errno`` lets sqrt be one instruction (the same correctly rounded result);
+#: nothing that reassociates or fuses floating-point operations, so the results stay the Python engine's.
+FLAGS = ("-O2", "-fno-math-errno")
+
 
 def cache_dir() -> Path:
     """Where compiled graphs are kept: ``$GMT_MPC_CACHE``, else ``$XDG_CACHE_HOME/gmt-mpc`` (``~/.cache``)."""
@@ -58,7 +62,7 @@ def compile_source(source: str, cc: str) -> tuple[Path, float]:
     The file name is a hash of the source and of the compiler, so any change to the graph is a new binary.
     Written atomically: a library is complete or absent.
     """
-    digest = hashlib.sha256(f"{cc}\n{source}".encode()).hexdigest()[:24]
+    digest = hashlib.sha256(f"{cc} {' '.join(FLAGS)}\n{source}".encode()).hexdigest()[:24]
     out = cache_dir() / f"gmt_period_{digest}.so"
     if out.exists():
         return out, 0.0
@@ -68,13 +72,14 @@ def compile_source(source: str, cc: str) -> tuple[Path, float]:
         c_file = Path(tmp) / "gmt_period.c"
         c_file.write_text(source)
         lib = Path(tmp) / "lib.so"
-        cmd = [cc, "-O2", "-shared", "-fPIC", "-o", str(lib), str(c_file), "-lm"]
+        cmd = [cc, *FLAGS, "-shared", "-fPIC", "-o", str(lib), str(c_file), "-lm"]
         proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
         if proc.returncode != 0:
             raise SimulationError(f"compiling the period graph with {cc} failed: {proc.stderr.strip()[:500]}")
         secs = time.perf_counter() - t0
         record = Path(tmp) / "record.json"
-        record.write_text(json.dumps({"compile_s": secs, "compiler": cc, "source_lines": source.count("\n")}))
+        record.write_text(json.dumps({"compile_s": secs, "compiler": " ".join([cc, *FLAGS]),
+                                      "source_lines": source.count("\n")}))
         os.replace(record, out.with_suffix(".json"))
         os.replace(lib, out)
     return out, secs
