@@ -5,17 +5,14 @@ definitions the Python engine runs on floats: eq. 10, 9, 20/29, z_0, the referen
 the input bounds, eq. 52 and anti-windup), each loop's MPC with §4.2's decision rule, and the inner loop
 (:func:`~gmt_mpc.sim.inner.period_function`), then the divergence test.
 
-**The QP inside.** Each loop's eq. (50) is solved in the graph by the exact solver's own enumeration
-(:mod:`gmt_mpc.qp.exact`, "explicit MPC"): for every candidate active set the KKT system gives the
-multipliers and the slacks of the other rows as linear maps of the parameter; the candidate whose worst
-(scaled) value is largest is taken, and it is the optimum when that value is >= -TOL. The candidates,
-their maps and the scaling are read from the :class:`~gmt_mpc.qp.exact.ExactSolver` of the same QP, so the
-graph picks what the exact solver picks. The enumeration sits behind a ``Function.conditional``: it is
-evaluated only on the steps where the closed form breaks a bound. When no candidate holds (the QP has no
-feasible point, the soft phase is needed) or the solver uses its NNLS method (too many candidates to
-enumerate), the graph raises a flag; Python then solves that loop's QP with the exact solver
-(:class:`~gmt_mpc.mpc.ConstrainedMPC`) and evaluates the period again with that command given
-(``override``). Those steps are counted (:attr:`SimResult.python_qp_steps`).
+**The QP inside.** Each loop's eq. (50) is solved in the graph by explicit MPC over every critical region
+of the QP (:func:`_enumeration`): the regions are built by the :class:`~gmt_mpc.qp.exact.ExactSolver` of
+the same QP (its KKT maps, scaled checks and tolerance), so a region the graph takes is one the exact
+solver accepts. The enumeration sits behind a ``Function.conditional``: it is evaluated only on the steps
+where the closed form breaks a bound. When no region holds (the QP has no feasible point, the soft phase
+is needed) or the QP has too many regions to enumerate, the graph raises a flag; Python then solves that
+loop's QP with the exact solver (:class:`~gmt_mpc.mpc.ConstrainedMPC`) and evaluates the period again with
+that command given (``override``). Those steps are counted (:attr:`SimResult.python_qp_steps`).
 
 **Periods in chunks.** :data:`CHUNK` periods run in one call (``mapaccum``); a chunk stops being used at
 the first period that raised a flag (an unresolved QP, or a divergence), which is then evaluated alone.
@@ -30,6 +27,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, replace
+from itertools import combinations
 from pathlib import Path
 from typing import Any
 
@@ -50,6 +48,8 @@ from .inner import period_function
 from .record import GUIDANCE_COLUMNS, status_code
 from .vehicle import VehicleGuidance
 
+#: Most critical regions put in the graph; a larger QP goes to Python on every step that needs it.
+MAX_REGIONS = 4096
 #: Periods per chunk call.
 CHUNK = 32
 #: The loops in the order they are solved (the altitude loop's bounds depend on the x-y commands).
@@ -72,32 +72,38 @@ def supports(scenario: Scenario) -> bool:
 
 # -- the QP of one loop, in the graph ------------------------------------------------------------------
 def _enumeration(loop: ConstrainedMPC) -> ca.Function:
-    """``p -> (e_a(k), ok)``: the exact solver's enumeration of ``loop``'s QP, first move only.
+    """``p -> (e_a(k), ok)``: every critical region of ``loop``'s QP, first move only (explicit MPC).
 
-    ``ok`` is 0 when the QP needs the soft phase (no candidate holds, or a row with no input in it is
-    broken), or when the solver does not enumerate (too many candidates).
+    The regions are the exact solver's own (:meth:`ExactSolver._build <gmt_mpc.qp.exact.ExactSolver>`: the
+    KKT maps of an active set, its checks scaled row by row, an active hard bound's value copied), one
+    per set of at most ``n`` kept rows. The region whose worst check is largest is taken (numpy's argmax:
+    the first); for a strictly convex QP it is the optimum when that check is >= -TOL, the exact solver's
+    own test. ``e_a`` is then clipped into its hard bounds, as the solver does. ``ok`` is 0 when the QP
+    needs the soft phase (no region holds, or a row with no input in it is broken) or has more than
+    :data:`MAX_REGIONS` regions.
     """
     solver = loop.exact
     p = ca.MX.sym("p", loop.qp.B_q.shape[1])
-    if getattr(solver, "method", None) != "enumeration":
+    kept, n = solver.kept.tolist(), solver.qp.H.shape[0]
+    sets = [s for size in range(min(n, len(kept)) + 1) for s in combinations(kept, size)]
+    regions = [r for r in (solver._build(s) for s in sets) if r is not None] if len(sets) <= MAX_REGIONS else []
+    if not regions:
         return ca.Function("qp_python", [p], [ca.MX(np.nan), ca.MX(0.0)])
-    # The exact solver's candidate maps (ExactSolver._build_enumeration), read, not rebuilt.
-    ncand, nk = solver._ncand, solver._nk
-    u_first = ca.mtimes(ca.DM(np.array(solver._u_maps)[:, 0, :]), p)  # each candidate's e_a(k)
-    if nk:
-        vals = ca.reshape(ca.mtimes(ca.DM(solver._checks), p), nk, ncand)
-        v = ca.SX.sym("v", nk)
-        worst = ca.Function("worst", [v], [ca.mmin(v)]).map(ncand)(vals)
+    nc, ncand = len(kept), len(regions)
+    u_first = ca.mtimes(ca.DM(np.array([r.maps[nc] for r in regions])), p)  # each region's e_a(k)
+    if nc:
+        checks = np.vstack([r.maps[:nc] for r in regions])
+        vals = ca.reshape(ca.mtimes(ca.DM(checks), p), nc, ncand)
+        v = ca.SX.sym("v", nc)
+        worst = ca.transpose(ca.Function("worst", [v], [ca.mmin(v)]).map(ncand)(vals))
     else:
-        worst = ca.MX.zeros(1, ncand)
+        worst = ca.MX.zeros(ncand)
     w, u = ca.SX.sym("w", ncand), ca.SX.sym("u", ncand)
     best, pick = w[0], u[0]
     for c in range(1, ncand):  # numpy's argmax: the first largest
         better = w[c] > best
         best, pick = ca.if_else(better, w[c], best), ca.if_else(better, u[c], pick)
-    choose = ca.Function("argmax", [w, u], [best, pick])
-    best, e_a = choose(ca.transpose(worst), u_first)
-    # ExactSolver._clip: the first move inside its hard simple bounds exactly.
+    best, e_a = ca.Function("argmax", [w, u], [best, pick])(worst, u_first)
     for vars_, maps, op in ((solver._upper_vars, solver._upper_map, ca.fmin),
                             (solver._lower_vars, solver._lower_map, ca.fmax)):
         for var, row in zip(np.asarray(vars_).tolist(), np.atleast_2d(maps), strict=False):
@@ -105,8 +111,8 @@ def _enumeration(loop: ConstrainedMPC) -> ca.Function:
                 e_a = op(e_a, ca.mtimes(ca.DM(row[None, :]), p))
     ok = best >= -TOL
     if solver.dropped.size:
-        ok = ca.logic_and(ok, ca.mmax(ca.mtimes(ca.DM(solver._dropped_violation), p)) <= 0.0)
-    return ca.Function("qp_enumeration", [p], [e_a, ok])
+        ok = ca.logic_and(ok, ca.mmax(ca.mtimes(ca.DM(solver._dropped_map), p)) <= 0.0)
+    return ca.Function("qp_regions", [p], [e_a, ok])
 
 
 def _loop_function(loop: ConstrainedMPC, name: str) -> ca.Function:
