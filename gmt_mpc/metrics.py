@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 import platform
 from importlib import metadata
@@ -118,6 +119,12 @@ def summarise(result: SimResult) -> dict[str, Any]:
 
 def versions() -> dict[str, str]:
     """Versions of gmt-mpc, Python and the numerical packages a result depends on."""
+    return dict(_versions())
+
+
+@functools.cache
+def _versions() -> dict[str, str]:
+    """:func:`versions`, looked up once per process (reading package metadata costs ~15 ms)."""
     out = {"gmt_mpc": __version__, "python": platform.python_version()}
     for pkg in ("casadi", "numpy", "scipy", "qpsolvers", "osqp"):
         try:
@@ -127,6 +134,7 @@ def versions() -> dict[str, str]:
     return out
 
 
+@functools.cache
 def backend_version(name: str) -> str:
     """Version of the package behind a QP backend name."""
     from .qp.qpsolvers_backend import PACKAGES

@@ -28,12 +28,13 @@ def read(source: str | Path) -> dict[str, Any]:
     """The raw TOML dict of a bundled scenario name or a file path."""
     path = Path(source)
     if isinstance(source, str) and not source.endswith(".toml") and not path.exists():
-        names = bundled()
-        if source not in names:
+        entry = resources.files("gmt_mpc.scenarios").joinpath(f"{source}.toml")
+        if "/" in source or not entry.is_file():  # the names are read only for the message
+            names = bundled()
             near = difflib.get_close_matches(source, names, n=1)
             hint = f" (did you mean {near[0]!r}?)" if near else ""
             raise ConfigError(f"unknown scenario {source!r}{hint}; bundled: {', '.join(names)}")
-        text = resources.files("gmt_mpc.scenarios").joinpath(f"{source}.toml").read_text(encoding="utf-8")
+        text = entry.read_text(encoding="utf-8")
         where = f"scenario {source!r}"
     else:
         try:

@@ -296,16 +296,23 @@ class _Call:
 
     def point(self, i: int, a: np.ndarray) -> None:
         """Read input ``i`` from ``a`` (C-contiguous, the input's size) from now on."""
-        self._buf.set_arg(i, memoryview(a.reshape(-1)))
+        self._buf.set_arg(i, _memory(a))
 
     def point_res(self, i: int, a: np.ndarray) -> None:
         """Write output ``i`` into ``a`` (C-contiguous, the output's size) from now on."""
-        self._buf.set_res(i, memoryview(a.reshape(-1)))
+        self._buf.set_res(i, _memory(a))
 
     def __call__(self) -> None:
         self._eval()
         if self._buf.ret() != 0:
             raise SimulationError(f"the compiled period failed to evaluate (CasADi code {self._buf.ret()})")
+
+
+def _memory(a: np.ndarray) -> memoryview:
+    """``a``'s own memory (never a copy: the Function keeps only the pointer)."""
+    if not a.flags["C_CONTIGUOUS"]:
+        raise SimulationError("internal error: a buffer of the compiled period is not C-contiguous")
+    return memoryview(a.reshape(-1))
 
 
 class _Inputs:
@@ -318,7 +325,8 @@ class _Inputs:
         j = np.minimum(np.arange(j0, j0 + size), n_g - 1)
         k0 = j * n
         k1 = np.minimum(k0 + n, n_c)
-        steps = np.minimum(np.arange(j0 * n, (j0 + size) * n), n_c - 1)
+        a, b = j0 * n, (j0 + size) * n
+        steps = slice(a, b) if b <= n_c else np.minimum(np.arange(a, b), n_c - 1)  # a view unless padded
         self.head = np.ascontiguousarray(np.concatenate(
             [exo.t[k0, None], exo.target[k0], exo.target_accel[k0], exo.uav_error[j], exo.mt_error[j],
              exo.accel_error[j]], axis=1))

@@ -135,7 +135,10 @@ def generate(scenario: Scenario) -> Exogenous:
     # Disturbances, held over each control step.
     d = scenario.disturbance
     tc = t[:-1]
-    w = np.column_stack([_channel(getattr(d, k), tc) for k in ("z", "x", "y", "phi", "theta", "psi")])
+    w = np.zeros((tc.size, 6))
+    for i, k in enumerate(("z", "x", "y", "phi", "theta", "psi")):
+        if getattr(d, k).amplitude != 0.0:
+            w[:, i] = _channel(getattr(d, k), tc)
     # Sensors, drawn in a fixed order from one generator.
     rng = np.random.default_rng(scenario.seed)
     s = scenario.sensors

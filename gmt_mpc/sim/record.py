@@ -70,7 +70,9 @@ class VehicleLog:
     def qp_outcomes(self, loop: str) -> dict[QPStatus, int]:
         """How many guidance steps of ``loop`` ("z", "x", "y") had each QP outcome."""
         codes = self.guidance_column(STATUS_COLUMN[loop])
-        return {s: int(np.sum(codes == s.code)) for s in QPStatus}
+        known = codes[(codes >= 0) & (codes < len(QPStatus))].astype(np.intp)  # codes are whole numbers
+        counts = np.bincount(known, minlength=len(QPStatus)).tolist()
+        return {s: counts[s.code] for s in QPStatus}
 
 
 @dataclass
