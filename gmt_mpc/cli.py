@@ -18,7 +18,8 @@ from .errors import ConfigError, GmtMpcError
 
 EXIT_OK, EXIT_DIVERGED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 #: The flag that sets each library parameter that messages name (the library never names a flag).
-FLAGS = {"overrides": "--set", "grid": "--grid", "seeds": "--seeds", "out": "--out", "dask": "--dask"}
+FLAGS = {"overrides": "--set", "grid": "--grid", "seeds": "--seeds", "out": "--out", "dask": "--dask",
+         "engine": "--engine"}
 #: A parameter name at the start of a message (or of a message it wraps), or ``pass <switch>=True``.
 _PARAMETER = re.compile(rf"(?:^|(?<=: ))({'|'.join(FLAGS)})(?=[ :])|pass (resume|force)=True")
 
@@ -110,9 +111,10 @@ def _load(args: argparse.Namespace) -> config.Scenario:
 
 def _run(args: argparse.Namespace) -> int:
     from .output import run_folder, write_run
-    from .sim.loop import simulate
+    from .sim.loop import choose_engine, simulate
 
     scenario = _load(args)
+    choose_engine(scenario, args.engine)  # before the folder is made
     folder, note = run_folder(args.out, scenario, args.force)
     if note and not args.quiet:
         print(f"note: {_flags(note)}", file=sys.stderr)

@@ -192,3 +192,19 @@ def test_compiled_binary_agrees(monkeypatch):
     monkeypatch.setitem(compiled._ENGINES, compiled.graph_key(sc), eng)
     a, b = simulate(sc, progress=False, engine="compiled"), simulate(sc, progress=False, engine="python")
     assert_same_run(a, b)
+
+
+def test_cli_engine_flag(tmp_path, capsys):
+    from gmt_mpc import cli
+
+    out = tmp_path / "run"
+    assert cli.main(["run", "--set", "duration_s=2", "--engine", "python", "--no-plots", "--quiet",
+                     "--out", str(out)]) == 0
+    import json
+
+    assert json.loads((out / "summary.json").read_text())["engine"] == "python"
+    code = cli.main(["run", "--set", "duration_s=2", "--engine", "compiled", "--qp-solver", "osqp", "--quiet",
+                     "--out", str(tmp_path / "bad")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and err[-1].startswith("gmt-mpc: error: --engine ('compiled') needs")
+    assert not (tmp_path / "bad").exists()
