@@ -101,7 +101,7 @@ def summarise(result: SimResult) -> dict[str, Any]:
         "seed": sc.seed,
         "duration_s": sc.duration_s,
         "simulated_s": simulated,
-        "complete": result.steps == result.exo.w.shape[0],
+        "complete": result.steps == result.exo.n_c,
         "interrupted": result.interrupted,
         "diverged_at_s": result.diverged_at_s,
         "diverged_vehicle": result.diverged_vehicle,

@@ -321,18 +321,20 @@ class _Inputs:
     a short period)."""
 
     def __init__(self, exo: Any, n: int, j0: int, size: int) -> None:
-        n_c, n_g = exo.w.shape[0], exo.uav_error.shape[0]
+        n_c, n_g = exo.n_c, exo.uav_error.shape[0]
         j = np.minimum(np.arange(j0, j0 + size), n_g - 1)
         k0 = j * n
         k1 = np.minimum(k0 + n, n_c)
         a, b = j0 * n, (j0 + size) * n
-        steps = slice(a, b) if b <= n_c else np.minimum(np.arange(a, b), n_c - 1)  # a view unless padded
+        rows = exo.rows(min(a, n_c), min(b, n_c))
+        # rows of the block, relative to its start; a view unless padded past the run's end
+        steps = slice(0, b - a) if b <= n_c else np.minimum(np.arange(a, b), n_c - 1) - rows.k0
         self.head = np.ascontiguousarray(np.concatenate(
-            [exo.t[k0, None], exo.target[k0], exo.target_accel[k0], exo.uav_error[j], exo.mt_error[j],
-             exo.accel_error[j]], axis=1))
-        self.w = exo.w[steps]
-        self.tp = np.ascontiguousarray(exo.target[steps][:, [X, Y, Z]])
-        self.end = np.ascontiguousarray(exo.target[k1][:, [X, Y, Z]])
+            [rows.t[k0 - rows.k0, None], rows.target[k0 - rows.k0], rows.target_accel[k0 - rows.k0],
+             exo.uav_error[j], exo.mt_error[j], exo.accel_error[j]], axis=1))
+        self.w = rows.w[steps]
+        self.tp = np.ascontiguousarray(rows.target[steps][:, [X, Y, Z]])
+        self.end = np.ascontiguousarray(rows.target[k1 - rows.k0][:, [X, Y, Z]])
         self.j0, self.n = j0, n
 
     def point(self, call: _Call, j: int, count: int) -> None:

@@ -18,10 +18,30 @@ from ..config import Channel, Scenario, Sensors, TerrainConfig
 from ..models.target import TargetModel
 from . import jit
 
+#: Control steps per block of the control-rate sequences (about 5.5 minutes at 100 Hz).
+BLOCK_STEPS = 32768
+
+
+@dataclass(frozen=True)
+class Rows:
+    """The control-rate sequences of steps ``k0 .. k1`` (``t``, ``target``, ``target_accel``: ``k1 - k0 + 1``
+    rows, the end included) and ``k0 .. k1 - 1`` (``w``)."""
+
+    k0: int
+    t: np.ndarray
+    target: np.ndarray
+    target_accel: np.ndarray
+    w: np.ndarray
+
 
 @dataclass(frozen=True)
 class Exogenous:
     """Sequences on the control grid (``n_c`` steps) and the guidance grid (``n_g`` steps).
+
+    The guidance-rate sequences are arrays; the control-rate ones are computed block by block
+    (:meth:`rows`, :data:`BLOCK_STEPS`), so that a long run holds one block at a time. The attributes
+    ``t``, ``target``, ``target_accel`` and ``w`` give a whole sequence (built on first use), equal bit
+    for bit to the blocks.
 
     Attributes
     ----------
@@ -33,13 +53,48 @@ class Exogenous:
     accel_error : (n_g, 3) target acceleration estimate errors ``(x, y, z)``, m/s^2
     """
 
-    t: np.ndarray
-    target: np.ndarray
-    target_accel: np.ndarray
-    w: np.ndarray
+    n_c: int  #: control steps
     uav_error: np.ndarray
     mt_error: np.ndarray
     accel_error: np.ndarray
+    _source: _ControlSource
+
+    def rows(self, k0: int, k1: int) -> Rows:
+        """The control-rate sequences of steps ``k0 .. k1`` (``0 <= k0 <= k1 <= n_c``)."""
+        first, last = k0 // BLOCK_STEPS, min(k1 // BLOCK_STEPS, self._source.blocks - 1)
+        parts = [self._source.block(b) for b in range(first, last + 1)]
+        base = first * BLOCK_STEPS
+
+        def cut(name: str, end: int) -> np.ndarray:
+            arrays = [getattr(p, name)[: (BLOCK_STEPS if i < len(parts) - 1 else None)] for i, p in enumerate(parts)]
+            whole = arrays[0] if len(arrays) == 1 else np.concatenate(arrays)
+            return whole[k0 - base:end - base]
+
+        return Rows(k0, cut("t", k1 + 1), cut("target", k1 + 1), cut("target_accel", k1 + 1), cut("w", k1))
+
+    @functools.cached_property
+    def _all(self) -> Rows:
+        return self.rows(0, self.n_c)
+
+    @property
+    def t(self) -> np.ndarray:
+        """Control-step times, ``(n_c + 1,)``, s."""
+        return np.arange(self.n_c + 1) * self._source.h
+
+    @property
+    def target(self) -> np.ndarray:
+        """True target state ``[z, dz, x, dx, y, dy]``, ``(n_c + 1, 6)``."""
+        return self._all.target
+
+    @property
+    def target_accel(self) -> np.ndarray:
+        """True target acceleration ``[a_x, a_y, a_z]``, ``(n_c + 1, 3)``."""
+        return self._all.target_accel
+
+    @property
+    def w(self) -> np.ndarray:
+        """Disturbances held over each control step, ``(n_c, 6)``."""
+        return self._all.w
 
 
 #: Rows of the target map per call (fixed, so that one compiled map serves every duration).
@@ -108,37 +163,75 @@ def _accel_errors(rng: np.random.Generator, sensors: Sensors, t_g: np.ndarray) -
     return np.zeros((t_g.size, 3))
 
 
+class _ControlSource:
+    """The control-rate sequences of a scenario, block by block, each block computed when asked for (the
+    last two are kept). The target's double integrator is summed in order from the start, so the block-wise
+    sums are the whole-run ones bit for bit; the sums at each block's start are found once, up front."""
+
+    def __init__(self, scenario: Scenario, n_c: int) -> None:
+        self.h = 1.0 / scenario.rates.control_hz
+        self.n_c = n_c
+        self.blocks = n_c // BLOCK_STEPS + 1  # the last one holds step n_c (the target's final row)
+        tgt = scenario.target
+        self.starts = np.array([seg.start_s - 1e-12 for seg in tgt.segments])
+        self.table = [seg.accel_mps2 for seg in tgt.segments]
+        self.pos0 = np.array([tgt.position_m[0], tgt.position_m[1]], dtype=float)
+        self.vel0 = np.array([tgt.velocity_mps[0], tgt.velocity_mps[1]], dtype=float)
+        self.terrain = scenario.terrain
+        self.disturbance = scenario.disturbance
+        self.sums: list[tuple[np.ndarray, np.ndarray]] = [(np.zeros(2), np.zeros(2))]
+        self._cache: dict[int, Rows] = {}
+        for b in range(self.blocks - 1):  # the running sums at each block's start
+            self.sums.append(self._planar(b)[3])
+
+    def _accel(self, t: np.ndarray) -> np.ndarray:
+        accel = np.zeros((t.size, 2))
+        if self.starts.size and np.all(np.diff(self.starts) >= 0):  # each step's segment by bisection
+            accel[:] = np.vstack([np.zeros(2), self.table])[np.searchsorted(self.starts, t, side="right")]
+        else:  # later segments win where they overlap
+            for start, acc in zip(self.starts, self.table, strict=True):
+                accel[t >= start] = acc
+        return accel
+
+    def _planar(self, b: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple[np.ndarray, np.ndarray]]:
+        """Times, ``[x, dx, y, dy]`` and accelerations of block ``b``'s rows, and the sums at the next block."""
+        h = self.h
+        k0 = b * BLOCK_STEPS
+        k1 = min(k0 + BLOCK_STEPS, self.n_c)
+        t = np.arange(k0, k1 + 1) * h
+        accel = self._accel(t)
+        s_vel, s_pos = self.sums[b]
+        # Exact double integrator, acceleration sampled at the start of each control step.
+        sv = np.cumsum(np.vstack([s_vel, accel[:-1] * h]), axis=0)
+        vel = self.vel0 + sv
+        sp = np.cumsum(np.vstack([s_pos, vel[:-1] * h + 0.5 * accel[:-1] * h * h]), axis=0)
+        planar = np.empty((t.size, 4))
+        planar[:, [0, 2]], planar[:, [1, 3]] = self.pos0 + sp, vel
+        nxt = (sv[BLOCK_STEPS], sp[BLOCK_STEPS]) if sv.shape[0] > BLOCK_STEPS else (sv[-1], sp[-1])
+        return t, planar, accel, nxt
+
+    def block(self, b: int) -> Rows:
+        """Block ``b``: steps ``b * BLOCK_STEPS`` to the next block's first (included)."""
+        if b not in self._cache:
+            t, planar, accel, _ = self._planar(b)
+            target, az = _columns(_target_map(self.terrain, TARGET_ROWS), planar, accel)
+            tc = t[:-1]
+            w = np.zeros((tc.size, 6))  # disturbances, held over each control step
+            for i, k in enumerate(("z", "x", "y", "phi", "theta", "psi")):
+                if getattr(self.disturbance, k).amplitude != 0.0:
+                    w[:, i] = _channel(getattr(self.disturbance, k), tc)
+            if len(self._cache) >= 2:
+                self._cache.pop(next(iter(self._cache)))
+            self._cache[b] = Rows(b * BLOCK_STEPS, t, target, np.column_stack([accel, az.ravel()]), w)
+        return self._cache[b]
+
+
 def generate(scenario: Scenario) -> Exogenous:
     """Draw the run's exogenous sequences (deterministic for a given scenario and seed)."""
     rates = scenario.rates
     h = 1.0 / rates.control_hz
     n_c = round(scenario.duration_s * rates.control_hz)
     n_g = -(-n_c // rates.steps_per_guidance)
-    t = np.arange(n_c + 1) * h
-    # Target: exact double integrator, acceleration sampled at the start of each control step.
-    tgt = scenario.target
-    accel = np.zeros((n_c + 1, 2))
-    starts = np.array([seg.start_s - 1e-12 for seg in tgt.segments])
-    if starts.size and np.all(np.diff(starts) >= 0):  # the usual case: each step's segment by bisection
-        table = np.vstack([np.zeros(2), [seg.accel_mps2 for seg in tgt.segments]])
-        accel[:] = table[np.searchsorted(starts, t, side="right")]
-    else:  # later segments win where they overlap
-        for seg in tgt.segments:
-            accel[t >= seg.start_s - 1e-12] = seg.accel_mps2
-    planar = np.zeros((n_c + 1, 4))
-    planar[0] = [tgt.position_m[0], tgt.velocity_mps[0], tgt.position_m[1], tgt.velocity_mps[1]]
-    vel = planar[0, [1, 3]] + np.vstack([np.zeros(2), np.cumsum(accel[:-1] * h, axis=0)])
-    pos = planar[0, [0, 2]] + np.vstack([np.zeros(2), np.cumsum(vel[:-1] * h + 0.5 * accel[:-1] * h * h, axis=0)])
-    planar[:, [0, 2]], planar[:, [1, 3]] = pos, vel
-    target, az = _columns(_target_map(scenario.terrain, TARGET_ROWS), planar, accel)
-    target_accel = np.column_stack([accel, az.ravel()])
-    # Disturbances, held over each control step.
-    d = scenario.disturbance
-    tc = t[:-1]
-    w = np.zeros((tc.size, 6))
-    for i, k in enumerate(("z", "x", "y", "phi", "theta", "psi")):
-        if getattr(d, k).amplitude != 0.0:
-            w[:, i] = _channel(getattr(d, k), tc)
     # Sensors, drawn in a fixed order from one generator.
     rng = np.random.default_rng(scenario.seed)
     s = scenario.sensors
@@ -150,5 +243,5 @@ def generate(scenario: Scenario) -> Exogenous:
         lost = rng.random(n_g) < s.dropout_probability
         uav_error[lost] = np.nan
         mt_error[lost] = np.nan
-    return Exogenous(t=t, target=target, target_accel=target_accel, w=w, uav_error=uav_error,
-                     mt_error=mt_error, accel_error=accel_error)
+    return Exogenous(n_c=n_c, uav_error=uav_error, mt_error=mt_error, accel_error=accel_error,
+                     _source=_ControlSource(scenario, n_c))

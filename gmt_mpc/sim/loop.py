@@ -81,10 +81,11 @@ def simulate(scenario: Scenario, progress: bool | None = None, engine: str | Non
     exo = generate(scenario)
     names = list(scenario.vehicles)
     nv = len(names)
-    n_c = exo.w.shape[0]
+    n_c = exo.n_c
     n_g = exo.uav_error.shape[0]
     periods = compiled.padded_periods(n_g) if name == "compiled" else n_g  # room for whole chunks
     n = scenario.rates.steps_per_guidance
+    h = 1.0 / scenario.rates.control_hz  # exo.t[k] is k * h
     ctrl = np.empty((nv, max(n_c, periods * n), len(CONTROL_COLUMNS)))  # every row up to the end is written
     glog = np.empty((nv, periods, len(GUIDANCE_COLUMNS)))
     x0 = np.array([*scenario.initial.xi, *scenario.initial.eta], dtype=float)
@@ -109,7 +110,7 @@ def simulate(scenario: Scenario, progress: bool | None = None, engine: str | Non
     except KeyboardInterrupt:
         result.interrupted = True
         done = min(outcome.periods * n, n_c)
-        result.notes.append(f"interrupted at t = {exo.t[done]:.2f} s; logs kept up to there")
+        result.notes.append(f"interrupted at t = {done * h:.2f} s; logs kept up to there")
     finally:
         result.sim_wall_s = time.perf_counter() - t_start
         if bar is not None:
@@ -117,9 +118,9 @@ def simulate(scenario: Scenario, progress: bool | None = None, engine: str | Non
     done = min(outcome.periods * n, n_c)
     if outcome.diverged:
         bad = [names[v] for v in outcome.diverged]
-        result.diverged_at_s = float(exo.t[done])
+        result.diverged_at_s = float(done * h)
         result.diverged_vehicle = bad[0]
-        result.notes.append(f"{', '.join(bad)} diverged at t = {exo.t[done]:.2f} s; the run stopped there")
+        result.notes.append(f"{', '.join(bad)} diverged at t = {done * h:.2f} s; the run stopped there")
     result.steps = done
     result.python_qp_steps = outcome.python_qp_steps
     result.vehicles = {v: VehicleLog(ctrl[i, :done], glog[i, :outcome.periods]) for i, v in enumerate(names)}
@@ -132,7 +133,7 @@ def _run_python(scenario: Scenario, guid: list[VehicleGuidance], engine: str, ex
     """The Python engines: guidance step by step in Python, the inner loop per period."""
     nv = len(guid)
     n = scenario.rates.steps_per_guidance
-    n_c = exo.w.shape[0]
+    n_c = exo.n_c
     n_g = exo.uav_error.shape[0]
     if engine == "python":
         period = period_function(scenario, scenario.quadrotor)
@@ -141,21 +142,26 @@ def _run_python(scenario: Scenario, guid: list[VehicleGuidance], engine: str, ex
         io = _ReferenceBuffers(ReferencePeriod(scenario, scenario.quadrotor), nv, n)
     io.x[:] = x0
     io.s[:] = initial_state((x0[PHI], x0[THETA], x0[PSI]))
+    window = 1024  # periods of control-rate sequences at a time
+    rows = exo.rows(0, 0)
     for j in range(n_g):
         k0 = j * n
         k1 = min(k0 + n, n_c)
-        t = exo.t[k0]
+        if k1 > rows.k0 + rows.w.shape[0]:
+            rows = exo.rows(k0, min(k0 + window * n, n_c))
+        a, b = k0 - rows.k0, k1 - rows.k0
+        t = rows.t[a]
         for v in range(nv):
-            io.cmd[v, :3] = guid[v].step(t, io.x[v], exo.target[k0], exo.target_accel[k0], exo.uav_error[j],
+            io.cmd[v, :3] = guid[v].step(t, io.x[v], rows.target[a], rows.target_accel[a], exo.uav_error[j],
                                          exo.mt_error[j], exo.accel_error[j], glog[v, j])
-        io.w[:] = _pad(exo.w[k0:k1], n)
-        io.tp[:] = _pad(exo.target[k0:k1][:, [X, Y, Z]], n)
+        io.w[:] = _pad(rows.w[a:b], n)
+        io.tp[:] = _pad(rows.target[a:b][:, [X, Y, Z]], n)
         io.evaluate()
         ctrl[:, k0:k1] = io.log[:, : k1 - k0]
         outcome.periods = j + 1
         if bar is not None and j % 25 == 0:
             bar.update(min(25, n_g - bar.n))
-        end = exo.target[k1]
+        end = rows.target[b]
         bad = [v for v in range(nv) if diverged(io.x[v], end[X], end[Y], end[Z])]
         if bad:
             outcome.diverged = bad
