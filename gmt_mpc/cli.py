@@ -14,12 +14,12 @@ from collections.abc import Sequence
 
 from . import __version__, config
 from .choices import ENGINES
-from .errors import ConfigError, GmtMpcError
+from .errors import ConfigError, GmtMpcError, ParameterError
 
 EXIT_OK, EXIT_DIVERGED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 #: The flag that sets each library parameter that messages name (the library never names a flag).
 FLAGS = {"overrides": "--set", "grid": "--grid", "seeds": "--seeds", "out": "--out", "dask": "--dask",
-         "engine": "--engine"}
+         "engine": "--engine", "log_rate_hz": "--log-rate"}
 #: A parameter name at the start of a message (or of a message it wraps), or ``pass <switch>=True``.
 _PARAMETER = re.compile(rf"(?:^|(?<=: ))({'|'.join(FLAGS)})(?=[ :])|pass (resume|force)=True")
 
@@ -50,6 +50,11 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--out", help="output folder (default: runs/<scenario>-seed<seed>)")
     run.add_argument("--seed", type=int, help="random seed of the sensor errors")
     run.add_argument("--qp-solver", help="QP backend for the altitude constraint (eq. 50)")
+    run.add_argument("--log-rate", type=float, metavar="HZ",
+                     help="keep the control-rate log at HZ, a multiple of the guidance rate (default: every step)")
+    run.add_argument("--stream", action="store_true",
+                     help="write the full-rate logs to OUT/control.<vehicle>.npy, guidance.<vehicle>.npy as the run "
+                          "goes (memory stays flat with --log-rate; the files are valid after Ctrl-C)")
     run.add_argument("--engine", choices=("auto", *ENGINES), default="auto",
                      help="compiled: a guidance period per compiled call (exact QP solver only); python: guidance "
                           "in Python (any backend); stepwise: a slow check; auto (default): the fastest that fits")
@@ -111,14 +116,18 @@ def _load(args: argparse.Namespace) -> config.Scenario:
 
 def _run(args: argparse.Namespace) -> int:
     from .output import run_folder, write_run
-    from .sim.loop import choose_engine, simulate
+    from .sim.loop import choose_engine, log_stride, simulate
 
     scenario = _load(args)
     choose_engine(scenario, args.engine)  # before the folder is made
+    if scenario.rates.steps_per_guidance % log_stride(scenario, args.log_rate):  # the CSV needs each guidance step
+        raise ParameterError(f"log_rate_hz ({args.log_rate}) must be a multiple of rates.guidance_hz "
+                             f"({scenario.rates.guidance_hz})")
     folder, note = run_folder(args.out, scenario, args.force)
     if note and not args.quiet:
         print(f"note: {_flags(note)}", file=sys.stderr)
-    result = simulate(scenario, progress=None if not args.quiet else False, engine=args.engine)
+    result = simulate(scenario, progress=None if not args.quiet else False, engine=args.engine,
+                      log_rate_hz=args.log_rate, stream=folder if args.stream else None)
     summary = write_run(result, folder, plots=not args.no_plots)
     if not args.quiet:
         _print_summary(summary, folder)

@@ -67,12 +67,13 @@ def guidance_table(result: SimResult) -> tuple[list[str], np.ndarray]:
     n = result.scenario.rates.steps_per_guidance
     idx = np.arange(0, result.steps, n)
     cols = ["t", "target_x", "target_y", "target_z"]
-    parts = [result.exo.t[idx][:, None], result.exo.target[idx][:, [X, Y, Z]]]
+    parts = [result.exo.t[idx][:, None], result.exo.target_at(idx)[:, [X, Y, Z]]]
+    rows = result.logged(idx)  # the control-rate log may be kept at a lower rate (log_rate_hz)
     for name, log in result.vehicles.items():
         cols += [f"{name}.{s}" for s in STATE] + [f"{name}.{c}" for c in GUIDANCE_COLUMNS[1:]]
         cols.append(f"{name}.in_view")
-        state = np.column_stack([log.control_column(s)[idx] for s in STATE])
-        parts += [state, log.guidance[: idx.size, 1:], log.control_column("in_view")[idx][:, None]]
+        state = np.column_stack([log.control_column(s)[rows] for s in STATE])
+        parts += [state, log.guidance[: idx.size, 1:], log.control_column("in_view")[rows][:, None]]
     return cols, np.hstack(parts)
 
 
@@ -89,7 +90,7 @@ def write_run(result: SimResult, folder: Path, plots: bool = True) -> dict[str, 
     header = ",".join(cols)
     atomic_write(folder / "timeseries.csv",
             lambda p: np.savetxt(p, table, delimiter=",", header=header, comments="", fmt="%.10g"))
-    arrays: dict[str, np.ndarray] = {"t": result.t, "target": result.exo.target[: result.steps],
+    arrays: dict[str, np.ndarray] = {"t": result.t, "target": result.target,
                                      "control_rows": np.array(CONTROL_COLUMNS),
                                      "guidance_columns": np.array(GUIDANCE_COLUMNS)}
     for name, log in result.vehicles.items():
@@ -97,7 +98,8 @@ def write_run(result: SimResult, folder: Path, plots: bool = True) -> dict[str, 
         arrays[f"{name}.guidance"] = log.guidance
     atomic_write(folder / "timeseries.npz", lambda p: np.savez(p, **arrays))  # float logs barely compress
     summary = summarise(result)
-    summary["files"] = ["scenario.toml", "timeseries.csv", "timeseries.npz"]
+    summary["files"] = ["scenario.toml", "timeseries.csv", "timeseries.npz",
+                        *(p.name for p in result.streamed.values())]
     if plots:
         from .plots import save_figures
 

@@ -26,7 +26,7 @@ def _fig(rows: int = 1, cols: int = 1, height: float = 3.0, **kw: bool) -> tuple
 
 def _target(result: SimResult) -> np.ndarray:
     """True target positions ``[x, y, z]`` at the logged control steps."""
-    return result.exo.target[: result.steps][:, [X, Y, Z]]
+    return result.target[:, [X, Y, Z]]
 
 
 def trajectories_3d(result: SimResult) -> Figure:
@@ -136,7 +136,7 @@ def guidance_quantities(result: SimResult) -> Figure:
     name = "proposed" if "proposed" in result.vehicles else next(iter(result.vehicles))
     g = result.vehicles[name].guidance_column
     n = result.scenario.rates.steps_per_guidance
-    zmt = result.exo.target[: result.steps : n, Z][: g("t").size]
+    zmt = result.exo.target_at(np.arange(0, result.steps, n))[: g("t").size, Z]
     fig, (a, b) = _fig(2, 1, sharex=True)
     a.plot(g("t"), np.abs(g("e_x")), lw=0.8, label="|e_x|")
     a.plot(g("t"), np.abs(g("e_y")), lw=0.8, label="|e_y|")

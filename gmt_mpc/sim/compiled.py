@@ -45,7 +45,7 @@ from . import jit
 from . import vehicle as veh
 from .inner import initial_state as inner_initial_state
 from .inner import period_function
-from .record import GUIDANCE_COLUMNS, status_code
+from .record import GUIDANCE_COLUMNS, RunLogs, status_code
 from .vehicle import VehicleGuidance
 
 #: Most critical regions put in the graph; a larger QP goes to Python on every step that needs it.
@@ -362,18 +362,11 @@ def initial_vector(eng: Engine, x0: np.ndarray) -> np.ndarray:
     return np.tile(one, lay.nv)
 
 
-def padded_periods(n_g: int) -> int:
-    """Periods the log arrays must hold: a chunk, started at any period, writes past the run's end."""
-    return n_g + CHUNK
-
-
-def run(eng: Engine, exo: Any, x0: np.ndarray, ctrl: np.ndarray, glog: np.ndarray, qp_calls: list[list[np.ndarray]],
-        outcome: Outcome, bar: Any = None) -> None:
-    """Fill the logs period by period (in chunks); stops at a divergence. ``outcome`` is kept current, so
-    an interruption (Ctrl-C) leaves it saying how far the run got.
-
-    ``ctrl`` and ``glog`` are ``(nv, rows, columns)`` arrays with room for :func:`padded_periods` periods.
-    """
+def run(eng: Engine, exo: Any, x0: np.ndarray, logs: RunLogs, qp_calls: list[list[np.ndarray]], outcome: Outcome,
+        bar: Any = None) -> None:
+    """Fill the logs period by period (in chunks); stops at a divergence. ``outcome`` and ``logs`` are kept
+    current, so an interruption (Ctrl-C) leaves them saying how far the run got. ``logs`` must allow
+    :data:`CHUNK` periods of slack."""
     lay = eng.layout
     n, nv = lay.n, lay.nv
     n_g = exo.uav_error.shape[0]
@@ -394,11 +387,13 @@ def run(eng: Engine, exo: Any, x0: np.ndarray, ctrl: np.ndarray, glog: np.ndarra
             for i, v in zip(*np.nonzero(calls), strict=True):
                 qp_calls[v].append(par[i, v, :width[v]].copy())
         outcome.periods = j + m
+        logs.done(j + m)
 
     def logs_at(call: _Call, j: int, count: int) -> None:
+        c, g = logs.control(j, count), logs.guidance(j, count)
         for v in range(nv):
-            call.point_res(1 + v, ctrl[v, j * n:(j + count) * n])
-            call.point_res(1 + nv + v, glog[v, j:j + count])
+            call.point_res(1 + v, c[v])
+            call.point_res(1 + nv + v, g[v])
 
     j = 0
     while j < n_g:

@@ -72,6 +72,16 @@ class Exogenous:
 
         return Rows(k0, cut("t", k1 + 1), cut("target", k1 + 1), cut("target_accel", k1 + 1), cut("w", k1))
 
+    def target_at(self, steps: np.ndarray) -> np.ndarray:
+        """The true target state at the control steps ``steps`` (sorted), block by block."""
+        steps = np.asarray(steps, dtype=int)
+        out = np.empty((steps.size, 6))
+        for b in np.unique(steps // BLOCK_STEPS).tolist():
+            sel = (steps // BLOCK_STEPS) == b
+            block = self._source.block(min(b, self._source.blocks - 1))
+            out[sel] = block.target[steps[sel] - block.k0]
+        return out
+
     @functools.cached_property
     def _all(self) -> Rows:
         return self.rows(0, self.n_c)

@@ -20,6 +20,7 @@ from __future__ import annotations
 import sys
 import time
 import warnings
+from pathlib import Path
 from typing import Any
 
 import casadi as ca
@@ -34,11 +35,11 @@ from ..models.quadrotor import PHI, PSI, THETA, X, Y, Z
 from . import compiled
 from .exogenous import Exogenous, generate
 from .inner import FILTER_ORDER, ReferencePeriod, initial_state, period_function
-from .record import CONTROL_COLUMNS, GUIDANCE_COLUMNS, SimResult, VehicleLog
+from .record import CONTROL_COLUMNS, GUIDANCE_COLUMNS, RunLogs, SimResult, VehicleLog
 from .vehicle import VehicleGuidance, diverged
 
-__all__ = ["ENGINES", "GUIDANCE_COLUMNS", "SimResult", "VehicleGuidance", "VehicleLog", "choose_engine", "simulate",
-           "translational_mpc"]
+__all__ = ["ENGINES", "GUIDANCE_COLUMNS", "SimResult", "VehicleGuidance", "VehicleLog", "choose_engine", "log_stride",
+           "simulate", "translational_mpc"]
 
 def choose_engine(scenario: Scenario, engine: str | None = None) -> str:
     """The engine that runs ``scenario``: ``engine`` if given (checked), else the fastest that supports it.
@@ -57,7 +58,8 @@ def choose_engine(scenario: Scenario, engine: str | None = None) -> str:
     return name
 
 
-def simulate(scenario: Scenario, progress: bool | None = None, engine: str | None = None) -> SimResult:
+def simulate(scenario: Scenario, progress: bool | None = None, engine: str | None = None,
+             log_rate_hz: float | None = None, stream: str | Path | None = None) -> SimResult:
     """Run the scenario's closed loop for every vehicle in ``scenario.vehicles``.
 
     Parameters
@@ -67,6 +69,16 @@ def simulate(scenario: Scenario, progress: bool | None = None, engine: str | Non
     engine : {"compiled", "python", "stepwise", "auto"}, optional
         See the module docstring; default (None, "auto"): :func:`choose_engine`. The engines agree to
         1e-9 (tests/test_engines.py).
+    log_rate_hz : float, optional
+        Keep the control-rate log at this rate (a whole fraction of ``rates.control_hz``; default: every
+        control step). The summary's control-rate figures (retention, first loss, saturation, motor range)
+        are then over the kept steps.
+    stream : path, optional
+        A folder where the full-rate logs are written as the run goes, in chunks
+        (``control.<vehicle>.npy``, ``guidance.<vehicle>.npy``, columns as
+        :data:`~gmt_mpc.sim.record.CONTROL_COLUMNS` and :data:`GUIDANCE_COLUMNS`); the files are valid
+        after an interruption or a divergence, up to the last period done. With ``stream`` or
+        ``log_rate_hz``, memory no longer grows with the full-rate log.
 
     Returns
     -------
@@ -80,16 +92,14 @@ def simulate(scenario: Scenario, progress: bool | None = None, engine: str | Non
     name = choose_engine(scenario, engine)
     exo = generate(scenario)
     names = list(scenario.vehicles)
-    nv = len(names)
     n_c = exo.n_c
     n_g = exo.uav_error.shape[0]
-    periods = compiled.padded_periods(n_g) if name == "compiled" else n_g  # room for whole chunks
     n = scenario.rates.steps_per_guidance
     h = 1.0 / scenario.rates.control_hz  # exo.t[k] is k * h
-    ctrl = np.empty((nv, max(n_c, periods * n), len(CONTROL_COLUMNS)))  # every row up to the end is written
-    glog = np.empty((nv, periods, len(GUIDANCE_COLUMNS)))
+    logs = RunLogs(names, n, n_c, n_g, log_stride(scenario, log_rate_hz), None if stream is None else Path(stream),
+                   slack=compiled.CHUNK if name == "compiled" else 1)
     x0 = np.array([*scenario.initial.xi, *scenario.initial.eta], dtype=float)
-    result = SimResult(scenario, exo, {}, 0, 0.0, engine=name)
+    result = SimResult(scenario, exo, {}, 0, 0.0, engine=name, log_stride=logs.stride)
     qp_calls: list[list[np.ndarray]] = [[] for _ in names]
     outcome = compiled.Outcome()
     if name == "compiled":
@@ -103,10 +113,9 @@ def simulate(scenario: Scenario, progress: bool | None = None, engine: str | Non
     t_start = time.perf_counter()
     try:
         if name == "compiled":
-            compiled.run(eng, exo, x0, ctrl, glog, qp_calls, outcome, bar)
+            compiled.run(eng, exo, x0, logs, qp_calls, outcome, bar)
         else:
-            _run_python(scenario, guid, name, exo, x0, ctrl, glog, outcome, bar)
-            qp_calls = [k.qp_calls for k in guid]
+            _run_python(scenario, guid, name, exo, x0, logs, outcome, bar)
     except KeyboardInterrupt:
         result.interrupted = True
         done = min(outcome.periods * n, n_c)
@@ -115,6 +124,10 @@ def simulate(scenario: Scenario, progress: bool | None = None, engine: str | Non
         result.sim_wall_s = time.perf_counter() - t_start
         if bar is not None:
             bar.close()
+        logs.done(outcome.periods)
+        result.vehicles, result.streamed = logs.close()
+    if name != "compiled":
+        qp_calls = [k.qp_calls for k in guid]
     done = min(outcome.periods * n, n_c)
     if outcome.diverged:
         bad = [names[v] for v in outcome.diverged]
@@ -123,13 +136,24 @@ def simulate(scenario: Scenario, progress: bool | None = None, engine: str | Non
         result.notes.append(f"{', '.join(bad)} diverged at t = {done * h:.2f} s; the run stopped there")
     result.steps = done
     result.python_qp_steps = outcome.python_qp_steps
-    result.vehicles = {v: VehicleLog(ctrl[i, :done], glog[i, :outcome.periods]) for i, v in enumerate(names)}
     result.qp_calls = {v: np.array(qp_calls[i]).reshape(-1, widths[i]) for i, v in enumerate(names)}
     return result
 
 
+def log_stride(scenario: Scenario, log_rate_hz: float | None) -> int:
+    """Control steps per kept row of the control-rate log (``rates.control_hz / log_rate_hz``, whole)."""
+    if log_rate_hz is None:
+        return 1
+    rate = v_.positive("log_rate_hz", log_rate_hz)
+    ratio = scenario.rates.control_hz / rate
+    if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+        raise ParameterError(f"log_rate_hz ({log_rate_hz}) must be rates.control_hz ({scenario.rates.control_hz}) "
+                             "divided by a whole number")
+    return round(ratio)
+
+
 def _run_python(scenario: Scenario, guid: list[VehicleGuidance], engine: str, exo: Exogenous, x0: np.ndarray,
-                ctrl: np.ndarray, glog: np.ndarray, outcome: compiled.Outcome, bar: Any) -> None:
+                logs: RunLogs, outcome: compiled.Outcome, bar: Any) -> None:
     """The Python engines: guidance step by step in Python, the inner loop per period."""
     nv = len(guid)
     n = scenario.rates.steps_per_guidance
@@ -151,14 +175,16 @@ def _run_python(scenario: Scenario, guid: list[VehicleGuidance], engine: str, ex
             rows = exo.rows(k0, min(k0 + window * n, n_c))
         a, b = k0 - rows.k0, k1 - rows.k0
         t = rows.t[a]
+        glog = logs.guidance(j, 1)
         for v in range(nv):
             io.cmd[v, :3] = guid[v].step(t, io.x[v], rows.target[a], rows.target_accel[a], exo.uav_error[j],
-                                         exo.mt_error[j], exo.accel_error[j], glog[v, j])
+                                         exo.mt_error[j], exo.accel_error[j], glog[v, 0])
         io.w[:] = _pad(rows.w[a:b], n)
         io.tp[:] = _pad(rows.target[a:b][:, [X, Y, Z]], n)
         io.evaluate()
-        ctrl[:, k0:k1] = io.log[:, : k1 - k0]
+        logs.control(j, 1)[:, : k1 - k0] = io.log[:, : k1 - k0]
         outcome.periods = j + 1
+        logs.done(j + 1)
         if bar is not None and j % 25 == 0:
             bar.update(min(25, n_g - bar.n))
         end = rows.target[b]

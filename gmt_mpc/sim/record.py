@@ -10,11 +10,13 @@ references; the guidance-rate log holds what each guidance step computed. QP out
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from pathlib import Path
+from typing import Any, BinaryIO
 
 import numpy as np
 
 from ..config import Scenario
+from ..errors import ParameterError
 from ..models.quadrotor import STATE_NAMES
 from ..qp.problem import QPStatus
 from .exogenous import Exogenous
@@ -91,13 +93,30 @@ class SimResult:
     #: per vehicle, the parameter x = [e_z state, lower(, u_min, u_max)] of every altitude QP call
     qp_calls: dict[str, np.ndarray] = field(default_factory=dict)
     engine: str = "python"  #: the engine that ran it (:data:`gmt_mpc.sim.loop.ENGINES`)
+    #: the control-rate log keeps every ``log_stride``-th control step (1: all of them)
+    log_stride: int = 1
+    #: the full-rate logs streamed to disk, by name (``control.<vehicle>``, ``guidance.<vehicle>``)
+    streamed: dict[str, Path] = field(default_factory=dict)
     #: loop-steps whose QP the compiled graph could not settle, solved in Python (0 for other engines)
     python_qp_steps: int = 0
 
     @property
     def t(self) -> np.ndarray:
-        """Control-step times of the logged steps, s."""
-        return self.exo.t[: self.steps]
+        """Control-step times of the logged steps (every ``log_stride``-th), s."""
+        return self.exo.t[: self.steps : self.log_stride]
+
+    @property
+    def target(self) -> np.ndarray:
+        """The true target state ``[z, dz, x, dx, y, dy]`` at the logged control steps."""
+        return self.exo.target_at(np.arange(0, self.steps, self.log_stride))
+
+    def logged(self, steps: np.ndarray) -> np.ndarray:
+        """The rows of the control-rate log that hold control steps ``steps`` (each a logged one)."""
+        steps = np.asarray(steps, dtype=int)
+        if np.any(steps % self.log_stride):
+            raise ParameterError(f"log_rate_hz: the control-rate log keeps every {self.log_stride}th step, not "
+                                 "every guidance step; choose a log rate that is a multiple of rates.guidance_hz")
+        return steps // self.log_stride
 
     def guidance_frame(self, vehicle: str = "proposed") -> Any:
         """One vehicle's guidance-rate log as a pandas DataFrame (columns: GUIDANCE_COLUMNS)."""
@@ -112,3 +131,140 @@ class SimResult:
         frame = pd.DataFrame(self.vehicles[vehicle].control, columns=list(CONTROL_COLUMNS))
         frame.insert(0, "t", self.t)
         return frame
+
+
+#: Bytes of a streamed file's header (fixed, so that it can be rewritten in place).
+_HEADER = 128
+
+
+class ChunkedNpy:
+    """A ``.npy`` file of float64 rows written in chunks, a valid file after every chunk.
+
+    The rows are written first and the header (which holds the row count) after, so an interruption at
+    any point leaves a file that ``numpy.load`` reads: every row of the chunks completed.
+    """
+
+    def __init__(self, path: Path, columns: int) -> None:
+        self.path, self.columns, self.rows = Path(path), columns, 0
+        self._f: BinaryIO = open(self.path, "wb")  # noqa: SIM115 (closed by close())
+        self._header()
+
+    def _header(self) -> None:
+        head = repr({"descr": "<f8", "fortran_order": False, "shape": (self.rows, self.columns)})
+        pad = _HEADER - 10 - len(head) - 1
+        self._f.seek(0)
+        self._f.write(b"\x93NUMPY\x01\x00" + (_HEADER - 10).to_bytes(2, "little") + (head + " " * pad + "\n").encode())
+        self._f.seek(0, 2)
+
+    def append(self, rows: np.ndarray) -> None:
+        """Add ``rows`` (shape ``(k, columns)``) at the end."""
+        if rows.size:
+            self._f.write(np.ascontiguousarray(rows, dtype="<f8").tobytes())
+            self.rows += rows.shape[0]
+            self._f.flush()
+            self._header()
+            self._f.flush()
+
+    def close(self) -> None:
+        """Finish the file."""
+        self._f.close()
+
+
+class RunLogs:
+    """The logs of a run as the engines write them.
+
+    An engine writes period ``j``'s rows into :meth:`control` and :meth:`guidance` and says with
+    :meth:`done` which periods are final. By default every row is kept in memory (one array for the whole
+    run). With ``stride > 1`` or ``stream``, the engines write into a window of :data:`WINDOW` periods that
+    is emptied as it fills: its final rows go to the streamed files (full rate) and, every ``stride``-th
+    control step, to the in-memory log, so memory stays flat however long the run.
+
+    Parameters
+    ----------
+    names : list of str
+        The vehicles.
+    n, n_c, n_g : int
+        Control steps per guidance period, control steps, guidance periods.
+    stride : int
+        Keep every ``stride``-th control-rate row in memory.
+    stream : path, optional
+        A folder: write ``control.<vehicle>.npy`` and ``guidance.<vehicle>.npy`` there, in chunks.
+    slack : int
+        Periods an engine may write past the last final one (a chunk of the compiled engine).
+    """
+
+    #: Periods in the window of a windowed log.
+    WINDOW = 1024
+
+    def __init__(self, names: list[str], n: int, n_c: int, n_g: int, stride: int = 1, stream: Path | None = None,
+                 slack: int = 1) -> None:
+        self.names, self.n, self.n_c, self.stride = names, n, n_c, stride
+        nv, nc_, ng_ = len(names), len(CONTROL_COLUMNS), len(GUIDANCE_COLUMNS)
+        self.windowed = stride > 1 or stream is not None
+        self.window = (self.WINDOW if self.windowed else n_g) + slack
+        self.c = np.empty((nv, self.window * n, nc_))
+        self.g = np.empty((nv, self.window, ng_))
+        self.base = self.final = 0  # first period in the window; periods final
+        self.files: dict[str, ChunkedNpy] = {}
+        if self.windowed:
+            self.kept_c = np.empty((nv, -(-n_c // stride), nc_))
+            self.kept_g = np.empty((nv, n_g, ng_))
+            if stream is not None:
+                Path(stream).mkdir(parents=True, exist_ok=True)
+                for v in names:
+                    self.files[f"control.{v}"] = ChunkedNpy(Path(stream) / f"control.{v}.npy", nc_)
+                    self.files[f"guidance.{v}"] = ChunkedNpy(Path(stream) / f"guidance.{v}.npy", ng_)
+
+    def _room(self, j: int, count: int) -> int:
+        """The window's offset of period ``j``, after emptying the window if ``count`` periods do not fit."""
+        if j + count > self.base + self.window:
+            self._flush()
+        if j < self.base or j + count > self.base + self.window:
+            raise IndexError(f"periods {j}..{j + count - 1} are outside the log's window")
+        return j - self.base
+
+    def control(self, j: int, count: int) -> np.ndarray:
+        """Where periods ``j .. j + count - 1`` write their control-rate rows: ``(vehicles, count n, columns)``."""
+        a = self._room(j, count) * self.n
+        return self.c[:, a:a + count * self.n]
+
+    def guidance(self, j: int, count: int) -> np.ndarray:
+        """Where periods ``j .. j + count - 1`` write their guidance rows: ``(vehicles, count, columns)``."""
+        a = self._room(j, count)
+        return self.g[:, a:a + count]
+
+    def done(self, periods: int) -> None:
+        """Periods before ``periods`` are final."""
+        self.final = periods
+
+    def _flush(self) -> None:
+        """Move the final periods out of the window (to the files and the kept rows)."""
+        if not self.windowed or self.final == self.base:
+            return
+        k0, k1 = self.base * self.n, min(self.final * self.n, self.n_c)
+        rows = self.c[:, : k1 - k0]
+        first = -(-k0 // self.stride) * self.stride  # the first kept step at or after k0
+        self.kept_c[:, first // self.stride:-(-k1 // self.stride)] = rows[:, first - k0::self.stride]
+        m = self.final - self.base
+        self.kept_g[:, self.base:self.final] = self.g[:, :m]
+        for i, v in enumerate(self.names):
+            if self.files:
+                self.files[f"control.{v}"].append(rows[i])
+                self.files[f"guidance.{v}"].append(self.g[i, :m])
+        rest = self.window - m
+        self.c[:, : rest * self.n] = self.c[:, m * self.n:].copy()
+        self.g[:, :rest] = self.g[:, m:].copy()
+        self.base = self.final
+
+    def close(self) -> tuple[dict[str, VehicleLog], dict[str, Path]]:
+        """The logs of the final periods, by vehicle, and the streamed files (finished)."""
+        done = min(self.final * self.n, self.n_c)
+        if self.windowed:
+            self._flush()
+            for f in self.files.values():
+                f.close()
+            c, g = self.kept_c[:, : -(-done // self.stride)], self.kept_g[:, : self.final]
+        else:
+            c, g = self.c[:, :done], self.g[:, : self.final]
+        logs = {v: VehicleLog(c[i], g[i]) for i, v in enumerate(self.names)}
+        return logs, {name: f.path for name, f in self.files.items()}
