@@ -217,7 +217,8 @@ class _ControlSource:
         sp = np.cumsum(np.vstack([s_pos, vel[:-1] * h + 0.5 * accel[:-1] * h * h]), axis=0)
         planar = np.empty((t.size, 4))
         planar[:, [0, 2]], planar[:, [1, 3]] = self.pos0 + sp, vel
-        nxt = (sv[BLOCK_STEPS], sp[BLOCK_STEPS]) if sv.shape[0] > BLOCK_STEPS else (sv[-1], sp[-1])
+        last = min(BLOCK_STEPS, sv.shape[0] - 1)
+        nxt = (sv[last].copy(), sp[last].copy())  # copies: a view would keep the block's sums alive
         return t, planar, accel, nxt
 
     def block(self, b: int) -> Rows:

@@ -1,0 +1,57 @@
+"""Peak memory of a long run: paper-nominal for 20,000 s (two vehicles), the full-rate logs streamed to disk
+and the control-rate log kept in memory at ``--log-rate`` (default 1 Hz). Reports the peak RSS of the
+process (the goal: under 300 MB), the files written and the wall time. Run:
+
+    python benchmarks/long_run_memory.py [--duration 20000] [--log-rate 1] [--engine auto]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import resource
+import tempfile
+import time
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import numpy as np  # noqa: E402
+
+from gmt_mpc import config  # noqa: E402
+from gmt_mpc.metrics import summarise  # noqa: E402
+from gmt_mpc.sim import compiled  # noqa: E402
+from gmt_mpc.sim.loop import choose_engine, simulate  # noqa: E402
+
+
+def _rss_mib() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--duration", type=float, default=20000.0)
+    ap.add_argument("--log-rate", type=float, default=1.0)
+    ap.add_argument("--engine", default="auto")
+    args = ap.parse_args()
+    sc = config.load("paper-nominal", [f"duration_s={args.duration}"])
+    if choose_engine(sc, args.engine) == "compiled":
+        compiled.engine(sc)  # built (and compiled) before the measurement starts
+    before = _rss_mib()
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        res = simulate(sc, progress=False, engine=args.engine, log_rate_hz=args.log_rate, stream=tmp)
+        s = summarise(res)
+        wall = time.perf_counter() - t0
+        sizes = {name: os.path.getsize(path) / 2**20 for name, path in res.streamed.items()}
+        rows = {name: np.load(path, mmap_mode="r").shape[0] for name, path in res.streamed.items()}
+    print(f"{sc.name}, {args.duration:.0f} s, {len(sc.vehicles)} vehicles, engine {res.engine}: {wall:.1f} s wall "
+          f"(real-time factor {args.duration / wall:,.0f}), complete: {s['complete']}")
+    print(f"peak RSS {_rss_mib():.0f} MiB (before the run: {before:.0f} MiB; goal < 300 MB); "
+          f"in memory: control log at {args.log_rate:g} Hz, guidance log at full rate")
+    for name in sorted(sizes):
+        print(f"  streamed {name}.npy: {rows[name]} rows, {sizes[name]:.0f} MiB")
+
+
+if __name__ == "__main__":
+    main()
