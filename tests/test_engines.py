@@ -11,7 +11,6 @@ import math
 import casadi as ca
 import numpy as np
 import pytest
-import scipy.optimize  # noqa: F401  (see below)
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -24,9 +23,6 @@ from gmt_mpc.sim.loop import GUIDANCE_COLUMNS, choose_engine, simulate
 from tests import reference
 from tests.conftest import LOW_START
 
-# The exact solver imports scipy.optimize on its first soft-phase QP, and the closed loop's deadline (one
-# guidance period) counts that import: the first such QP in a process can be recorded "late" instead of
-# "softened", in either engine. Imported here, the outcome no longer depends on which engine ran first.
 TOL = 1e-9
 #: Fields that say how a run was computed, not what it computed.
 HOW = (*WALL_TIME_FIELDS, "engine", "python_qp_steps", "qp_solve_us")

@@ -2,7 +2,6 @@
 
 import numpy as np
 import pytest
-import scipy.optimize  # noqa: F401  (the first soft-phase QP's import would count as late: see test_engines)
 
 from gmt_mpc import cli, config
 from gmt_mpc.errors import GmtMpcError

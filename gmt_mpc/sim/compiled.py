@@ -140,7 +140,7 @@ def _loop_function(loop: ConstrainedMPC, name: str) -> ca.Function:
 
 # -- the period ----------------------------------------------------------------------------------------
 @dataclass
-class Layout:
+class PeriodLayout:
     """Sizes and offsets of the period Function's vectors (per vehicle unless said otherwise)."""
 
     nv: int
@@ -166,7 +166,7 @@ class Layout:
         return d, u, c, c + 3 * self.nv
 
 
-def _period(scenario: Scenario, guid: list[VehicleGuidance]) -> tuple[ca.Function, Layout]:
+def _period(scenario: Scenario, guid: list[VehicleGuidance]) -> tuple[ca.Function, PeriodLayout]:
     """``(state, head, W, TP, target_end, override) -> (state_end, control_v..., guidance_v..., aux)``.
 
     ``head`` is ``[t, target(k0)[6], a_mt(k0)[3], nu[3], nm[3], da[3]]``, ``W`` and ``TP`` the period's
@@ -176,7 +176,7 @@ def _period(scenario: Scenario, guid: list[VehicleGuidance]) -> tuple[ca.Functio
     """
     n = scenario.rates.steps_per_guidance
     inner = period_function(scenario, scenario.quadrotor)
-    lay = Layout(len(guid), n, inner.size1_in(1), len(veh.state_names(guid[0].filter.order)))
+    lay = PeriodLayout(len(guid), n, inner.size1_in(1), len(veh.state_names(guid[0].filter.order)))
     S = ca.MX.sym("state", lay.nv * lay.width)
     H = ca.MX.sym("head", HEAD)
     W = ca.MX.sym("W", 6, n)
@@ -233,7 +233,7 @@ class Engine:
 
     period: ca.Function
     chunk: ca.Function
-    layout: Layout
+    layout: PeriodLayout
     guid: list[VehicleGuidance]
     binary: Path | None  #: the shared library, or None when the graph runs uncompiled
     compile_s: float  #: time spent compiling for this engine (0 when the binary was cached)
@@ -266,7 +266,7 @@ def engine(scenario: Scenario) -> Engine:
     return _ENGINES[key]
 
 
-def graph(scenario: Scenario) -> tuple[ca.Function, ca.Function, Layout, list[VehicleGuidance]]:
+def graph(scenario: Scenario) -> tuple[ca.Function, ca.Function, PeriodLayout, list[VehicleGuidance]]:
     """The scenario's period and chunk Functions (uncompiled), their layout and the vehicles' constants."""
     mpc = translational_mpc(scenario)
     guid = [VehicleGuidance(scenario, name == "proposed", mpc) for name in scenario.vehicles]

@@ -87,7 +87,10 @@ class VehicleGuidance:
         self.thrust_min, self.thrust_max = (c * full for c in tr.collective_range)
         self.a_x_max = tr.tilt_fraction * q.g * self.tan_theta
         self.a_y_max = tr.tilt_fraction * q.g * self.tan_phi
-        deadline = 1.0 / scenario.rates.guidance_hz
+        # An answer later than the guidance period is replaced by the exact solver's; the exact solver's own
+        # cannot be replaced, so it has no deadline (its outcomes do not depend on the machine's load).
+        exact = tr.qp_solver == "exact" and not tr.qp_settings
+        deadline = math.inf if exact else 1.0 / scenario.rates.guidance_hz
         inputs = 1 if self.bounded else 0
         self.z_loop: ConstrainedMPC = mpc.constrained(Layout(lower=1, u_min=inputs, u_max=inputs), tr.qp_solver,
                                                       tr.qp_settings, tr.fallback_rule, deadline)
