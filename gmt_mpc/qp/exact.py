@@ -7,7 +7,8 @@ set is met and cached, so that one matrix product evaluates the candidate answer
 For a strictly convex QP exactly one point satisfies them all, so a set whose multipliers and slacks are
 all non-negative (to :data:`~gmt_mpc.qp.kernels.TOL`, relative to each row) gives the optimum. Online:
 
-1. **Warm start:** the set of the previous call (in MPC it rarely changes).
+1. **Warm start:** the set of the previous call (in MPC it rarely changes), then that set shifted one
+   step along the horizon (:attr:`~gmt_mpc.qp.problem.ParametricQP.shift`), the usual change.
 2. **Walk:** otherwise the neighbouring set: drop the row of the most negative multiplier, or else add
    the most violated row (a primal-dual active-set step), until the checks hold; every set visited is
    cached. A set visited twice or a dependent row ends the walk.
@@ -69,13 +70,15 @@ class _Region:
     """One active set's maps: ``y = maps @ x`` holds the scaled checks, ``u``, the multipliers, and the
     bound values used to clip ``u`` (see :meth:`ExactSolver._build`)."""
 
-    __slots__ = ("active", "k", "maps", "order")
+    __slots__ = ("active", "k", "maps", "rows", "shifted")
 
-    def __init__(self, active: tuple[int, ...], maps: np.ndarray, order: np.ndarray) -> None:
+    def __init__(self, active: tuple[int, ...], maps: np.ndarray, rows: list[int],
+                 shifted: tuple[int, ...] | None) -> None:
         self.active = active  # the active rows, sorted
         self.maps = maps
-        self.order = order  # the row of each check: the active rows (multipliers), then the others (slacks)
+        self.rows = rows  # the row of each check: the active rows (multipliers), then the others (slacks)
         self.k = len(active)
+        self.shifted = shifted  # the set one step later along the horizon (None: no shift is known)
 
 
 class ExactSolver:
@@ -149,7 +152,7 @@ class ExactSolver:
         self._regions: dict[tuple[int, ...], _Region | None] = {}
         self._bytes = 0
         self._last: _Region | None = None
-        self._recent: list[_Region] = []
+        self._recent: list[_Region | None] = [None]  # the regions found last by walks, latest first
         self.hits = self.walks = self.robust = 0
         if self.method == "regions":
             self._last = self._region(())
@@ -189,23 +192,29 @@ class ExactSolver:
         lam_full = np.zeros((qp.A.shape[0], qp.B_q.shape[1]))
         lam_full[rows] = lam_map
         maps = np.ascontiguousarray(np.vstack([check, u_map, lam_full, self._tail]))
-        return _Region(active, maps, np.array([*rows, *rest], dtype=int))
+        shifted = tuple(sorted(s for r in rows if (s := qp.shift[r]) >= 0)) if qp.shift else None
+        return _Region(active, maps, [*rows, *rest], shifted)
 
-    def _walk(self, reg: _Region, y: np.ndarray, x: np.ndarray) -> tuple[_Region, np.ndarray, float] | None:
-        """From ``reg``, whose checks fail at ``x`` (``y = reg.maps @ x``), to the region whose checks hold:
-        ``(region, y, worst check)``, or None when the walk revisits a set or meets a dependent row."""
-        nc = self._nc
+    def _walk(self, reg: _Region, checks: list[float], x: np.ndarray) -> tuple[_Region, np.ndarray, float] | None:
+        """From ``reg``, whose ``checks`` fail at ``x``, to the region whose checks hold: ``(region, y, worst
+        check)``, or None when the walk revisits a set or meets a dependent row.
+
+        Each step drops the row of the most negative multiplier, or else adds the most violated row (a
+        primal-dual active-set step); in MPC one or two steps are the rule.
+        """
+        nc, n = self._nc, self._n
         visited = {reg.active}
-        for _ in range(nc + self._n + 1):
-            c = y[:nc]
+        for _ in range(nc + n + 1):
             k = reg.k
-            if k and c[:k].min() < -TOL:  # drop the row of the most negative multiplier
-                drop = reg.order[int(c[:k].argmin())]
+            mults = checks[:k]
+            low = min(mults) if k else 0.0
+            if low < -TOL:  # drop
+                drop = reg.rows[mults.index(low)]
                 nxt = tuple(r for r in reg.active if r != drop)
-            else:  # add the most violated row
-                add = int(reg.order[k + int(c[k:].argmin())])
-                nxt = tuple(sorted((*reg.active, add)))
-            if nxt in visited or len(nxt) > self._n:
+            else:  # add
+                slacks = checks[k:]
+                nxt = tuple(sorted((*reg.active, reg.rows[k + slacks.index(min(slacks))])))
+            if nxt in visited or len(nxt) > n:
                 return None
             cand = self._region(nxt)
             if cand is None:
@@ -213,9 +222,31 @@ class ExactSolver:
             visited.add(nxt)
             reg = cand
             y = reg.maps.dot(x)
-            worst = min(y[:nc].tolist())
+            checks = y[:nc].tolist()
+            worst = min(checks)
             if worst >= -TOL:
                 return reg, y, worst
+        return None
+
+    def _shifted(self, reg: _Region, x: np.ndarray) -> tuple[_Region, np.ndarray, float] | None:
+        """The region of ``reg``'s set moved one step along the horizon (:attr:`ParametricQP.shift`), its
+        ``y`` and worst check at ``x``; None if no shift is known, it is ``reg`` or its rows are dependent."""
+        if reg.shifted is None:
+            return None
+        nxt = self._region(reg.shifted)
+        if nxt is None or nxt is reg:
+            return None
+        y = nxt.maps.dot(x)
+        return nxt, y, min(y[: self._nc].tolist())
+
+    def _recall(self, reg: _Region, x: np.ndarray) -> tuple[_Region, np.ndarray, float] | None:
+        """The first of the regions found last by walks (other than ``reg``) whose checks hold at ``x``."""
+        for other in self._recent:
+            if other is not None and other is not reg:
+                y = other.maps.dot(x)
+                worst = min(y[: self._nc].tolist())
+                if worst >= -TOL:
+                    return other, y, worst
         return None
 
     def _from_region(self, reg: _Region, y: np.ndarray, worst: float, x: np.ndarray | list[float]) -> QPResult:
@@ -225,15 +256,7 @@ class ExactSolver:
         inactive one holds exactly when every check is at least :data:`CLIP_MARGIN` and ``|x|`` is below
         ``self._x_big`` (rounding of ``u`` is then smaller than its slack), else ``u`` is clipped.
         """
-        u = y[self._u]
-        if self._box and (worst < CLIP_MARGIN or max(map(abs, x if type(x) is list else x.tolist())) > self._x_big):
-            if not self._box_vectors:
-                self._clip(u, np.asarray(x, dtype=float))
-            else:
-                if self._lo is not None:
-                    np.maximum(u, y[self._lo], out=u)
-                if self._hi is not None:
-                    np.minimum(u, y[self._hi], out=u)
+        u = self._region_u(y, worst, x)
         r = object.__new__(QPResult)  # QPResult.quick, inlined: this is the hot path
         d = r.__dict__
         d.update(_RECORD)
@@ -247,22 +270,47 @@ class ExactSolver:
                 d["slack"], d["status"] = worst_dropped, QPStatus.SOFTENED
         return r
 
+    def _region_u(self, y: np.ndarray, worst: float, x: np.ndarray | list[float]) -> np.ndarray:
+        """A region's ``u`` (a view of ``y``), inside the hard bounds exactly (see :meth:`_from_region`)."""
+        u = y[self._u]
+        if self._box and (worst < CLIP_MARGIN or max(map(abs, x if type(x) is list else x.tolist())) > self._x_big):
+            if not self._box_vectors:
+                self._clip(u, np.asarray(x, dtype=float))
+            else:
+                if self._lo is not None:
+                    np.maximum(u, y[self._lo], out=u)
+                if self._hi is not None:
+                    np.minimum(u, y[self._hi], out=u)
+        return u
+
     def solve_values(self, values: list[float]) -> QPResult:
         """:meth:`solve` for a parameter given as a list of finite floats (the hot path of
         :meth:`~gmt_mpc.mpc.LinearMPC.solve_constrained`, which has checked them): the previous call's set
         without building the parameter's array first."""
-        reg = self._last
-        if reg is not None:
-            y = reg.maps.dot(values)
-            worst = min(y[: self._nc].tolist()) if self._nc else 1.0
+        if self._last is not None:
+            y, _, worst = self._at_last(values)
             if worst >= -TOL:
-                self.hits += 1
-                return self._from_region(reg, y, worst, values)
+                return self._from_region(self._last, y, worst, values)
         return self.solve(np.array(values))
 
     def solve_u(self, x: np.ndarray) -> np.ndarray:
-        """Only the optimal input sequence for parameter ``x``."""
+        """Only the optimal input sequence for parameter ``x`` (no record on the previous call's set)."""
+        if type(x) is not np.ndarray or x.dtype is not _F64:
+            x = np.asarray(x, dtype=float)
+        if self._last is not None:
+            y, _, worst = self._at_last(x)
+            if worst >= -TOL:
+                return self._region_u(y, worst, x)
         return self.solve(x).u
+
+    def _at_last(self, x: np.ndarray | list[float]) -> tuple[np.ndarray, list[float], float]:
+        """``y = maps @ x`` of the previous call's region, its checks and the worst one (a hit counts)."""
+        y = self._last.maps.dot(x)  # type: ignore[union-attr]
+        checks = y[: self._nc].tolist()
+        worst = min(checks) if checks else 1.0
+        if worst >= -TOL:
+            self.hits += 1
+        return y, checks, worst
 
     # -- nnls -------------------------------------------------------------------------------------------
     def _active_set_nnls(self, data: QPData) -> tuple[int, ...] | None:
@@ -332,24 +380,17 @@ class ExactSolver:
             x = np.asarray(x, dtype=float)
         reg = self._last
         if reg is not None:
-            y = reg.maps.dot(x)
-            worst = min(y[: self._nc].tolist()) if self._nc else 1.0
+            y, checks, worst = self._at_last(x)
             if worst >= -TOL:  # the previous call's set: the hot path
-                self.hits += 1
                 return self._from_region(reg, y, worst, x)
-            for other in self._recent:  # the sets met lately (in MPC the set often comes back)
-                if other is not reg:
-                    y = other.maps.dot(x)
-                    worst = min(y[: self._nc].tolist()) if self._nc else 1.0
-                    if worst >= -TOL:
-                        self.walks += 1
-                        self._last = other
-                        return self._from_region(other, y, worst, x)
-            found = self._walk(reg, reg.maps.dot(x), x)
+            found = self._shifted(reg, x)  # in MPC the next active set is often the last one, shifted
+            if found is None or found[2] < -TOL:
+                found = self._walk(reg, checks, x) or self._recall(reg, x)
             if found is not None:
                 self.walks += 1
+                if found[0] not in self._recent:
+                    self._recent = [found[0], *self._recent[: RECENT - 1]]
                 self._last = found[0]
-                self._recent = [found[0], *self._recent[: RECENT - 1]]
                 return self._from_region(*found, x)
         self.robust += 1
         qp = self.qp

@@ -27,7 +27,7 @@ import casadi as ca
 import numpy as np
 
 from .. import _validate as v_
-from ..build import check, translational_mpc
+from ..build import as_scenario, check, translational_mpc
 from ..choices import ENGINES
 from ..config import Scenario
 from ..errors import LemmaWarning, ParameterError, SimulationError
@@ -58,12 +58,14 @@ def choose_engine(scenario: Scenario, engine: str | None = None) -> str:
     return name
 
 
-def simulate(scenario: Scenario, progress: bool | None = None, engine: str | None = None,
+def simulate(scenario: Scenario | str | Path, progress: bool | None = None, engine: str | None = None,
              log_rate_hz: float | None = None, stream: str | Path | None = None) -> SimResult:
     """Run the scenario's closed loop for every vehicle in ``scenario.vehicles``.
 
     Parameters
     ----------
+    scenario : Scenario, or str or path
+        The scenario, or a bundled scenario's name or a TOML file (loaded by :func:`gmt_mpc.build.load`).
     progress : bool, optional
         Show a progress bar; default: when stderr is a terminal.
     engine : {"compiled", "python", "stepwise", "auto"}, optional
@@ -86,6 +88,8 @@ def simulate(scenario: Scenario, progress: bool | None = None, engine: str | Non
         A diverged run stops at the divergence and an interrupted one (Ctrl-C) at the interruption; both
         keep their logs up to there.
     """
+    scenario = as_scenario(scenario)
+    scenario = as_scenario(scenario)
     with warnings.catch_warnings():  # load_scenario has warned already
         warnings.simplefilter("ignore", LemmaWarning)
         check(scenario)
