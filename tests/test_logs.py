@@ -56,33 +56,29 @@ def test_streamed_and_thinned_logs_equal_the_full_rate_run(engine, tmp_path):
     assert s_thin["gamma_min"] == s_full["gamma_min"] and s_thin["qp_calls"] == s_full["qp_calls"]
 
 
+def _interrupt_at(monkeypatch, cls, name, call):
+    """Ctrl-C at the ``call``-th call of ``cls.name`` (an evaluation of the period)."""
+    original, count = getattr(cls, name), [0]
+
+    def interrupt(self):
+        count[0] += 1
+        if count[0] == call:
+            raise KeyboardInterrupt
+        original(self)
+
+    monkeypatch.setattr(cls, name, interrupt)
+
+
 @pytest.mark.parametrize("engine", ["compiled", "python"])
 def test_an_interrupted_run_leaves_valid_streamed_files(engine, tmp_path, monkeypatch):
     sc = config.load("paper-nominal", ["duration_s=200"])
     full = simulate(sc, progress=False, engine=engine)
-    calls = {"n": 0}
     if engine == "compiled":
-        original = compiled._Call.__call__
-
-        def interrupt(self):
-            calls["n"] += 1
-            if calls["n"] == 40:
-                raise KeyboardInterrupt
-            original(self)
-
-        monkeypatch.setattr(compiled._Call, "__call__", interrupt)
+        _interrupt_at(monkeypatch, compiled._Call, "__call__", 40)
     else:
         from gmt_mpc.sim import loop
 
-        original = loop._PeriodBuffers.evaluate
-
-        def interrupt(self):
-            calls["n"] += 1
-            if calls["n"] == 1300:
-                raise KeyboardInterrupt
-            original(self)
-
-        monkeypatch.setattr(loop._PeriodBuffers, "evaluate", interrupt)
+        _interrupt_at(monkeypatch, loop._PeriodBuffers, "evaluate", 1300)
     part = simulate(sc, progress=False, engine=engine, stream=tmp_path)
     assert part.interrupted and 0 < part.steps < full.steps
     for v, log in full.vehicles.items():
