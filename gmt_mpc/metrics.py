@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 import platform
 from importlib import metadata
@@ -102,22 +103,29 @@ def true_errors(log: VehicleLog, target_xy: np.ndarray) -> dict[str, float | Non
 
 
 def summarise(result: SimResult) -> dict[str, Any]:
-    """The whole ``summary.json`` dict of a run (wall-time fields: ``sim_wall_s``, ``realtime_factor``)."""
+    """The whole ``summary.json`` dict of a run (wall-time fields: ``sim_wall_s``, ``realtime_factor``).
+
+    ``engine`` is the engine that ran it (:data:`gmt_mpc.choices.ENGINES`); ``python_qp_steps`` counts the
+    loop-steps whose QP the compiled graph could not settle (infeasible QPs: the exact solver's soft phase),
+    solved in Python (0 for the Python engines).
+    """
     sc = result.scenario
     simulated = float(result.steps / sc.rates.control_hz)
-    target_xy = result.exo.target[: result.steps][:, [X, Y]]
+    target_xy = result.target[:, [X, Y]]  # at the logged control steps, as the control logs
     return {
         "scenario": sc.name,
         "seed": sc.seed,
         "duration_s": sc.duration_s,
         "simulated_s": simulated,
-        "complete": result.steps == result.exo.w.shape[0],
+        "complete": result.steps == result.exo.n_c,
         "interrupted": result.interrupted,
         "diverged_at_s": result.diverged_at_s,
         "diverged_vehicle": result.diverged_vehicle,
         "notes": list(result.notes),
         "sim_wall_s": result.sim_wall_s,
         "realtime_factor": simulated / result.sim_wall_s if result.sim_wall_s > 0 else None,
+        "engine": result.engine,
+        "python_qp_steps": result.python_qp_steps,
         "qp_solver": sc.translational.qp_solver,
         "qp_solver_version": backend_version(sc.translational.qp_solver),
         "vehicles": {name: {**vehicle_summary(log, result.t), **true_errors(log, target_xy)}
@@ -128,6 +136,12 @@ def summarise(result: SimResult) -> dict[str, Any]:
 
 def versions() -> dict[str, str]:
     """Versions of gmt-mpc, Python and the numerical packages a result depends on."""
+    return dict(_versions())
+
+
+@functools.cache
+def _versions() -> dict[str, str]:
+    """:func:`versions`, looked up once per process (reading package metadata costs ~15 ms)."""
     out = {"gmt_mpc": __version__, "python": platform.python_version()}
     for pkg in ("casadi", "numpy", "scipy", "qpsolvers", "osqp"):
         try:
@@ -137,6 +151,7 @@ def versions() -> dict[str, str]:
     return out
 
 
+@functools.cache
 def backend_version(name: str) -> str:
     """Version of the package behind a QP backend name."""
     from .qp.qpsolvers_backend import PACKAGES

@@ -247,12 +247,13 @@ def guidance_table(result: SimResult) -> tuple[list[str], np.ndarray]:
     n = result.scenario.rates.steps_per_guidance
     idx = np.arange(0, result.steps, n)
     cols = ["t", "target_x", "target_y", "target_z"]
-    parts = [result.exo.t[idx][:, None], result.exo.target[idx][:, [X, Y, Z]]]
+    parts = [result.exo.t[idx][:, None], result.exo.target_at(idx)[:, [X, Y, Z]]]
+    rows = result.logged(idx)  # the control-rate log may be kept at a lower rate (log_rate_hz)
     for name, log in result.vehicles.items():
         cols += [f"{name}.{s}" for s in STATE] + [f"{name}.{c}" for c in GUIDANCE_COLUMNS[1:]]
         cols.append(f"{name}.in_view")
-        state = np.column_stack([log.control_column(s)[idx] for s in STATE])
-        parts += [state, log.guidance[: idx.size, 1:], log.control_column("in_view")[idx][:, None]]
+        state = np.column_stack([log.control_column(s)[rows] for s in STATE])
+        parts += [state, log.guidance[: idx.size, 1:], log.control_column("in_view")[rows][:, None]]
     return cols, np.hstack(parts)
 
 
@@ -281,7 +282,7 @@ def write_run(result: SimResult, folder: Path, plots: bool = True) -> dict[str, 
             if col.rpartition(".")[2] in STATUS_COLUMN.values():
                 frame[col] = names[frame[col].to_numpy(dtype=int)]
         put("timeseries.csv", lambda p: frame.to_csv(p, index=False, float_format="%.10g"))
-        arrays: dict[str, np.ndarray] = {"t": result.t, "target": result.exo.target[: result.steps],
+        arrays: dict[str, np.ndarray] = {"t": result.t, "target": result.target,
                                          "control_rows": np.array(CONTROL_COLUMNS),
                                          "guidance_columns": np.array(GUIDANCE_COLUMNS), "qp_status_names": names}
         for name, log in result.vehicles.items():
@@ -303,7 +304,7 @@ def write_run(result: SimResult, folder: Path, plots: bool = True) -> dict[str, 
     with deferred_signals():  # the summary is written whatever arrives now
         summary = summarise(result)
         summary["notes"] += notes
-        summary["files"] = list(written)
+        summary["files"] = [*written, *(p.name for p in result.streamed.values())]
         try:
             put(SUMMARY, lambda p: p.write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n",
                                                 encoding="utf-8"))

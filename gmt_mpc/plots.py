@@ -48,7 +48,7 @@ def _axes(ax: Axs, rows: int = 1, cols: int = 1, height: float = 3.0, width: flo
 
 def _target(result: SimResult) -> np.ndarray:
     """True target positions ``[x, y, z]`` at the logged control steps."""
-    return result.exo.target[: result.steps][:, [X, Y, Z]]
+    return result.target[:, [X, Y, Z]]
 
 
 def _shade(ax: Axes, t: np.ndarray, mask: np.ndarray, label: str, style: dict[str, Any]) -> None:
@@ -230,7 +230,7 @@ def guidance_quantities(result: SimResult, ax: Axs = None) -> Figure:
     name = "proposed" if "proposed" in result.vehicles else next(iter(result.vehicles))
     g = result.vehicles[name].guidance_column
     n = result.scenario.rates.steps_per_guidance
-    zmt = result.exo.target[: result.steps : n, Z][: g("t").size]
+    zmt = result.exo.target_at(np.arange(0, result.steps, n))[: g("t").size, Z]
     fig, (a, b) = _axes(ax, 2, 1, sharex=True)
     a.plot(g("t"), np.abs(g("e_x")), lw=0.8, label="|e_x| (measured)")
     a.plot(g("t"), np.abs(g("e_y")), lw=0.8, ls=(0, (4, 2)), label="|e_y| (measured)")
