@@ -12,11 +12,14 @@ is solved by:
   alone and the full record (their difference is the record's cost);
 * ``exact cold``: the first call of a new solver on each instance (its region maps built on the spot);
 * ``daqp``: ``daqp.solve(H, f, A, b_upper, b_lower, sense)`` on data formed beforehand, outside the timer
-  (DAQP's own call; it has no reusable model in its Python API), with the input bounds as its simple
-  bounds;
+  (DAQP's one-shot call, from an empty working set), with the input bounds as its simple bounds;
+* ``daqp Model warm``: DAQP's reusable workspace (``daqp.Model``: ``update`` of f and the bounds, then
+  ``solve``), each solve starting from the previous one's working set: the fair match for exact's warm start;
 * ``numpy gain``: ``gain @ e``, eq. (51)'s closed form, the floor of any call.
 
-The methods take turns on each instance (so that the load of the machine falls alike on all of them).
+Each size's sequence is solved once before the timing (so exact's regions are built: ``exact cold`` shows
+the first visit of each). The methods take turns on each instance (so that the load of the machine falls
+alike on all of them).
 Medians and p99 over ``--repeat`` passes, in microseconds; ratios are against DAQP in the same run, on the
 instances both solve (DAQP reports the softened ones, where no input meets the output bounds, as
 infeasible; exact's time on those is shown apart). BLAS threads are capped at one. Run:
@@ -105,7 +108,17 @@ def measure(P: int, N: int, steps: int, repeat: int, daqp: object) -> None:
         for i in np.flatnonzero(ok)[:50]:  # the same answers, as a check of the comparison itself
             u_d = daqp.solve(*data[i])[0]  # type: ignore[attr-defined]
             assert np.allclose(u_d, results[i].u, rtol=1e-6, atol=1e-6), (P, N, i, u_d, results[i].u)
+        if hasattr(daqp, "Model"):  # DAQP's reusable workspace, warm: each solve starts from the last working set
+            model = daqp.Model()  # type: ignore[attr-defined]
+            h, f0, a, upper0, lower0, sense = data[0]
+            model.setup(h, f0, a, upper0.copy(), lower0.copy(), sense.copy())
+            calls["daqp Model warm"] = (lambda d: (model.update(f=d[1], bupper=d[3], blower=d[4]), model.solve()),
+                                        data)
+    paths = mpc.constrained(layout).backend
+    before = [paths.hits, paths.shifts, paths.walks, paths.recalls, paths.robust]
     rows = interleaved_us(calls, repeat)
+    counts = [after - b for after, b in zip([paths.hits, paths.shifts, paths.walks, paths.recalls, paths.robust],
+                                            before, strict=True)]
     n = len(states)
     rows["exact shuffled"] = rows["exact shuffled"][
         np.argsort(np.tile(order, repeat) + n * np.repeat(np.arange(repeat), n))]  # back in instance order
@@ -122,6 +135,9 @@ def measure(P: int, N: int, steps: int, repeat: int, daqp: object) -> None:
         t = rows["exact"][~mask]
         print(f"{'':7s} {'exact softened':16s} {np.median(t):10.2f} {np.percentile(t, 99):9.2f}  "
               "(the lexicographic soft phase; daqp reports these infeasible)")
+    print(f"{'':7s} exact's paths (public call, in order): " + ", ".join(
+        f"{name} {c / (n * repeat):.0%}" for name, c in zip(("previous set", "shifted set", "walk", "recent set",
+                                                              "robust path"), counts, strict=True)))
     record = np.median(rows["exact solve"][mask]) - np.median(rows["exact solve_u"][mask])
     print(f"{'':7s} the record costs {record:.2f} us more than u alone (solve - solve_u, medians)")
     act = np.tile(ok & active, repeat)
