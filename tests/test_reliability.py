@@ -140,7 +140,8 @@ def test_runs_are_bit_identical_but_for_the_wall_time_fields(capsys, tmp_path):
 def test_kill_9_leaves_no_partial_file_and_frees_the_folder(tmp_path):
     """kill -9 mid-run: no file appears half-written, and the kernel drops the lock (the folder is reused)."""
     out = tmp_path / "run"
-    proc = cli_process("run", "--out", out, "--no-plots", "--quiet", "--set", "duration_s=3000")
+    # the Python engine: the compiled one finishes 3000 s before the kill, and the test is about a kill mid-run
+    proc = cli_process("run", "--out", out, "--no-plots", "--quiet", "--engine", "python", "--set", "duration_s=3000")
     deadline = time.monotonic() + 60
     while not out.exists() and time.monotonic() < deadline:
         time.sleep(0.1)
@@ -224,8 +225,8 @@ def test_sigterm_and_sighup_stop_a_run_like_ctrl_c(tmp_path, sig):
     lands in the set-up (a loaded machine) must end cleanly too, with nothing left; then it is tried later."""
     for attempt, delay in enumerate((4.0, 8.0, 16.0)):
         out = tmp_path / f"run{attempt}"
-        proc = cli_process("run", "--out", out, "--no-plots", "--quiet", "--set", "duration_s=3000",
-                           "--set", "rates.plant_substeps=20")
+        proc = cli_process("run", "--out", out, "--no-plots", "--quiet", "--engine", "python", "--set",
+                           "duration_s=3000", "--set", "rates.plant_substeps=20")  # slow enough to be signalled
         time.sleep(delay)
         assert proc.poll() is None, "the run ended before the signal"
         proc.send_signal(sig)
