@@ -16,12 +16,13 @@ import warnings
 from collections.abc import Sequence
 
 from . import __version__, config
-from .errors import ConfigError, GmtMpcError, OutputError
+from .choices import ENGINES
+from .errors import ConfigError, GmtMpcError, OutputError, ParameterError
 
 EXIT_OK, EXIT_DIVERGED, EXIT_USAGE, EXIT_OUTPUT, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 #: The flag that sets each library parameter that messages name (the library never names a flag).
 FLAGS = {"overrides": "--set", "grid": "--grid", "seeds": "--seeds", "out": "--out", "dask": "--dask",
-         "workers": "--workers", "json": "--json"}
+         "workers": "--workers", "json": "--json", "engine": "--engine", "log_rate_hz": "--log-rate"}
 #: A parameter name at the start of a message (or of a message it wraps), or ``pass <switch>=True``.
 _PARAMETER = re.compile(rf"(?:^|(?<=: ))({'|'.join(FLAGS)})(?=[ :])|pass (resume|force)=True")
 
@@ -52,6 +53,14 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--out", help="output folder (default: runs/<scenario>-seed<seed>)")
     run.add_argument("--seed", type=int, help="random seed of the sensor errors")
     run.add_argument("--qp-solver", help="QP backend for the altitude constraint (eq. 50)")
+    run.add_argument("--log-rate", type=float, metavar="HZ",
+                     help="keep the control-rate log at HZ, a multiple of the guidance rate (default: every step)")
+    run.add_argument("--stream", action="store_true",
+                     help="write the full-rate logs to OUT/control.<vehicle>.npy, guidance.<vehicle>.npy as the run "
+                          "goes (memory stays flat with --log-rate; the files are valid after Ctrl-C)")
+    run.add_argument("--engine", choices=("auto", *ENGINES), default="auto",
+                     help="compiled: a guidance period per compiled call (exact QP solver only); python: guidance "
+                          "in Python (any backend); stepwise: a slow check; auto (default): the fastest that fits")
     run.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                      help="override a scenario value, e.g. --set translational.N=2 (repeatable)")
     run.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
@@ -74,6 +83,8 @@ def _parser() -> argparse.ArgumentParser:
     start.add_argument("--warm", action="store_true", help="only warm starts (backends that can)")
     start.add_argument("--cold", action="store_true", help="only cold starts (backends that can warm start)")
     bqp.add_argument("--no-tight", action="store_true", help="skip the tight-tolerance profile")
+    bqp.add_argument("--export", metavar="DIR", help="also write the instances as a qpbenchmark test set in DIR")
+    bqp.add_argument("--quiet", action="store_true", help="no progress bar")
     bcl = bsub.add_parser("closed-loop", parents=[common], help="each backend drives the same scenario")
     bcl.add_argument("scenario", nargs="?", default="paper-nominal")
     bcl.add_argument("--solvers", help="comma-separated backend names (default: all available)")
@@ -92,6 +103,8 @@ def _parser() -> argparse.ArgumentParser:
     sw.add_argument("--resume", action="store_true", help="skip the runs already in OUT/rows.jsonl")
     sw.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="fixed overrides")
     sw.add_argument("--quiet", action="store_true", help="no progress bar and no table")
+    sub.add_parser("solvers", parents=[common], help="every QP backend: installed, version, warm start, caveats")
+    sub.add_parser("schema", parents=[common], help="print the JSON Schema of summary.json (units and meanings)")
     poles = sub.add_parser("poles", parents=[common],
                            help="closed-loop poles of each loop and the cascade's separation")
     poles.add_argument("scenario", nargs="?", default="paper-nominal", help="bundled name or TOML path")
@@ -124,15 +137,20 @@ def _load(args: argparse.Namespace) -> config.Scenario:
 def _run(args: argparse.Namespace) -> int:
     from .memory import output_bytes
     from .output import check_space, run_folder, write_run
-    from .sim.loop import simulate
+    from .sim.loop import choose_engine, log_stride, simulate
 
     scenario = _load(args)
+    choose_engine(scenario, args.engine)  # before the folder is made
+    if scenario.rates.steps_per_guidance % log_stride(scenario, args.log_rate):  # the CSV needs each guidance step
+        raise ParameterError(f"log_rate_hz ({args.log_rate}) must be a multiple of rates.guidance_hz "
+                             f"({scenario.rates.guidance_hz})")
     with run_folder(args.out, scenario, args.force) as held:  # claimed and checked before simulating
         folder = held.path
         if held.note and not args.quiet:
             print(f"note: {_flags(held.note)}", file=sys.stderr)
         check_space("out", folder, output_bytes(scenario, plots=not args.no_plots))
-        result = simulate(scenario, progress=None if not args.quiet else False)
+        result = simulate(scenario, progress=None if not args.quiet else False, engine=args.engine,
+                          log_rate_hz=args.log_rate, stream=folder if args.stream else None)
         try:
             summary = write_run(result, folder, plots=not args.no_plots)
         except KeyboardInterrupt:
@@ -203,23 +221,9 @@ def _bench(args: argparse.Namespace) -> int:
             print()
             print(bench.closed_loop_markdown(bench.nmpc_closed_loop_benchmark(args.scenario, nmpc, args.set)))
         return EXIT_OK
-    result = bench.qp_benchmark(solvers, quick=args.quick, budget_us=args.budget_us, warm=not args.cold,
-                                cold=not args.warm, tight=not args.no_tight)
-    print(bench.markdown(result))
-    overhead = bench.wrapper_overhead(repeat=2 if args.quick else 10)
-    print()
-    print(bench.overhead_markdown(overhead))
-    result["wrapper_overhead"] = overhead
-    if args.json:
-        from pathlib import Path
+    from .bench.command import bench_qp
 
-        from .output import write_json
-
-        path = Path(args.json)
-        bench.ecdf_png(result, path.with_suffix(".png"))
-        write_json(path, {k: v for k, v in result.items() if not k.startswith("_")})
-        print(f"wrote {path} and {path.with_suffix('.png')}")
-    return EXIT_OK
+    return bench_qp(args, solvers)
 
 
 def _print_summary(summary: dict, folder: object) -> None:
@@ -291,6 +295,12 @@ def _main(argv: Sequence[str] | None) -> int:
             return EXIT_OK
         if args.command == "bench":
             return _bench(args)
+        if args.command in ("solvers", "schema"):
+            from .bench.catalog import table
+            from .schema import dumps
+
+            sys.stdout.write(table() + "\n" if args.command == "solvers" else dumps())
+            return EXIT_OK
         if args.command == "sweep":
             return _sweep(args)
         if args.command == "poles":

@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pandas as pd
 
 try:
     import fcntl
@@ -35,7 +36,8 @@ from . import config
 from .errors import OutputError, ParameterError, ParameterTypeError
 from .metrics import summarise
 from .models.quadrotor import STATE_NAMES, X, Y, Z
-from .sim.record import CONTROL_COLUMNS, GUIDANCE_COLUMNS, SimResult
+from .qp.problem import QPStatus
+from .sim.record import CONTROL_COLUMNS, GUIDANCE_COLUMNS, STATUS_COLUMN, SimResult
 from .stops import deferred_signals, stopped_by_signal
 
 STATE = STATE_NAMES
@@ -245,12 +247,13 @@ def guidance_table(result: SimResult) -> tuple[list[str], np.ndarray]:
     n = result.scenario.rates.steps_per_guidance
     idx = np.arange(0, result.steps, n)
     cols = ["t", "target_x", "target_y", "target_z"]
-    parts = [result.exo.t[idx][:, None], result.exo.target[idx][:, [X, Y, Z]]]
+    parts = [result.exo.t[idx][:, None], result.exo.target_at(idx)[:, [X, Y, Z]]]
+    rows = result.logged(idx)  # the control-rate log may be kept at a lower rate (log_rate_hz)
     for name, log in result.vehicles.items():
         cols += [f"{name}.{s}" for s in STATE] + [f"{name}.{c}" for c in GUIDANCE_COLUMNS[1:]]
         cols.append(f"{name}.in_view")
-        state = np.column_stack([log.control_column(s)[idx] for s in STATE])
-        parts += [state, log.guidance[: idx.size, 1:], log.control_column("in_view")[idx][:, None]]
+        state = np.column_stack([log.control_column(s)[rows] for s in STATE])
+        parts += [state, log.guidance[: idx.size, 1:], log.control_column("in_view")[rows][:, None]]
     return cols, np.hstack(parts)
 
 
@@ -273,11 +276,15 @@ def write_run(result: SimResult, folder: Path, plots: bool = True) -> dict[str, 
     try:
         put("scenario.toml", lambda p: p.write_text(config.dumps(result.scenario), encoding="utf-8"))
         cols, table = guidance_table(result)
-        put("timeseries.csv", lambda p: np.savetxt(p, table, delimiter=",", header=",".join(cols), comments="",
-                                                   fmt="%.10g"))
-        arrays: dict[str, np.ndarray] = {"t": result.t, "target": result.exo.target[: result.steps],
+        frame = pd.DataFrame(table, columns=cols)
+        names = np.array([s.value for s in QPStatus])  # code = index
+        for col in cols:  # QP outcomes as their status strings, not codes
+            if col.rpartition(".")[2] in STATUS_COLUMN.values():
+                frame[col] = names[frame[col].to_numpy(dtype=int)]
+        put("timeseries.csv", lambda p: frame.to_csv(p, index=False, float_format="%.10g"))
+        arrays: dict[str, np.ndarray] = {"t": result.t, "target": result.target,
                                          "control_rows": np.array(CONTROL_COLUMNS),
-                                         "guidance_columns": np.array(GUIDANCE_COLUMNS)}
+                                         "guidance_columns": np.array(GUIDANCE_COLUMNS), "qp_status_names": names}
         for name, log in result.vehicles.items():
             arrays[f"{name}.control"] = log.control
             arrays[f"{name}.guidance"] = log.guidance
@@ -297,7 +304,7 @@ def write_run(result: SimResult, folder: Path, plots: bool = True) -> dict[str, 
     with deferred_signals():  # the summary is written whatever arrives now
         summary = summarise(result)
         summary["notes"] += notes
-        summary["files"] = list(written)
+        summary["files"] = [*written, *(p.name for p in result.streamed.values())]
         try:
             put(SUMMARY, lambda p: p.write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n",
                                                 encoding="utf-8"))

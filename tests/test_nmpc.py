@@ -1,14 +1,16 @@
 """The nmpc-fov vehicle (issue 15): the footprint constraint, agreement with the linear MPC, the deadline and
 failure policy, and one-line errors for bad settings."""
 
+import json
 import math
 
+import jsonschema
 import numpy as np
 import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from gmt_mpc import build, cli
+from gmt_mpc import build, cli, schema
 from gmt_mpc.metrics import summarise
 from gmt_mpc.models.error_dynamics import ErrorModel
 from gmt_mpc.mpc import LinearMPC
@@ -164,6 +166,7 @@ def test_deadline_misses_and_failures_are_counted_in_the_summary_and_the_run_com
 
 def test_the_vehicle_keeps_the_target_on_a_short_run():
     s = summarise(simulate(short(), progress=False))
+    jsonschema.validate(json.loads(json.dumps(s)), schema.summary_schema())  # the new fields are in the schema
     v = s["vehicles"]["nmpc-fov"]
     assert v["fov_retention"] == 1.0 and v["nlp_failures"] == 0 and v["footprint_margin_min"] > 0
 

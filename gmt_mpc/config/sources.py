@@ -27,6 +27,11 @@ def bundled() -> dict[str, str]:
     return {k: (v[0] if v else "") for k, v in out.items()}
 
 
+def _bundled_names() -> list[str]:
+    """The names of the bundled scenarios (their files, not parsed)."""
+    return sorted(e.name[:-5] for e in resources.files("gmt_mpc.scenarios").iterdir() if e.name.endswith(".toml"))
+
+
 #: The largest scenario file read, bytes (a scenario is a few kB; this stops /dev/zero and the like).
 MAX_FILE_BYTES = 16 * 2**20
 
@@ -41,7 +46,7 @@ def read(source: str | Path) -> dict[str, Any]:
     if not isinstance(source, str | os.PathLike):
         raise ParameterTypeError(f"source ({source!r}) must be a bundled scenario name or a path to a TOML file")
     path = Path(source)
-    names = bundled()
+    names = _bundled_names()  # names only: parsing every bundled file costs ~15 ms per load
     if isinstance(source, str) and source in names:
         if path.is_file():
             warnings.warn(f"{source!r} is the bundled scenario, not the file {source!r} here (write ./{source} "

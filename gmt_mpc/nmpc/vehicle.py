@@ -17,11 +17,11 @@ import numpy as np
 from .. import guidance
 from ..config import Scenario
 from ..guidance import ErrorBounds
-from ..models.quadrotor import DX, DY, DZ, PSI
+from ..models.quadrotor import DX, DY, DZ, PSI, X, Y, Z
 from ..mpc import LinearMPC
 from ..qp.problem import QPStatus
-from ..sim.loop import VehicleGuidance
 from ..sim.record import guidance_row, status_code
+from ..sim.vehicle import VehicleGuidance
 from .ocp import FovOCP, InputLimits, acceleration, footprint_margins
 from .solver import NMPCSolver
 
@@ -59,8 +59,21 @@ class NMPCVehicle(VehicleGuidance):
         self.solver = NMPCSolver(self.ocp, nm.solver, nm.settings, nm.deadline_fraction * self.Ts, nm.max_iter,
                                  nm.tolerance, nm.jit)
         self.h_pref = preferred_height(scenario, self.z0_above)
+        self._fix: tuple[float, ...] | None = None
         u, psi = ca.SX.sym("u", 3), ca.SX.sym("psi")
         self._accel = ca.Function("nmpc_accel", [u, psi], [acceleration(u, psi, self.g)])
+
+    def _measure(self, x: np.ndarray, target: np.ndarray, nu: np.ndarray, nm: np.ndarray
+                 ) -> tuple[tuple[float, ...], bool]:
+        """Eq. (10)'s fix ``(z, x, y, z_mt, x_mt, y_mt)``, or the last valid one when it is missing (``held``;
+        before the first fix, the truth), as :func:`~gmt_mpc.sim.vehicle.guidance_law` does."""
+        fix = (x[Z] + nu[2], x[X] + nu[0], x[Y] + nu[1], target[Z] + nm[2], target[X] + nm[0], target[Y] + nm[1])
+        if all(map(math.isfinite, fix)):
+            self._fix = fix
+            return fix, False
+        if self._fix is None:
+            self._fix = (x[Z], x[X], x[Y], target[Z], target[X], target[Y])
+        return self._fix, True
 
     def step(self, t: float, x: np.ndarray, target: np.ndarray, a_mt: np.ndarray, nu: np.ndarray,
              nm: np.ndarray, da: np.ndarray, row: np.ndarray) -> tuple[float, float, float]:
@@ -73,9 +86,8 @@ class NMPCVehicle(VehicleGuidance):
         move = self.solver.step(p)
         a_x, a_y, a_z = (float(c) for c in np.array(self._accel(move.u, x[PSI])).ravel())
         e_x, e_y, e_z = r[0], r[1], r[2] - self.h_pref
-        self.ix += self.Ts * e_x
-        self.iy += self.Ts * e_y
-        self.iz += self.Ts * e_z
+        for i, e in enumerate((e_x, e_y, e_z)):  # the integrals, in the state's first three entries
+            self.state[i] += self.Ts * e
         z_0 = zm_hat + self.z0_above
         z_r_law = guidance.z_reference(e_x, e_y, z_0)  # eq. (20), for gamma: the same criterion as Quad1's
         none = status_code(QPStatus.NONE)
