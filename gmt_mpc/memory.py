@@ -28,7 +28,7 @@ from .errors import ConfigError
 #: Floats per control step and vehicle in the control log (sim.record.CONTROL_COLUMNS) and its copies.
 CONTROL_FLOATS = 23
 #: Floats per guidance step and vehicle in the guidance log (sim.record.GUIDANCE_COLUMNS).
-GUIDANCE_FLOATS = 29
+GUIDANCE_FLOATS = 32
 #: Shared floats per control step: time, target state and acceleration, disturbances, and temporaries.
 EXOGENOUS_FLOATS = 40
 #: Bytes of the inner loop's SX graph per control step (measured: 25 kB) and per RK4 plant step (31 kB).
