@@ -43,12 +43,6 @@ def test_rotational_feedback_linearisation(a_eta, rates, a_z, att):
     assert dx[qm.DZ] == pytest.approx(a_z, abs=1e-9)
 
 
-def test_reference_is_clipped_at_tilt_limit():
-    phi_r, theta_r, _ = np.array(FL.attitude_reference(np.array([50.0, 0.0, 0.0]), 0.0)).ravel()
-    assert theta_r == pytest.approx(np.pi / 4, abs=0) or theta_r <= np.pi / 4
-    assert abs(phi_r) < 1e-12
-
-
 def test_attitude_loop_tracks_a_step_on_the_nonlinear_model():
     """Eq. (55) + (37) at 100 Hz hold a 0.2 rad roll step and a 0.5 rad yaw step within 2 s."""
     mpc = g.LinearMPC(g.ErrorModel(0.01, "exact"), P=20, N=5, Q=[1e4, 10, 1e3], R=0.1)

@@ -1,0 +1,86 @@
+"""Each value rule of the scenario schema at its boundary: the last value it accepts and the first it rejects.
+
+A rule that is removed, loosened (N <= P + 1) or tightened (N < P) moves one of these; the message must name
+the key and the value.
+"""
+
+import warnings
+
+import pytest
+
+from gmt_mpc import config
+from gmt_mpc.errors import ConfigError
+
+# (override key, accepted values, rejected values, what the message says)
+BOUNDARIES = [
+    ("translational.N", [10], [11], r"translational.N \(11\) must be <= translational.P \(10\)"),
+    ("rotational.N", [20], [21], r"rotational.N \(21\) must be <= rotational.P \(20\)"),
+    ("translational.N", ['"1.0s"'], ['"1.1s"'], r"translational.N \(1.1s\) must be <= translational.P \(10\)"),
+    ("translational.R", [1e-9], [0.0, -1.0], r"translational.R \(.*\) must be > 0"),
+    ("rotational.R", [1e-9], [0.0], r"rotational.R \(0.0\) must be > 0"),
+    ("translational.alpha", [1e-9, 0.999999], [0.0, 1.0], r"translational.alpha \(.*\) must be in \(0, 1\)"),
+    ("rotational.alpha", [0.5], [1.0], r"rotational.alpha \(1.0\) must be in \(0, 1\)"),
+    ("translational.Q", ["[0, 0, 0]"], ["[0, -1e-9, 0]"], r"translational.Q \(.*\) must be >= 0"),
+    ("translational.collective_range", ["[0.0, 1.0]", "[0.4, 0.41]"], ["[0.5, 0.5]", "[-0.01, 0.5]", "[0.2, 1.01]"],
+     r"translational.collective_range \(.*\) must satisfy 0 <= min < max <= 1"),
+    ("translational.tilt_fraction", [1.0, 1e-9], [0.0, 1.0001],
+     r"translational.tilt_fraction \(.*\) must be in \(0, 1\]"),
+    ("rates.plant_substeps", [1], [0], r"rates.plant_substeps \(0\) must be >= 1"),
+    ("rates.guidance_hz", [100.0, 50.0], [200.0, 30.0], r"rates.guidance_hz \(.*\): the guidance period must be"),
+    ("rates.control_hz", [], [0.0], r"rates.control_hz \(0.0\) must be > 0"),
+    ("guidance.epsilon_m", [1e-9], [0.0], r"guidance.epsilon_m \(0.0\) must be > 0 \(eq. 14\)"),
+    ("guidance.dz0_m", [1e-9], [0.0], r"guidance.dz0_m \(0.0\) must be > 0"),
+    ("guidance.lemma1_margin_m", [0.0], [-1e-9], r"guidance.lemma1_margin_m \(-1e-09\) must be >= 0"),
+    ("guidance.bound_uav_m", ["[0, 0, 0]"], ["[0, 0, -0.1]"], r"guidance.bound_uav_m \(.*\) must be >= 0"),
+    ("guidance.bound_mt_m", ["[0, 0, 0]"], ["[-0.1, 0, 0]"], r"guidance.bound_mt_m \(.*\) must be >= 0"),
+    ("sensors.dropout_probability", [0.0, 0.999], [1.0, -0.01],
+     r"sensors.dropout_probability \(.*\) must be in \[0, 1\)"),
+    ("sensors.uav_error_m", ["[0, 0, 0]"], ["[0, -0.1, 0]"], r"sensors.uav_error_m \(.*\) must be >= 0"),
+    ("sensors.mt_error_m", ["[0, 0, 0]"], ["[0, 0, -0.1]"], r"sensors.mt_error_m \(.*\) must be >= 0"),
+    ("sensors.accel_error_period_s", [1e-9], [0.0], r"sensors.accel_error_period_s \(0.0\) must be > 0"),
+    ("camera.fov_deg", ["[53.2, 179.9]"], ["[53.1, 60]", "[60, 180]", "[0, 60]"], r"camera.fov_deg \(.*\)"),
+    ("duration_s", [1e-3], [0.0], r"duration_s \(0.0\) must be > 0"),
+    ("seed", [0], [-1], r"seed \(-1\) must be >= 0"),
+]
+
+
+def load(*overrides):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return config.load("paper-nominal", list(overrides))
+
+
+@pytest.mark.parametrize(("key", "good", "bad", "message"), BOUNDARIES, ids=[b[0] for b in BOUNDARIES])
+def test_rule_boundary(key, good, bad, message):
+    extra = ["translational.P=10"] if key.startswith("translational.") else []
+    for value in good:
+        load(*extra, f"{key}={value}")
+    for value in bad:
+        with pytest.raises(ConfigError, match=message):
+            load(*extra, f"{key}={value}")
+
+
+def test_narrow_camera_is_accepted_only_when_asked():
+    with pytest.raises(ConfigError, match=r"breaks Assumption 2.*camera.allow_narrow = true"):
+        load("camera.fov_deg=[45, 45]")
+    assert load("camera.fov_deg=[45, 45]", "camera.allow_narrow=true").camera.fov_deg == (45.0, 45.0)
+    with pytest.raises(ConfigError, match=r"must be in \(0, 180\)"):
+        load("camera.fov_deg=[0, 45]", "camera.allow_narrow=true")
+
+
+def test_vehicle_list_rules():
+    assert load('vehicles=["fixed-altitude"]').vehicles == ("fixed-altitude",)
+    with pytest.raises(ConfigError, match="vehicles must name at least one"):
+        load("vehicles=[]")
+    with pytest.raises(ConfigError, match="has a repeat"):
+        load('vehicles=["proposed", "proposed"]')
+    with pytest.raises(ConfigError, match=r"vehicles \('other'\) must be one of 'proposed', 'fixed-altitude'"):
+        load('vehicles=["other"]')
+
+
+@pytest.mark.parametrize(("key", "value"), [("sensors.mode", "uniformm"), ("sensors.accel_error_mode", "sin"),
+                                            ("guidance.z0_mode", "lemma"), ("translational.discretization", "eulr"),
+                                            ("translational.fallback_rule", "papr")])
+def test_choices_suggest_the_nearest(key, value):
+    with pytest.raises(ConfigError, match=rf"{key} \('{value}'\) must be one of .*\(did you mean '\w"):
+        load(f'{key}="{value}"')

@@ -1,0 +1,45 @@
+"""The exact solver's feasibility tolerance (1e-9, relative) on nearly infeasible and nearly active QPs, by both
+of its methods (enumeration and LDP/NNLS), against hand solutions."""
+
+import numpy as np
+import pytest
+
+from gmt_mpc.qp import exact as exact_mod
+from gmt_mpc.qp import solve_qp
+
+
+@pytest.fixture(params=["enumeration", "nnls"])
+def method(request, monkeypatch):
+    if request.param == "nnls":
+        monkeypatch.setattr(exact_mod, "MAX_CANDIDATES", 0)
+    return request.param
+
+
+@pytest.mark.parametrize("gap", [1e-7, 1e-5, 1e-3])
+def test_nearly_infeasible_rows_are_softened(method, gap):
+    """u <= -gap and u >= 0 cannot both hold: every u in [-gap, 0] breaks them by gap in total; the least
+    cost among those (min u^2 / 2) is u = 0, which breaks the first row by gap."""
+    r = solve_qp([[1.0]], [0.0], [[1.0], [-1.0]], [-gap, 0.0])
+    assert r.message == method
+    assert r.status == "softened"
+    assert r.slack == pytest.approx(gap, rel=1e-6)
+    assert r.u[0] == pytest.approx(0.0, abs=1e-9 * gap)
+
+
+@pytest.mark.parametrize("gap", [1e-7, 1e-3])
+def test_a_narrow_feasible_set_is_met_exactly(method, gap):
+    """0 <= u <= gap with the unconstrained optimum at u = 1: u = gap, multiplier 1 - gap on the upper row."""
+    r = solve_qp([[1.0]], [-1.0], [[1.0], [-1.0]], [gap, 0.0])
+    assert r.status == "optimal" and r.slack == 0.0
+    assert r.u[0] == pytest.approx(gap, rel=1e-12)
+    np.testing.assert_allclose(r.multipliers, [1.0 - gap, 0.0], rtol=1e-12, atol=1e-15)
+
+
+def test_two_dimensional_near_infeasibility(method):
+    """u0 + u1 <= -gap, u0 >= 0, u1 >= 0: the total violation is at least gap (the rows add up to 0 <= -gap),
+    and exactly gap on the triangle u <= 0, u0 + u1 >= -gap, where |u - (1, 1)|^2 / 2 is least at u = 0."""
+    gap = 1e-6
+    r = solve_qp(np.eye(2), [-1.0, -1.0], [[1.0, 1.0], [-1.0, 0.0], [0.0, -1.0]], [-gap, 0.0, 0.0])
+    assert r.status == "softened"
+    assert r.slack == pytest.approx(gap, rel=1e-6)
+    assert abs(r.u).max() <= 1e-8

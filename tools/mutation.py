@@ -1,0 +1,188 @@
+"""Mutation testing of the core modules with mutmut 3 (not in CI: run it before a release).
+
+Each core module gets its own mutmut work folder, ``.mutation/<module>/``, with its own ``[tool.mutmut]``
+table: which files to mutate and which fast subset of the tests runs against them. mutmut then runs,
+for each mutant, only the tests of that subset that call the mutated function. mutmut keeps its results
+in the work folder, so a run that is stopped (Ctrl-C, end of a session) resumes where it stopped, and a
+second run retries only the mutants of functions that changed since.
+
+Usage (from the repository root, with ``pip install -e '.[test,mutation]'``)::
+
+    nice -n 19 python tools/mutation.py                 # every core module, then the table
+    nice -n 19 python tools/mutation.py guidance control
+    python tools/mutation.py --report                   # the table and the survivors, no run
+    python tools/mutation.py --report --diffs guidance  # with each survivor's diff
+
+The score is ``killed / (mutants tried)``: a timeout counts as killed (the mutant made the tests hang),
+and a mutant that no selected test reaches ("no tests") counts as survived.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+import tomli_w
+
+ROOT = Path(__file__).resolve().parents[1]
+WORK = ROOT / ".mutation"
+
+#: Tests that are slow, start subprocesses (where mutmut's test-to-function map cannot see) or time
+#: things; no module's subset runs them.
+EXCLUDED = (
+    "tests/test_hardening.py::test_ctrl_c_keeps_partial_results",
+    "tests/test_backends.py::test_bench_qp_quick_json",
+    "tests/test_backends.py::test_bench_closed_loop_same_outcome",
+    "tests/test_backends.py::test_cli_rejects_bad_solver_lists",
+    "tests/test_cli.py::test_console_script_show_then_run_round_trip",
+    "tests/test_cli.py::test_module_entry_point",
+    "tests/test_config.py::test_loading_a_scenario_imports_no_solver_and_no_model",
+    "tests/test_sim.py::test_steep_hills_diverge_without_input_bounds_and_not_with_them",
+)
+
+
+@dataclass(frozen=True)
+class Module:
+    """One core module: the files mutated and the test files run against them."""
+
+    files: tuple[str, ...]
+    tests: tuple[str, ...]
+
+
+_QP_TESTS = ("tests/test_qp.py", "tests/test_constraints.py", "tests/test_backends.py",
+             "tests/test_qp_validation.py", "tests/test_exact_tolerance.py")
+MODULES = {
+    "mpc": Module(("gmt_mpc/mpc.py",), ("tests/test_mpc.py", *_QP_TESTS)),
+    "qp": Module(("gmt_mpc/qp/*",), _QP_TESTS),
+    "guidance": Module(("gmt_mpc/guidance.py",),
+                       ("tests/test_guidance.py", "tests/test_sim_guidance_law.py")),
+    "control": Module(("gmt_mpc/control.py",), ("tests/test_control.py", "tests/test_thrust_eq54.py")),
+    "sim": Module(("gmt_mpc/sim/*",),
+                  ("tests/test_sim.py", "tests/test_camera_yaw.py", "tests/test_sim_guidance_law.py",
+                   "tests/test_hardening.py")),
+    "metrics": Module(("gmt_mpc/metrics.py",), ("tests/test_summary_known_log.py", "tests/test_cli.py")),
+    "config": Module(("gmt_mpc/config/*",),
+                     ("tests/test_config.py", "tests/test_hardening.py", "tests/test_config_boundaries.py")),
+    "output": Module(("gmt_mpc/output.py",), ("tests/test_atomic_write.py", "tests/test_cli.py")),
+}
+
+#: mutmut's exit codes (mutmut.stats.status_by_exit_code) grouped for the score.
+KILLED = {"killed", "timeout", "segfault", "caught by type check", "suspicious"}
+NOT_KILLED = {"survived", "no tests"}
+
+
+def mutmut_config(module: Module) -> dict:
+    """The ``[tool.mutmut]`` table of one module's work folder."""
+    return {
+        "source_paths": ["gmt_mpc"],
+        "only_mutate": list(module.files),
+        "pytest_add_cli_args_test_selection": [t for t in module.tests if (ROOT / t).exists()],
+        "pytest_add_cli_args": ["-p", "no:cacheprovider", *(a for t in EXCLUDED for a in ("--deselect", t))],
+        "use_git_change_detection": False,
+    }
+
+
+def prepare(name: str) -> Path:
+    """The work folder of a module: links to the package and the tests, and a pyproject with its table."""
+    folder = WORK / name
+    folder.mkdir(parents=True, exist_ok=True)
+    for link in ("gmt_mpc", "tests"):
+        target = folder / link
+        if not target.is_symlink():
+            target.symlink_to(ROOT / link)
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))
+    project.setdefault("tool", {})["mutmut"] = mutmut_config(MODULES[name])
+    text = tomli_w.dumps(project)
+    path = folder / "pyproject.toml"
+    if not path.exists() or path.read_text(encoding="utf-8") != text:
+        path.write_text(text, encoding="utf-8")
+    return folder
+
+
+def results(name: str) -> dict[str, str]:
+    """Every mutant of a module tried so far, by name, with mutmut's status for it."""
+    from mutmut.stats import status_by_exit_code
+
+    out: dict[str, str] = {}
+    for meta in sorted((WORK / name / "mutants").rglob("*.py.meta")):
+        data = json.loads(meta.read_text(encoding="utf-8"))
+        for key, code in data.get("exit_code_by_key", {}).items():
+            out[key] = status_by_exit_code[code]
+    return out
+
+
+def run(name: str, max_children: int) -> int:
+    """Run (or resume) mutmut on one module; its output goes to ``.mutation/<name>/run.log``."""
+    folder = prepare(name)
+    env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1",
+               GMT_MPC_HYPOTHESIS_PROFILE="mutation")
+    with open(folder / "run.log", "a", encoding="utf-8") as log:
+        proc = subprocess.run([sys.executable, "-m", "mutmut", "run", "--max-children", str(max_children)],
+                              cwd=folder, env=env, stdout=log, stderr=subprocess.STDOUT, check=False)
+    return proc.returncode
+
+
+def score(statuses: dict[str, str]) -> tuple[int, int, float]:
+    """``(killed, tried, killed / tried)``; mutants not yet checked are left out."""
+    tried = [s for s in statuses.values() if s in KILLED | NOT_KILLED]
+    killed = sum(s in KILLED for s in tried)
+    return killed, len(tried), (killed / len(tried) if tried else float("nan"))
+
+
+def report(names: list[str], diffs: bool) -> str:
+    """A markdown table of the scores, then each module's survivors (with their diffs if asked)."""
+    lines = ["| module | files | killed | tried | not yet tried | score |", "|---|---|---|---|---|---|"]
+    survivors: list[tuple[str, str, str]] = []
+    total_k = total_t = 0
+    for name in names:
+        statuses = results(name)
+        killed, tried, frac = score(statuses)
+        total_k, total_t = total_k + killed, total_t + tried
+        pending = sum(s not in KILLED | NOT_KILLED for s in statuses.values())
+        files = ", ".join(f.removeprefix("gmt_mpc/") for f in MODULES[name].files)
+        lines.append(f"| {name} | {files} | {killed} | {tried} | {pending} | {frac:.1%} |")
+        survivors += [(name, key, s) for key, s in sorted(statuses.items()) if s in NOT_KILLED]
+    if total_t:
+        lines.append(f"| **all** | | {total_k} | {total_t} | | {total_k / total_t:.1%} |")
+    lines += ["", "Survivors:"]
+    for name, key, status in survivors:
+        lines.append(f"- {name}: `{key}` ({status})")
+        if diffs:
+            shown = subprocess.run([sys.executable, "-m", "mutmut", "show", key], cwd=WORK / name,
+                                   capture_output=True, text=True, check=False).stdout
+            lines += ["  ```diff", *("  " + d for d in shown.splitlines()), "  ```"]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the named modules (default: all core modules) and print the table."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("modules", nargs="*", choices=[*MODULES, []], metavar="module",
+                        help=f"core modules to run (default: all of {', '.join(MODULES)})")
+    parser.add_argument("--report", action="store_true", help="only print the table and the survivors")
+    parser.add_argument("--diffs", action="store_true", help="print each survivor's diff")
+    parser.add_argument("--fresh", action="store_true", help="forget earlier results and start again")
+    parser.add_argument("--max-children", type=int, default=1, help="parallel mutmut workers (default 1)")
+    args = parser.parse_args(argv)
+    names = args.modules or list(MODULES)
+    if not args.report:
+        for name in names:
+            if args.fresh:
+                shutil.rmtree(WORK / name / "mutants", ignore_errors=True)
+            print(f"{name}: running mutmut (log: {WORK / name / 'run.log'})", flush=True)
+            code = run(name, args.max_children)
+            if code:
+                print(f"{name}: mutmut exited with {code}; see the log", file=sys.stderr)
+    print(report(names, args.diffs))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
