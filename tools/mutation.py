@@ -59,18 +59,21 @@ class Module:
 _QP_TESTS = ("tests/test_qp.py", "tests/test_constraints.py", "tests/test_backends.py",
              "tests/test_qp_validation.py", "tests/test_exact_tolerance.py")
 MODULES = {
-    "mpc": Module(("gmt_mpc/mpc.py",), ("tests/test_mpc.py", *_QP_TESTS)),
-    "qp": Module(("gmt_mpc/qp/*",), _QP_TESTS),
-    "guidance": Module(("gmt_mpc/guidance.py",),
-                       ("tests/test_guidance.py", "tests/test_sim_guidance_law.py")),
+    "guidance": Module(("gmt_mpc/guidance.py",), ("tests/test_guidance.py",)),
     "control": Module(("gmt_mpc/control.py",), ("tests/test_control.py", "tests/test_thrust_eq54.py")),
+    "metrics": Module(("gmt_mpc/metrics.py",), ("tests/test_summary_known_log.py", "tests/test_cli.py")),
+    "output": Module(("gmt_mpc/output.py",), ("tests/test_atomic_write.py", "tests/test_cli.py")),
+    "config": Module(("gmt_mpc/config/*",),
+                     ("tests/test_config.py", "tests/test_hardening.py", "tests/test_config_boundaries.py")),
     "sim": Module(("gmt_mpc/sim/*",),
                   ("tests/test_sim.py", "tests/test_camera_yaw.py", "tests/test_sim_guidance_law.py",
                    "tests/test_hardening.py")),
-    "metrics": Module(("gmt_mpc/metrics.py",), ("tests/test_summary_known_log.py", "tests/test_cli.py")),
-    "config": Module(("gmt_mpc/config/*",),
-                     ("tests/test_config.py", "tests/test_hardening.py", "tests/test_config_boundaries.py")),
-    "output": Module(("gmt_mpc/output.py",), ("tests/test_atomic_write.py", "tests/test_cli.py")),
+    "mpc": Module(("gmt_mpc/mpc.py",), ("tests/test_mpc.py", *_QP_TESTS)),
+    # the solver and its checks; the adapters of the external backends are "qp-backends"
+    "qp": Module(tuple(f"gmt_mpc/qp/{f}.py" for f in ("problem", "exact", "kernels", "policy")), _QP_TESTS),
+    "qp-backends": Module(tuple(f"gmt_mpc/qp/{f}.py" for f in ("base", "registry", "daqp_backend", "osqp_backend",
+                                                                "qpsolvers_backend", "casadi_backend")),
+                          ("tests/test_backends.py", "tests/test_constraints.py")),
 }
 
 #: mutmut's exit codes (mutmut.stats.status_by_exit_code) grouped for the score.
