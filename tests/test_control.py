@@ -10,13 +10,13 @@ from gmt_mpc.control import FeedbackLinearisation, attitude_step
 from gmt_mpc.models import quadrotor as qm
 
 P = qm.QuadrotorParams()
-FL = FeedbackLinearisation(P)
 F = qm.dynamics(P)
 
 
 @given(a=st.tuples(st.floats(-3, 3), st.floats(-3, 3), st.floats(-3, 3)), psi=st.floats(-np.pi, np.pi))
 def test_translational_feedback_linearisation(a, psi):
     """eq. (54) references + eq. (38) thrust, then the model: the commanded accelerations, to 1e-9."""
+    FL = FeedbackLinearisation(P)  # built in the test, so that a mutation run sees its construction
     a = np.array(a)
     phi_r, theta_r, _ = np.array(FL.attitude_reference(a, psi)).ravel()
     assert max(abs(phi_r), abs(theta_r)) < np.pi / 4  # away from the tilt limits
@@ -32,6 +32,7 @@ def test_translational_feedback_linearisation(a, psi):
        a_z=st.floats(-2, 2), att=st.tuples(st.floats(-0.7, 0.7), st.floats(-0.7, 0.7)))
 def test_rotational_feedback_linearisation(a_eta, rates, a_z, att):
     """eq. (37) with the mixing inverse, then the model: the commanded angular accelerations, to 1e-9."""
+    FL = FeedbackLinearisation(P)
     u_rot = np.array(FL.attitude_inputs(np.array(a_eta), np.array(rates))).ravel()
     u_z = float(FL.thrust(a_z, att[0], att[1]))
     v = np.array(FL.motors(np.append(u_rot, u_z))).ravel()

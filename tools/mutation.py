@@ -59,8 +59,9 @@ class Module:
 _QP_TESTS = ("tests/test_qp.py", "tests/test_constraints.py", "tests/test_backends.py",
              "tests/test_qp_validation.py", "tests/test_exact_tolerance.py")
 MODULES = {
-    "guidance": Module(("gmt_mpc/guidance.py",), ("tests/test_guidance.py",)),
-    "control": Module(("gmt_mpc/control.py",), ("tests/test_control.py", "tests/test_thrust_eq54.py")),
+    "guidance": Module(("gmt_mpc/guidance.py",), ("tests/test_guidance.py", "tests/test_guidance_contracts.py")),
+    "control": Module(("gmt_mpc/control.py",),
+                      ("tests/test_control.py", "tests/test_thrust_eq54.py", "tests/test_attitude_step.py")),
     "metrics": Module(("gmt_mpc/metrics.py",), ("tests/test_summary_known_log.py", "tests/test_cli.py")),
     "output": Module(("gmt_mpc/output.py",), ("tests/test_atomic_write.py", "tests/test_cli.py")),
     "config": Module(("gmt_mpc/config/*",),
@@ -76,6 +77,9 @@ MODULES = {
                           ("tests/test_backends.py", "tests/test_constraints.py")),
 }
 
+#: Lines not mutated: CasADi symbol names are labels only (a wrong size fails when the graph is built).
+NOT_MUTATED = (r"= ca\.SX\.sym\(", r"ca\.SX\.sym\(n, \d+\) for n in")
+
 #: mutmut's exit codes (mutmut.stats.status_by_exit_code) grouped for the score.
 KILLED = {"killed", "timeout", "segfault", "caught by type check", "suspicious"}
 NOT_KILLED = {"survived", "no tests"}
@@ -86,6 +90,7 @@ def mutmut_config(module: Module) -> dict:
     return {
         "source_paths": ["gmt_mpc"],
         "only_mutate": list(module.files),
+        "do_not_mutate_patterns": list(NOT_MUTATED),
         "pytest_add_cli_args_test_selection": [t for t in module.tests if (ROOT / t).exists()],
         "pytest_add_cli_args": ["-p", "no:cacheprovider", *(a for t in EXCLUDED for a in ("--deselect", t))],
         "use_git_change_detection": False,
