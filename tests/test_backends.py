@@ -41,21 +41,26 @@ def test_instances_are_what_they_say():
 
 @pytest.mark.parametrize("name", available())
 def test_validation_is_honest(name):
-    """Whatever a backend says: a validated answer is feasible and optimal to 1e-6 (cost against exact)."""
+    """Whatever a backend says: a validated answer is feasible and optimal to 1e-6 (cost against exact). The
+    exact answer itself always validates, and a backend that must be accurate validates on every instance."""
+    validated = 0
     for mpc, x, _ in instances():
         x = np.array(x)
         data = mpc.constraint_qp.instance(x)
         ref = make_backend("exact", mpc.constraint_qp).solve(x)
+        assert validate(ref, data).validated
         backend = make_backend(name, mpc.constraint_qp, bench.TIGHT.get(name))
         try:
             res = validate(backend.solve(x), data)
         except Exception:  # a raising backend is handled by the closed loop (tests/test_sim.py)
             continue
+        validated += bool(res.validated)
         if res.validated:
             kept = list(mpc.constraint_qp.kept)
             assert np.all(data.A[kept] @ res.u - data.b[kept] <= 1e-6 * (1 + np.abs(data.b[kept]).max()))
             assert cost(data, res.u) - cost(data, ref.u) <= 1e-6 * (1 + abs(cost(data, ref.u)))
             assert res.status == ref.status
+    assert validated == len(instances()) or name not in ACCURATE
 
 
 @pytest.mark.parametrize("name", ACCURATE)

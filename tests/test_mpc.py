@@ -35,16 +35,26 @@ def test_gain_matches_least_squares(Ts, P, data, disc, q, e):
 
 
 def test_readme_api_shapes():
+    """The README's calls, with their values: eq. (46)'s Euler model by hand, the textbook prediction, the
+    least-squares gain, and the constrained answer against quadprog."""
     m = g.ErrorModel(Ts=0.1, discretization="euler")
-    assert m.A.shape == (3, 3) and m.B.shape == (3, 1)
+    np.testing.assert_array_equal(m.A, [[1, 0.1, 0], [0, 1, 0], [0.1, 0, 1]])
+    np.testing.assert_array_equal(m.B, [[0], [0.1], [0]])
     F, G = m.prediction(P=3, N=2)
-    assert F.shape == (9, 3) and G.shape == (9, 2)
+    F_ref, G_ref = textbook_prediction(m.A, m.B, 3, 2)
+    np.testing.assert_allclose(F, F_ref, atol=1e-15)
+    np.testing.assert_allclose(G, G_ref, atol=1e-15)
     mpc = g.LinearMPC(m, P=3, N=2, Q=[500, 500, 1000], R=1.0)
+    e = np.array([0.1, 0, 0])
+    ref = lstsq_optimum(m.A, m.B, 3, 2, np.array([500, 500, 1000]), np.ones(2), e)
+    np.testing.assert_allclose(mpc.solve(e), ref, rtol=1e-9)
     assert mpc.gain.shape == (2, 3)
-    assert mpc.solve([0.1, 0, 0]).shape == (2,)
     r = mpc.solve_constrained([-1.8, 0, 0], lower=-2.0, solver="exact")
-    assert r.u.shape == (2,) and isinstance(r.status, str) and isinstance(r.slack, float)
-    assert isinstance(r.active, tuple)
+    from tests.test_qp import quadprog_solution
+
+    np.testing.assert_allclose(r.u, quadprog_solution(mpc, np.array([-1.8, 0, 0]), -2.0), rtol=1e-7, atol=1e-9)
+    assert r.status == "optimal" and r.slack == 0.0 and r.active == ()  # here the closed form meets the bound
+    np.testing.assert_allclose(r.u, mpc.solve([-1.8, 0, 0]), rtol=1e-12)
 
 
 def test_horizons_in_seconds():
