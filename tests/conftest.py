@@ -2,13 +2,15 @@
 
 import os
 
-from hypothesis import settings
+from hypothesis import Phase, settings
 
 #: Overrides that start 1 m up (gamma(0) < 0), so that the altitude QP is needed from the first steps. The
 #: stored reference run (tests/reference.py) is defined with them.
 LOW_START = ("initial.xi=[1.0,0.0,0.5,0.0,0.5,0.0]", "initial.allow_below_eq19=true")
 
 settings.register_profile("default", deadline=None, max_examples=60, derandomize=True)
-#: fewer examples for the mutation run (tools/mutation.py), which runs the tests once per mutant
-settings.register_profile("mutation", deadline=None, max_examples=20, derandomize=True)
+#: for the mutation run (tools/mutation.py), which runs the tests once per mutant: fewer examples, and no
+#: shrinking (a failure is all a mutant needs; shrinking it would take most of the run)
+settings.register_profile("mutation", deadline=None, max_examples=20, derandomize=True,
+                          phases=[Phase.explicit, Phase.reuse, Phase.generate])
 settings.load_profile(os.environ.get("GMT_MPC_HYPOTHESIS_PROFILE", "default"))

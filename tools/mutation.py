@@ -94,6 +94,10 @@ def mutmut_config(module: Module) -> dict:
         "pytest_add_cli_args_test_selection": [t for t in module.tests if (ROOT / t).exists()],
         "pytest_add_cli_args": ["-p", "no:cacheprovider", *(a for t in EXCLUDED for a in ("--deselect", t))],
         "use_git_change_detection": False,
+        # a mutant whose tests take (their usual CPU time + 2 s) x 6 is killed as a timeout (mutmut's default
+        # allows x 30, which on the shared machine spends most of the run on a few hanging mutants)
+        "timeout_multiplier": 3.0,
+        "timeout_constant": 2.0,
     }
 
 
