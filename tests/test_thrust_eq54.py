@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import example, given
 from hypothesis import strategies as st
 
 from gmt_mpc.control import FeedbackLinearisation
@@ -69,3 +69,37 @@ def test_references_are_clipped_at_both_tilt_limits(limits):
     ax = 0.9 * 9.81 * math.tan(lim_theta)
     _, theta_r, _ = np.array(fl.attitude_reference(np.array([ax, 0.0, 0.0]), 0.0)).ravel()
     assert theta_r == pytest.approx(math.atan(ax / 9.81), rel=1e-12)
+
+
+@example(ax=1.066357757671799, ay=2.294965609839984, psi=0.27410390540137985)  # sin theta rounds to 1 + 2e-16
+@given(ax=st.floats(-5, 5).filter(lambda v: abs(v) > 0.1), ay=st.floats(-5, 5).filter(lambda v: abs(v) > 0.1),
+       psi=st.floats(-math.pi, math.pi))
+def test_free_fall_with_a_lateral_command_gives_finite_clipped_references(ax, ay, psi):
+    """a_z = -g: the thrust is all lateral, so the body-x tilt asks for 90 degrees (sin theta = +-1, which
+    rounding may put just past 1): theta_r is the limit with the sign of the body-x command, never NaN.
+    (Past -1 the clip cannot be seen: asin gives NaN and the outer fmax(NaN, -limit) is -limit, the answer.)"""
+    p = qm.QuadrotorParams()
+    phi_r, theta_r, u_z = np.array(FeedbackLinearisation(p).attitude_reference(np.array([ax, ay, -p.g]), psi)).ravel()
+    body_x = ax * math.cos(psi) + ay * math.sin(psi)
+    body_y = ax * math.sin(psi) - ay * math.cos(psi)
+    lim = p.attitude_limits[1]
+    if abs(body_x) > 1e-6:
+        assert theta_r == pytest.approx(math.copysign(lim, body_x), abs=1e-12)
+    assert phi_r == pytest.approx(np.clip(math.asin(np.clip(body_y / math.hypot(ax, ay), -1, 1)), -lim, lim),
+                                  abs=1e-9)
+    assert u_z == pytest.approx(p.m * math.hypot(ax, ay) / p.k1, rel=1e-12)
+
+
+def test_the_maps_take_their_documented_argument_names():
+    """The CasADi Functions can be called by the names their docstrings give (a_eta, rates; a_z, phi, theta;
+    a_des, psi; u) and return theirs (u_rot; u_z; ref; v)."""
+    fl = FeedbackLinearisation(qm.QuadrotorParams())
+    rates = np.array([0.1, -0.2, 0.3])
+    by_name = fl.attitude_inputs.call({"a_eta": np.ones(3), "rates": rates})["u_rot"]
+    np.testing.assert_array_equal(by_name, fl.attitude_inputs(np.ones(3), rates))
+    by_name = fl.thrust.call({"a_z": 0.5, "phi": 0.1, "theta": -0.2})["u_z"]
+    np.testing.assert_array_equal(by_name, fl.thrust(0.5, 0.1, -0.2))
+    by_name = fl.attitude_reference.call({"a_des": np.array([1.0, -1.0, 0.5]), "psi": 0.4})["ref"]
+    np.testing.assert_array_equal(by_name, fl.attitude_reference(np.array([1.0, -1.0, 0.5]), 0.4))
+    by_name = fl.motors.call({"u": np.arange(4.0)})["v"]
+    np.testing.assert_array_equal(by_name, fl.motors(np.arange(4.0)))
