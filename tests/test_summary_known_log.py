@@ -1,6 +1,7 @@
 """summary.json from a hand-made log whose every figure is known (metrics.vehicle_summary, summarise)."""
 
 import math
+import warnings
 from types import SimpleNamespace
 
 import numpy as np
@@ -91,29 +92,59 @@ def test_a_log_that_never_loses_the_target_and_never_calls_a_qp():
 
 
 def test_an_empty_log_gives_json_safe_nothing():
+    """A run stopped before its first step: no figure, and no numpy warning about empty means."""
     log = VehicleLog(np.zeros((0, len(CONTROL_COLUMNS))), np.zeros((0, len(GUIDANCE_COLUMNS))))
-    s = metrics.vehicle_summary(log, np.zeros(0))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        s = metrics.vehicle_summary(log, np.zeros(0))
     assert s["gamma_min"] is None and s["fov_retention"] is None and s["rms_exy"] is None
     assert s["max_abs_ex"] is None and s["motor_max"] is None and s["first_loss_s"] is None
 
 
-def result_of(steps, wall):
-    sc = config.load("paper-nominal", ["duration_s=0.08"])
+def result_of(steps, wall, **kw):
+    sc = config.load("paper-nominal", ["duration_s=0.08", "seed=11"])
     exo = SimpleNamespace(t=T, w=np.zeros((T.size, 6)))
-    return SimResult(sc, exo, {"proposed": known_log()}, steps, wall, notes=["a note"])
+    return SimResult(sc, exo, {"proposed": known_log()}, steps, wall, notes=["a note"], **kw)
 
 
 def test_summarise_a_known_run():
-    s = metrics.summarise(result_of(steps=8, wall=0.04))
-    assert s["scenario"] == "paper-nominal" and s["seed"] == result_of(8, 0.04).scenario.seed
+    from importlib import metadata
+
+    s = metrics.summarise(result_of(steps=8, wall=0.04, diverged_at_s=0.07, diverged_vehicle="proposed"))
+    assert set(s) == {"scenario", "seed", "duration_s", "simulated_s", "complete", "interrupted", "diverged_at_s",
+                      "diverged_vehicle", "notes", "sim_wall_s", "realtime_factor", "qp_solver", "qp_solver_version",
+                      "vehicles", "versions"}
+    assert s["scenario"] == "paper-nominal" and s["seed"] == 11 and s["duration_s"] == 0.08
+    assert (s["diverged_at_s"], s["diverged_vehicle"], s["sim_wall_s"]) == (0.07, "proposed", 0.04)
+    assert s["qp_solver_version"] == metadata.version("gmt-mpc")  # the exact solver is gmt-mpc's
     assert s["simulated_s"] == pytest.approx(0.08) and s["complete"] is True and s["interrupted"] is False
     assert s["realtime_factor"] == pytest.approx(2.0)
     assert s["notes"] == ["a note"] and s["qp_solver"] == "exact"
     assert s["vehicles"]["proposed"] == metrics.vehicle_summary(known_log(), T)
-    assert set(s["versions"]) == {"gmt_mpc", "python", "casadi", "numpy", "scipy", "qpsolvers", "osqp"}
+    assert s["versions"] == metrics.versions()
     partial = metrics.summarise(result_of(steps=5, wall=0.0))
     assert partial["complete"] is False and partial["simulated_s"] == pytest.approx(0.05)
     assert partial["realtime_factor"] is None
+
+
+def test_versions_of_the_packages_a_result_depends_on(monkeypatch):
+    import platform
+    from importlib import metadata
+
+    import gmt_mpc
+
+    v = metrics.versions()
+    assert v == {"gmt_mpc": gmt_mpc.__version__, "python": platform.python_version(),
+                 **{p: metadata.version(p) for p in ("casadi", "numpy", "scipy", "qpsolvers", "osqp")}}
+    real = metadata.version
+
+    def version(pkg):
+        if pkg == "qpsolvers":
+            raise metadata.PackageNotFoundError(pkg)
+        return real(pkg)
+    monkeypatch.setattr(metadata, "version", version)
+    assert metrics.versions()["qpsolvers"] == "not installed"
+    assert metrics.backend_version("qpsolvers:quadprog") == real("quadprog")
 
 
 def test_backend_versions_name_the_package_behind_a_backend():
