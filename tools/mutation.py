@@ -57,8 +57,7 @@ class Module:
 
 
 _QP_TESTS = ("tests/test_qp.py", "tests/test_constraints.py", "tests/test_backends.py",
-             "tests/test_qp_validation.py", "tests/test_exact_tolerance.py", "tests/test_nnls_ldp.py",
-             "tests/test_exact_regions.py")
+             "tests/test_qp_validation.py", "tests/test_exact_tolerance.py", "tests/test_nnls_ldp.py")
 MODULES = {
     "guidance": Module(("gmt_mpc/guidance.py",), ("tests/test_guidance.py", "tests/test_guidance_contracts.py")),
     "control": Module(("gmt_mpc/control.py",),
