@@ -40,6 +40,14 @@ BOUNDARIES = [
     ("sensors.accel_error_period_s", [1e-9], [0.0], r"sensors.accel_error_period_s \(0.0\) must be > 0"),
     ("camera.fov_deg", ["[53.2, 179.9]"], ["[53.1, 60]", "[60, 180]", "[0, 60]"], r"camera.fov_deg \(.*\)"),
     ("duration_s", [1e-3], [0.0], r"duration_s \(0.0\) must be > 0"),
+    ("terrain.amplitude_m", [0.0], [-1e-9], r"terrain.amplitude_m \(-1e-09\) must be >= 0"),
+    ("terrain.wavelength_m", [1e-9], [0.0], r"terrain.wavelength_m \(0.0\) must be > 0"),
+    ("terrain.kind", ['"hills"'], ['"hill"'], r"terrain.kind \('hill'\) must be one of 'flat', 'hills'"),
+    ("disturbance.theta.start_s", [0.0], [-1.0], r"disturbance.theta.start_s \(-1.0\) must be >= 0"),
+    ("disturbance.psi.wave", ['"cos"'], ['"tan"'], r"disturbance.psi.wave \('tan'\) must be one of 'sin', 'cos'"),
+    ("target.segments", ["[{start_s = 0.0}, {start_s = 0.0}]", "[{start_s = 1.0}, {start_s = 2.0}]"],
+     ["[{start_s = 2.0}, {start_s = 1.0}]"], r"target.segments start_s \(\[2.0, 1.0\]\) must be in increasing order"),
+    ("target.segments", [], ["[{start_s = -1.0}]"], r"target.segments.start_s \(\(-1.0,\)\) must be >= 0"),
     ("seed", [0], [-1], r"seed \(-1\) must be >= 0"),
 ]
 
@@ -66,6 +74,30 @@ def test_narrow_camera_is_accepted_only_when_asked():
     assert load("camera.fov_deg=[45, 45]", "camera.allow_narrow=true").camera.fov_deg == (45.0, 45.0)
     with pytest.raises(ConfigError, match=r"must be in \(0, 180\)"):
         load("camera.fov_deg=[0, 45]", "camera.allow_narrow=true")
+
+
+def test_very_narrow_camera_is_allowed_when_asked():
+    assert load("camera.fov_deg=[0.5, 0.5]", "camera.allow_narrow=true").camera.fov_deg == (0.5, 0.5)
+
+
+def test_override_errors_name_the_key(tmp_path):
+    with pytest.raises(ConfigError, match=r"^overrides: unknown key zzzzzz$"):  # nothing near: no hint
+        load("zzzzzz=1")
+    with pytest.raises(ConfigError, match=r"^overrides: seed is not a table$"):  # a number has no fields
+        load("seed.x=1")
+    with pytest.raises(ConfigError, match=r"^overrides: unknown key guidance.epsilon_m.x$"):  # a float has none
+        load("guidance.epsilon_m.x=1")
+    path = tmp_path / "s.toml"
+    path.write_text("guidance = 1\n")
+    with pytest.raises(ConfigError, match=r"^overrides: guidance is not a table$"):
+        config.load(path, ["guidance.epsilon_m=2.0"])
+    with pytest.raises(ConfigError, match=r"^overrides guidance.epsilon_m: empty value$"):
+        load("guidance.epsilon_m=")
+
+
+def test_an_override_value_may_hold_an_equals_sign():
+    sc = load("target.segments=[{start_s = 1.5, accel_mps2 = [0.5, 0.0]}]")
+    assert sc.target.segments[0].start_s == 1.5 and sc.target.segments[0].accel_mps2 == (0.5, 0.0)
 
 
 def test_vehicle_list_rules():

@@ -14,6 +14,7 @@ def test_grid_by_hand():
     assert parse_grid(['target.segments=[{t = 1, a = [1, 2]}],[]']) == {
         "target.segments": [[{"t": 1, "a": [1, 2]}], []]}
     assert parse_grid([]) == {}
+    assert parse_grid(["terrain.kind=XY,flat"]) == {"terrain.kind": ["XY", "flat"]}  # any letters split
 
 
 @pytest.mark.parametrize(("specs", "message"), [
