@@ -72,6 +72,7 @@ def test_references_are_clipped_at_both_tilt_limits(limits):
 
 
 @example(ax=1.066357757671799, ay=2.294965609839984, psi=0.27410390540137985)  # sin theta rounds to 1 + 2e-16
+@example(ax=1.9262452176420504, ay=0.4743552827598301, psi=1.8122509915502087)  # sin phi rounds to 1 + 2e-16
 @given(ax=st.floats(-5, 5).filter(lambda v: abs(v) > 0.1), ay=st.floats(-5, 5).filter(lambda v: abs(v) > 0.1),
        psi=st.floats(-math.pi, math.pi))
 def test_free_fall_with_a_lateral_command_gives_finite_clipped_references(ax, ay, psi):
