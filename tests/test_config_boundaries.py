@@ -28,6 +28,8 @@ BOUNDARIES = [
     ("rates.plant_substeps", [1], [0], r"rates.plant_substeps \(0\) must be >= 1"),
     ("rates.guidance_hz", [100.0, 50.0], [200.0, 30.0], r"rates.guidance_hz \(.*\): the guidance period must be"),
     ("rates.control_hz", [], [0.0], r"rates.control_hz \(0.0\) must be > 0"),
+    ("rates.guidance_hz", [], [0.0], r"^rates.guidance_hz \(0.0\) must be > 0$"),
+    ("rotational.N", ['"0.2s"'], ['"0.21s"'], r"^rotational.N \(0.21s\) must be <= rotational.P \(20\)$"),
     ("guidance.epsilon_m", [1e-9], [0.0], r"guidance.epsilon_m \(0.0\) must be > 0 \(eq. 14\)"),
     ("guidance.dz0_m", [1e-9], [0.0], r"guidance.dz0_m \(0.0\) must be > 0"),
     ("guidance.lemma1_margin_m", [0.0], [-1e-9], r"guidance.lemma1_margin_m \(-1e-09\) must be >= 0"),
@@ -76,6 +78,19 @@ def test_narrow_camera_is_accepted_only_when_asked():
         load("camera.fov_deg=[0, 45]", "camera.allow_narrow=true")
 
 
+def test_a_choice_with_nothing_near_has_no_hint():
+    with pytest.raises(ConfigError, match=r"^sensors.mode \('qqqqqqq'\) must be one of 'uniform', 'bias', 'none'$"):
+        load('sensors.mode="qqqqqqq"')
+
+
+@pytest.mark.parametrize("value", ["1.5", '"1"', "true", "[1]"])
+def test_an_integer_key_takes_only_an_integer(value):
+    with pytest.raises(ConfigError, match=r"^seed"):
+        load(f"seed={value}")
+    with pytest.raises(ConfigError, match=r"^rates\.plant_substeps"):
+        load(f"rates.plant_substeps={value}")
+
+
 def test_very_narrow_camera_is_allowed_when_asked():
     assert load("camera.fov_deg=[0.5, 0.5]", "camera.allow_narrow=true").camera.fov_deg == (0.5, 0.5)
 
@@ -102,7 +117,7 @@ def test_an_override_value_may_hold_an_equals_sign():
 
 def test_vehicle_list_rules():
     assert load('vehicles=["fixed-altitude"]').vehicles == ("fixed-altitude",)
-    with pytest.raises(ConfigError, match="vehicles must name at least one"):
+    with pytest.raises(ConfigError, match=r"^vehicles must name at least one of 'proposed', 'fixed-altitude'$"):
         load("vehicles=[]")
     with pytest.raises(ConfigError, match="has a repeat"):
         load('vehicles=["proposed", "proposed"]')
