@@ -10,6 +10,7 @@ Usage (from the repository root, with ``pip install -e '.[test,mutation]'``)::
 
     nice -n 19 python tools/mutation.py                 # every core module, then the table
     nice -n 19 python tools/mutation.py guidance control
+    nice -n 19 python tools/mutation.py --survivors config  # only the survivors again, after adding tests
     python tools/mutation.py --report                   # the table and the survivors, no run
     python tools/mutation.py --report --diffs guidance  # with each survivor's diff
 
@@ -130,13 +131,15 @@ def results(name: str) -> dict[str, str]:
     return out
 
 
-def run(name: str, max_children: int) -> int:
-    """Run (or resume) mutmut on one module; its output goes to ``.mutation/<name>/run.log``."""
+def run(name: str, max_children: int, mutants: list[str] | None = None) -> int:
+    """Run (or resume) mutmut on one module, or only on the named ``mutants``; its output goes to
+    ``.mutation/<name>/run.log``."""
     folder = prepare(name)
     env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1",
                GMT_MPC_HYPOTHESIS_PROFILE="mutation")
     with open(folder / "run.log", "a", encoding="utf-8") as log:
-        proc = subprocess.run([sys.executable, "-m", "mutmut", "run", "--max-children", str(max_children)],
+        proc = subprocess.run([sys.executable, "-m", "mutmut", "run", "--max-children", str(max_children),
+                               *(mutants or [])],
                               cwd=folder, env=env, stdout=log, stderr=subprocess.STDOUT, check=False)
     return proc.returncode
 
@@ -181,6 +184,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--report", action="store_true", help="only print the table and the survivors")
     parser.add_argument("--diffs", action="store_true", help="print each survivor's diff")
     parser.add_argument("--fresh", action="store_true", help="forget earlier results and start again")
+    parser.add_argument("--survivors", action="store_true",
+                        help="run only the survivors again (after adding tests: mutmut does not retry them itself)")
     parser.add_argument("--max-children", type=int, default=1, help="parallel mutmut workers (default 1)")
     args = parser.parse_args(argv)
     names = args.modules or list(MODULES)
@@ -188,8 +193,11 @@ def main(argv: list[str] | None = None) -> int:
         for name in names:
             if args.fresh:
                 shutil.rmtree(WORK / name / "mutants", ignore_errors=True)
+            again = sorted(k for k, st in results(name).items() if st in NOT_KILLED) if args.survivors else None
+            if args.survivors and not again:
+                continue
             print(f"{name}: running mutmut (log: {WORK / name / 'run.log'})", flush=True)
-            code = run(name, args.max_children)
+            code = run(name, args.max_children, again)
             if code:
                 print(f"{name}: mutmut exited with {code}; see the log", file=sys.stderr)
     print(report(names, args.diffs))
