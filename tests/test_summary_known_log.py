@@ -151,6 +151,7 @@ def test_backend_versions_name_the_package_behind_a_backend():
     from importlib import metadata
 
     assert metrics.backend_version("osqp") == metadata.version("osqp")
+    assert metrics.backend_version("daqp") == metadata.version("daqp")
     assert metrics.backend_version("qpsolvers:quadprog") == metadata.version("quadprog")
     assert metrics.backend_version("casadi:qpoases") == metadata.version("casadi")
     assert metrics.backend_version("exact") == metadata.version("gmt-mpc")
