@@ -51,9 +51,20 @@ def test_solve_reports_the_closed_form_or_the_qp():
     loop = m.constrained(Layout(lower=1))
     free = loop.solve(np.array([-0.3, 0.1, 0.05, -5.0]))
     assert free.solver == "closed-form" and free.status == QPStatus.NONE and free.dropped == loop.qp.dropped
+    assert free.active == () and free.slack == 0.0
+    np.testing.assert_array_equal(free.multipliers, np.zeros(loop.qp.A.shape[0]))  # one per row, none active
     np.testing.assert_allclose(free.u, m.solve([-0.3, 0.1, 0.05]), rtol=1e-12)
     bound = loop.solve(np.array([-1.95, -2.0, 0.0, -2.0]))
     assert bound.solver == "exact" and bound.status == QPStatus.OPTIMAL
+
+
+def test_a_loop_without_bounds_is_the_closed_form():
+    m = mpc()
+    loop = m.constrained(Layout())
+    e = np.array([0.4, -0.2, 0.1])
+    assert loop.qp.A.shape[0] == 0 and not loop.needs_qp(e)
+    u, outcome, slack, _ = loop.first_move(e)
+    assert outcome == QPStatus.NONE and slack == 0.0 and u == pytest.approx(float(m.gain[0] @ e), rel=1e-12)
 
 
 def test_euler_rows_without_input_are_reported_by_the_closed_form_too():
