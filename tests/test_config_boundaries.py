@@ -169,3 +169,45 @@ def test_values_of_the_right_types_load(tmp_path):
     assert sc.translational.qp_settings == {"eps_abs": 1e-9, "verbose": False, "x": "y"}
     assert sc.target.segments[0].start_s == 1.0 and isinstance(sc.target.segments[0].start_s, float)
     assert sc.target.segments[0].accel_mps2 == (0.5, 0.0)
+
+
+def test_source_errors_name_the_source(tmp_path):
+    names = ", ".join(config.bundled())
+    with pytest.raises(ConfigError) as err:
+        config.load("qqqqqq")
+    assert str(err.value) == f"unknown scenario 'qqqqqq'; bundled: {names}"  # nothing near: no hint
+    with pytest.raises(ConfigError) as err:
+        config.load("paper-nominl")
+    assert str(err.value) == f"unknown scenario 'paper-nominl' (did you mean 'paper-nominal'?); bundled: {names}"
+    missing = tmp_path / "missing.toml"
+    with pytest.raises(ConfigError) as err:
+        config.load(str(missing))  # a name ending in .toml is a file, even as a string
+    assert str(err.value) == f"cannot read scenario file {str(missing)!r}: No such file or directory"
+    binary = tmp_path / "bin.toml"
+    binary.write_bytes(b"\xff\xfe\x00")
+    with pytest.raises(ConfigError) as err:
+        config.load(binary)
+    assert str(err.value) == f"cannot read scenario file {str(binary)!r}: not UTF-8 text"
+    bad = tmp_path / "bad.toml"
+    bad.write_text("name = \n")
+    with pytest.raises(ConfigError) as err:
+        config.load(bad)
+    assert str(err.value).startswith(f"invalid TOML in {bad}: ")
+
+
+def test_unknown_keys_in_a_file_are_named_with_their_table(tmp_path):
+    path = tmp_path / "s.toml"
+    path.write_text("[guidance]\nepsilonn = 1.0\n")
+    with pytest.raises(ConfigError) as err:
+        config.load(path)
+    assert str(err.value) == "unknown key guidance.epsilonn (did you mean guidance.epsilon_m?)"
+    path.write_text("qqqqqq = 1\n")
+    with pytest.raises(ConfigError) as err:
+        config.load(path)
+    assert str(err.value) == "unknown key qqqqqq"
+
+
+def test_a_file_in_utf8_with_non_ascii_text(tmp_path):
+    path = tmp_path / "s.toml"
+    path.write_bytes('description = "γ ≥ 0, λ < 0"\n'.encode())
+    assert config.load(path).description == "γ ≥ 0, λ < 0"
