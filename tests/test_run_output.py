@@ -52,6 +52,7 @@ def test_csv_is_the_guidance_rate_table(run, tmp_path):
         expected += [f"{name}.{s}" for s in STATE_NAMES] + [f"{name}.{c}" for c in GUIDANCE_COLUMNS[1:]]
         expected.append(f"{name}.in_view")
     assert header == expected
+    assert lines[1].split(",")[0] == "0" and lines[2].split(",")[0] == "0.1"  # 10 significant digits, short
     table = np.loadtxt(tmp_path / "timeseries.csv", delimiter=",", skiprows=1)
     n = run.scenario.rates.steps_per_guidance
     k = np.arange(0, run.steps, n)
@@ -71,7 +72,7 @@ def test_csv_is_the_guidance_rate_table(run, tmp_path):
 
 
 def test_figures_are_listed_after_the_data_files(run, tmp_path):
-    summary = output.write_run(run, tmp_path, plots=True)
+    summary = output.write_run(run, tmp_path)  # figures by default
     assert summary["files"][:3] == ["scenario.toml", "timeseries.csv", "timeseries.npz"]
     figures = summary["files"][3:]
     assert figures and all(f.endswith(".png") for f in figures)
@@ -86,6 +87,12 @@ def test_the_temporary_file_is_hidden_and_keeps_the_suffix(tmp_path):
     assert seen[0].name.startswith(".timeseries.npz.") and seen[0].suffix == ".npz"
     with np.load(tmp_path / "timeseries.npz") as z:
         np.testing.assert_array_equal(z["a"], np.arange(3))
+
+
+def test_writes_make_the_folders_they_need(tmp_path):
+    path = tmp_path / "a" / "b" / "c.json"
+    output.write_json(path, {"x": 1})
+    assert path.read_text() == '{\n  "x": 1\n}\n'
 
 
 def test_a_file_in_the_way_is_named(tmp_path):
