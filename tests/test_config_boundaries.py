@@ -211,3 +211,12 @@ def test_a_file_in_utf8_with_non_ascii_text(tmp_path):
     path = tmp_path / "s.toml"
     path.write_bytes('description = "γ ≥ 0, λ < 0"\n'.encode())
     assert config.load(path).description == "γ ≥ 0, λ < 0"
+
+
+def test_a_pair_takes_two_values_and_a_nested_table_must_be_one(tmp_path):
+    with pytest.raises(ConfigError, match=r"^translational.collective_range has 3 values, must have 2$"):
+        load("translational.collective_range=[0.1, 0.2, 0.3]")
+    path = tmp_path / "s.toml"
+    path.write_text("[disturbance]\nx = 1\n")
+    with pytest.raises(ConfigError, match=r"^overrides: disturbance.x is not a table$"):
+        config.load(path, ["disturbance.x.amplitude=2.0"])
