@@ -156,3 +156,5 @@ def test_backend_versions_name_the_package_behind_a_backend():
     assert metrics.backend_version("casadi:qpoases") == metadata.version("casadi")
     assert metrics.backend_version("exact") == metadata.version("gmt-mpc")
     assert metrics.backend_version("nonsense") == "unknown"
+    assert metrics.backend_version("qpsolvers:proxqp") == metadata.version("proxsuite")  # package != solver
+    assert metrics.backend_version("qpsolvers:nonsense") == "unknown"  # no such package
