@@ -7,12 +7,13 @@ bound (a warning) and the availability of the QP solver to the schema's own rule
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Any
 
-from . import config
+from . import config, memory
 from .config import Scenario
-from .errors import ConfigError, GmtMpcError
+from .errors import ConfigError, GmtMpcError, ParameterTypeError
 from .guidance import ErrorBounds, critical_region, gamma, z0_lemma1, z0_offset, z_reference
 from .models.error_dynamics import ErrorModel
 from .models.target import Terrain
@@ -78,11 +79,13 @@ def z0_above_target_m(scenario: Scenario, warn: bool = False) -> float:
 
 
 def check(scenario: Scenario) -> Scenario:
-    """Every rule: the schema's, the solver being usable here, Lemma 1 (a warning) and eq. (19) at k = 0.
+    """Every rule: the schema's, the solver being usable here, Lemma 1 (a warning, unless the scenario's
+    description mentions "Lemma 1": it says why it breaks it) and eq. (19) at k = 0.
 
     Returns ``scenario`` so that calls chain; raises :class:`~gmt_mpc.errors.ConfigError` naming the key.
     """
     scenario.validate()
+    memory.check(scenario)
     try:
         check_solver(scenario.translational.qp_solver)
     except GmtMpcError as exc:
@@ -95,7 +98,8 @@ def check(scenario: Scenario) -> Scenario:
                           f"fraction m g / (4 k1) = {hover:.3g} (quadrotor.m, quadrotor.k1): outside it the "
                           "altitude bounds (eq. 50) cannot hold the vehicle up or let it down")
     g = scenario.guidance
-    z0_above = z0_above_target_m(scenario, warn=True)
+    # Lemma 1: a scenario whose description says why it breaks it (the bundled ones, Table 3) is not warned about
+    z0_above = z0_above_target_m(scenario, warn="Lemma 1" not in scenario.description)
     z, _, x, _, y, _ = scenario.initial.xi
     xm, ym = scenario.target.position_m
     z_mt = terrain(scenario)(xm, ym)
@@ -105,6 +109,18 @@ def check(scenario: Scenario) -> Scenario:
                           f"{gamma0:.3g} m <= 0 with exact measurements; start higher or set "
                           "initial.allow_below_eq19 = true")
     return scenario
+
+
+def as_scenario(value: Scenario | str | Path) -> Scenario:
+    """``value`` if it is a :class:`Scenario`, else the scenario it names (a bundled name or a TOML path).
+
+    Raises ParameterTypeError for anything else.
+    """
+    if isinstance(value, Scenario):
+        return value
+    if isinstance(value, str | os.PathLike):
+        return load(value)
+    raise ParameterTypeError(f"scenario ({value!r}) must be a Scenario, a bundled scenario name or a TOML path")
 
 
 def load(source: str | Path = "paper-nominal", overrides: tuple[str, ...] | list[str] = (),

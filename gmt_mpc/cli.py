@@ -1,23 +1,28 @@
 """The ``gmt-mpc`` command: run the paper's scenarios, list them, show them resolved.
 
 Exit codes: 0 success, 1 the run diverged, 2 bad input (one line on stderr, no traceback; ``--debug``
-shows it), 130 interrupted (the partial results are written).
+shows it), 3 the results could not be written (one line says what was kept), 128 + the signal number when
+stopped by Ctrl-C (130), SIGTERM (143) or SIGHUP (129): the partial results are written.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import re
+import signal
 import sys
 import warnings
 from collections.abc import Sequence
 
 from . import __version__, config
-from .errors import ConfigError, GmtMpcError
+from .choices import ENGINES
+from .errors import ConfigError, GmtMpcError, OutputError, ParameterError
 
-EXIT_OK, EXIT_DIVERGED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+EXIT_OK, EXIT_DIVERGED, EXIT_USAGE, EXIT_OUTPUT, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 #: The flag that sets each library parameter that messages name (the library never names a flag).
-FLAGS = {"overrides": "--set", "grid": "--grid", "seeds": "--seeds", "out": "--out", "dask": "--dask"}
+FLAGS = {"overrides": "--set", "grid": "--grid", "seeds": "--seeds", "out": "--out", "dask": "--dask",
+         "workers": "--workers", "json": "--json", "engine": "--engine", "log_rate_hz": "--log-rate"}
 #: A parameter name at the start of a message (or of a message it wraps), or ``pass <switch>=True``.
 _PARAMETER = re.compile(rf"(?:^|(?<=: ))({'|'.join(FLAGS)})(?=[ :])|pass (resume|force)=True")
 
@@ -48,6 +53,14 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--out", help="output folder (default: runs/<scenario>-seed<seed>)")
     run.add_argument("--seed", type=int, help="random seed of the sensor errors")
     run.add_argument("--qp-solver", help="QP backend for the altitude constraint (eq. 50)")
+    run.add_argument("--log-rate", type=float, metavar="HZ",
+                     help="keep the control-rate log at HZ, a multiple of the guidance rate (default: every step)")
+    run.add_argument("--stream", action="store_true",
+                     help="write the full-rate logs to OUT/control.<vehicle>.npy, guidance.<vehicle>.npy as the run "
+                          "goes (memory stays flat with --log-rate; the files are valid after Ctrl-C)")
+    run.add_argument("--engine", choices=("auto", *ENGINES), default="auto",
+                     help="compiled: a guidance period per compiled call (exact QP solver only); python: guidance "
+                          "in Python (any backend); stepwise: a slow check; auto (default): the fastest that fits")
     run.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                      help="override a scenario value, e.g. --set translational.N=2 (repeatable)")
     run.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
@@ -65,11 +78,13 @@ def _parser() -> argparse.ArgumentParser:
     bqp.add_argument("--json", help="write the results as JSON (and the ECDF plot beside it)")
     bqp.add_argument("--quick", action="store_true", help="fewer instances (for CI)")
     bqp.add_argument("--solvers", help="comma-separated backend names (default: all available)")
-    bqp.add_argument("--budget-us", type=float, default=1000.0, help="solve-time budget, microseconds")
+    bqp.add_argument("--budget-us", type=_positive, default=1000.0, help="solve-time budget, microseconds")
     start = bqp.add_mutually_exclusive_group()
     start.add_argument("--warm", action="store_true", help="only warm starts (backends that can)")
     start.add_argument("--cold", action="store_true", help="only cold starts (backends that can warm start)")
     bqp.add_argument("--no-tight", action="store_true", help="skip the tight-tolerance profile")
+    bqp.add_argument("--export", metavar="DIR", help="also write the instances as a qpbenchmark test set in DIR")
+    bqp.add_argument("--quiet", action="store_true", help="no progress bar")
     bcl = bsub.add_parser("closed-loop", parents=[common], help="each backend drives the same scenario")
     bcl.add_argument("scenario", nargs="?", default="paper-nominal")
     bcl.add_argument("--solvers", help="comma-separated backend names (default: all available)")
@@ -78,7 +93,7 @@ def _parser() -> argparse.ArgumentParser:
                         help="a grid of scenario values times seeds, locally or on a Dask cluster")
     sw.add_argument("scenario", help="bundled name or TOML path")
     sw.add_argument("--grid", action="append", default=[], metavar="KEY=V1,V2,...", help="repeatable")
-    sw.add_argument("--seeds", type=int, default=1, help="seeds 0..N-1 per grid point")
+    sw.add_argument("--seeds", type=int, help="seeds 0..N-1 per grid point (default 1; or --grid seed=...)")
     where = sw.add_mutually_exclusive_group()
     where.add_argument("--workers", type=int, help="local processes (default: the core count)")
     where.add_argument("--dask", metavar="ADDRESS", help="a dask.distributed scheduler, e.g. tcp://host:8786")
@@ -86,11 +101,24 @@ def _parser() -> argparse.ArgumentParser:
     sw.add_argument("--resume", action="store_true", help="skip the runs already in OUT/rows.jsonl")
     sw.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="fixed overrides")
     sw.add_argument("--quiet", action="store_true", help="no progress bar and no table")
+    sub.add_parser("solvers", parents=[common], help="every QP backend: installed, version, warm start, caveats")
+    sub.add_parser("schema", parents=[common], help="print the JSON Schema of summary.json (units and meanings)")
     poles = sub.add_parser("poles", parents=[common],
                            help="closed-loop poles of each loop and the cascade's separation")
     poles.add_argument("scenario", nargs="?", default="paper-nominal", help="bundled name or TOML path")
     poles.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     return p
+
+
+def _positive(text: str) -> float:
+    """An argparse type: a finite number > 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"{text!r} must be a finite number > 0")
+    return value
 
 
 def _load(args: argparse.Namespace) -> config.Scenario:
@@ -99,26 +127,39 @@ def _load(args: argparse.Namespace) -> config.Scenario:
     overrides = list(args.set)
     if getattr(args, "seed", None) is not None:
         overrides.append(f"seed={args.seed}")
-    if getattr(args, "qp_solver", None):
+    if getattr(args, "qp_solver", None) is not None:
         overrides.append(f'translational.qp_solver="{args.qp_solver}"')
     return load(args.scenario, overrides)
 
 
 def _run(args: argparse.Namespace) -> int:
-    from .output import run_folder, write_run
-    from .sim.loop import simulate
+    from .memory import output_bytes
+    from .output import check_space, run_folder, write_run
+    from .sim.loop import choose_engine, log_stride, simulate
 
     scenario = _load(args)
-    folder, note = run_folder(args.out, scenario, args.force)
-    if note and not args.quiet:
-        print(f"note: {_flags(note)}", file=sys.stderr)
-    result = simulate(scenario, progress=None if not args.quiet else False)
-    summary = write_run(result, folder, plots=not args.no_plots)
+    choose_engine(scenario, args.engine)  # before the folder is made
+    if scenario.rates.steps_per_guidance % log_stride(scenario, args.log_rate):  # the CSV needs each guidance step
+        raise ParameterError(f"log_rate_hz ({args.log_rate}) must be a multiple of rates.guidance_hz "
+                             f"({scenario.rates.guidance_hz})")
+    with run_folder(args.out, scenario, args.force) as held:  # claimed and checked before simulating
+        folder = held.path
+        if held.note and not args.quiet:
+            print(f"note: {_flags(held.note)}", file=sys.stderr)
+        check_space("out", folder, output_bytes(scenario, plots=not args.no_plots))
+        result = simulate(scenario, progress=None if not args.quiet else False, engine=args.engine,
+                          log_rate_hz=args.log_rate, stream=folder if args.stream else None)
+        try:
+            summary = write_run(result, folder, plots=not args.no_plots)
+        except KeyboardInterrupt:
+            print(f"gmt-mpc: {_stopped()} while writing the results; summary.json and what was written are in "
+                  f"{folder}", file=sys.stderr)
+            return _interrupted_code()
     if not args.quiet:
         _print_summary(summary, folder)
     if result.interrupted:
-        print(f"gmt-mpc: interrupted; partial results in {folder}", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        print(f"gmt-mpc: {_stopped()}; partial results in {folder}", file=sys.stderr)
+        return _interrupted_code()
     if result.diverged_at_s is not None:
         print(f"gmt-mpc: {result.notes[-1]}; partial results in {folder}", file=sys.stderr)
         return EXIT_DIVERGED
@@ -132,19 +173,19 @@ def _sweep(args: argparse.Namespace) -> int:
 
     if not args.grid:
         raise ConfigError("sweep needs at least one --grid KEY=V1,V2,...")
-    if args.workers is not None and args.workers < 1:
-        raise ConfigError(f"--workers ({args.workers}) must be >= 1")
-    out = Path(args.out) if args.out else Path("runs") / f"sweep-{Path(args.scenario).stem}"
+    out = args.out if args.out is not None else Path("runs") / f"sweep-{Path(args.scenario).stem}"
     res = sweep(args.scenario, args.grid, seeds=args.seeds, workers=args.workers, dask=args.dask, out=out,
                 resume=args.resume, overrides=args.set, progress=None if not args.quiet else False)
+    for note in res.notes:
+        print(f"note: {_flags(note)}", file=sys.stderr)
     if not args.quiet:
         cols = [c for c in ("vehicle", *res.aggregate.columns[2:]) if c in res.aggregate.columns]
         print(res.aggregate[cols].to_string(index=False, float_format=lambda v: f"{v:.3g}"))
         print(f"results: {out}" + (f" ({res.skipped} runs resumed)" if res.skipped else ""))
     if res.interrupted:
-        print(f"gmt-mpc: interrupted; finished runs are in {out / 'rows.jsonl'} (--resume continues)",
+        print(f"gmt-mpc: {_stopped()}; finished runs are in {Path(out) / 'rows.jsonl'} (--resume continues)",
               file=sys.stderr)
-        return EXIT_INTERRUPTED
+        return _interrupted_code()
     return EXIT_OK
 
 
@@ -162,6 +203,10 @@ def _solver_list(text: str | None) -> list[str] | None:
 def _bench(args: argparse.Namespace) -> int:
     from . import bench
 
+    if getattr(args, "json", None) is not None:  # checked before the benchmark runs
+        from .output import output_file
+
+        output_file("json", args.json, ".json")
     solvers = _solver_list(args.solvers)
     if args.bench == "closed-loop":
         table = bench.closed_loop_benchmark(args.scenario, solvers, args.set)
@@ -170,24 +215,9 @@ def _bench(args: argparse.Namespace) -> int:
             low = " ".join(f"--set '{o}'" for o in bench.LOW_START)
             print(f"note: no QP was needed in this scenario; {low} starts low")
         return EXIT_OK
-    result = bench.qp_benchmark(solvers, quick=args.quick, budget_us=args.budget_us, warm=not args.cold,
-                                cold=not args.warm, tight=not args.no_tight)
-    print(bench.markdown(result))
-    overhead = bench.wrapper_overhead(repeat=2 if args.quick else 10)
-    print()
-    print(bench.overhead_markdown(overhead))
-    result["wrapper_overhead"] = overhead
-    if args.json:
-        from pathlib import Path
+    from .bench.command import bench_qp
 
-        from .output import write_json
-
-        path = Path(args.json)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        bench.ecdf_png(result, path.with_suffix(".png"))
-        write_json(path, {k: v for k, v in result.items() if not k.startswith("_")})
-        print(f"wrote {path} and {path.with_suffix('.png')}")
-    return EXIT_OK
+    return bench_qp(args, solvers)
 
 
 def _print_summary(summary: dict, folder: object) -> None:
@@ -213,11 +243,34 @@ def _warning_line(message: Warning | str, category: type[Warning], *_: object, *
 
 
 _SHOWN: set[str] = set()
+def _stopped() -> str:
+    """``interrupted`` or ``stopped by SIGTERM``: what ended the command."""
+    from .stops import stop_requested
+
+    signum = stop_requested() or signal.SIGINT
+    return "interrupted" if signum == signal.SIGINT else f"stopped by {signal.Signals(signum).name}"
+
+
+def _interrupted_code() -> int:
+    """128 + the signal's number (130 for Ctrl-C), as a shell reports a process its signal stopped."""
+    from .stops import stop_requested
+
+    return 128 + (stop_requested() or signal.SIGINT)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``gmt-mpc`` console script."""
+    """Entry point of the ``gmt-mpc`` console script.
+
+    SIGINT, SIGTERM and SIGHUP stop a command the same way (KeyboardInterrupt, partial results kept).
+    """
+    from .stops import stopping_on_signals
+
     warnings.showwarning = _warning_line
+    with stopping_on_signals():
+        return _main(argv)
+
+
+def _main(argv: Sequence[str] | None) -> int:
     parser = _parser()
     try:
         args = parser.parse_args(argv)
@@ -236,6 +289,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             return EXIT_OK
         if args.command == "bench":
             return _bench(args)
+        if args.command in ("solvers", "schema"):
+            from .bench.catalog import table
+            from .schema import dumps
+
+            sys.stdout.write(table() + "\n" if args.command == "solvers" else dumps())
+            return EXIT_OK
         if args.command == "sweep":
             return _sweep(args)
         if args.command == "poles":
@@ -248,10 +307,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.debug:
             raise
         print(f"gmt-mpc: error: {_flags(str(exc))}", file=sys.stderr)
-        return EXIT_USAGE
+        return EXIT_OUTPUT if isinstance(exc, OutputError) else EXIT_USAGE
+    except Exception as exc:
+        from .stops import stop_requested
+
+        if stop_requested() is None or args.debug:
+            raise
+        # a library call turned the signal into its own error (SWIG does), in the set-up
+        print(f"gmt-mpc: {_stopped()} before any result was computed ({type(exc).__name__} in a library call); "
+              "nothing written", file=sys.stderr)
+        return _interrupted_code()
     except KeyboardInterrupt:  # before the closed loop started (it handles Ctrl-C itself): nothing to keep
-        print("gmt-mpc: interrupted before any result was computed; nothing written", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        print(f"gmt-mpc: {_stopped()} before any result was computed; nothing written", file=sys.stderr)
+        return _interrupted_code()
 
 
 if __name__ == "__main__":

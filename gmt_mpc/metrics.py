@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 import platform
 from importlib import metadata
@@ -10,6 +11,7 @@ from typing import Any
 import numpy as np
 
 from ._version import __version__
+from .models.quadrotor import X, Y
 from .qp.problem import QPStatus
 from .sim.record import LOOPS, SimResult, VehicleLog
 
@@ -29,7 +31,8 @@ def vehicle_summary(log: VehicleLog, t: np.ndarray) -> dict[str, Any]:
     ``fov_retention`` is the fraction of control steps with the true target inside the true footprint;
     ``first_loss_s`` the first such step's time (None if never lost). ``gamma_min`` and ``lambda_min``
     are over guidance steps; ``max_abs_ex``, ``max_abs_ey`` and ``rms_exy`` over the measured errors
-    (eq. 9). ``motor_min``/``motor_max`` are the commanded voltages before clipping to [0, 1], and
+    (eq. 9, sensor errors included); :func:`true_errors` adds the same over the true errors.
+    ``motor_min``/``motor_max`` are the commanded voltages before clipping to [0, 1], and
     ``saturated_steps`` counts the control steps where a command was outside it. ``fallback_count``
     counts the altitude loop's QP calls (eq. 50); ``qp_softened`` those where no input within the input
     bounds met the output bounds (the answer is then the least-violation one). ``qp_failures`` counts the
@@ -86,31 +89,59 @@ def vehicle_summary(log: VehicleLog, t: np.ndarray) -> dict[str, Any]:
     }
 
 
+def true_errors(log: VehicleLog, target_xy: np.ndarray) -> dict[str, float | None]:
+    """``max_abs_ex_true``, ``max_abs_ey_true``, ``rms_exy_true``: eq. (9) on the true positions, every control step.
+
+    ``target_xy`` holds the target's true x and y at the logged control steps.
+    """
+    exy = np.column_stack([log.control_column("x"), log.control_column("y")]) - target_xy
+    if not exy.size:
+        return {"max_abs_ex_true": None, "max_abs_ey_true": None, "rms_exy_true": None}
+    return {"max_abs_ex_true": _num(float(np.max(np.abs(exy[:, 0])))),
+            "max_abs_ey_true": _num(float(np.max(np.abs(exy[:, 1])))),
+            "rms_exy_true": _num(float(np.sqrt(np.mean(np.sum(exy**2, axis=1)))))}
+
+
 def summarise(result: SimResult) -> dict[str, Any]:
-    """The whole ``summary.json`` dict of a run (wall-time fields: ``sim_wall_s``, ``realtime_factor``)."""
+    """The whole ``summary.json`` dict of a run (wall-time fields: ``sim_wall_s``, ``realtime_factor``).
+
+    ``engine`` is the engine that ran it (:data:`gmt_mpc.choices.ENGINES`); ``python_qp_steps`` counts the
+    loop-steps whose QP the compiled graph could not settle (infeasible QPs: the exact solver's soft phase),
+    solved in Python (0 for the Python engines).
+    """
     sc = result.scenario
     simulated = float(result.steps / sc.rates.control_hz)
+    target_xy = result.target[:, [X, Y]]  # at the logged control steps, as the control logs
     return {
         "scenario": sc.name,
         "seed": sc.seed,
         "duration_s": sc.duration_s,
         "simulated_s": simulated,
-        "complete": result.steps == result.exo.w.shape[0],
+        "complete": result.steps == result.exo.n_c,
         "interrupted": result.interrupted,
         "diverged_at_s": result.diverged_at_s,
         "diverged_vehicle": result.diverged_vehicle,
         "notes": list(result.notes),
         "sim_wall_s": result.sim_wall_s,
         "realtime_factor": simulated / result.sim_wall_s if result.sim_wall_s > 0 else None,
+        "engine": result.engine,
+        "python_qp_steps": result.python_qp_steps,
         "qp_solver": sc.translational.qp_solver,
         "qp_solver_version": backend_version(sc.translational.qp_solver),
-        "vehicles": {name: vehicle_summary(log, result.t) for name, log in result.vehicles.items()},
+        "vehicles": {name: {**vehicle_summary(log, result.t), **true_errors(log, target_xy)}
+                     for name, log in result.vehicles.items()},
         "versions": versions(),
     }
 
 
 def versions() -> dict[str, str]:
     """Versions of gmt-mpc, Python and the numerical packages a result depends on."""
+    return dict(_versions())
+
+
+@functools.cache
+def _versions() -> dict[str, str]:
+    """:func:`versions`, looked up once per process (reading package metadata costs ~15 ms)."""
     out = {"gmt_mpc": __version__, "python": platform.python_version()}
     for pkg in ("casadi", "numpy", "scipy", "qpsolvers", "osqp"):
         try:
@@ -120,6 +151,7 @@ def versions() -> dict[str, str]:
     return out
 
 
+@functools.cache
 def backend_version(name: str) -> str:
     """Version of the package behind a QP backend name."""
     from .qp.qpsolvers_backend import PACKAGES

@@ -14,3 +14,7 @@ settings.register_profile("default", deadline=None, max_examples=60, derandomize
 settings.register_profile("mutation", deadline=None, max_examples=20, derandomize=True,
                           phases=[Phase.explicit, Phase.reuse, Phase.generate])
 settings.load_profile(os.environ.get("GMT_MPC_HYPOTHESIS_PROFILE", "default"))
+
+# The compiled engine's graph runs uncompiled in the tests (the same graph in CasADi's virtual machine):
+# compiling one takes about a minute per scenario variant. tests/test_engines.py compiles one on purpose.
+os.environ.setdefault("GMT_MPC_CC", "none")

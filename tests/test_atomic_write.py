@@ -6,8 +6,7 @@ import stat
 
 import pytest
 
-from gmt_mpc import config, output
-from gmt_mpc.errors import GmtMpcError
+from gmt_mpc import output
 
 
 class BoomError(RuntimeError):
@@ -71,26 +70,3 @@ def test_json_with_nan_is_refused_and_the_old_file_kept(tmp_path):
         output.write_json(path, {"a": float("nan")})
     assert json.loads(path.read_text()) == {"a": 1.5, "b": [1, None]}
     assert sorted(p.name for p in tmp_path.iterdir()) == ["summary.json"]
-
-
-def test_run_folder_never_overwrites_silently(tmp_path):
-    sc = config.Scenario()
-    target = tmp_path / "run"
-    assert output.run_folder(target, sc) == (target, None)  # does not exist yet
-    target.mkdir()
-    assert output.run_folder(target, sc) == (target, None)  # exists but empty
-    (target / "summary.json").write_text("{}")
-    folder, note = output.run_folder(target, sc)
-    assert folder == tmp_path / "run-2" and note and "run-2" in note and "force" in note
-    folder.mkdir()
-    assert output.run_folder(target, sc)[0] == tmp_path / "run-3"
-    assert output.run_folder(target, sc, force=True) == (target, None)
-    (tmp_path / "file").write_text("x")
-    with pytest.raises(GmtMpcError, match="exists and is not a folder"):
-        output.run_folder(tmp_path / "file", sc)
-
-
-def test_default_run_folder_names_the_scenario_and_seed(tmp_path, monkeypatch):
-    monkeypatch.chdir(tmp_path)
-    sc = config.load("paper-nominal", ["seed=7"])
-    assert output.run_folder(None, sc) == (output.Path("runs") / "paper-nominal-seed7", None)

@@ -24,7 +24,7 @@ def test_lemma1_warning_only_below_l_c():
         warnings.simplefilter("error")
         assert guidance.z0_offset(1.0, 3.0, 3.0) == 4.0  # dz0 = L_C holds Lemma 1: no warning
     with pytest.warns(LemmaWarning, match=r"^dz0 \(2.8\) is below L_C \(3 m\): z_0 breaks Lemma 1 .*the sufficient "
-                                          r"condition of Lemma 3 is then not guaranteed$"):
+                                          r"condition of Lemma 3 is then not guaranteed\."):
         guidance.z0_offset(1.0, 2.8, 3.0)
 
 

@@ -73,7 +73,8 @@ def test_fuzzed_scenarios_load_or_raise_config_error(data):
     (["translational.qp_settings={eps=[1]}"], r"translational.qp_settings.eps"),
     (["duration_s=nan"], r"duration_s \(nan\) must be finite"),
     (["rates.plant_substeps=0"], r"rates.plant_substeps \(0\) must be >= 1"),
-    (["target.segments=[{start_s=5.0},{start_s=1.0}]"], r"target.segments start_s .* increasing order"),
+    (["target.segments=[{start_s=5.0},{start_s=1.0}]"],
+     r"target.segments\[1\].start_s \(1.0\) is before target.segments\[0\].start_s \(5.0\)"),
     (["target.segments=[{start_s=1.0,accel=[1,1]}]"], r"unknown key target.segments\[0\].accel"),
 ])
 def test_more_rules_name_the_key(overrides, match):
@@ -82,8 +83,9 @@ def test_more_rules_name_the_key(overrides, match):
 
 
 def test_lemma1_warning_names_the_key():
+    # the bundled scenarios say in their description why they break Lemma 1; a scenario that does not is warned
     with pytest.warns(LemmaWarning, match=r"guidance.dz0_m \(2.8\) is below L_C \(3 m\)"):
-        build.load("paper-nominal")
+        build.load("paper-nominal", ['description="mine"'])
     with warnings.catch_warnings():
         warnings.simplefilter("error", LemmaWarning)
         build.load("paper-nominal", ["guidance.z0_mode=lemma1"])  # Lemma 1 holds: no warning

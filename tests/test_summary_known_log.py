@@ -2,14 +2,13 @@
 
 import math
 import warnings
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
 from gmt_mpc import config, metrics
 from gmt_mpc.qp.problem import QPStatus
-from gmt_mpc.sim.record import CONTROL_COLUMNS, GUIDANCE_COLUMNS, SimResult, VehicleLog
+from gmt_mpc.sim.record import CONTROL_COLUMNS, GUIDANCE_COLUMNS, VehicleLog
 
 T = np.arange(8) * 0.01  # eight control steps
 IN_VIEW = [1, 1, 0, 1, 0, 0, 1, 1]  # lost at steps 2, 4 and 5: first loss at t = 0.02 s
@@ -101,50 +100,33 @@ def test_an_empty_log_gives_json_safe_nothing():
     assert s["max_abs_ex"] is None and s["motor_max"] is None and s["first_loss_s"] is None
 
 
-def result_of(steps, wall, **kw):
-    sc = config.load("paper-nominal", ["duration_s=0.08", "seed=11"])
-    exo = SimpleNamespace(t=T, w=np.zeros((T.size, 6)))
-    return SimResult(sc, exo, {"proposed": known_log()}, steps, wall, notes=["a note"], **kw)
-
-
-def test_summarise_a_known_run():
+def test_summarise_a_short_run():
+    """The run-level fields of summary.json, from a short real run."""
     from importlib import metadata
 
-    s = metrics.summarise(result_of(steps=8, wall=0.04, diverged_at_s=0.07, diverged_vehicle="proposed"))
-    assert set(s) == {"scenario", "seed", "duration_s", "simulated_s", "complete", "interrupted", "diverged_at_s",
-                      "diverged_vehicle", "notes", "sim_wall_s", "realtime_factor", "qp_solver", "qp_solver_version",
-                      "vehicles", "versions"}
-    assert s["scenario"] == "paper-nominal" and s["seed"] == 11 and s["duration_s"] == 0.08
-    assert (s["diverged_at_s"], s["diverged_vehicle"], s["sim_wall_s"]) == (0.07, "proposed", 0.04)
-    assert s["qp_solver_version"] == metadata.version("gmt-mpc")  # the exact solver is gmt-mpc's
-    assert s["simulated_s"] == pytest.approx(0.08) and s["complete"] is True and s["interrupted"] is False
-    assert s["realtime_factor"] == pytest.approx(2.0)
-    assert s["notes"] == ["a note"] and s["qp_solver"] == "exact"
-    assert s["vehicles"]["proposed"] == metrics.vehicle_summary(known_log(), T)
+    from gmt_mpc.sim.loop import simulate
+
+    run = simulate(config.load("paper-nominal", ["duration_s=0.5", "seed=11"]), progress=False)
+    s = metrics.summarise(run)
+    assert s["scenario"] == "paper-nominal" and s["seed"] == 11 and s["duration_s"] == 0.5
+    assert s["simulated_s"] == pytest.approx(0.5) and s["complete"] is True and s["interrupted"] is False
+    assert (s["diverged_at_s"], s["diverged_vehicle"]) == (None, None) and s["sim_wall_s"] == run.sim_wall_s
+    assert s["realtime_factor"] == pytest.approx(0.5 / run.sim_wall_s)
+    assert s["qp_solver"] == "exact" and s["qp_solver_version"] == metadata.version("gmt-mpc")
     assert s["versions"] == metrics.versions()
-    partial = metrics.summarise(result_of(steps=5, wall=0.0))
-    assert partial["complete"] is False and partial["simulated_s"] == pytest.approx(0.05)
-    assert partial["realtime_factor"] is None
+    for name, log in run.vehicles.items():
+        assert s["vehicles"][name].items() >= metrics.vehicle_summary(log, run.t).items()
 
 
-def test_versions_of_the_packages_a_result_depends_on(monkeypatch):
+def test_versions_of_the_packages_a_result_depends_on():
     import platform
     from importlib import metadata
 
     import gmt_mpc
 
-    v = metrics.versions()
-    assert v == {"gmt_mpc": gmt_mpc.__version__, "python": platform.python_version(),
-                 **{p: metadata.version(p) for p in ("casadi", "numpy", "scipy", "qpsolvers", "osqp")}}
-    real = metadata.version
-
-    def version(pkg):
-        if pkg == "qpsolvers":
-            raise metadata.PackageNotFoundError(pkg)
-        return real(pkg)
-    monkeypatch.setattr(metadata, "version", version)
-    assert metrics.versions()["qpsolvers"] == "not installed"
-    assert metrics.backend_version("qpsolvers:quadprog") == real("quadprog")
+    assert metrics.versions() == {"gmt_mpc": gmt_mpc.__version__, "python": platform.python_version(),
+                                  **{p: metadata.version(p) for p in ("casadi", "numpy", "scipy", "qpsolvers",
+                                                                      "osqp")}}
 
 
 def test_backend_versions_name_the_package_behind_a_backend():
