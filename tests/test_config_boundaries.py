@@ -120,11 +120,12 @@ def test_an_override_value_may_hold_an_equals_sign():
 
 def test_vehicle_list_rules():
     assert load('vehicles=["fixed-altitude"]').vehicles == ("fixed-altitude",)
-    with pytest.raises(ConfigError, match=r"^vehicles must name at least one of 'proposed', 'fixed-altitude'$"):
+    kinds = "'proposed', 'fixed-altitude', 'nmpc-fov'"
+    with pytest.raises(ConfigError, match=rf"^vehicles must name at least one of {kinds}$"):
         load("vehicles=[]")
     with pytest.raises(ConfigError, match="has a repeat"):
         load('vehicles=["proposed", "proposed"]')
-    with pytest.raises(ConfigError, match=r"vehicles \('other'\) must be one of 'proposed', 'fixed-altitude'"):
+    with pytest.raises(ConfigError, match=rf"vehicles \('other'\) must be one of {kinds}"):
         load('vehicles=["other"]')
 
 
