@@ -12,7 +12,7 @@ optimum. Online:
    step along the horizon (:attr:`~gmt_mpc.qp.problem.ParametricQP.shift`), the usual change.
 2. **Walk:** otherwise the neighbouring set: drop the row of the most negative multiplier, or else add
    the most violated row (a primal-dual active-set step), until the checks hold; every set visited is
-   cached. A set visited twice or a dependent row ends the walk.
+   cached. A set visited twice or a dependent row ends the walk; then the sets found last are tried.
 3. **LDP / NNLS** (Lawson & Hanson, *Solving Least Squares Problems*, ch. 23), the robust path: the QP is
    turned into a least-distance problem solved by ``scipy.optimize.nnls``; the active set it finds is
    re-solved exactly and checked; a guess that fails the KKT check is finished by a primal active-set
@@ -26,10 +26,13 @@ is ``V*``. That set is ``{E in the hard rows: sum_i max(0, A_i E - b_i) <= V*}``
 half-spaces ``sum_{i in S} (A_i E - b_i) <= V*`` over every subset ``S`` of the soft rows; the solver adds
 the one violated at the current answer (a cutting plane) and re-solves exactly until none is, which takes
 at most one round per distinct ``S`` (capped at :data:`MAX_CUTS`; past it the status is ``"failed"``).
+Every cut is tight at the answer; when that degeneracy makes the active-set method cycle, the cuts are
+solved again with slacks spread within the tolerance.
 
 Hard simple bounds hold exactly: an active one is copied from the parameter, and an answer is clipped
 into the others. Rows with no input in them (``C B = 0`` under Euler) are left out and reported; see
-:class:`~gmt_mpc.qp.problem.QPResult`. SciPy is imported only by the robust path and the soft phase.
+:class:`~gmt_mpc.qp.problem.QPResult`. SciPy is imported only by the robust path and the soft phase
+(:meth:`ExactSolver.warm_up` imports it ahead of a timed call).
 """
 
 from __future__ import annotations
@@ -53,7 +56,7 @@ METHOD = "regions"
 #: Most cutting planes of the soft phase; an answer not settled by then is reported as failed.
 MAX_CUTS = 500
 
-#: How many of the regions found last by a walk are tried before walking.
+#: How many of the regions found last (by a shift or a walk) are tried when a walk fails.
 RECENT = 4
 
 #: Most bytes of cached region maps per solver; past it the cache is emptied and refilled.
@@ -61,7 +64,7 @@ CACHE_BYTES = 64 * 2**20
 
 
 _F64 = np.dtype(np.float64)
-#: The fields of a region's record that are the same for every call (see :meth:`QPResult.quick`).
+#: The fields of a region's record that are the same for every call (see ``ExactSolver._from_region``).
 _RECORD = {"status": QPStatus.OPTIMAL, "slack": 0.0, "solver": "exact", "iterations": None, "message": "region",
            "max_violation": None, "primal_residual": None, "kkt_residual": None, "validated": None}
 
@@ -265,7 +268,9 @@ class ExactSolver:
         rounding may cross one by an ulp).
         """
         u = self._region_u(y, x)
-        r = object.__new__(QPResult)  # QPResult.quick, inlined: this is the hot path
+        # The record without the frozen dataclass's __init__ (which sets each of its 13 fields through
+        # object.__setattr__): the same fields, filled in place. This is the hot path.
+        r = object.__new__(QPResult)
         d = r.__dict__
         d.update(_RECORD)
         d["u"] = u

@@ -201,18 +201,6 @@ class QPResult:
     kkt_residual: float | None = None
     validated: bool | None = None
 
-    @classmethod
-    def quick(cls, u: np.ndarray, status: QPStatus, slack: float, active: tuple[int, ...],
-              multipliers: np.ndarray | None, solver: str, dropped: tuple[int, ...], message: str) -> QPResult:
-        """The same record without the frozen dataclass's ``__init__`` (which sets each of its 13 fields
-        through ``object.__setattr__``): the exact solver's hot path. The values are not checked."""
-        r = object.__new__(cls)
-        object.__setattr__(r, "__dict__", {
-            "u": u, "status": status, "slack": slack, "active": active, "multipliers": multipliers,
-            "solver": solver, "dropped": dropped, "iterations": None, "message": message, "max_violation": None,
-            "primal_residual": None, "kkt_residual": None, "validated": None})
-        return r
-
     def residuals(self, qp: QPData) -> dict[str, float]:
         """KKT residuals of ``u`` and ``multipliers`` for ``qp``, over the rows that were not dropped.
 
