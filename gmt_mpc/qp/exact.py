@@ -159,7 +159,7 @@ class ExactSolver:
         self._regions: dict[tuple[int, ...], _Region | None] = {}
         self._bytes = 0
         self._last: _Region | None = None
-        self._recent: list[_Region | None] = [None]  # the regions found last by walks, latest first
+        self._recent: list[_Region | None] = [None]  # the regions found last by shifts and walks, latest first
         self.hits = self.shifts = self.walks = self.recalls = self.robust = 0
         if self.method == "regions":
             self._last = self._region(())
@@ -186,7 +186,8 @@ class ExactSolver:
         return reg
 
     def _build(self, active: tuple[int, ...]) -> _Region | None:
-        """``maps`` = ``[checks; u; multipliers; lower bounds; upper bounds; dropped rows]`` as maps of ``x``.
+        """``maps`` = ``[checks; u; multipliers; lower bounds; upper bounds]`` as maps of ``x`` (the bounds only
+        when every input has one, for the clip of :meth:`_region_u`).
 
         Checks: the multipliers of ``active``, then the slacks ``b_j - A_j u`` of the other kept rows, each
         scaled by its row's 1-norm so that one tolerance fits all. An active hard bound's ``u`` is the
@@ -253,7 +254,7 @@ class ExactSolver:
         return (nxt, y) if holds else None
 
     def _recall(self, reg: _Region, x: np.ndarray) -> tuple[_Region, np.ndarray] | None:
-        """The first of the regions found last by walks (other than ``reg``) whose checks hold at ``x``."""
+        """The first of the regions found last (other than ``reg``) whose checks hold at ``x``."""
         for other in self._recent:
             if other is not None and other is not reg:
                 y, _, holds = self._evaluate(other, x)
