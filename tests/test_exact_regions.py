@@ -7,6 +7,7 @@ quadprog and DAQP on the same numbers, and the KKT conditions evaluated on the h
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import daqp
 import numpy as np
@@ -371,3 +372,33 @@ def test_the_robust_path_warm_starts_the_next_call(monkeypatch):
     assert solver.robust == 1 and first.active and solver._last.active == first.active
     second = solver.solve(x)
     assert solver.hits == 1 and np.array_equal(second.u, first.u)
+
+
+def test_explicit_law_gives_the_online_answer_and_refuses_too_many_regions():
+    """Every region of ExactSolver.explicit, evaluated offline as the compiled engine does (the region whose
+    worst check is largest, then the clip), gives the online solver's answer along a closed loop; past the
+    cap it is None."""
+    traj = trajectory(3, 2, steps=80, seed=5)
+    layout, values = traj.mpc.bounds(**BOUNDS)
+    solver = ExactSolver(traj.mpc.qp(layout))
+    law = solver.explicit(4096)
+    assert law is not None and len(law.u) >= 3
+    n, kept = solver.qp.H.shape[0], len(solver.qp.kept)
+    candidates = sum(math.comb(kept, k) for k in range(min(n, kept) + 1))  # every set of at most n rows
+    assert solver.explicit(candidates) is not None and solver.explicit(candidates - 1) is None
+    statuses = set()
+    for state in traj.states:
+        x = np.concatenate([state, values])
+        worst = [float((c @ x).min(initial=np.inf)) for c in law.checks]
+        best = int(np.argmax(worst))
+        u = law.u[best] @ x
+        np.minimum.at(u, law.upper_vars, law.upper_map @ x)
+        np.maximum.at(u, law.lower_vars, law.lower_map @ x)
+        online = solver.solve(x)
+        statuses.add(online.status)
+        if online.status == "softened":  # no region holds, or a row no input enters is broken
+            assert worst[best] < 0.0 or float((law.dropped_map @ x).max(initial=0.0)) > 0.0
+            continue
+        assert online.status == "optimal" and worst[best] >= -1e-9 * (1 + np.abs(x).max())
+        np.testing.assert_allclose(u, online.u, rtol=1e-12, atol=1e-12 * (1 + np.abs(online.u).max()))
+    assert "optimal" in statuses

@@ -41,6 +41,8 @@ import importlib
 import math
 import time
 from collections.abc import Mapping
+from dataclasses import dataclass
+from itertools import combinations
 from typing import Any
 
 import numpy as np
@@ -87,6 +89,26 @@ class _Region:
         self.rows = rows  # the row of each check: the active rows (multipliers), then the others (slacks)
         self.k = len(active)
         self.shifted = shifted  # the set one step later along the horizon (None: no shift is known)
+
+
+@dataclass(frozen=True)
+class ExplicitQP:
+    """The QP as an explicit piecewise-affine law (every critical region): see :meth:`ExactSolver.explicit`.
+
+    For a parameter ``x``, region ``r`` holds when every entry of ``checks[r] @ x`` is >= -TOL times the
+    size of its terms (:data:`~gmt_mpc.qp.kernels.TOL`; the rows are scaled to 1-norm 1); the answer is
+    then ``u[r] @ x``, clipped into the hard bounds (``u[j] <= upper_map[i] @ x`` for ``j = upper_vars[i]``,
+    likewise ``lower``). When no region holds the soft phase is needed. A row of ``dropped_map @ x`` > 0
+    is a broken row that no input enters (the answer is then ``"softened"``).
+    """
+
+    checks: tuple[np.ndarray, ...]  # per region, (kept rows, p)
+    u: tuple[np.ndarray, ...]  # per region, (n, p)
+    upper_vars: np.ndarray
+    upper_map: np.ndarray
+    lower_vars: np.ndarray
+    lower_map: np.ndarray
+    dropped_map: np.ndarray
 
 
 class ExactSolver:
@@ -171,6 +193,19 @@ class ExactSolver:
         that a timed first call does not pay for it (the closed loop's deadline)."""
         for module in ("scipy.linalg", "scipy.optimize"):
             importlib.import_module(module)
+
+    def explicit(self, max_regions: int) -> ExplicitQP | None:
+        """Every critical region of the QP (explicit MPC, offline), built as the online solver builds them
+        (:meth:`_build`), so that a region taken from it is one this solver accepts; None when there are
+        more than ``max_regions`` candidate sets (every set of at most ``n`` kept rows)."""
+        kept, n, nc = self.kept.tolist(), self._n, self._nc
+        sets = [s for size in range(min(n, len(kept)) + 1) for s in combinations(kept, size)]
+        if len(sets) > max_regions:
+            return None
+        regions = [r for r in map(self._build, sets) if r is not None]
+        return ExplicitQP(checks=tuple(r.maps[:nc] for r in regions), u=tuple(r.maps[self._u] for r in regions),
+                          upper_vars=self._upper_vars, upper_map=self._upper_map, lower_vars=self._lower_vars,
+                          lower_map=self._lower_map, dropped_map=self._dropped_map)
 
     # -- regions ----------------------------------------------------------------------------------------
     def _region(self, active: tuple[int, ...]) -> _Region | None:

@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, replace
-from itertools import combinations
 from pathlib import Path
 from typing import Any
 
@@ -74,7 +73,7 @@ def supports(scenario: Scenario) -> bool:
 def _enumeration(loop: ConstrainedMPC) -> ca.Function:
     """``p -> (e_a(k), ok)``: every critical region of ``loop``'s QP, first move only (explicit MPC).
 
-    The regions are the exact solver's own (:meth:`ExactSolver._build <gmt_mpc.qp.exact.ExactSolver>`: the
+    The regions are the exact solver's own (:meth:`ExactSolver.explicit <gmt_mpc.qp.exact.ExactSolver>`: the
     KKT maps of an active set, its checks scaled row by row, an active hard bound's value copied), one
     per set of at most ``n`` kept rows. The region whose worst check is largest is taken (numpy's argmax:
     the first); for a strictly convex QP it is the optimum when that check is >= -TOL, the exact solver's
@@ -82,18 +81,14 @@ def _enumeration(loop: ConstrainedMPC) -> ca.Function:
     needs the soft phase (no region holds, or a row with no input in it is broken) or has more than
     :data:`MAX_REGIONS` regions.
     """
-    solver = loop.exact
+    law = loop.exact.explicit(MAX_REGIONS)
     p = ca.MX.sym("p", loop.qp.B_q.shape[1])
-    kept, n = solver.kept.tolist(), solver.qp.H.shape[0]
-    sets = [s for size in range(min(n, len(kept)) + 1) for s in combinations(kept, size)]
-    regions = [r for r in (solver._build(s) for s in sets) if r is not None] if len(sets) <= MAX_REGIONS else []
-    if not regions:
+    if law is None or not law.u:
         return ca.Function("qp_python", [p], [ca.MX(np.nan), ca.MX(0.0)])
-    nc, ncand = len(kept), len(regions)
-    u_first = ca.mtimes(ca.DM(np.array([r.maps[nc] for r in regions])), p)  # each region's e_a(k)
+    nc, ncand = law.checks[0].shape[0], len(law.u)
+    u_first = ca.mtimes(ca.DM(np.array([u[0] for u in law.u])), p)  # each region's e_a(k)
     if nc:
-        checks = np.vstack([r.maps[:nc] for r in regions])
-        vals = ca.reshape(ca.mtimes(ca.DM(checks), p), nc, ncand)
+        vals = ca.reshape(ca.mtimes(ca.DM(np.vstack(law.checks)), p), nc, ncand)
         v = ca.SX.sym("v", nc)
         worst = ca.transpose(ca.Function("worst", [v], [ca.mmin(v)]).map(ncand)(vals))
     else:
@@ -104,14 +99,13 @@ def _enumeration(loop: ConstrainedMPC) -> ca.Function:
         better = w[c] > best
         best, pick = ca.if_else(better, w[c], best), ca.if_else(better, u[c], pick)
     best, e_a = ca.Function("argmax", [w, u], [best, pick])(worst, u_first)
-    for vars_, maps, op in ((solver._upper_vars, solver._upper_map, ca.fmin),
-                            (solver._lower_vars, solver._lower_map, ca.fmax)):
-        for var, row in zip(np.asarray(vars_).tolist(), np.atleast_2d(maps), strict=False):
+    for vars_, maps, op in ((law.upper_vars, law.upper_map, ca.fmin), (law.lower_vars, law.lower_map, ca.fmax)):
+        for var, row in zip(vars_.tolist(), np.atleast_2d(maps), strict=False):
             if var == 0:
                 e_a = op(e_a, ca.mtimes(ca.DM(row[None, :]), p))
     ok = best >= -TOL
-    if solver.dropped.size:
-        ok = ca.logic_and(ok, ca.mmax(ca.mtimes(ca.DM(solver._dropped_map), p)) <= 0.0)
+    if law.dropped_map.size:
+        ok = ca.logic_and(ok, ca.mmax(ca.mtimes(ca.DM(law.dropped_map), p)) <= 0.0)
     return ca.Function("qp_regions", [p], [e_a, ok])
 
 
