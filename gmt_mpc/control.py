@@ -35,7 +35,6 @@ class FeedbackLinearisation:
     """
 
     def __init__(self, params: QuadrotorParams) -> None:
-        self.params = params
         m, g, k1 = params.m, params.g, params.k1
         a1, a2, a3 = params.a
         c1, c2, c3 = params.c
