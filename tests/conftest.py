@@ -1,6 +1,7 @@
 """Shared test settings."""
 
 import os
+from pathlib import Path
 
 from hypothesis import Phase, settings
 
@@ -18,3 +19,14 @@ settings.load_profile(os.environ.get("GMT_MPC_HYPOTHESIS_PROFILE", "default"))
 # The compiled engine's graph runs uncompiled in the tests (the same graph in CasADi's virtual machine):
 # compiling one takes about a minute per scenario variant. tests/test_engines.py compiles one on purpose.
 os.environ.setdefault("GMT_MPC_CC", "none")
+
+#: tools/mutation.py: the test files of the module under mutation (comma-separated names); the others are
+#: not collected
+_MUTATION_TESTS = os.environ.get("GMT_MPC_MUTATION_TESTS")
+
+
+def pytest_ignore_collect(collection_path: Path, config: object) -> bool | None:
+    """Under tools/mutation.py, skip the test files that are not the module's."""
+    if _MUTATION_TESTS is None or not collection_path.name.startswith("test_") or collection_path.suffix != ".py":
+        return None
+    return collection_path.name not in _MUTATION_TESTS.split(",")

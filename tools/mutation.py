@@ -11,6 +11,7 @@ Usage (from the repository root, with ``pip install -e '.[test,mutation]'``)::
     nice -n 19 python tools/mutation.py                 # every core module, then the table
     nice -n 19 python tools/mutation.py guidance control
     nice -n 19 python tools/mutation.py --survivors config  # only the survivors again, after adding tests
+    nice -n 19 python tools/mutation.py --fresh sim --only gmt_mpc/sim/loop.py  # some files only (kept)
     python tools/mutation.py --report                   # the table and the survivors, no run
     python tools/mutation.py --report --diffs guidance  # with each survivor's diff
 
@@ -69,10 +70,12 @@ MODULES = {
                      ("tests/test_config.py", "tests/test_config_boundaries.py", "tests/test_overrides.py")),
     "sim": Module(("gmt_mpc/sim/*",),
                   ("tests/test_sim.py", "tests/test_camera_yaw.py", "tests/test_sim_guidance_law.py",
-                   "tests/test_hardening.py")),
-    "mpc": Module(("gmt_mpc/mpc.py",), ("tests/test_mpc.py", "tests/test_mpc_contracts.py", *_QP_TESTS)),
+                   "tests/test_hardening.py", "tests/test_mutants_sim.py")),
+    "mpc": Module(("gmt_mpc/mpc.py",),
+                  ("tests/test_mpc.py", "tests/test_mpc_contracts.py", "tests/test_mutants_mpc.py", *_QP_TESTS)),
     # the solver and its checks; the adapters of the external backends are "qp-backends"
-    "qp": Module(tuple(f"gmt_mpc/qp/{f}.py" for f in ("problem", "exact", "kernels", "policy")), _QP_TESTS),
+    "qp": Module(tuple(f"gmt_mpc/qp/{f}.py" for f in ("problem", "exact", "kernels", "policy")),
+                 (*_QP_TESTS, "tests/test_mutants_qp.py")),
     "qp-backends": Module(tuple(f"gmt_mpc/qp/{f}.py" for f in ("base", "registry", "daqp_backend", "osqp_backend",
                                                                 "qpsolvers_backend", "casadi_backend")),
                           ("tests/test_backends.py", "tests/test_constraints.py")),
@@ -86,13 +89,15 @@ KILLED = {"killed", "timeout", "segfault", "caught by type check", "suspicious"}
 NOT_KILLED = {"survived", "no tests"}
 
 
-def mutmut_config(module: Module) -> dict:
-    """The ``[tool.mutmut]`` table of one module's work folder."""
+def mutmut_config(module: Module, only: tuple[str, ...] = ()) -> dict:
+    """The ``[tool.mutmut]`` table of one module's work folder; ``only`` restricts it to some of its files."""
     return {
         "source_paths": ["gmt_mpc"],
-        "only_mutate": list(module.files),
+        "only_mutate": list(only or module.files),
         "do_not_mutate_patterns": list(NOT_MUTATED),
-        "pytest_add_cli_args_test_selection": [t for t in module.tests if (ROOT / t).exists()],
+        # the module's test files are chosen by tests/conftest.py from GMT_MPC_MUTATION_TESTS (see run), not
+        # here: mutmut forgets every result when this list changes, and adding a test file kills only more
+        "pytest_add_cli_args_test_selection": ["tests"],
         "pytest_add_cli_args": ["-p", "no:cacheprovider", *(a for t in EXCLUDED for a in ("--deselect", t))],
         "use_git_change_detection": False,
         # a mutant whose tests take (their usual CPU time + 2 s) x 6 is killed as a timeout (mutmut's default
@@ -102,21 +107,33 @@ def mutmut_config(module: Module) -> dict:
     }
 
 
-def prepare(name: str) -> Path:
-    """The work folder of a module: links to the package and the tests, and a pyproject with its table."""
+def prepare(name: str, only: tuple[str, ...] = ()) -> Path:
+    """The work folder of a module: links to the package and the tests, and a pyproject with its table.
+
+    ``only`` restricts the module to some of its files; the restriction is kept (``.mutation/<name>/only``)
+    for later runs of the module until ``--fresh``."""
     folder = WORK / name
     folder.mkdir(parents=True, exist_ok=True)
+    if only:
+        (folder / "only").write_text("\n".join(only), encoding="utf-8")
+    only = mutated_files(name)
     for link in ("gmt_mpc", "tests"):
         target = folder / link
         if not target.is_symlink():
             target.symlink_to(ROOT / link)
     project = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))
-    project.setdefault("tool", {})["mutmut"] = mutmut_config(MODULES[name])
+    project.setdefault("tool", {})["mutmut"] = mutmut_config(MODULES[name], only)
     text = tomli_w.dumps(project)
     path = folder / "pyproject.toml"
     if not path.exists() or path.read_text(encoding="utf-8") != text:
         path.write_text(text, encoding="utf-8")
     return folder
+
+
+def mutated_files(name: str) -> tuple[str, ...]:
+    """The files of a module that its work folder mutates (all, unless restricted with ``--only``)."""
+    only = WORK / name / "only"
+    return tuple(only.read_text(encoding="utf-8").split()) if only.exists() else MODULES[name].files
 
 
 def results(name: str) -> dict[str, str]:
@@ -131,12 +148,13 @@ def results(name: str) -> dict[str, str]:
     return out
 
 
-def run(name: str, max_children: int, mutants: list[str] | None = None) -> int:
-    """Run (or resume) mutmut on one module, or only on the named ``mutants``; its output goes to
-    ``.mutation/<name>/run.log``."""
-    folder = prepare(name)
+def run(name: str, max_children: int, mutants: list[str] | None = None, only: tuple[str, ...] = ()) -> int:
+    """Run (or resume) mutmut on one module, or only on the named ``mutants`` or the files ``only``; its
+    output goes to ``.mutation/<name>/run.log``."""
+    folder = prepare(name, only)
     env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1",
-               GMT_MPC_HYPOTHESIS_PROFILE="mutation")
+               GMT_MPC_HYPOTHESIS_PROFILE="mutation",
+               GMT_MPC_MUTATION_TESTS=",".join(Path(t).name for t in MODULES[name].tests if (ROOT / t).exists()))
     with open(folder / "run.log", "a", encoding="utf-8") as log:
         proc = subprocess.run([sys.executable, "-m", "mutmut", "run", "--max-children", str(max_children),
                                *(mutants or [])],
@@ -161,7 +179,7 @@ def report(names: list[str], diffs: bool) -> str:
         killed, tried, frac = score(statuses)
         total_k, total_t = total_k + killed, total_t + tried
         pending = sum(s not in KILLED | NOT_KILLED for s in statuses.values())
-        files = ", ".join(f.removeprefix("gmt_mpc/") for f in MODULES[name].files)
+        files = ", ".join(f.removeprefix("gmt_mpc/") for f in mutated_files(name))
         lines.append(f"| {name} | {files} | {killed} | {tried} | {pending} | {frac:.1%} |")
         survivors += [(name, key, s) for key, s in sorted(statuses.items()) if s in NOT_KILLED]
     if total_t:
@@ -187,17 +205,20 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--survivors", action="store_true",
                         help="run only the survivors again (after adding tests: mutmut does not retry them itself)")
     parser.add_argument("--max-children", type=int, default=1, help="parallel mutmut workers (default 1)")
+    parser.add_argument("--only", nargs="+", default=(), metavar="FILE",
+                        help="mutate only these files of the module (e.g. gmt_mpc/sim/loop.py), when time is short")
     args = parser.parse_args(argv)
     names = args.modules or list(MODULES)
     if not args.report:
         for name in names:
             if args.fresh:
                 shutil.rmtree(WORK / name / "mutants", ignore_errors=True)
+                (WORK / name / "only").unlink(missing_ok=True)
             again = sorted(k for k, st in results(name).items() if st in NOT_KILLED) if args.survivors else None
             if args.survivors and not again:
                 continue
             print(f"{name}: running mutmut (log: {WORK / name / 'run.log'})", flush=True)
-            code = run(name, args.max_children, again)
+            code = run(name, args.max_children, again, tuple(args.only))
             if code:
                 print(f"{name}: mutmut exited with {code}; see the log", file=sys.stderr)
     print(report(names, args.diffs))
