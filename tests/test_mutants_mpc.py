@@ -1,0 +1,116 @@
+"""mpc.py's behaviours that its mutation run (tools/mutation.py mpc) found untested: the state check's exact
+errors, a finite state whose sum overflows, and the hot path of ``solve_constrained`` (array state, float
+bounds) against the general path (list state) for the exact solver and for external backends."""
+
+import numpy as np
+import pytest
+
+import gmt_mpc as g
+from gmt_mpc.errors import ParameterError, ParameterTypeError
+from gmt_mpc.qp import ExactSolver
+from gmt_mpc.qp.problem import QPStatus
+
+MPC = dict(P=10, N=3, Q=[30, 10, 30], R=1.0)
+
+
+def mpc():
+    return g.LinearMPC(g.ErrorModel(0.1, "exact"), **MPC)
+
+
+def test_state_errors_say_which_rule_with_the_given_value():
+    m = mpc()
+    with pytest.raises(ParameterError, match=r"^e has length 2, must have length 3$"):
+        m.solve([1.0, 2.0])
+    with pytest.raises(ParameterTypeError, match=r"^e \('abc'\) must be a vector of 3 real numbers$"):
+        m.solve("abc")
+    # complex numbers are not real numbers (a list of them; a complex *array* is cast with numpy's warning)
+    with pytest.raises(ParameterTypeError, match=r"^e \(\[1j, 0\.0, 0\.0\]\) must be a vector of 3 real"):
+        m.solve([1j, 0.0, 0.0])
+    with pytest.raises(ParameterTypeError, match=r"^e "):
+        m.solve_constrained([1j, 0.0, 0.0], lower=-2.0)
+
+
+def test_a_finite_state_whose_sum_overflows_is_accepted():
+    # the hot path tests the sum first (inf - inf is nan); every entry is finite, so it is a valid state
+    m = mpc()
+    e = [1.5e308, 1.5e308, 0.0]
+    with np.errstate(over="ignore", invalid="ignore"):
+        u = m.solve(e)
+    assert u.shape == (3,)
+    with pytest.raises(ParameterError, match=r"^e \(\[1\.5e\+308, inf, 0\.0\]\) must be finite$"):
+        m.solve([1.5e308, np.inf, 0.0])
+
+
+@pytest.mark.parametrize("solver", ["exact", "daqp", "qpsolvers:quadprog"])
+@pytest.mark.parametrize(("e", "bounds"), [
+    ([-1.95, -2.0, 0.0], dict(lower=-2.0)),  # the lower bound binds
+    ([-0.3, 0.1, 0.05], dict(lower=-2.0, u_min=-50.0, u_max=50.0)),  # nothing binds: the closed form
+    ([-1.95, -2.0, 0.0], dict(lower=-2.0, upper=1.0, u_min=-0.5, u_max=0.5)),  # softened
+])
+def test_hot_path_answers_as_the_general_path(solver, e, bounds):
+    m = mpc()
+    hot = m.solve_constrained(np.array(e), **bounds, solver=solver)  # float64 array, Python floats
+    general = m.solve_constrained(list(e), **bounds, solver=solver)  # a list: validated, then the policy
+    assert hot is not None and general is not None
+    assert (hot.solver, hot.status) == (general.solver, general.status)
+    np.testing.assert_allclose(hot.u, general.u, rtol=1e-9, atol=1e-12)
+    # and both are the exact QP's optimum (the external backends' answers are validated against it)
+    layout, x = m.bounds(**bounds)
+    exact = ExactSolver(m.qp(layout)).solve(np.r_[e, x])
+    np.testing.assert_allclose(hot.u, exact.u, rtol=1e-5, atol=1e-6)
+    if solver != "exact" and exact.status == QPStatus.OPTIMAL:
+        assert hot.solver == solver  # a valid answer of the chosen backend is kept, on either path
+
+
+BOUND_SIZES = {"lower": 10, "upper": 10, "u_min": 3, "u_max": 3}
+BOUND_VALUES = {"lower": -2.0, "upper": 5.0, "u_min": -50.0, "u_max": 50.0}
+
+
+@pytest.mark.parametrize("name", list(BOUND_SIZES))
+def test_hot_path_takes_vector_bounds_as_the_general_path(name):
+    # e a float64 array (the hot path's state) with one bound a numpy vector (not a Python float)
+    m = mpc()
+    e = [-1.95, -2.0, 0.0]
+    bounds = dict(BOUND_VALUES, **{name: np.full(BOUND_SIZES[name], BOUND_VALUES[name])})
+    hot = m.solve_constrained(np.array(e), **bounds)
+    general = m.solve_constrained(e, **BOUND_VALUES)
+    assert hot.status == general.status
+    np.testing.assert_allclose(hot.u, general.u, rtol=1e-9, atol=1e-12)
+
+
+def test_hot_path_rejects_what_the_general_path_rejects():
+    m = mpc()
+    e = np.array([-1.95, -2.0, 0.0])
+    with pytest.raises(ParameterError, match=r"^lower \(nan\) must be finite$"):
+        m.solve_constrained(e, lower=float("nan"))
+    with pytest.raises(ParameterError, match=r"^u_max \(inf\) must be finite$"):
+        m.solve_constrained(e, u_max=float("inf"))
+    with pytest.raises(ParameterError, match=r"^u_min \(\[1\.0\]\) must be <= u_max \(\[-1\.0\]\)$"):
+        m.solve_constrained(e, u_min=1.0, u_max=-1.0)
+    with pytest.raises(ParameterError, match=r"^e has length 2, must have length 3$"):
+        m.solve_constrained(np.zeros(2), lower=-2.0)
+    # a numpy scalar bound is checked by name as well
+    with pytest.raises((ParameterError, ParameterTypeError), match=r"^upper \("):
+        m.solve_constrained(e, upper=np.float64("nan"))
+
+
+@pytest.mark.xfail(strict=True, reason="mpc._bound catches v.real's ParameterError (a ValueError) and re-raises "
+                                       "it as a type error: a NaN numpy scalar is reported as 'must be a number'")
+def test_a_nan_numpy_scalar_bound_is_reported_as_not_finite():
+    with pytest.raises(ParameterError, match=r"^upper \(nan\) must be finite$"):
+        mpc().solve_constrained([0.0, 0.0, 0.0], upper=np.float64("nan"))
+
+
+def test_constrained_passes_settings_deadline_and_checks_the_solver():
+    m = mpc()
+    assert m.backend("osqp", {"warm_starting": False}).warm is False
+    assert m.backend("osqp").warm is True
+    layout = m.bounds(lower=-2.0)[0]
+    x = np.array([-1.95, -2.0, 0.0, -2.0])
+    late = m.constrained(layout, "daqp", deadline_s=0.0)  # every answer is later than 0 s: replaced
+    u, outcome, _, _ = late.first_move(x)
+    assert late.needs_qp(x) and outcome == QPStatus.LATE
+    assert u == ExactSolver(m.qp(layout)).solve(x).u[0]
+    assert m.constrained(layout, "daqp").first_move(x)[1] == QPStatus.OPTIMAL  # no deadline: daqp's own
+    with pytest.raises(ParameterTypeError, match=r"^solver \(3\) must be a backend name \(a string\)$"):
+        m.constrained(layout, 3)
