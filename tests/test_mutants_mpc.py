@@ -114,3 +114,55 @@ def test_constrained_passes_settings_deadline_and_checks_the_solver():
     assert m.constrained(layout, "daqp").first_move(x)[1] == QPStatus.OPTIMAL  # no deadline: daqp's own
     with pytest.raises(ParameterTypeError, match=r"^solver \(3\) must be a backend name \(a string\)$"):
         m.constrained(layout, 3)
+
+
+def test_weights_are_floats_whatever_numbers_they_are_given_as():
+    m = g.LinearMPC(g.ErrorModel(0.1, "exact"), P=3, N=2, Q=[30, 10, 30], R=2)  # Python ints
+    assert m.Q.dtype == np.float64 and m.R.dtype == np.float64
+    assert repr(m).endswith("P=3, N=2, Q=[30.0, 10.0, 30.0], R=[2.0, 2.0])")
+
+
+@pytest.mark.parametrize(("kwargs", "message"), [
+    ({"Q": [[1.0, "a", 0.0]] * 3}, r"^Q \(\[\[1\.0, 'a', 0\.0\]"),
+    ({"Q": [[1.0, 2.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]}, r"^Q must be finite and symmetric$"),
+    ({"Q": [1.0, 1.0, -1.0]}, r"^Q \(\[1\.0, 1\.0, -1\.0\]\) must be positive semidefinite \(Q >= 0, eq\. 49\)$"),
+    ({"Q": [[2.0, 1.9, 0.0], [1.9, 1.0, 0.0], [0.0, 0.0, 1.0]]},  # not diagonal: the whole matrix is named
+     r"^Q \(\[\[2\.0, 1\.9, 0\.0\], \[1\.9, 1\.0, 0\.0\], \[0\.0, 0\.0, 1\.0\]\]\) must be positive semidefinite"),
+])
+def test_weight_errors_name_the_value_and_the_rule(kwargs, message):
+    with pytest.raises((ParameterError, ParameterTypeError), match=message):
+        g.LinearMPC(g.ErrorModel(0.1, "exact"), P=3, N=2, **{"Q": [1.0, 1.0, 1.0], "R": 1.0, **kwargs})
+
+
+@pytest.mark.parametrize(("q", "ok"), [
+    # the semidefinite test allows rounding: an eigenvalue down to -1e-12 max(1, max|Q|)
+    ([1.0, 1.0, -0.5e-12], True), ([1.0, 1.0, -1.5e-12], False),
+    ([1e6, 1e6, -0.5e-6], True), ([1e6, 1e6, -1.5e-6], False),
+])
+def test_semidefinite_tolerance_is_relative_to_the_weights(q, ok):
+    if ok:
+        assert g.LinearMPC(g.ErrorModel(0.1, "exact"), P=3, N=2, Q=q, R=1.0).Q[2, 2] == q[2]
+    else:
+        with pytest.raises(ParameterError, match="positive semidefinite"):
+            g.LinearMPC(g.ErrorModel(0.1, "exact"), P=3, N=2, Q=q, R=1.0)
+
+
+def test_constraint_qp_shift_moves_each_row_one_step_back():
+    # the exact solver's warm start: step i's row becomes step i - 1's at the next call, a first row none
+    m = mpc()
+    qp = m.qp(m.bounds(lower=-2.0, u_min=-1.0, u_max=1.0)[0])
+    assert qp.shift == (-1, *range(9), -1, 10, 11, -1, 13, 14)
+    assert qp.hard == (10, 11, 12, 13, 14, 15)
+
+
+def test_constrained_loop_knows_its_mpc_and_layout_and_trusts_only_the_exact_solver():
+    m = mpc()
+    layout = m.bounds(lower=-2.0)[0]
+    loop = m.constrained(layout)
+    assert loop.mpc is m and loop.layout == layout
+    assert loop.backend is loop.exact and loop.policy.trusted  # the exact solver's own answers, unvalidated
+    other = m.constrained(layout, "daqp")
+    assert other.backend is not other.exact and not other.policy.trusted
+    x = np.array([-1.95, -2.0, 0.0, -2.0])
+    # a deadline of 10 s is never missed (10 s, not 10 us: the deadline is given in seconds)
+    assert m.constrained(layout, "daqp", deadline_s=10.0).first_move(x)[1] == QPStatus.OPTIMAL
