@@ -70,7 +70,7 @@ MODULES = {
                      ("tests/test_config.py", "tests/test_config_boundaries.py", "tests/test_overrides.py")),
     "sim": Module(("gmt_mpc/sim/*",),
                   ("tests/test_sim.py", "tests/test_camera_yaw.py", "tests/test_sim_guidance_law.py",
-                   "tests/test_hardening.py", "tests/test_mutants_sim.py")),
+                   "tests/test_hardening.py", "tests/test_logs.py", "tests/test_mutants_sim.py")),
     "mpc": Module(("gmt_mpc/mpc.py",),
                   ("tests/test_mpc.py", "tests/test_mpc_contracts.py", "tests/test_mutants_mpc.py", *_QP_TESTS)),
     # the solver and its checks; the adapters of the external backends are "qp-backends"
