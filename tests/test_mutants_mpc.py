@@ -166,3 +166,16 @@ def test_constrained_loop_knows_its_mpc_and_layout_and_trusts_only_the_exact_sol
     x = np.array([-1.95, -2.0, 0.0, -2.0])
     # a deadline of 10 s is never missed (10 s, not 10 us: the deadline is given in seconds)
     assert m.constrained(layout, "daqp", deadline_s=10.0).first_move(x)[1] == QPStatus.OPTIMAL
+
+
+@pytest.mark.parametrize(("kwargs", "message"), [
+    ({"model": "model"}, r"^model \('model'\) must be an ErrorModel$"),
+    ({"P": "3x"}, r"^P \('3x'\) must be an integer number of steps or seconds like '3s'$"),
+    ({"N": "2x"}, r"^N \('2x'\) must be an integer number of steps or seconds like '3s'$"),
+    ({"P": "0.35s"}, r"^P \('0\.35s'\) must be a whole number of sampling periods Ts \(0\.1 s\)$"),
+    ({"N": "0.15s"}, r"^N \('0\.15s'\) must be a whole number of sampling periods Ts \(0\.1 s\)$"),
+])
+def test_constructor_errors_name_the_argument(kwargs, message):
+    args = {"model": g.ErrorModel(0.1, "exact"), "P": 3, "N": 2, "Q": [1.0, 1.0, 1.0], "R": 1.0, **kwargs}
+    with pytest.raises((ParameterError, ParameterTypeError), match=message):
+        g.LinearMPC(**args)
