@@ -179,3 +179,12 @@ def test_constructor_errors_name_the_argument(kwargs, message):
     args = {"model": g.ErrorModel(0.1, "exact"), "P": 3, "N": 2, "Q": [1.0, 1.0, 1.0], "R": 1.0, **kwargs}
     with pytest.raises((ParameterError, ParameterTypeError), match=message):
         g.LinearMPC(**args)
+
+
+def test_integer_and_float32_states_answer_as_float64():
+    m = mpc()
+    ref = m.solve_constrained(np.array([-2.0, -2.0, 0.0]), lower=-2.0)
+    for e in (np.array([-2, -2, 0]), np.array([-2.0, -2.0, 0.0], dtype=np.float32), [-2, -2, 0]):
+        res = m.solve_constrained(e, lower=-2.0)
+        assert res.status == ref.status
+        np.testing.assert_array_equal(res.u, ref.u)

@@ -15,8 +15,9 @@ Usage (from the repository root, with ``pip install -e '.[test,mutation]'``)::
     python tools/mutation.py --report                   # the table and the survivors, no run
     python tools/mutation.py --report --diffs guidance  # with each survivor's diff
 
-The score is ``killed / (mutants tried)``: a timeout counts as killed (the mutant made the tests hang),
-and a mutant that no selected test reaches ("no tests") counts as survived.
+The score is ``killed / (mutants tried - equivalent)``: a timeout counts as killed (the mutant made the tests
+hang), a mutant that no selected test reaches ("no tests") counts as survived, and the survivors read and
+found equivalent (``tools/mutation_equivalent.toml``, each group with its reason) are left out.
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ import shutil
 import subprocess
 import sys
 import tomllib
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -35,6 +37,8 @@ import tomli_w
 
 ROOT = Path(__file__).resolve().parents[1]
 WORK = ROOT / ".mutation"
+#: The survivors read and found equivalent, grouped by reason (the score leaves them out).
+EQUIVALENT = ROOT / "tools" / "mutation_equivalent.toml"
 
 #: Tests that are slow, start subprocesses (where mutmut's test-to-function map cannot see) or time
 #: things; no module's subset runs them.
@@ -162,29 +166,48 @@ def run(name: str, max_children: int, mutants: list[str] | None = None, only: tu
     return proc.returncode
 
 
-def score(statuses: dict[str, str]) -> tuple[int, int, float]:
-    """``(killed, tried, killed / tried)``; mutants not yet checked are left out."""
+def equivalent() -> dict[str, str]:
+    """The surviving mutants read and found equivalent (``tools/mutation_equivalent.toml``), with the reason."""
+    data = tomllib.loads(EQUIVALENT.read_text(encoding="utf-8")) if EQUIVALENT.exists() else {}
+    return {key: group["reason"] for groups in data.values() for group in groups for key in group["mutants"]}
+
+
+def score(statuses: dict[str, str], same: Iterable[str] = ()) -> tuple[int, int, int, float]:
+    """``(killed, tried, equivalent, killed / (tried - equivalent))``; mutants not yet checked are left out,
+    and ``same`` (the equivalent mutants) counts only among the survivors."""
     tried = [s for s in statuses.values() if s in KILLED | NOT_KILLED]
     killed = sum(s in KILLED for s in tried)
-    return killed, len(tried), (killed / len(tried) if tried else float("nan"))
+    eq = sum(statuses.get(key) in NOT_KILLED for key in same)
+    return killed, len(tried), eq, (killed / (len(tried) - eq) if len(tried) > eq else float("nan"))
+
+
+def commit(name: str) -> str:
+    """The git commit at which mutmut last collected the module's test statistics (short hash)."""
+    path = WORK / name / "mutants" / "mutmut-stats.json"
+    return json.loads(path.read_text(encoding="utf-8")).get("git_commit", "?")[:7] if path.exists() else "?"
 
 
 def report(names: list[str], diffs: bool) -> str:
-    """A markdown table of the scores, then each module's survivors (with their diffs if asked)."""
-    lines = ["| module | files | killed | tried | not yet tried | score |", "|---|---|---|---|---|---|"]
+    """A markdown table of the scores, then each module's survivors that are not listed as equivalent (with
+    their diffs if asked)."""
+    lines = ["| module | files | mutants | killed | survived | equivalent | not yet tried | score | commit |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    same = equivalent()
     survivors: list[tuple[str, str, str]] = []
-    total_k = total_t = 0
+    total = [0, 0, 0]
     for name in names:
         statuses = results(name)
-        killed, tried, frac = score(statuses)
-        total_k, total_t = total_k + killed, total_t + tried
+        killed, tried, eq, frac = score(statuses, same)
+        total = [total[0] + killed, total[1] + tried, total[2] + eq]
         pending = sum(s not in KILLED | NOT_KILLED for s in statuses.values())
         files = ", ".join(f.removeprefix("gmt_mpc/") for f in mutated_files(name))
-        lines.append(f"| {name} | {files} | {killed} | {tried} | {pending} | {frac:.1%} |")
-        survivors += [(name, key, s) for key, s in sorted(statuses.items()) if s in NOT_KILLED]
-    if total_t:
-        lines.append(f"| **all** | | {total_k} | {total_t} | | {total_k / total_t:.1%} |")
-    lines += ["", "Survivors:"]
+        lines.append(f"| {name} | {files} | {len(statuses)} | {killed} | {tried - killed} | {eq} | {pending} | "
+                     f"{frac:.1%} | {commit(name)} |")
+        survivors += [(name, key, s) for key, s in sorted(statuses.items()) if s in NOT_KILLED and key not in same]
+    if total[1] > total[2]:
+        lines.append(f"| **all** | | | {total[0]} | {total[1] - total[0]} | {total[2]} | | "
+                     f"{total[0] / (total[1] - total[2]):.1%} | |")
+    lines += ["", "Survivors not listed as equivalent:"]
     for name, key, status in survivors:
         lines.append(f"- {name}: `{key}` ({status})")
         if diffs:
