@@ -1,0 +1,52 @@
+"""sim/'s behaviours that its mutation run (tools/mutation.py sim) found untested: the plant's RK4 substeps in
+both inner-loop engines, the thinned log's row map, and the frames' default vehicle."""
+
+import numpy as np
+import pytest
+
+from gmt_mpc import config
+from gmt_mpc.errors import ParameterError
+from gmt_mpc.sim.loop import simulate
+from gmt_mpc.sim.record import CONTROL_COLUMNS, GUIDANCE_COLUMNS
+from tests.conftest import LOW_START
+
+QP_US = GUIDANCE_COLUMNS.index("qp_us")  # a wall time
+
+
+def run(*overrides, **kwargs):
+    return simulate(config.load("paper-nominal", ["duration_s=1", *LOW_START, *overrides]), progress=False, **kwargs)
+
+
+def test_plant_substeps_split_the_control_period_in_both_inner_engines():
+    # two RK4 steps of h/2 per control period: the graph (python engine) and the step-by-step reference agree,
+    # and differ from one step of h (by RK4's local error, far above rounding) but not by much
+    a = run("rates.plant_substeps=2", engine="python")
+    b = run("rates.plant_substeps=2", engine="stepwise")
+    one = run(engine="python")
+    for v in a.vehicles:
+        np.testing.assert_allclose(a.vehicles[v].control, b.vehicles[v].control, rtol=1e-10, atol=1e-11)
+        ga, gb = (np.delete(r.vehicles[v].guidance, QP_US, 1) for r in (a, b))
+        np.testing.assert_allclose(ga, gb, rtol=1e-10, atol=1e-11)
+        diff = np.abs(a.vehicles[v].control - one.vehicles[v].control).max()
+        assert 1e-12 < diff < 1e-3, diff
+
+
+def test_thinned_log_maps_steps_to_rows_and_refuses_steps_it_did_not_keep():
+    res = run(engine="python", log_rate_hz=5.0)  # every 20th control step of 100 Hz
+    assert res.log_stride == 20
+    np.testing.assert_array_equal(res.logged([0, 20, 60]), [0, 1, 3])
+    rows = res.logged(np.array([0.0, 40.0]))  # step numbers computed as floats index as integers
+    assert rows.dtype.kind == "i" and rows.tolist() == [0, 2]
+    with pytest.raises(ParameterError, match=r"^log_rate_hz: the control-rate log keeps every 20th step, not every "
+                                             r"guidance step; choose a log rate that is a multiple of "
+                                             r"rates\.guidance_hz$"):
+        res.logged([0, 10])
+
+
+def test_frames_default_to_the_proposed_vehicle():
+    res = run(engine="python")
+    np.testing.assert_array_equal(res.guidance_frame().to_numpy(), res.vehicles["proposed"].guidance)
+    control = res.control_frame()
+    assert list(control.columns) == ["t", *CONTROL_COLUMNS]
+    np.testing.assert_array_equal(control.to_numpy()[:, 1:], res.vehicles["proposed"].control)
+    assert not np.array_equal(res.vehicles["proposed"].guidance, res.vehicles["fixed-altitude"].guidance)
