@@ -12,6 +12,7 @@ Usage (from the repository root, with ``pip install -e '.[test,mutation]'``)::
     nice -n 19 python tools/mutation.py guidance control
     nice -n 19 python tools/mutation.py --survivors config  # only the survivors again, after adding tests
     nice -n 19 python tools/mutation.py --fresh sim --only gmt_mpc/sim/loop.py  # some files only (kept)
+    nice -n 19 python tools/mutation.py sim --mutants 'gmt_mpc.sim.vehicle.*'  # some mutants first
     python tools/mutation.py --report                   # the table and the survivors, no run
     python tools/mutation.py --report --diffs guidance  # with each survivor's diff
 
@@ -228,6 +229,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--survivors", action="store_true",
                         help="run only the survivors again (after adding tests: mutmut does not retry them itself)")
     parser.add_argument("--max-children", type=int, default=1, help="parallel mutmut workers (default 1)")
+    parser.add_argument("--mutants", nargs="+", metavar="PATTERN",
+                        help="run only the mutants whose names match (fnmatch), e.g. 'gmt_mpc.sim.vehicle.*', "
+                             "first or again")
     parser.add_argument("--only", nargs="+", default=(), metavar="FILE",
                         help="mutate only these files of the module (e.g. gmt_mpc/sim/loop.py), when time is short")
     args = parser.parse_args(argv)
@@ -237,7 +241,7 @@ def main(argv: list[str] | None = None) -> int:
             if args.fresh:
                 shutil.rmtree(WORK / name / "mutants", ignore_errors=True)
                 (WORK / name / "only").unlink(missing_ok=True)
-            again = sorted(k for k, st in results(name).items() if st in NOT_KILLED) if args.survivors else None
+            again = sorted(k for k, st in results(name).items() if st in NOT_KILLED) if args.survivors else args.mutants
             if args.survivors and not again:
                 continue
             print(f"{name}: running mutmut (log: {WORK / name / 'run.log'})", flush=True)
