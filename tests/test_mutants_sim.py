@@ -9,6 +9,7 @@ from gmt_mpc.errors import ParameterError
 from gmt_mpc.sim.loop import simulate
 from gmt_mpc.sim.record import CONTROL_COLUMNS, GUIDANCE_COLUMNS
 from tests.conftest import LOW_START
+from tests.test_sim_guidance_law import OVERRIDES
 
 QP_US = GUIDANCE_COLUMNS.index("qp_us")  # a wall time
 
@@ -50,3 +51,15 @@ def test_frames_default_to_the_proposed_vehicle():
     assert list(control.columns) == ["t", *CONTROL_COLUMNS]
     np.testing.assert_array_equal(control.to_numpy()[:, 1:], res.vehicles["proposed"].control)
     assert not np.array_equal(res.vehicles["proposed"].guidance, res.vehicles["fixed-altitude"].guidance)
+
+
+def test_python_engine_records_each_altitude_qp_call_and_only_those():
+    # the compiled engine keeps its own record (tests/test_sim_guidance_law.py); the python engine's comes from
+    # VehicleGuidance.solve: one row per guidance step whose altitude loop called the QP, none for x-y
+    res = simulate(config.load("paper-accel-error", [*OVERRIDES, "duration_s=3"]), progress=False, engine="python")
+    for v, log in res.vehicles.items():
+        fallback = log.guidance_column("fallback") > 0.5
+        calls = res.qp_calls[v]
+        assert 3 <= calls.shape[0] == fallback.sum() < fallback.size
+        np.testing.assert_array_equal(calls[:, 0], log.guidance_column("e_z")[fallback])
+        np.testing.assert_array_equal(calls[:, 1], log.guidance_column("de_z")[fallback])
