@@ -18,6 +18,7 @@ import functools
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from itertools import compress
 from typing import Any
 
 import numpy as np
@@ -95,7 +96,7 @@ class LinearMPC:
         self._pos = np.arange(self.P) * model.nx + POSITION  # rows of Y that are positions
         self._qps: dict[Layout, ParametricQP] = {}
         self._loops: dict[tuple, ConstrainedMPC] = {}
-        self._answers: dict[tuple, Any] = {}  # (which scalar bounds, solver) -> the policy's answer
+        self._answers: dict[tuple, Any] = {}  # (bound types, solver) -> (which are given, the answer)
 
     # -- closed form --------------------------------------------------------------------------------
     def solve(self, e: object) -> np.ndarray:
@@ -179,19 +180,21 @@ class LinearMPC:
             ``mpc.constrained(layout, solver).backend.solve(x)``. This method never raises on an
             infeasible problem.
         """
-        # The hot path: e a float64 array of shape (3,), the bounds Python floats or None, all finite and
-        # u_min <= u_max (else the general path validates and says what is wrong).
-        if type(e) is np.ndarray and e.shape == (3,) and e.dtype is _F64 and type(solver) is str and \
-                type(lower) in _SCALAR and type(upper) in _SCALAR and type(u_min) in _SCALAR and type(u_max) in _SCALAR:
-            values = e.tolist() + [b for b in (lower, upper, u_min, u_max) if b is not None]
-            total = sum(values)
-            if total - total == 0.0 and (u_min is None or u_max is None or u_min <= u_max):  # type: ignore[operator]
-                key = (lower is not None, upper is not None, u_min is not None, u_max is not None, solver)
-                answer = self._answers.get(key)
-                if answer is None:
-                    answer = self._answers[key] = self._answer(_layout(*(int(k) for k in key[:4])), solver)
-                return answer(values)
+        # The hot path: e a float64 array of shape (3,), the bounds Python floats or None (a key met
+        # before), all finite and u_min <= u_max (else the general path validates and says what is wrong).
+        if type(e) is np.ndarray and e.dtype is _F64 and e.shape == (3,) and type(solver) is str:
+            known = self._answers.get((type(lower), type(upper), type(u_min), type(u_max), solver))
+            if known is not None:
+                given, answer = known
+                values = [*e.tolist(), *compress((lower, upper, u_min, u_max), given)]
+                total = sum(values)
+                if total - total == 0.0 and (u_min is None or u_max is None or u_min <= u_max):  # type: ignore[operator]
+                    return answer(values)
         layout, x = self._parameter(e, lower, upper, u_min, u_max)
+        key = (type(lower), type(upper), type(u_min), type(u_max), solver)
+        if type(solver) is str and set(key[:4]) <= _SCALAR and key not in self._answers:  # for the next call
+            given = tuple(k is float for k in key[:4])
+            self._answers[key] = (given, self._answer(_layout(*map(int, given)), solver))
         return self.constrained(layout, solver).policy.answer(x)
 
     def _answer(self, layout: Layout, solver: str) -> Callable[[list[float]], QPResult]:

@@ -6,7 +6,8 @@ as linear maps of the parameter ``x``. They are stacked into one matrix per set,
 set is met and cached, so that one matrix product evaluates the candidate answer and every KKT condition.
 For a strictly convex QP exactly one point satisfies them all, so a set whose multipliers and slacks are
 all non-negative (to :data:`~gmt_mpc.qp.kernels.TOL` relative to the size of each check's terms) gives the
-optimum. Online:
+optimum. That test (the product, the checks, the clip into the input bounds) is compiled by Numba
+(:mod:`gmt_mpc.qp._regions`, loaded with the first solver of a process). Online:
 
 1. **Warm start:** the set of the previous call (in MPC it rarely changes), then that set shifted one
    step along the horizon (:attr:`~gmt_mpc.qp.problem.ParametricQP.shift`), the usual change.
@@ -37,10 +38,11 @@ into the others. Rows with no input in them (``C B = 0`` under Euler) are left o
 
 from __future__ import annotations
 
+import functools
 import importlib
 import math
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from itertools import combinations
 from typing import Any
@@ -66,25 +68,43 @@ CACHE_BYTES = 64 * 2**20
 
 
 _F64 = np.dtype(np.float64)
+#: A region that holds at ``x``, with ``y = maps @ x`` as an array and as a list.
+_Found = tuple["_Region", np.ndarray]
+#: The region test: ``(maps, x, meta, tol, y) -> holds`` (:func:`gmt_mpc.qp._regions.evaluate`).
+_Kernel = Callable[[np.ndarray, np.ndarray, np.ndarray, float, np.ndarray], bool]
 #: The fields of a region's record that are the same for every call (see ``ExactSolver._from_region``).
 _RECORD = {"status": QPStatus.OPTIMAL, "slack": 0.0, "solver": "exact", "iterations": None, "message": "region",
            "max_violation": None, "primal_residual": None, "kkt_residual": None, "validated": None}
 
 
-def _size(x: np.ndarray | list[float]) -> float:
+def _size(x: np.ndarray) -> float:
     """``max |x_j|``: with rows of 1-norm 1, no term of a check is larger."""
-    return max(map(abs, x if type(x) is list else x.tolist()), default=0.0)
+    return max(map(abs, x.tolist()), default=0.0)
+
+
+@functools.cache
+def region_kernel() -> tuple[_Kernel, Callable[[np.ndarray, int, int, float], int]]:
+    """The compiled region test and walk step (:func:`gmt_mpc.qp._regions.evaluate`, ``walk_step``),
+    loaded and run once on a tiny region so that no timed call pays for Numba's import, compilation or
+    cache load."""
+    from ._regions import evaluate, walk_step
+
+    y = np.empty(2)
+    evaluate(np.eye(2), np.ones(2), np.array([1, 1, 2, -1, -1]), TOL, y)
+    walk_step(y, 1, 2, -TOL)
+    return evaluate, walk_step
 
 
 class _Region:
     """One active set's maps: ``y = maps @ x`` holds the scaled checks, ``u``, the multipliers, and the
     bound values used to clip ``u`` (see :meth:`ExactSolver._build`)."""
 
-    __slots__ = ("active", "k", "maps", "rows", "shifted")
+    __slots__ = ("active", "k", "maps", "record", "rows", "shifted")
 
     def __init__(self, active: tuple[int, ...], maps: np.ndarray, rows: list[int],
-                 shifted: tuple[int, ...] | None) -> None:
+                 shifted: tuple[int, ...] | None, dropped: tuple[int, ...]) -> None:
         self.active = active  # the active rows, sorted
+        self.record = {**_RECORD, "active": active, "dropped": dropped}  # the fields of its every answer
         self.maps = maps
         self.rows = rows  # the row of each check: the active rows (multipliers), then the others (slacks)
         self.k = len(active)
@@ -156,28 +176,27 @@ class ExactSolver:
         self._lower_vars = np.array([j for _, j in lower], dtype=int)
         self._lower_map = -qp.B_q[[r for r, _ in lower]]
         # A bound on every input, each var once, in order (eq. 50's E_min, E_max): a region's maps then give
-        # the bound vectors themselves, and the clip is two vector operations.
+        # the bound vectors themselves, and the region test clips u into them. Otherwise (some inputs
+        # bounded, e.g. by solve_qp) the clip indexes the bounded ones.
         n = self._n
-        self._box_lo = self._lower_vars.tolist() == list(range(n))
-        self._box_hi = self._upper_vars.tolist() == list(range(n))
-        self._box = bool(self._upper_vars.size or self._lower_vars.size)
-        # Otherwise (some inputs bounded, e.g. by solve_qp) the clip indexes the bounded ones.
-        self._box_vectors = (self._box_lo or not self._lower_vars.size) and (self._box_hi or not self._upper_vars.size)
+        full_lo = self._lower_vars.tolist() == list(range(n))
+        full_hi = self._upper_vars.tolist() == list(range(n))
+        self._indexed_clip = not ((full_lo or not self._lower_vars.size) and (full_hi or not self._upper_vars.size))
         self._has_dropped = bool(self.dropped.size)
         self._dropped_map = -qp.B_q[self.dropped]  # A_j = 0, so A_j u - b_j = -B_q,j x
         tail = [np.zeros((0, qp.B_q.shape[1]))]
-        if self._box_lo:
+        if full_lo:
             tail.append(self._lower_map)
-        if self._box_hi:
+        if full_hi:
             tail.append(self._upper_map)
         self._tail = np.vstack(tail)
         nc, m = self._nc, qp.A.shape[0]
         self._u = slice(nc, nc + n)
         self._lam = slice(nc + n, nc + n + m)
         off = nc + n + m
-        self._lo = slice(off, off + n) if self._box_lo else None
-        off += n if self._box_lo else 0
-        self._hi = slice(off, off + n) if self._box_hi else None
+        lo, hi = (off if full_lo else -1), (off + n * full_lo if full_hi else -1)
+        self._meta = np.array([nc, nc, nc + n, lo, hi], dtype=np.int64)  # see gmt_mpc.qp._regions
+        self._test, self._step = region_kernel()
         self._regions: dict[tuple[int, ...], _Region | None] = {}
         self._bytes = 0
         self._last: _Region | None = None
@@ -243,11 +262,11 @@ class ExactSolver:
         lam_full[rows] = lam_map
         maps = np.ascontiguousarray(np.vstack([check, u_map, lam_full, self._tail]))
         shifted = tuple(sorted(s for r in rows if (s := qp.shift[r]) >= 0)) if qp.shift else None
-        return _Region(active, maps, [*rows, *rest], shifted)
+        return _Region(active, maps, [*rows, *rest], shifted, qp.dropped)
 
-    def _walk(self, reg: _Region, checks: list[float], x: np.ndarray) -> tuple[_Region, np.ndarray] | None:
-        """From ``reg``, whose ``checks`` fail at ``x``, to the region whose checks hold: ``(region, y)``, or
-        None when the walk revisits a set or meets a dependent row.
+    def _walk(self, reg: _Region, y: np.ndarray, x: np.ndarray) -> _Found | None:
+        """From ``reg``, whose checks (the first of ``y = maps @ x``) fail at ``x``, to the region whose
+        checks hold: ``(region, y)``, or None when the walk revisits a set or meets a dependent row.
 
         Each step drops the row of the most negative multiplier, or else adds the most violated row (a
         primal-dual active-set step); in MPC one or two steps are the rule.
@@ -256,15 +275,13 @@ class ExactSolver:
         visited = {reg.active}
         significant = -TOL * _size(x)  # below this a check is negative beyond its rounding
         for _ in range(nc + n + 1):
-            k = reg.k
-            mults, slacks = checks[:k], checks[k:]
-            low = min(mults) if mults else 0.0
-            least = min(slacks) if slacks else 0.0
-            if low < 0.0 and (low < significant or least >= 0.0):  # drop
-                drop = reg.rows[mults.index(low)]
-                nxt = tuple(r for r in reg.active if r != drop)
+            pos = self._step(y, reg.k, nc, significant)
+            if pos < 0:
+                return None
+            if pos < reg.k:  # drop
+                nxt = tuple(r for r in reg.active if r != reg.rows[pos])
             else:  # add
-                nxt = tuple(sorted((*reg.active, reg.rows[k + slacks.index(least)])))
+                nxt = tuple(sorted((*reg.active, reg.rows[pos])))
             if nxt in visited or len(nxt) > n:
                 return None
             cand = self._region(nxt)
@@ -272,86 +289,74 @@ class ExactSolver:
                 return None
             visited.add(nxt)
             reg = cand
-            y, checks, holds = self._evaluate(reg, x)
+            y, holds = self._evaluate(reg, x)
             if holds:
                 return reg, y
         return None
 
-    def _shifted(self, reg: _Region, x: np.ndarray) -> tuple[_Region, np.ndarray] | None:
-        """The region of ``reg``'s set moved one step along the horizon (:attr:`ParametricQP.shift`) and its
+    def _shifted(self, reg: _Region, x: np.ndarray) -> _Found | None:
+        """The region of ``reg``'s set moved one step along the horizon (:attr:`ParametricQP.shift`) with its
         ``y`` at ``x``, if its checks hold there."""
         if reg.shifted is None:
             return None
         nxt = self._region(reg.shifted)
         if nxt is None or nxt is reg:
             return None
-        y, _, holds = self._evaluate(nxt, x)
+        y, holds = self._evaluate(nxt, x)
         return (nxt, y) if holds else None
 
-    def _recall(self, reg: _Region, x: np.ndarray) -> tuple[_Region, np.ndarray] | None:
+    def _recall(self, reg: _Region, x: np.ndarray) -> _Found | None:
         """The first of the regions found last (other than ``reg``) whose checks hold at ``x``."""
         for other in self._recent:
             if other is not None and other is not reg:
-                y, _, holds = self._evaluate(other, x)
+                y, holds = self._evaluate(other, x)
                 if holds:
                     return other, y
         return None
 
-    def _from_region(self, reg: _Region, y: np.ndarray, x: np.ndarray | list[float]) -> QPResult:
-        """The record of a region's answer (no copies: ``u`` and the multipliers are views of ``y``).
+    def _from_region(self, reg: _Region, y: np.ndarray, x: np.ndarray) -> QPResult:
+        """The record of a region's answer ``y`` (tested and clipped by :meth:`_evaluate`), with no copies:
+        ``u`` and the multipliers are views of ``y``.
 
         An active hard bound holds exactly by construction, and ``u`` is clipped into the others (its
         rounding may cross one by an ulp).
         """
         u = self._region_u(y, x)
         # The record without the frozen dataclass's __init__ (which sets each of its 13 fields through
-        # object.__setattr__): the same fields, filled in place. This is the hot path.
+        # object.__setattr__): the same fields, filled in place from the region's own. This is the hot path.
         r = object.__new__(QPResult)
         d = r.__dict__
-        d.update(_RECORD)
+        d.update(reg.record)
         d["u"] = u
-        d["active"] = reg.active
         d["multipliers"] = y[self._lam]
-        d["dropped"] = self.qp.dropped
         if self._has_dropped:  # the same product as the robust path's, so that both say the same
             worst_dropped = float(self._dropped_map.dot(x).max())
             if worst_dropped > 0.0:
                 d["slack"], d["status"] = worst_dropped, QPStatus.SOFTENED
         return r
 
-    def _region_u(self, y: np.ndarray, x: np.ndarray | list[float]) -> np.ndarray:
-        """A region's ``u`` (a view of ``y``), inside the hard bounds exactly (see :meth:`_from_region`)."""
+    def _region_u(self, y: np.ndarray, x: np.ndarray) -> np.ndarray:
+        """A region's ``u`` (a view of ``y``), inside the hard bounds exactly (see :meth:`_from_region`):
+        :meth:`_evaluate` has clipped it into bound vectors; bounds on some inputs only are applied here."""
         u = y[self._u]
-        if self._box:
-            if not self._box_vectors:
-                self._clip(u, np.asarray(x, dtype=float))
-            else:
-                if self._lo is not None:
-                    np.maximum(u, y[self._lo], out=u)
-                if self._hi is not None:
-                    np.minimum(u, y[self._hi], out=u)
+        if self._indexed_clip:
+            self._clip(u, x)
         return u
 
     def solve_values(self, values: list[float]) -> QPResult:
-        """:meth:`solve` for a parameter given as a list of finite floats (the hot path of
-        :meth:`~gmt_mpc.mpc.LinearMPC.solve_constrained`, which has checked them): the previous call's set
-        without building the parameter's array first."""
-        if self._last is not None:
-            y, _, holds = self._evaluate(self._last, values)
-            if holds:
-                self.hits += 1
-                return self._from_region(self._last, y, values)
-        return self.solve(np.array(values))
+        """:meth:`solve` for a parameter given as a list of finite floats of the right length (the hot path
+        of :meth:`~gmt_mpc.mpc.LinearMPC.solve_constrained`, which has checked them)."""
+        return self._solve(np.array(values))
 
     def solve_u(self, x: np.ndarray) -> np.ndarray:
         """Only the optimal input sequence for parameter ``x`` (no record on the previous call's set)."""
         x = self._parameter(x)
         if self._last is not None:
-            y, _, holds = self._evaluate(self._last, x)
+            y, holds = self._evaluate(self._last, x)
             if holds:
                 self.hits += 1
                 return self._region_u(y, x)
-        return self.solve(x).u
+        return self._solve(x).u
 
     def _parameter(self, x: object) -> np.ndarray:
         """``x`` as a finite float64 vector of the QP's parameter length, or a one-line ParameterError."""
@@ -370,21 +375,12 @@ class ExactSolver:
             raise ParameterError(f"x ({arr.tolist()}) must be finite")
         return arr
 
-    def _evaluate(self, reg: _Region, x: np.ndarray | list[float]) -> tuple[np.ndarray, list[float], bool]:
-        """``y = maps @ x``, the checks, and whether they hold: every check >= 0, or each
-        >= -TOL times the size of its terms ``sum_j |maps_rj x_j|`` (the scale of its rounding; tested only
-        when a check is negative)."""
-        y = reg.maps.dot(x)
-        values = y.tolist()
-        checks = values[: self._nc]
-        worst = min(checks) if checks else 1.0
-        if worst >= 0.0:
-            total = sum(values)  # an overflow (inf or NaN in y) is not a hit: the robust path reports it
-            return y, checks, total - total == 0.0
-        if worst < -TOL * _size(x):  # beyond any term's size (the rows are scaled to 1-norm 1)
-            return y, checks, False
-        terms = np.abs(reg.maps[: self._nc]).dot(np.abs(np.asarray(x, dtype=float)))
-        return y, checks, bool(np.all(np.asarray(checks) >= -TOL * terms))
+    def _evaluate(self, reg: _Region, x: np.ndarray) -> tuple[np.ndarray, bool]:
+        """``y = maps @ x`` and whether the region holds at ``x`` (its checks, the first ``nc`` entries of
+        ``y``, are >= 0 or within ``TOL`` of the size of their terms; ``y`` is finite). On a hit ``u`` is
+        clipped into the bound vectors. Compiled: :func:`gmt_mpc.qp._regions.evaluate`."""
+        y = np.empty(reg.maps.shape[0])
+        return y, self._test(reg.maps, x, self._meta, TOL, y)
 
     # -- nnls -------------------------------------------------------------------------------------------
     def _active_set_nnls(self, data: QPData) -> tuple[int, ...] | None:
@@ -450,10 +446,13 @@ class ExactSolver:
             themselves cannot hold or an iteration limit is hit, ``"failed"``; ``slack`` is the largest
             violation of a soft row. ``message`` names the path: ``"region"`` or ``"nnls"``.
         """
-        x = self._parameter(x)
+        return self._solve(self._parameter(x))
+
+    def _solve(self, x: np.ndarray) -> QPResult:
+        """:meth:`solve` for a parameter already checked (a finite float64 vector of the right length)."""
         reg = self._last
         if reg is not None:
-            y, checks, holds = self._evaluate(reg, x)
+            y, holds = self._evaluate(reg, x)
             if holds:  # the previous call's set: the hot path
                 self.hits += 1
                 return self._from_region(reg, y, x)
@@ -462,7 +461,7 @@ class ExactSolver:
             if found is not None:
                 self.shifts += 1
             else:
-                found = self._walk(reg, checks, x)
+                found = self._walk(reg, y, x)
                 if found is not None:
                     self.walks += 1
                 else:
@@ -503,7 +502,7 @@ class ExactSolver:
         elif self._last is not None:  # the answer of this set's region, which warm-starts the next call
             reg = self._region(tuple(sorted(active)))
             if reg is not None:
-                y, _, holds = self._evaluate(reg, x)
+                y, holds = self._evaluate(reg, x)
                 if holds:  # the same answer for the same x, whichever path found the set
                     self._last = reg
                     return self._from_region(reg, y, x)

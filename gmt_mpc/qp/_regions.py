@@ -1,0 +1,72 @@
+"""The compiled hot path of the exact solver: one critical region evaluated at one parameter.
+
+:func:`evaluate` is compiled by Numba (``cache=True``: once per machine, then loaded from the cache) and
+is the only definition of a region's test (see :meth:`~gmt_mpc.qp.exact.ExactSolver`): ``y = maps @ x``,
+whether every check (the first ``nc`` entries of ``y``) holds, and on a hit the clip of ``u`` into the
+bound vectors. Imported by :func:`gmt_mpc.qp.exact.region_kernel` only when a solver is built, so that
+``import gmt_mpc`` does not load Numba.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+#: ``meta``'s entries: the number of checks, u's first and end rows, the first row of the lower and of
+#: the upper bound vectors (-1: none).
+NC, U0, U1, LO, HI = range(5)
+
+
+@njit(cache=True, nogil=True)
+def evaluate(maps: np.ndarray, x: np.ndarray, meta: np.ndarray, tol: float, y: np.ndarray) -> bool:  # pragma: no cover
+    """``y[:] = maps @ x``; True when the region holds at ``x``, with ``u`` (``y[U0:U1]``) then clipped into
+    the bound rows of ``y``.
+
+    A check holds when it is >= 0, or >= ``-tol`` times the size of its terms ``sum_j |maps_rj x_j|`` (the
+    scale of its rounding). An overflow (inf or NaN anywhere in ``y``) is not a hit. (Not covered: Numba
+    compiles it; the tests check it against NumPy.)
+    """
+    m, p = maps.shape
+    total = 0.0
+    for i in range(m):
+        acc = 0.0
+        for j in range(p):
+            acc += maps[i, j] * x[j]
+        y[i] = acc
+        total += acc
+    if total - total != 0.0:
+        return False
+    for i in range(meta[NC]):
+        if y[i] < 0.0:
+            terms = 0.0
+            for j in range(p):
+                terms += abs(maps[i, j] * x[j])
+            if not y[i] >= -tol * terms:
+                return False
+    u0, u1, lo, hi = meta[U0], meta[U1], meta[LO], meta[HI]
+    for k in range(u1 - u0):
+        if lo >= 0 and y[u0 + k] < y[lo + k]:
+            y[u0 + k] = y[lo + k]
+        if hi >= 0 and y[u0 + k] > y[hi + k]:
+            y[u0 + k] = y[hi + k]
+    return True
+
+
+@njit(cache=True, nogil=True)
+def walk_step(y: np.ndarray, k: int, nc: int, significant: float) -> int:  # pragma: no cover
+    """The check a walk step changes (:meth:`~gmt_mpc.qp.exact.ExactSolver._walk`), from a region's ``y``
+    whose first ``k`` checks are multipliers and the next ``nc - k`` slacks: the most negative multiplier
+    (an index < ``k``: drop its row) when it is below ``significant`` or no slack is negative, else the
+    most negative slack (an index >= ``k``: add its row); the first of equal ones; -1 when there is none.
+    """
+    drop, low = -1, 0.0
+    for i in range(k):
+        if y[i] < low:
+            drop, low = i, y[i]
+    add = -1
+    for i in range(k, nc):
+        if add < 0 or y[i] < y[add]:
+            add = i
+    if drop >= 0 and (low < significant or add < 0 or y[add] >= 0.0):
+        return drop
+    return add

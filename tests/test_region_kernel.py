@@ -1,0 +1,106 @@
+"""The compiled region test and walk step of the exact solver (gmt_mpc.qp._regions) against Python.
+
+The reference below is written from the rule's statement (ExactSolver's docstring), with NumPy's own
+product and clip: y = maps @ x; a hit when y is finite and every check is >= 0 or >= -TOL times the size
+of its terms; on a hit, u is clipped into the lower then the upper bound rows.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from gmt_mpc.qp.exact import region_kernel
+from gmt_mpc.qp.kernels import TOL
+
+
+def reference(maps: np.ndarray, x: np.ndarray, meta: np.ndarray, tol: float) -> tuple[np.ndarray, bool]:
+    nc, u0, u1, lo, hi = (int(v) for v in meta)
+    y = maps @ x
+    if not np.all(np.isfinite(y)):
+        return y, False
+    terms = np.abs(maps[:nc]) @ np.abs(x)
+    if not np.all((y[:nc] >= 0.0) | (y[:nc] >= -tol * terms)):
+        return y, False
+    n = u1 - u0
+    if lo >= 0:
+        y[u0:u1] = np.maximum(y[u0:u1], y[lo:lo + n])
+    if hi >= 0:
+        y[u0:u1] = np.minimum(y[u0:u1], y[hi:hi + n])
+    return y, True
+
+
+@st.composite
+def regions(draw):
+    nc = draw(st.integers(0, 6))
+    n = draw(st.integers(1, 4))
+    lo, hi = draw(st.booleans()), draw(st.booleans())
+    m = nc + n + n * lo + n * hi + draw(st.integers(0, 3))  # extra rows: the multipliers
+    p = draw(st.integers(1, 7))
+    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
+    maps = rng.normal(size=(m, p)) * 10.0 ** rng.integers(-3, 4, size=(m, 1))
+    x = rng.normal(size=p) * 10.0 ** draw(st.integers(-6, 6))
+    meta = np.array([nc, nc, nc + n, nc + n if lo else -1, nc + n + n * lo if hi else -1], dtype=np.int64)
+    return maps, x, meta
+
+
+@settings(max_examples=300, deadline=None)
+@given(regions())
+def test_the_compiled_test_agrees_with_numpy(region):
+    maps, x, meta = region
+    y = np.empty(maps.shape[0])
+    holds = region_kernel()[0](maps, x, meta, TOL, y)
+    ref, ref_holds = reference(maps, x, meta, TOL)
+    scale = np.abs(maps) @ np.abs(x)  # the size of each entry's terms: its rounding is a few ulps of it
+    if holds == ref_holds:
+        np.testing.assert_allclose(y, ref, rtol=0, atol=0 if not scale.size else 1e-13 * float(scale.max()) + 1e-300)
+    else:  # only a check within rounding of the tolerance's edge can differ between two summation orders
+        nc = int(meta[0])
+        edge = np.abs(ref[:nc] + TOL * scale[:nc]) <= 1e-13 * scale[:nc]
+        assert edge.any()
+
+
+@pytest.mark.parametrize(("x1", "holds"), [(1.0, True), (1.0 + 1e-12, True), (1.0 + 1e-6, False)])
+def test_a_check_within_the_relative_tolerance_holds(x1, holds):
+    """Hand values: the check is x_0 - x_1 with x_0 = 1, its terms of size 2. A check of -1e-12 is within
+    TOL = 1e-9 of them (rounding), one of -1e-6 is not."""
+    maps = np.array([[1.0, -1.0], [1.0, 0.0]])  # one check, then u = x_0
+    meta = np.array([1, 1, 2, -1, -1], dtype=np.int64)
+    x = np.array([1.0, x1])
+    y = np.empty(2)
+    assert region_kernel()[0](maps, x, meta, TOL, y) is holds
+    np.testing.assert_array_equal(y, maps @ x)
+
+
+def test_an_overflow_is_not_a_hit_and_u_is_clipped_lower_then_upper():
+    kernel = region_kernel()[0]
+    y = np.empty(2)
+    assert not kernel(np.array([[1.0], [1e308]]), np.array([1e10]), np.array([1, 1, 2, -1, -1]), TOL, y)
+    # u = 5 with lower bound 7 and upper bound 6 (crossed): the upper bound, applied last, wins
+    maps = np.array([[5.0], [7.0], [6.0]])
+    y = np.empty(3)
+    assert kernel(maps, np.array([1.0]), np.array([0, 0, 1, 1, 2]), TOL, y)
+    assert y[0] == 6.0
+
+
+def reference_step(checks: list[float], k: int, significant: float) -> int:
+    """The walk's rule as stated (ExactSolver._walk): drop the most negative multiplier when it is below
+    ``significant`` or no slack is negative, else add the most negative slack; the first of equal ones."""
+    mults, slacks = checks[:k], checks[k:]
+    low = min(mults, default=0.0)
+    if low < 0.0 and (low < significant or min(slacks, default=0.0) >= 0.0):
+        return mults.index(low)
+    return k + slacks.index(min(slacks)) if slacks else -1
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.sampled_from([-2.0, -1.0, -1e-12, 0.0, 1e-12, 1.0]), max_size=8), st.data())
+def test_the_compiled_walk_step_follows_the_rule(checks, data):
+    """Values drawn with ties and near-zero entries, so that the first-of-equals and the significance
+    threshold both matter."""
+    k = data.draw(st.integers(0, len(checks)))
+    significant = data.draw(st.sampled_from([-1e-9, -0.5, 0.0]))
+    got = region_kernel()[1](np.array([*checks, 7.0]), k, len(checks), significant)  # a u entry after the checks
+    assert got == reference_step(checks, k, significant)
