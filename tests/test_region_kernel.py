@@ -104,3 +104,25 @@ def test_the_compiled_walk_step_follows_the_rule(checks, data):
     significant = data.draw(st.sampled_from([-1e-9, -0.5, 0.0]))
     got = region_kernel()[1](np.array([*checks, 7.0]), k, len(checks), significant)  # a u entry after the checks
     assert got == reference_step(checks, k, significant)
+
+
+def test_views_and_read_only_parameters_give_the_same_answer_without_a_new_compilation():
+    """A strided view, a read-only array, a big-endian array and a list of the same parameter: the same
+    answer as the contiguous array, and the compiled test keeps its one signature (a new one would be a
+    compilation inside a timed call)."""
+    import gmt_mpc as g
+    from gmt_mpc.qp import ExactSolver
+
+    mpc = g.LinearMPC(g.ErrorModel(0.1, "exact"), P=10, N=3, Q=[500, 500, 1000], R=1.0)
+    layout, values = mpc.bounds(lower=-2.0, upper=3.0, u_min=-4.0, u_max=4.0)
+    solver = ExactSolver(mpc.qp(layout))
+    x = np.concatenate([[-1.5, -3.0, 0.2], values])
+    expected = solver.solve(x).u.copy()
+    kernel = region_kernel()[0]
+    signatures = len(kernel.signatures)
+    read_only = x.copy()
+    read_only.flags.writeable = False
+    for variant in (np.repeat(x, 2)[::2], read_only, x.astype(">f8"), x.tolist()):
+        np.testing.assert_array_equal(solver.solve(variant).u, expected)
+        np.testing.assert_array_equal(solver.solve_u(variant), expected)
+    assert len(kernel.signatures) == signatures

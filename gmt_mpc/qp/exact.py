@@ -360,11 +360,11 @@ class ExactSolver:
 
     def _parameter(self, x: object) -> np.ndarray:
         """``x`` as a finite float64 vector of the QP's parameter length, or a one-line ParameterError."""
-        if type(x) is np.ndarray and x.dtype is _F64:
-            arr = x
+        if type(x) is np.ndarray and x.dtype is _F64:  # a view or a read-only array: a copy, so that the
+            arr = x if x.flags.c_contiguous and x.flags.writeable else x.copy()  # compiled test has one type
         else:
             try:
-                arr = np.asarray(x, dtype=float)
+                arr = np.array(x, dtype=float)  # a copy: contiguous and writeable
             except (TypeError, ValueError):
                 raise ParameterTypeError(f"x ({x!r}) must be a vector of real numbers") from None
         p = self.qp.B_q.shape[1]
