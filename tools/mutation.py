@@ -80,7 +80,8 @@ MODULES = {
                   ("tests/test_mpc.py", "tests/test_mpc_contracts.py", "tests/test_mutants_mpc.py", *_QP_TESTS)),
     # the solver and its checks; the adapters of the external backends are "qp-backends"
     "qp": Module(tuple(f"gmt_mpc/qp/{f}.py" for f in ("problem", "exact", "kernels", "policy")),
-                 (*_QP_TESTS, "tests/test_exact_regions.py", "tests/test_region_kernel.py", "tests/test_mutants_qp.py")),
+                 (*_QP_TESTS, "tests/test_exact_regions.py", "tests/test_region_kernel.py",
+                  "tests/test_mutants_qp.py")),
     "qp-backends": Module(tuple(f"gmt_mpc/qp/{f}.py" for f in ("base", "registry", "daqp_backend", "osqp_backend",
                                                                 "qpsolvers_backend", "casadi_backend")),
                           ("tests/test_backends.py", "tests/test_constraints.py")),
