@@ -106,6 +106,12 @@ def mutmut_config(module: Module, only: tuple[str, ...] = ()) -> dict:
         "pytest_add_cli_args_test_selection": ["tests"],
         "pytest_add_cli_args": ["-p", "no:cacheprovider", *(a for t in EXCLUDED for a in ("--deselect", t))],
         "use_git_change_detection": False,
+        # each mutant's tests run in a process forked from one that has only collected the tests: mutmut's
+        # default forks from the process that ran the clean tests, whose caches (the compiled engine's graphs)
+        # hold unmutated code, so a mutant of the guidance law went unseen by every test of the compiled engine.
+        # (Collecting imports the test modules: none of the selected ones builds a solver or a run at import.)
+        "process_isolation": "forkserver",
+        "forkserver_warmup": "collect",
         # a mutant whose tests take (their usual CPU time + 2 s) x 6 is killed as a timeout (mutmut's default
         # allows x 30, which on the shared machine spends most of the run on a few hanging mutants)
         "timeout_multiplier": 3.0,
