@@ -1,13 +1,16 @@
 """sim/'s behaviours that its mutation run (tools/mutation.py sim) found untested: the plant's RK4 substeps in
-both inner-loop engines, the thinned log's row map, and the frames' default vehicle."""
+both inner-loop engines, the thinned log's row map, the frames' default vehicle, the python engine's record
+of QP calls and the divergence test by hand."""
 
 import numpy as np
 import pytest
 
 from gmt_mpc import config
 from gmt_mpc.errors import ParameterError
+from gmt_mpc.models.quadrotor import PHI, THETA, X, Y, Z
 from gmt_mpc.sim.loop import simulate
 from gmt_mpc.sim.record import CONTROL_COLUMNS, GUIDANCE_COLUMNS
+from gmt_mpc.sim.vehicle import DIVERGED_RANGE, DIVERGED_TILT, diverged
 from tests.conftest import LOW_START
 from tests.test_sim_guidance_law import OVERRIDES
 
@@ -63,3 +66,31 @@ def test_python_engine_records_each_altitude_qp_call_and_only_those():
         assert 3 <= calls.shape[0] == fallback.sum() < fallback.size
         np.testing.assert_array_equal(calls[:, 0], log.guidance_column("e_z")[fallback])
         np.testing.assert_array_equal(calls[:, 1], log.guidance_column("de_z")[fallback])
+
+
+@pytest.mark.parametrize(("axis", "name"), [(0, "x"), (1, "y"), (2, "z")])
+def test_divergence_is_the_distance_from_the_target_on_each_axis(axis, name):
+    # a target far from the origin, so that the distance and the sum of positions differ
+    target = [5e3, -4e3, 3e3]
+    index = (X, Y, Z)[axis]
+    x = [0.0] * 12
+    x[X], x[Y], x[Z] = target
+    assert diverged(x, *target) == 0.0
+    x[index] = target[axis] + DIVERGED_RANGE  # exactly at the range: still calm
+    assert diverged(x, *target) == 0.0, name
+    x[index] = target[axis] + DIVERGED_RANGE * 1.001
+    assert diverged(x, *target) == 1.0, name
+    x[index] = target[axis] - DIVERGED_RANGE * 1.001
+    assert diverged(x, *target) == 1.0, name
+
+
+def test_divergence_by_tilt_and_by_non_finite_state():
+    for index in (PHI, THETA):
+        for angle, flipped in ((DIVERGED_TILT, 0.0), (-DIVERGED_TILT, 0.0), (DIVERGED_TILT + 1e-9, 1.0),
+                               (-DIVERGED_TILT - 1e-9, 1.0)):
+            x = [0.0] * 12
+            x[index] = angle
+            assert diverged(x, 0.0, 0.0, 0.0) == flipped, (index, angle)
+    x = [0.0] * 12
+    x[5] = float("nan")
+    assert diverged(x, 0.0, 0.0, 0.0) == 1.0
