@@ -49,8 +49,10 @@ def test_a_finite_state_whose_sum_overflows_is_accepted():
 ])
 def test_hot_path_answers_as_the_general_path(solver, e, bounds):
     m = mpc()
-    hot = m.solve_constrained(np.array(e), **bounds, solver=solver)  # float64 array, Python floats
-    general = m.solve_constrained(list(e), **bounds, solver=solver)  # a list: validated, then the policy
+    # a list state goes the general path (validated, then the policy), which also keys these bound types for
+    # the hot path: a float64 array state with Python-float bounds of types met before
+    general = m.solve_constrained(list(e), **bounds, solver=solver)
+    hot = m.solve_constrained(np.array(e), **bounds, solver=solver)
     assert hot is not None and general is not None
     assert (hot.solver, hot.status) == (general.solver, general.status)
     np.testing.assert_allclose(hot.u, general.u, rtol=1e-9, atol=1e-12)
@@ -72,6 +74,7 @@ def test_hot_path_takes_vector_bounds_as_the_general_path(name):
     m = mpc()
     e = [-1.95, -2.0, 0.0]
     bounds = dict(BOUND_VALUES, **{name: np.full(BOUND_SIZES[name], BOUND_VALUES[name])})
+    m.solve_constrained(np.array(e), **bounds)
     hot = m.solve_constrained(np.array(e), **bounds)
     general = m.solve_constrained(e, **BOUND_VALUES)
     assert hot.status == general.status
@@ -81,6 +84,8 @@ def test_hot_path_takes_vector_bounds_as_the_general_path(name):
 def test_hot_path_rejects_what_the_general_path_rejects():
     m = mpc()
     e = np.array([-1.95, -2.0, 0.0])
+    for bounds in (dict(lower=-2.0), dict(u_max=1.0), dict(u_min=-1.0, u_max=1.0), dict(upper=1.0)):
+        m.solve_constrained(e, **bounds)  # these bound types are known: the next calls take the hot path
     with pytest.raises(ParameterError, match=r"^lower \(nan\) must be finite$"):
         m.solve_constrained(e, lower=float("nan"))
     with pytest.raises(ParameterError, match=r"^u_max \(inf\) must be finite$"):

@@ -234,7 +234,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--diffs", action="store_true", help="print each survivor's diff")
     parser.add_argument("--fresh", action="store_true", help="forget earlier results and start again")
     parser.add_argument("--survivors", action="store_true",
-                        help="run only the survivors again (after adding tests: mutmut does not retry them itself)")
+                        help="run only the survivors not listed as equivalent again (after adding tests: mutmut "
+                             "does not retry them itself)")
     parser.add_argument("--max-children", type=int, default=1, help="parallel mutmut workers (default 1)")
     parser.add_argument("--mutants", nargs="+", metavar="PATTERN",
                         help="run only the mutants whose names match (fnmatch), e.g. 'gmt_mpc.sim.vehicle.*', "
@@ -248,7 +249,9 @@ def main(argv: list[str] | None = None) -> int:
             if args.fresh:
                 shutil.rmtree(WORK / name / "mutants", ignore_errors=True)
                 (WORK / name / "only").unlink(missing_ok=True)
-            again = sorted(k for k, st in results(name).items() if st in NOT_KILLED) if args.survivors else args.mutants
+            same = equivalent()
+            again = (sorted(k for k, st in results(name).items() if st in NOT_KILLED and k not in same)
+                     if args.survivors else args.mutants)
             if args.survivors and not again:
                 continue
             print(f"{name}: running mutmut (log: {WORK / name / 'run.log'})", flush=True)
