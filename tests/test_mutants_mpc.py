@@ -193,3 +193,20 @@ def test_integer_and_float32_states_answer_as_float64():
         res = m.solve_constrained(e, lower=-2.0)
         assert res.status == ref.status
         np.testing.assert_array_equal(res.u, ref.u)
+
+
+def test_hot_path_keeps_each_set_of_bounds_apart():
+    # one MPC answering a sequence of different bound sets on the hot path: each answer is that of its own
+    # bounds (a fresh MPC's general path), whatever was asked before
+    m = mpc()
+    sets = [dict(lower=-2.0), dict(lower=-2.0, u_min=-0.5), dict(lower=-2.0, u_max=0.5),
+            dict(lower=-2.0, u_min=-0.5, u_max=0.5), dict(upper=3.0), dict(u_max=0.5), dict(u_min=-0.5, u_max=0.5)]
+    for e in ([-1.95, -2.0, 0.0], [1.95, 2.0, 0.0], [-1.95, -2.0, 0.0]):  # each input bound binds for one sign
+        for bounds in sets:
+            got = m.solve_constrained(np.array(e), **bounds)
+            ref = mpc().solve_constrained(list(e), **bounds)
+            assert got.status == ref.status, bounds
+            np.testing.assert_allclose(got.u, ref.u, rtol=1e-9, atol=1e-12, err_msg=str(bounds))
+    # the input bounds bind (u_min for e > 0, u_max for e < 0): an answer given for the wrong set would show
+    up, down = ([mpc().solve_constrained(e, **b).u for b in sets[:3]] for e in ([1.95, 2.0, 0.0], [-1.95, -2.0, 0.0]))
+    assert not np.allclose(up[0], up[1]) and not np.allclose(down[0], down[2])
