@@ -1,0 +1,84 @@
+"""qp/'s behaviours that its mutation run (tools/mutation.py qp) found untested: solve_qp's checks of H at
+their tolerances, integer data, the overflow record, the warm-up and the fallback policy's answer."""
+
+import importlib
+import math
+import sys
+
+import numpy as np
+import pytest
+
+import gmt_mpc as g
+from gmt_mpc.errors import ParameterError
+from gmt_mpc.qp import ExactSolver
+from gmt_mpc.qp.exact import solve_qp
+from gmt_mpc.qp.policy import Fallback
+from gmt_mpc.qp.problem import QPStatus
+from gmt_mpc.qp.registry import make_backend
+
+
+def test_integer_data_solve_as_floats_by_hand():
+    # min u1^2 + u2^2 - 2 u1 - 5 u2  s.t.  u1 + u2 <= 1: on the line, 4 u1 + 1 = 0, so u = (-1/4, 5/4)
+    res = solve_qp([[2, 0], [0, 2]], [-2, -5], [[1, 1]], [1])
+    assert res.status == QPStatus.OPTIMAL and res.active == (0,)
+    np.testing.assert_allclose(res.u, [-0.25, 1.25], rtol=1e-12)
+    np.testing.assert_allclose(res.multipliers, [2.5], rtol=1e-12)  # H u + f = (-5/2, -5/2) = -A' lambda
+    same = solve_qp(np.array([[2.0, 0.0], [0.0, 2.0]]), [-2.0, -5.0], [[1.0, 1.0]], [1.0])
+    np.testing.assert_array_equal(res.u, same.u)
+
+
+@pytest.mark.parametrize(("H", "ok"), [
+    # H = H' to 1e-12 relative and to 1e-12 max(1, max|H|) absolute; then H > 0 (not only >= 0)
+    ([[2.0, 1.0 + 1e-13], [1.0, 2.0]], True), ([[2.0, 1.0 + 1e-8], [1.0, 2.0]], False),
+    ([[1.0, 0.5e-12], [0.0, 1.0]], True), ([[1.0, 1e-10], [0.0, 1.0]], False),
+    ([[0.5, 0.9e-12], [0.0, 0.5]], True), ([[0.5, 1.5e-12], [0.0, 0.5]], False),
+    ([[1e6, 0.5e-6], [0.0, 1e6]], True), ([[1e6, 1e-5], [0.0, 1e6]], False),
+    ([[1.0, 0.0], [0.0, 0.0]], False), ([[1.0, 1.0], [1.0, 1.0]], False),  # singular: eigenvalue 0
+    ([[1.0, 0.0], [0.0, 1e-9]], True),
+])
+def test_h_symmetry_and_definiteness_at_their_tolerances(H, ok):
+    args = (H, [0.0, 0.0], [[1.0, 0.0]], [1.0])
+    if ok:
+        assert solve_qp(*args).status == QPStatus.OPTIMAL
+    else:
+        with pytest.raises(ParameterError, match=r"^H must be symmetric positive definite$"):
+            solve_qp(*args)
+
+
+@pytest.mark.filterwarnings("ignore:overflow:RuntimeWarning")
+def test_an_overflowing_parameter_gives_the_failed_record():
+    mpc = g.LinearMPC(g.ErrorModel(0.1, "euler"), P=3, N=2, Q=[500, 500, 1000], R=1.0)
+    qp = mpc.qp(mpc.bounds(lower=1.0)[0])
+    assert qp.dropped  # Euler: row 1 has no input in it
+    res = ExactSolver(qp).solve(np.array([1e308, 1e308, 0.0, 1.0]))
+    assert res.status == QPStatus.FAILED and res.message == "overflow" and res.solver == "exact"
+    assert res.u.shape == (2,) and np.all(np.isnan(res.u))
+    assert res.slack == math.inf and res.active == () and res.multipliers is None and res.dropped == qp.dropped
+
+
+def test_warm_up_imports_what_the_robust_path_uses(monkeypatch):
+    for module in ("scipy.linalg", "scipy.optimize"):
+        monkeypatch.delitem(sys.modules, module, raising=False)
+    ExactSolver.warm_up()
+    assert "scipy.linalg" in sys.modules and "scipy.optimize" in sys.modules
+    importlib.import_module("scipy.optimize")  # the real modules, usable
+
+
+def test_fallback_answer_is_the_validated_backends_result():
+    mpc = g.LinearMPC(g.ErrorModel(0.1, "exact"), P=10, N=3, Q=[30, 10, 30], R=1.0)
+    qp = mpc.qp(mpc.bounds(lower=-2.0)[0])
+    exact = ExactSolver(qp)
+    policy = Fallback(qp, make_backend("daqp", qp, None), exact)
+    x = np.array([-1.95, -2.0, 0.0, -2.0])
+    res = policy.answer(x)
+    assert res.solver == "daqp" and res.status == QPStatus.OPTIMAL
+    np.testing.assert_allclose(res.u, exact.solve(x).u, rtol=1e-6, atol=1e-8)
+    assert policy.solve(x)[1] == QPStatus.OPTIMAL
+
+
+@pytest.mark.parametrize("name", ["H", "f", "A", "b"])
+def test_non_numbers_in_any_argument_are_one_type_error(name):
+    args = {"H": [[1.0, 0.0], [0.0, 1.0]], "f": [0.0, 0.0], "A": [[1.0, 0.0]], "b": [1.0]}
+    args[name] = np.full(np.shape(args[name]), "x")
+    with pytest.raises(g.ParameterTypeError, match=r"^H, f, A, b must be real arrays of matching sizes: "):
+        solve_qp(**args)
