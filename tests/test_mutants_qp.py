@@ -82,3 +82,25 @@ def test_non_numbers_in_any_argument_are_one_type_error(name):
     args[name] = np.full(np.shape(args[name]), "x")
     with pytest.raises(g.ParameterTypeError, match=r"^H, f, A, b must be real arrays of matching sizes: "):
         solve_qp(**args)
+
+
+def test_hard_row_indices_stop_at_the_last_row():
+    args = ([[1.0, 0.0], [0.0, 1.0]], [0.0, 0.0], [[1.0, 0.0]], [1.0])
+    assert solve_qp(*args, hard=(0,)).status == QPStatus.OPTIMAL
+    with pytest.raises(ParameterError, match=r"^hard \(\(1,\)\) must hold row indices in 0\.\.0$"):
+        solve_qp(*args, hard=(1,))
+
+
+def test_explicit_law_names_its_hard_bounds_and_dropped_rows_by_hand():
+    # Euler, P = 3, N = 2, one lower output bound, input bounds: x = [e, de, ie, lower, u_min, u_max]
+    mpc = g.LinearMPC(g.ErrorModel(0.1, "euler"), P=3, N=2, Q=[500, 500, 1000], R=1.0)
+    solver = ExactSolver(mpc.qp(mpc.bounds(lower=1.0, u_min=-1.0, u_max=1.0)[0]))
+    law = solver.explicit(4096)
+    assert law is not None
+    x = np.array([0.3, -0.7, 0.1, 2.0, -0.4, 0.6])
+    np.testing.assert_array_equal(np.sort(law.upper_vars), [0, 1])
+    np.testing.assert_array_equal(np.sort(law.lower_vars), [0, 1])
+    np.testing.assert_allclose(law.upper_map @ x, [0.6, 0.6], rtol=1e-15)
+    np.testing.assert_allclose(law.lower_map @ x, [-0.4, -0.4], rtol=1e-15)
+    # the first step's position e + Ts de has no input in it (Euler): its row is broken by lower - (e + Ts de)
+    np.testing.assert_allclose(law.dropped_map @ x, [2.0 - (0.3 + 0.1 * -0.7)], rtol=1e-12)
