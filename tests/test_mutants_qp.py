@@ -4,6 +4,7 @@ their tolerances, integer data, the overflow record, the warm-up and the fallbac
 import importlib
 import math
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -104,3 +105,26 @@ def test_explicit_law_names_its_hard_bounds_and_dropped_rows_by_hand():
     np.testing.assert_allclose(law.lower_map @ x, [-0.4, -0.4], rtol=1e-15)
     # the first step's position e + Ts de has no input in it (Euler): its row is broken by lower - (e + Ts de)
     np.testing.assert_allclose(law.dropped_map @ x, [2.0 - (0.3 + 0.1 * -0.7)], rtol=1e-12)
+
+
+class _Raising:
+    """A backend that always raises (a crashed external solver)."""
+
+    def solve(self, x):
+        raise RuntimeError("backend crashed")
+
+
+def test_fallback_replaces_a_raising_backend_and_times_the_call():
+    mpc = g.LinearMPC(g.ErrorModel(0.1, "exact"), P=10, N=3, Q=[30, 10, 30], R=1.0)
+    qp = mpc.qp(mpc.bounds(lower=-2.0)[0])
+    exact = ExactSolver(qp)
+    x = np.array([-1.95, -2.0, 0.0, -2.0])
+    res, outcome, us = Fallback(qp, _Raising(), exact).solve(x)
+    assert outcome == QPStatus.RAISED and res.solver == "exact"
+    np.testing.assert_array_equal(res.u, exact.solve(x).u)
+    policy = Fallback(qp, make_backend("daqp", qp, None), exact, deadline_us=10e6)  # 10 s: never late
+    t0 = time.perf_counter_ns()
+    res, outcome, us = policy.solve(x)
+    wall_us = (time.perf_counter_ns() - t0) / 1e3
+    assert outcome == QPStatus.OPTIMAL and res.solver == "daqp"
+    assert 0.0 < us <= wall_us  # the backend's time, in microseconds
