@@ -5,6 +5,7 @@ import importlib
 import math
 import sys
 import time
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -14,7 +15,7 @@ from gmt_mpc.errors import ParameterError
 from gmt_mpc.qp import ExactSolver
 from gmt_mpc.qp.exact import solve_qp
 from gmt_mpc.qp.policy import Fallback
-from gmt_mpc.qp.problem import QPStatus
+from gmt_mpc.qp.problem import QPData, QPStatus, validate
 from gmt_mpc.qp.registry import make_backend
 
 
@@ -128,3 +129,26 @@ def test_fallback_replaces_a_raising_backend_and_times_the_call():
     wall_us = (time.perf_counter_ns() - t0) / 1e3
     assert outcome == QPStatus.OPTIMAL and res.solver == "daqp"
     assert 0.0 < us <= wall_us  # the backend's time, in microseconds
+
+
+def test_a_late_answer_is_late_even_when_the_qp_is_infeasible():
+    mpc = g.LinearMPC(g.ErrorModel(0.1, "exact"), P=10, N=3, Q=[30, 10, 30], R=1.0)
+    layout = mpc.bounds(lower=-2.0, u_min=-0.1, u_max=0.1)[0]
+    qp = mpc.qp(layout)
+    exact = ExactSolver(qp)
+    late = Fallback(qp, make_backend("daqp", qp, None), exact, deadline_us=0.0)  # every answer is late
+    for x, status in ((np.array([-1.95, -2.0, 0.0, -2.0, -50.0, 50.0]), QPStatus.OPTIMAL),
+                      (np.array([-1.95, -2.0, 0.0, -2.0, -0.1, 0.1]), QPStatus.SOFTENED)):
+        res, outcome, _ = late.solve(x)
+        assert outcome == QPStatus.LATE and res.solver == "exact" and res.status == status
+
+
+def test_validation_estimates_the_multipliers_a_backend_does_not_give():
+    # the hand QP above without its multipliers: NNLS on the active row gives lambda = 5/2, so it validates
+    res = solve_qp([[2.0, 0.0], [0.0, 2.0]], [-2.0, -5.0], [[1.0, 1.0]], [1.0])
+    data = QPData(np.diag([2.0, 2.0]), np.array([-2.0, -5.0]), np.array([[1.0, 1.0]]), np.array([1.0]), ())
+    bare = replace(res, multipliers=None)
+    assert bare.residuals(data)["stationarity"] == pytest.approx(0.0, abs=1e-12)
+    assert validate(bare, data).validated
+    # a u off the optimum along the active row: no multiplier cancels its gradient
+    assert not validate(replace(bare, u=np.array([0.0, 1.0])), data).validated
