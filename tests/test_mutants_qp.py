@@ -152,3 +152,12 @@ def test_validation_estimates_the_multipliers_a_backend_does_not_give():
     assert validate(bare, data).validated
     # a u off the optimum along the active row: no multiplier cancels its gradient
     assert not validate(replace(bare, u=np.array([0.0, 1.0])), data).validated
+
+
+@pytest.mark.parametrize(("gap", "active"), [(1.5e-7, True), (2.5e-7, False), (1e-3, False)])
+def test_estimated_multipliers_count_a_row_active_within_1e_7_of_its_bound(gap, active):
+    # min u^2/2 - 2u  s.t.  u <= 1 (b = 1: a row is active when u - 1 >= -1e-7 (1 + 1)); u = 1 - gap
+    data = QPData(np.eye(1), np.array([-2.0]), np.eye(1), np.array([1.0]), ())
+    res = replace(solve_qp(np.eye(1), [-2.0], np.eye(1), [1.0]), multipliers=None, u=np.array([1.0 - gap]))
+    stationarity = res.residuals(data)["stationarity"]  # |u - 2 + lambda|: 0 with lambda = 1 + gap, else 1 + gap
+    assert stationarity == (pytest.approx(0.0, abs=1e-12) if active else pytest.approx(1.0 + gap, rel=1e-9))
