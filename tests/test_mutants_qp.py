@@ -161,3 +161,24 @@ def test_estimated_multipliers_count_a_row_active_within_1e_7_of_its_bound(gap, 
     res = replace(solve_qp(np.eye(1), [-2.0], np.eye(1), [1.0]), multipliers=None, u=np.array([1.0 - gap]))
     stationarity = res.residuals(data)["stationarity"]  # |u - 2 + lambda|: 0 with lambda = 1 + gap, else 1 + gap
     assert stationarity == (pytest.approx(0.0, abs=1e-12) if active else pytest.approx(1.0 + gap, rel=1e-9))
+
+
+def test_rows_hold_within_1e_9_relative_to_each_bound():
+    from gmt_mpc.qp.kernels import TOL, rows_hold
+
+    for b, gap, holds in ((1.0, 0.5, True), (1.0, 0.75, True), (1.0, 1.25, False), (1e6, 0.5, True), (1e6, 1.5, False)):
+        data = QPData(np.eye(1), np.zeros(1), np.eye(1), np.array([b]), ())
+        u = np.array([b + gap * TOL * (1.0 + b)])  # A u - b = gap TOL (1 + |b|)
+        assert rows_hold(data, np.array([0]), u) is holds, (b, gap)
+
+
+def test_solve_u_clips_inputs_bounded_one_by_one_by_hand():
+    # min |u|^2 / 2 + f'u  s.t.  u0 <= b (hard; u1 free): u = (min(-f0, b), -f1); parameter x = [f0, f1, b]
+    qp = g.qp.ParametricQP(H=np.eye(2), A=np.array([[1.0, 0.0]]), F_q=np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]),
+                           B_q=np.array([[0.0, 0.0, 1.0]]), hard=(0,))
+    solver = ExactSolver(qp)
+    for x in ([-2.0, -1.0, 1.0], [-3.0, 0.5, 0.5], [-0.2, 0.3, 1.0], [-2.5, 2.0, 2.0]):
+        x = np.array(x)
+        expected = [min(-x[0], x[2]), -x[1]]
+        np.testing.assert_allclose(solver.solve(x).u, expected, rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(solver.solve_u(x), expected, rtol=1e-12, atol=1e-15)  # the last set's map
