@@ -182,3 +182,13 @@ def test_solve_u_clips_inputs_bounded_one_by_one_by_hand():
         expected = [min(-x[0], x[2]), -x[1]]
         np.testing.assert_allclose(solver.solve(x).u, expected, rtol=1e-12, atol=1e-15)
         np.testing.assert_allclose(solver.solve_u(x), expected, rtol=1e-12, atol=1e-15)  # the last set's map
+
+
+@pytest.mark.parametrize(("b", "over", "ok"),
+                         [(0.0, 0.5, True), (0.0, 1.5, False), (0.5, 0.9, True), (0.5, 1.2, False)])
+def test_a_softened_answer_validates_on_its_hard_rows_to_tol_times_1_plus_max_b(b, over, ok):
+    # hard row u <= b, broken by over * 1e-6 * (1 + |b|): within the tolerance (ok) or not
+    data = QPData(np.eye(1), np.zeros(1), np.array([[1.0], [-1.0]]), np.array([b, -10.0]), (0,))
+    res = g.qp.QPResult(u=np.array([b + over * 1e-6 * (1.0 + b)]), status=QPStatus.SOFTENED, slack=10.0, active=(),
+                        multipliers=None, solver="test")
+    assert validate(res, data).validated is ok
