@@ -192,3 +192,14 @@ def test_a_softened_answer_validates_on_its_hard_rows_to_tol_times_1_plus_max_b(
     res = g.qp.QPResult(u=np.array([b + over * 1e-6 * (1.0 + b)]), status=QPStatus.SOFTENED, slack=10.0, active=(),
                         multipliers=None, solver="test")
     assert validate(res, data).validated is ok
+
+
+def test_validation_checks_complementarity():
+    # min u^2/2 - u  s.t.  u <= 2: u = 1/2 with lambda = 1/2 is stationary and dual feasible, but the row is
+    # slack by 3/2 with a positive multiplier (lambda g = -3/4): not a KKT point; u = 1, lambda = 0 is
+    data = QPData(np.eye(1), np.array([-1.0]), np.eye(1), np.array([2.0]), ())
+    res = g.qp.QPResult(u=np.array([0.5]), status=QPStatus.OPTIMAL, slack=0.0, active=(), multipliers=np.array([0.5]),
+                        solver="test")
+    assert res.residuals(data) == {"stationarity": 0.0, "primal": 0.0, "dual": 0.0, "complementarity": 0.75}
+    assert not validate(res, data).validated
+    assert validate(replace(res, u=np.array([1.0]), multipliers=np.array([0.0])), data).validated
