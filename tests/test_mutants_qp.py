@@ -203,3 +203,7 @@ def test_validation_checks_complementarity():
     assert res.residuals(data) == {"stationarity": 0.0, "primal": 0.0, "dual": 0.0, "complementarity": 0.75}
     assert not validate(res, data).validated
     assert validate(replace(res, u=np.array([1.0]), multipliers=np.array([0.0])), data).validated
+    # u = 3/2 with lambda = -1/2 is stationary but its multiplier is negative: dual infeasible by 1/2
+    negative = replace(res, u=np.array([1.5]), multipliers=np.array([-0.5]))
+    assert negative.residuals(data) == {"stationarity": 0.0, "primal": 0.0, "dual": 0.5, "complementarity": 0.25}
+    assert not validate(negative, data).validated
