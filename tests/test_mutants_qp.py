@@ -207,3 +207,28 @@ def test_validation_checks_complementarity():
     negative = replace(res, u=np.array([1.5]), multipliers=np.array([-0.5]))
     assert negative.residuals(data) == {"stationarity": 0.0, "primal": 0.0, "dual": 0.5, "complementarity": 0.25}
     assert not validate(negative, data).validated
+
+
+class _Garbage:
+    """A backend that answers a wrong u and calls it optimal."""
+
+    def __init__(self, qp):
+        self.n = qp.H.shape[0]
+
+    def solve(self, x):
+        return g.qp.QPResult(u=np.full(self.n, 1e3), status=QPStatus.OPTIMAL, slack=0.0, active=(), multipliers=None,
+                             solver="garbage")
+
+
+def test_fallback_trusts_only_the_exact_solver_itself():
+    mpc = g.LinearMPC(g.ErrorModel(0.1, "exact"), P=10, N=3, Q=[30, 10, 30], R=1.0)
+    qp = mpc.qp(mpc.bounds(lower=-2.0)[0])
+    exact = ExactSolver(qp)
+    x = np.array([-1.95, -2.0, 0.0, -2.0])
+    own = Fallback(qp, exact, exact)
+    assert own.trusted is True and own.answer == exact.solve  # its own answer, unvalidated
+    garbage = Fallback(qp, _Garbage(qp), exact)  # no deadline: still validated
+    assert garbage.trusted is False
+    res = garbage.answer(x)
+    assert res.solver == "exact" and garbage.solve(x)[1] == QPStatus.INVALID
+    np.testing.assert_array_equal(res.u, exact.solve(x).u)
