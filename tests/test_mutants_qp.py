@@ -232,3 +232,18 @@ def test_fallback_trusts_only_the_exact_solver_itself():
     res = garbage.answer(x)
     assert res.solver == "exact" and garbage.solve(x)[1] == QPStatus.INVALID
     np.testing.assert_array_equal(res.u, exact.solve(x).u)
+
+
+@pytest.mark.parametrize(("f", "u", "lam", "holds"), [
+    (-3.0, 2.0, 1.0, True),  # min u^2/2 - 3u, u <= 2: active, u - 3 + lambda = 0
+    (-1.0, 1.0, 0.0, True),  # min u^2/2 - u: inactive, lambda = 0
+    (-1.0, 0.5, 0.5, False),  # stationary, but a positive multiplier on a slack row
+    (-1.0, 1.5, -0.5, False),  # stationary, but a negative multiplier
+    (-3.0, 2.5, 0.5, False),  # stationary, but the row is broken
+    (-3.0, 2.0, 0.5, False),  # feasible, complementary, not stationary
+])
+def test_kkt_holds_by_hand(f, u, lam, holds):
+    from gmt_mpc.qp.kernels import kkt_holds
+
+    data = QPData(np.eye(1), np.array([f]), np.eye(1), np.array([2.0]), ())
+    assert kkt_holds(data, np.array([0]), np.array([u]), np.array([lam])) is holds
