@@ -241,6 +241,8 @@ def test_fallback_trusts_only_the_exact_solver_itself():
     (-1.0, 1.5, -0.5, False),  # stationary, but a negative multiplier
     (-3.0, 2.5, 0.5, False),  # stationary, but the row is broken
     (-3.0, 2.0, 0.5, False),  # feasible, complementary, not stationary
+    # the stationarity tolerance is 1e-9 (1 + max|f| + max|H u|) = 6e-9 here
+    (-3.0, 2.0, 1.0 + 4e-9, True), (-3.0, 2.0, 1.0 + 8e-9, False),
 ])
 def test_kkt_holds_by_hand(f, u, lam, holds):
     from gmt_mpc.qp.kernels import kkt_holds
