@@ -205,6 +205,8 @@ def report(names: list[str], diffs: bool) -> str:
     total = [0, 0, 0]
     for name in names:
         statuses = results(name)
+        if not statuses:  # never run
+            continue
         killed, tried, eq, frac = score(statuses, same)
         total = [total[0] + killed, total[1] + tried, total[2] + eq]
         pending = sum(s not in KILLED | NOT_KILLED for s in statuses.values())
