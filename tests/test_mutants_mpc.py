@@ -200,7 +200,8 @@ def test_hot_path_keeps_each_set_of_bounds_apart():
     # bounds (a fresh MPC's general path), whatever was asked before
     m = mpc()
     sets = [dict(lower=-2.0), dict(lower=-2.0, u_min=-0.5), dict(lower=-2.0, u_max=0.5),
-            dict(lower=-2.0, u_min=-0.5, u_max=0.5), dict(upper=3.0), dict(u_max=0.5), dict(u_min=-0.5, u_max=0.5)]
+            dict(lower=-2.0, u_min=-0.5, u_max=0.5), dict(upper=3.0), dict(u_max=0.5), dict(u_min=-0.5, u_max=0.5),
+            dict(lower=-2.0, upper=1.0)]
     for e in ([-1.95, -2.0, 0.0], [1.95, 2.0, 0.0], [-1.95, -2.0, 0.0]):  # each input bound binds for one sign
         for bounds in sets:
             got = m.solve_constrained(np.array(e), **bounds)
@@ -210,3 +211,4 @@ def test_hot_path_keeps_each_set_of_bounds_apart():
     # the input bounds bind (u_min for e > 0, u_max for e < 0): an answer given for the wrong set would show
     up, down = ([mpc().solve_constrained(e, **b).u for b in sets[:3]] for e in ([1.95, 2.0, 0.0], [-1.95, -2.0, 0.0]))
     assert not np.allclose(up[0], up[1]) and not np.allclose(down[0], down[2])
+    assert not np.allclose(up[0], mpc().solve_constrained([1.95, 2.0, 0.0], **sets[-1]).u)  # upper = 1 binds
