@@ -402,3 +402,76 @@ def test_explicit_law_gives_the_online_answer_and_refuses_too_many_regions():
         assert online.status == "optimal" and worst[best] >= -1e-9 * (1 + np.abs(x).max())
         np.testing.assert_allclose(u, online.u, rtol=1e-12, atol=1e-12 * (1 + np.abs(online.u).max()))
     assert "optimal" in statuses
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.sampled_from(SIZES), st.integers(0, 2**32 - 1),
+       st.sampled_from([-300, -200, -100, -15, -12, -9, -6, 6, 9, 15, 100, 200, 300]))
+def test_the_answer_is_homogeneous_in_the_parameter(size, seed, k):
+    """The QP is linear in x, so u(c x) = c u(x) with the same status, on every path (found by a review:
+    the robust path's tolerances were absolute, and at |x| ~ 1e-9 it called softened instances optimal)."""
+    P, N = size
+    mpc = g.LinearMPC(g.ErrorModel(0.1, "exact"), P=P, N=N, Q=[500.0, 500.0, 1000.0], R=1.0)
+    layout, _ = mpc.bounds(lower=-1.0, upper=1.0, u_min=-1.0, u_max=1.0)
+    qp = mpc.qp(layout)
+    rng = np.random.default_rng(seed)
+    x = np.concatenate([rng.normal(size=3) * [1.0, 3.0, 1.0],
+                        [-abs(rng.normal()) * 2, abs(rng.normal()) * 3, -abs(rng.normal()) * 4, abs(rng.normal()) * 4]])
+    ref = ExactSolver(qp, method="nnls").solve(x)
+    c = 10.0 ** k
+    for method in ("regions", "nnls"):
+        r = ExactSolver(qp, method=method).solve(x * c)
+        assert r.status == ref.status, (method, k)
+        np.testing.assert_allclose(r.u / c, ref.u, rtol=1e-9, atol=1e-9 * (1.0 + np.abs(ref.u).max()))
+
+
+def test_nearly_inconsistent_rows_that_can_hold_give_the_optimum_and_a_consistent_record():
+    """A closed-loop state (P = 30, N = 20) whose rows LDP takes for inconsistent, though they can hold (DAQP
+    meets them to 1e-12): the answer is the optimum, as DAQP's and quadprog's, and the record's active rows
+    are those with a multiplier, which satisfy stationarity (a review found "failed" after 3 s, then an
+    "optimal" record whose multipliers missed the cuts)."""
+    mpc = g.LinearMPC(g.ErrorModel(0.1, "exact"), P=30, N=20, Q=[500.0, 500.0, 1000.0], R=1.0)
+    e = np.array([-1.798521764904896, -1.2715941169837652, 9.833186219687235])
+    ref = Reference(Instance(mpc, e, force_nnls=False, **BOUNDS))
+    u_d = daqp_solution(ref)
+    assert u_d is not None
+    layout, values = mpc.bounds(**BOUNDS)
+    qp = mpc.qp(layout)
+    x = np.concatenate([e, values])
+    data = qp.instance(x)
+    for method in ("regions", "nnls"):
+        r = ExactSolver(qp, method=method).solve(x)
+        assert r.status == "optimal"
+        np.testing.assert_allclose(r.u, u_d, rtol=1e-7, atol=1e-7 * (1.0 + np.abs(u_d).max()))
+        assert kkt_residual(ref, r.u) <= 1e-9
+        assert set(r.active) == set(np.flatnonzero(r.multipliers).tolist())
+        scale = 1.0 + np.abs(data.f).max()
+        assert np.abs(data.H @ r.u + data.f + data.A.T @ r.multipliers).max() <= 1e-9 * scale
+
+
+def test_solve_values_checks_what_it_cannot_answer():
+    """The hot path's list: a wrong length or a NaN is the one-line error of solve(), and a list of ints
+    gives the float answer without compiling a new kernel signature (found by a review: a short list was
+    read past its end)."""
+    mpc = g.LinearMPC(g.ErrorModel(0.1, "exact"), P=3, N=2, Q=[500.0, 500.0, 1000.0], R=1.0)
+    layout, values = mpc.bounds(**BOUNDS)
+    solver = ExactSolver(mpc.qp(layout))
+    x = [0.1, 0.0, 0.0, *values.tolist()]
+    expected = solver.solve(np.array(x)).u.copy()
+    for bad, match in ((x[:-1], "shape"), ([*x, 1e9], "shape"), ([np.nan, *x[1:]], "finite")):
+        with pytest.raises(g.ParameterError, match=match):
+            solver.solve_values(bad)
+    kernel = exact_mod.region_kernel()[0]
+    signatures = len(kernel.signatures)
+    np.testing.assert_array_equal(solver.solve_values([int(v) if v == int(v) else v for v in x]).u, expected)
+    assert len(kernel.signatures) == signatures
+
+
+def test_explicit_refuses_a_large_qp_before_building_any_region(monkeypatch):
+    """P = 20, N = 10 with a lower output bound and input bounds has millions of candidate sets: None, at
+    once (a review found it building every set first, gigabytes)."""
+    mpc = g.LinearMPC(g.ErrorModel(0.1, "exact"), P=20, N=10, Q=[500.0, 500.0, 1000.0], R=1.0)
+    layout, _ = mpc.bounds(lower=-2.0, u_min=-4.0, u_max=4.0)
+    solver = ExactSolver(mpc.qp(layout))
+    monkeypatch.setattr(solver, "_build", lambda s: pytest.fail("a region was built"))
+    assert solver.explicit(4096) is None

@@ -62,16 +62,50 @@ def test_the_compiled_test_agrees_with_numpy(region):
         assert edge.any()
 
 
-@pytest.mark.parametrize(("x1", "holds"), [(1.0, True), (1.0 + 1e-12, True), (1.0 + 1e-6, False)])
-def test_a_check_within_the_relative_tolerance_holds(x1, holds):
-    """Hand values: the check is x_0 - x_1 with x_0 = 1, its terms of size 2. A check of -1e-12 is within
-    TOL = 1e-9 of them (rounding), one of -1e-6 is not."""
+@pytest.mark.parametrize(("x", "holds"), [([1.0, 1.0], True), ([1.0, 1.0 + 1e-12], True), ([1.0, 1.0 + 1e-6], False),
+                                         ([-1.0, -(1.0 - 1e-12)], True), ([-1.0, -(1.0 - 1e-6)], False)])
+def test_a_check_within_the_relative_tolerance_holds(x, holds):
+    """Hand values: the check is x_0 - x_1, its terms |x_0| + |x_1| of size 2 (of either sign: the size is
+    of each product, not of the signed sum). A check of -1e-12 is within TOL = 1e-9 of them (rounding),
+    one of -1e-6 is not."""
     maps = np.array([[1.0, -1.0], [1.0, 0.0]])  # one check, then u = x_0
     meta = np.array([1, 1, 2, -1, -1], dtype=np.int64)
-    x = np.array([1.0, x1])
+    x = np.array(x)
     y = np.empty(2)
     assert region_kernel()[0](maps, x, meta, TOL, y) is holds
     np.testing.assert_array_equal(y, maps @ x)
+
+
+def test_the_size_of_a_check_counts_every_term():
+    """Hand values: the check 0*x_0 + x_1 - x_2 at x = (5, 1, 1 + 1e-12) is -1e-12 with terms of size 2: it
+    holds. Its first term alone (0) or the size of the signed products would make it fail."""
+    maps = np.array([[0.0, 1.0, -1.0], [1.0, 0.0, 0.0]])
+    y = np.empty(2)
+    assert region_kernel()[0](maps, np.array([5.0, 1.0, 1.0 + 1e-12]), np.array([1, 1, 2, -1, -1]), TOL, y)
+
+
+def test_a_parameter_or_output_of_the_wrong_length_is_never_read_past():
+    maps = np.ones((3, 4))
+    meta = np.array([1, 1, 2, -1, -1], dtype=np.int64)
+    assert not region_kernel()[0](maps, np.ones(3), meta, TOL, np.empty(3))
+    assert not region_kernel()[0](maps, np.ones(4), meta, TOL, np.empty(2))
+
+
+def test_without_a_writable_cache_the_kernels_compile_in_memory(monkeypatch):
+    """Numba raises RuntimeError at decoration when cache=True finds no cache directory (a read-only
+    install and home); the module then compiles without a cache."""
+    import numba
+
+    from gmt_mpc.qp import _regions
+
+    def njit(**options):
+        if options.get("cache"):
+            raise RuntimeError("cannot cache function 'f': no locator available")
+        return numba.njit(**options)
+
+    monkeypatch.setattr(_regions, "njit", njit)
+    double = _regions._compiled(lambda v: 2.0 * v)
+    assert double(1.5) == 3.0
 
 
 def test_an_overflow_is_not_a_hit_and_u_is_clipped_lower_then_upper():
@@ -89,10 +123,10 @@ def reference_step(checks: list[float], k: int, significant: float) -> int:
     """The walk's rule as stated (ExactSolver._walk): drop the most negative multiplier when it is below
     ``significant`` or no slack is negative, else add the most negative slack; the first of equal ones."""
     mults, slacks = checks[:k], checks[k:]
-    low = min(mults, default=0.0)
-    if low < 0.0 and (low < significant or min(slacks, default=0.0) >= 0.0):
+    low, least = min(mults, default=0.0), min(slacks, default=0.0)
+    if low < 0.0 and (low < significant or least >= 0.0):
         return mults.index(low)
-    return k + slacks.index(min(slacks)) if slacks else -1
+    return k + slacks.index(least) if least < 0.0 else -1  # nothing negative: no step
 
 
 @settings(max_examples=300, deadline=None)

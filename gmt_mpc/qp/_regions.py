@@ -9,6 +9,9 @@ bound vectors. Imported by :func:`gmt_mpc.qp.exact.region_kernel` only when a so
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import Any
+
 import numpy as np
 from numba import njit
 
@@ -17,7 +20,16 @@ from numba import njit
 NC, U0, U1, LO, HI = range(5)
 
 
-@njit(cache=True, nogil=True)
+def _compiled(fn: Callable[..., Any]) -> Any:
+    """``fn`` compiled by Numba, cached on disk; in memory only where no cache directory is writable (a
+    read-only install with a read-only home: Numba then has no cache locator)."""
+    try:
+        return njit(cache=True, nogil=True)(fn)
+    except RuntimeError:
+        return njit(nogil=True)(fn)
+
+
+@_compiled
 def evaluate(maps: np.ndarray, x: np.ndarray, meta: np.ndarray, tol: float, y: np.ndarray) -> bool:  # pragma: no cover
     """``y[:] = maps @ x``; True when the region holds at ``x``, with ``u`` (``y[U0:U1]``) then clipped into
     the bound rows of ``y``.
@@ -27,6 +39,8 @@ def evaluate(maps: np.ndarray, x: np.ndarray, meta: np.ndarray, tol: float, y: n
     compiles it; the tests check it against NumPy.)
     """
     m, p = maps.shape
+    if x.shape[0] != p or y.shape[0] != m:  # never read or write past an array
+        return False
     total = 0.0
     for i in range(m):
         acc = 0.0
@@ -52,12 +66,13 @@ def evaluate(maps: np.ndarray, x: np.ndarray, meta: np.ndarray, tol: float, y: n
     return True
 
 
-@njit(cache=True, nogil=True)
+@_compiled
 def walk_step(y: np.ndarray, k: int, nc: int, significant: float) -> int:  # pragma: no cover
     """The check a walk step changes (:meth:`~gmt_mpc.qp.exact.ExactSolver._walk`), from a region's ``y``
     whose first ``k`` checks are multipliers and the next ``nc - k`` slacks: the most negative multiplier
     (an index < ``k``: drop its row) when it is below ``significant`` or no slack is negative, else the
-    most negative slack (an index >= ``k``: add its row); the first of equal ones; -1 when there is none.
+    most negative slack (an index >= ``k``: add its row); the first of equal ones; -1 when no check is
+    negative (only with NaN checks: the region would hold).
     """
     drop, low = -1, 0.0
     for i in range(k):
@@ -69,4 +84,4 @@ def walk_step(y: np.ndarray, k: int, nc: int, significant: float) -> int:  # pra
             add = i
     if drop >= 0 and (low < significant or add < 0 or y[add] >= 0.0):
         return drop
-    return add
+    return add if add >= 0 and y[add] < 0.0 else -1

@@ -43,7 +43,7 @@ import importlib
 import math
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from itertools import combinations
 from typing import Any
 
@@ -166,6 +166,7 @@ class ExactSolver:
             raise ParameterError("H must be symmetric positive definite (eq. 49: R > 0)") from None
         self._n = qp.H.shape[0]
         self._nc = self.kept.size
+        self._shape = (qp.B_q.shape[1],)  # the parameter's
         hard = set(qp.hard)
         self._soft_kept = np.array([i for i in qp.kept if i not in hard], dtype=int)
         # Hard simple bounds: u[var] <= B_q[row] x (sign +1) or u[var] >= -B_q[row] x (sign -1).
@@ -218,9 +219,9 @@ class ExactSolver:
         (:meth:`_build`), so that a region taken from it is one this solver accepts; None when there are
         more than ``max_regions`` candidate sets (every set of at most ``n`` kept rows)."""
         kept, n, nc = self.kept.tolist(), self._n, self._nc
-        sets = [s for size in range(min(n, len(kept)) + 1) for s in combinations(kept, size)]
-        if len(sets) > max_regions:
+        if sum(math.comb(nc, size) for size in range(min(n, nc) + 1)) > max_regions:
             return None
+        sets = (s for size in range(min(n, nc) + 1) for s in combinations(kept, size))
         regions = [r for r in map(self._build, sets) if r is not None]
         return ExplicitQP(checks=tuple(r.maps[:nc] for r in regions), u=tuple(r.maps[self._u] for r in regions),
                           upper_vars=self._upper_vars, upper_map=self._upper_map, lower_vars=self._lower_vars,
@@ -344,9 +345,13 @@ class ExactSolver:
         return u
 
     def solve_values(self, values: list[float]) -> QPResult:
-        """:meth:`solve` for a parameter given as a list of finite floats of the right length (the hot path
-        of :meth:`~gmt_mpc.mpc.LinearMPC.solve_constrained`, which has checked them)."""
-        return self._solve(np.array(values))
+        """:meth:`solve` for a parameter given as a list of floats (the hot path of
+        :meth:`~gmt_mpc.mpc.LinearMPC.solve_constrained`): checked only when the previous call's set does not
+        hold (a NaN or an infinity never does)."""
+        x = np.array(values, dtype=float)
+        if x.shape != self._shape:
+            return self.solve(x)  # the one-line error
+        return self._solve(x, checked=False)
 
     def solve_u(self, x: np.ndarray) -> np.ndarray:
         """Only the optimal input sequence for parameter ``x`` (no record on the previous call's set)."""
@@ -367,9 +372,8 @@ class ExactSolver:
                 arr = np.array(x, dtype=float)  # a copy: contiguous and writeable
             except (TypeError, ValueError):
                 raise ParameterTypeError(f"x ({x!r}) must be a vector of real numbers") from None
-        p = self.qp.B_q.shape[1]
-        if arr.shape != (p,):
-            raise ParameterError(f"x has shape {arr.shape}, must be ({p},): the QP's parameter")
+        if arr.shape != self._shape:
+            raise ParameterError(f"x has shape {arr.shape}, must be {self._shape}: the QP's parameter")
         total = sum(arr.tolist())
         if total - total != 0.0 and not np.all(np.isfinite(arr)):  # the sum is the cheap test
             raise ParameterError(f"x ({arr.tolist()}) must be finite")
@@ -448,14 +452,17 @@ class ExactSolver:
         """
         return self._solve(self._parameter(x))
 
-    def _solve(self, x: np.ndarray) -> QPResult:
-        """:meth:`solve` for a parameter already checked (a finite float64 vector of the right length)."""
+    def _solve(self, x: np.ndarray, checked: bool = True) -> QPResult:
+        """:meth:`solve` for a float64 vector of the right length, finite unless not ``checked``."""
         reg = self._last
         if reg is not None:
             y, holds = self._evaluate(reg, x)
             if holds:  # the previous call's set: the hot path
                 self.hits += 1
                 return self._from_region(reg, y, x)
+        if not checked:
+            x = self._parameter(x)
+        if reg is not None:
             # in MPC the next active set is often the last one, shifted
             found = self._shifted(reg, x)
             if found is not None:
@@ -473,6 +480,34 @@ class ExactSolver:
                 self._last = found[0]
                 return self._from_region(*found, x)
         self.robust += 1
+        # The QP is homogeneous in x (u(c x) = c u(x), and so are the multipliers and the slack): the robust
+        # path solves it at unit scale, x divided by a power of two (exactly), so that its tolerances are
+        # relative to the parameter's size and no data overflow.
+        size = _size(x)
+        k = math.frexp(size)[1] if size > 0.0 else 0
+        unit = np.ldexp(x, -k)
+        found = self._robust(unit)
+        if isinstance(found, QPResult):
+            return found
+        u, lam, active, feasible, ok, data = found
+        if feasible and self._last is not None:  # the answer of this set's region, which warm-starts the next call
+            reg = self._region(tuple(sorted(active)))
+            if reg is not None:
+                y, holds = self._evaluate(reg, x)
+                if holds:  # the same answer for the same x, whichever path found the set
+                    self._last = reg
+                    return self._from_region(reg, y, x)
+        result = self._result(self._clip(u, unit), unit, lam, active, feasible, ok, data)
+        if k == 0:
+            return result
+        with np.errstate(over="ignore"):  # multipliers beyond the float range at |x| ~ 1e305 are infinite
+            scaled = replace(result, u=np.ldexp(result.u, k), slack=math.ldexp(result.slack, k),
+                             multipliers=None if result.multipliers is None else np.ldexp(result.multipliers, k))
+        return scaled if np.all(np.isfinite(scaled.u)) else self._overflow()
+
+    def _robust(self, x: np.ndarray) -> QPResult | tuple[np.ndarray, np.ndarray, tuple[int, ...], bool, bool, QPData]:
+        """The robust path at parameter ``x`` (of unit size): ``(u, multipliers, active, feasible, ok, data)``
+        (``feasible``: the kept rows hold, else the soft phase answered), or the record of an overflow."""
         qp = self.qp
         lam = np.zeros(qp.A.shape[0])
         ok = True
@@ -497,16 +532,8 @@ class ExactSolver:
             lam[self.kept] = lam_k
             active, feasible = tuple(int(r) for r in self.kept[lam_k > 0]), True
         if not feasible:  # a kept row that the answer breaks: the soft phase finds the least violation
-            u, lam, ok = self._soften(data, x)
-            active = ()
-        elif self._last is not None:  # the answer of this set's region, which warm-starts the next call
-            reg = self._region(tuple(sorted(active)))
-            if reg is not None:
-                y, holds = self._evaluate(reg, x)
-                if holds:  # the same answer for the same x, whichever path found the set
-                    self._last = reg
-                    return self._from_region(reg, y, x)
-        return self._result(self._clip(u, x), x, lam, active, feasible, ok, data)
+            u, lam, ok, active, feasible = self._soften(data, x)
+        return u, lam, active, feasible, ok, data
 
     def _overflow(self) -> QPResult:
         """The record of a parameter so large that the QP's data overflow: failed, with NaN inputs."""
@@ -545,21 +572,29 @@ class ExactSolver:
         return u
 
     # -- soft rows --------------------------------------------------------------------------------------
-    def _soften(self, data: QPData, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
-        """The lexicographic answer when the kept rows cannot all hold: ``(u, multipliers, ok)``.
+    def _soften(self, data: QPData, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool, tuple[int, ...], bool]:
+        """The lexicographic answer when the kept rows cannot all hold: ``(u, multipliers, ok, active,
+        feasible)``.
 
-        ``multipliers`` are those of the hard rows in the last cutting-plane QP (0 for soft rows). The caller
-        clips ``u`` into the hard bounds.
+        ``multipliers`` are those of the hard rows in the last cutting-plane QP (0 for soft rows). When the
+        least violation's input meets every kept row after all (nearly inconsistent rows that LDP took for
+        inconsistent), the answer is the ordinary optimum from that input instead (a primal active set:
+        ``feasible``, with its ``active`` rows and multipliers). The caller clips ``u`` into the hard bounds.
         """
         n = data.H.shape[0]
         hard = np.array(data.hard, dtype=int)
         soft = self._soft_kept
         a_s, b_s, a_h, b_h = data.A[soft], data.b[soft], data.A[hard], data.b[hard]
-        u = least_violation(a_s, b_s, a_h, b_h, n)
+        lp = least_violation(a_s, b_s, a_h, b_h, n)
         lam = np.zeros(data.A.shape[0])
-        if u is None:  # HiGHS failed (e.g. bounds ~1e20 it cannot scale): the unconstrained optimum
-            return np.linalg.solve(data.H, -data.f), lam, False
-        u = self._clip(u, x)  # the LP meets the hard bounds to its tolerance; the active set needs them exactly
+        if lp is None:  # HiGHS failed (e.g. bounds ~1e20 it cannot scale): the unconstrained optimum
+            return np.linalg.solve(data.H, -data.f), lam, False, (), False
+        u = self._clip(lp[0], x)  # the LP meets the hard bounds to its tolerance; the active set needs them exactly
+        kept = self.kept
+        if rows_hold(data, kept, u):
+            u, lam_k, ok = primal_active_set(data.H, data.f, data.A[kept], data.b[kept], u)
+            lam[kept] = lam_k
+            return u, lam, ok, tuple(int(r) for r in kept[lam_k > 0]), True
         violation = np.maximum(a_s @ u - b_s, 0.0)
         v_star = float(violation.sum())
         # the cuts hold to TOL relative to their right-hand sides V* + sum(b_S): the same scale here
@@ -573,7 +608,7 @@ class ExactSolver:
             if ok:
                 break
         lam[hard] = lam_all[: hard.size]
-        return u, lam, ok
+        return u, lam, ok, (), False
 
     @staticmethod
     def _cuts(data: QPData, a_s: np.ndarray, b_s: np.ndarray, a_h: np.ndarray, b_h: np.ndarray, start: np.ndarray,
