@@ -99,11 +99,12 @@ class _Region:
     """One active set's maps: ``y = maps @ x`` holds the scaled checks, ``u``, the multipliers, and the
     bound values used to clip ``u`` (see :meth:`ExactSolver._build`)."""
 
-    __slots__ = ("active", "k", "maps", "record", "rows", "shifted")
+    __slots__ = ("active", "k", "maps", "record", "rows", "shifted", "size")
 
     def __init__(self, active: tuple[int, ...], maps: np.ndarray, rows: list[int],
                  shifted: tuple[int, ...] | None, dropped: tuple[int, ...]) -> None:
         self.active = active  # the active rows, sorted
+        self.size = maps.shape[0]  # rows of y
         self.record = {**_RECORD, "active": active, "dropped": dropped}  # the fields of its every answer
         self.maps = maps
         self.rows = rows  # the row of each check: the active rows (multipliers), then the others (slacks)
@@ -383,7 +384,7 @@ class ExactSolver:
         """``y = maps @ x`` and whether the region holds at ``x`` (its checks, the first ``nc`` entries of
         ``y``, are >= 0 or within ``TOL`` of the size of their terms; ``y`` is finite). On a hit ``u`` is
         clipped into the bound vectors. Compiled: :func:`gmt_mpc.qp._regions.evaluate`."""
-        y = np.empty(reg.maps.shape[0])
+        y = np.empty(reg.size)
         return y, self._test(reg.maps, x, self._meta, TOL, y)
 
     # -- nnls -------------------------------------------------------------------------------------------
@@ -456,8 +457,8 @@ class ExactSolver:
         """:meth:`solve` for a float64 vector of the right length, finite unless not ``checked``."""
         reg = self._last
         if reg is not None:
-            y, holds = self._evaluate(reg, x)
-            if holds:  # the previous call's set: the hot path
+            y = np.empty(reg.size)
+            if self._test(reg.maps, x, self._meta, TOL, y):  # the previous call's set (_evaluate): the hot path
                 self.hits += 1
                 return self._from_region(reg, y, x)
         if not checked:
