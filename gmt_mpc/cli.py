@@ -93,7 +93,9 @@ def _parser() -> argparse.ArgumentParser:
                      "ipopt; 'none' to skip)")
     sw = sub.add_parser("sweep", parents=[common],
                         help="a grid of scenario values times seeds, locally or on a Dask cluster")
-    sw.add_argument("scenario", help="bundled name or TOML path")
+    sw.add_argument("scenario", nargs="?", help="bundled name or TOML path (not with --file)")
+    sw.add_argument("--file", help="a sweep file (sweeps/*.toml): scenario, grid, seeds and overrides; --seeds, "
+                    "--workers, --dask and --out still apply")
     sw.add_argument("--grid", action="append", default=[], metavar="KEY=V1,V2,...", help="repeatable")
     sw.add_argument("--seeds", type=int, help="seeds 0..N-1 per grid point (default 1; or --grid seed=...)")
     where = sw.add_mutually_exclusive_group()
@@ -171,13 +173,24 @@ def _run(args: argparse.Namespace) -> int:
 def _sweep(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from .sweeps import sweep
+    from .sweeps import read_plan, sweep
 
-    if not args.grid:
-        raise ConfigError("sweep needs at least one --grid KEY=V1,V2,...")
-    out = args.out if args.out is not None else Path("runs") / f"sweep-{Path(args.scenario).stem}"
-    res = sweep(args.scenario, args.grid, seeds=args.seeds, workers=args.workers, dask=args.dask, out=out,
-                resume=args.resume, overrides=args.set, progress=None if not args.quiet else False)
+    if args.file is not None:
+        given = [flag for flag, v in (("scenario", args.scenario), ("--grid", args.grid), ("--set", args.set)) if v]
+        if given:
+            raise ConfigError(f"sweep --file {args.file!r} gives the scenario, the grid and the overrides; "
+                              f"{', '.join(given)} cannot be given with it")
+        plan = read_plan(args.file)
+        plan["seeds"] = args.seeds if args.seeds is not None else plan["seeds"]
+        name = Path(args.file).stem
+    else:
+        if args.scenario is None or not args.grid:
+            raise ConfigError("sweep needs a scenario and at least one --grid KEY=V1,V2,... (or --file)")
+        plan = {"scenario": args.scenario, "grid": args.grid, "seeds": args.seeds, "overrides": args.set}
+        name = Path(args.scenario).stem
+    out = args.out if args.out is not None else Path("runs") / f"sweep-{name}"
+    res = sweep(**plan, workers=args.workers, dask=args.dask, out=out, resume=args.resume,
+                progress=None if not args.quiet else False)
     for note in res.notes:
         print(f"note: {_flags(note)}", file=sys.stderr)
     if not args.quiet:

@@ -375,6 +375,61 @@ def retention(agg: Any, keys: Sequence[str], ax: Axs = None) -> Figure:
     return fig
 
 
+def map_cells(frame: Any, keys: Sequence[str], column: str) -> tuple[list[str], list[str], np.ndarray]:
+    """A two-key table's ``column`` as a matrix: ``(x levels, y levels, values[y, x])``, NaN where no row.
+
+    Levels keep the sweep's grid order (the rows' ``point`` order); x is ``keys[0]``, y is ``keys[1]``.
+    """
+    ordered = frame.sort_values("point", kind="stable")
+    xs = list(dict.fromkeys(str(v) for v in ordered[keys[0]]))
+    ys = list(dict.fromkeys(str(v) for v in ordered[keys[1]]))
+    cells = np.full((len(ys), len(xs)), np.nan)
+    for x, y, v in zip(ordered[keys[0]], ordered[keys[1]], ordered[column], strict=True):
+        cells[ys.index(str(y)), xs.index(str(x))] = v
+    return xs, ys, cells
+
+
+def _heatmap(a: Axes, frame: Any, keys: Sequence[str], value: str, lo: str, hi: str, **style: Any) -> Any:
+    """One heatmap panel: ``value`` per cell (the image's data), annotated with ``[lo, hi]``."""
+    xs, ys, cells = map_cells(frame, keys, value)
+    low, high = map_cells(frame, keys, lo)[2], map_cells(frame, keys, hi)[2]
+    image = a.imshow(np.ma.masked_invalid(cells), origin="lower", aspect="auto", interpolation="nearest", **style)
+    for (i, j), v in np.ndenumerate(cells):
+        if np.isfinite(v):
+            a.text(j, i, f"{v:.2f}\n[{low[i, j]:.2f}, {high[i, j]:.2f}]", ha="center", va="center", fontsize=6.5,
+                   bbox={"facecolor": "w", "alpha": 0.65, "lw": 0, "pad": 1})
+    a.set(xticks=range(len(xs)), xticklabels=xs, yticks=range(len(ys)), yticklabels=ys, xlabel=keys[0],
+          ylabel=keys[1])
+    return image
+
+
+def robustness_map(agg: Any, diff: Any, keys: Sequence[str], ax: Axs = None) -> Figure:
+    """A two-key sweep as heatmaps: P(target never lost) of each vehicle, then each vehicle's minus the
+    fixed-altitude vehicle's (``ax``: vehicles + differences axes, in that order).
+
+    Cells print the value and its 95 % interval (Wilson for a vehicle; Newcombe's paired hybrid score for a
+    difference, ``gmt_mpc.intervals``); the colour is the value.
+    """
+    if len(keys) != 2:
+        raise ValueError(f"keys ({list(keys)}) must be two grid keys for a map")
+    vehicles = sorted(dict.fromkeys(agg["vehicle"]), key=lambda v: v == "fixed-altitude")  # the baseline last
+    pairs = list(dict.fromkeys(diff["pair"])) if diff is not None and len(diff) else []
+    panels = len(vehicles) + len(pairs)
+    fig, axes = _axes(ax, 1, panels, height=3.6, width=4.2 * panels, layout="constrained")
+    images = []
+    for a, vehicle in zip(axes, vehicles, strict=False):
+        images.append(_heatmap(a, agg[agg["vehicle"] == vehicle], keys, "retention_p", "retention_lo",
+                               "retention_hi", cmap="viridis", vmin=0.0, vmax=1.0))
+        a.set_title(f"P(never lost): {LABEL.get(vehicle, vehicle)}", fontsize=8)
+    fig.colorbar(images[0], ax=list(axes[: len(vehicles)]), label="P(never lost), Wilson 95 % in cells")
+    for a, pair in zip(axes[len(vehicles):], pairs, strict=True):
+        image = _heatmap(a, diff[diff["pair"] == pair], keys, "retention_diff", "diff_lo", "diff_hi", cmap="RdBu",
+                         vmin=-1.0, vmax=1.0)
+        a.set_title(f"difference: {pair}", fontsize=8)
+        fig.colorbar(image, ax=a, label="difference, Newcombe paired 95 % in cells")
+    return fig
+
+
 FIGURES: dict[str, Callable[[SimResult], Figure]] = {
     "fig04_trajectories_3d": trajectories_3d,
     "fig05_planes": planes,

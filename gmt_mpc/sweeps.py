@@ -37,6 +37,7 @@ from ._version import __version__
 from .build import load
 from .config import assignment, parse_grid
 from .errors import ConfigError, GmtMpcError, OutputError, ParameterTypeError
+from .intervals import CONFIDENCE, METHODS, paired_difference, wilson
 from .output import (
     Held,
     atomic_write,
@@ -55,8 +56,13 @@ METRICS = ("gamma_min", "lambda_min", "fov_retention", "first_loss_s", "max_abs_
 WALL_FIELDS = ("sim_wall_s", "qp_solve_us_median")
 ROWS_FILE, MANIFEST = "rows.jsonl", "sweep.json"
 #: Columns of the aggregate table; the grid keys come after ``vehicle``.
-AGGREGATE_COLUMNS = ("point", "vehicle", "runs", "errors", "retention_p", "retention_lo", "retention_hi",
+AGGREGATE_COLUMNS = ("point", "vehicle", "runs", "kept", "errors", "retention_p", "retention_lo", "retention_hi",
                      "gamma_min_q05", "gamma_min_q50", "gamma_min_q95", "fov_retention_mean", "fallback_rate")
+#: Columns of the paired differences (``pair``: "<vehicle> - fixed-altitude"); the grid keys come after ``pair``.
+DIFFERENCE_COLUMNS = ("point", "pair", "runs", "both_kept", "first_only", "second_only", "neither",
+                      "retention_diff", "diff_lo", "diff_hi")
+#: The vehicle every other one is compared with.
+BASELINE = "fixed-altitude"
 #: The start of the error of a run whose worker process died; resume runs these again.
 LOST = "worker process died"
 _NUMBERS = ("sim_wall_s", "simulated_s", *METRICS, "qp_solve_us_median", "fallback_rate")
@@ -192,7 +198,8 @@ class SweepResult:
     folder: Path | None
     interrupted: bool = False
     skipped: int = 0  #: runs already in rows.jsonl (resume)
-    notes: list[str] = field(default_factory=list)  #: what resume repaired
+    notes: list[str] = field(default_factory=list)  #: what resume repaired, and why there is no map
+    differences: Any = None  #: pandas.DataFrame of :func:`differences`
 
 
 def _grid(grid: Any) -> dict[str, list[Any]]:
@@ -214,6 +221,46 @@ def _grid(grid: Any) -> dict[str, list[Any]]:
         raise ParameterTypeError(f"grid ({grid!r}) must be a mapping {{key: [values]}} or a list of "
                                  "'KEY=V1,V2,...' strings")
     return parse_grid(list(grid))
+
+
+#: The keys of a sweep file's ``[sweep]`` table, and what each holds.
+FILE_KEYS = {"scenario": "a bundled name or a TOML path (relative to the sweep file)",
+             "grid": "a table {key = [values]}", "seeds": "a count or a list of seeds",
+             "set": "a list of 'KEY=VALUE' overrides", "description": "a note"}
+
+
+def read_plan(path: str | Path) -> dict[str, Any]:
+    """A sweep file: a TOML file whose ``[sweep]`` table names the scenario, the grid, the seeds and the
+    fixed overrides (``sweeps/*.toml``). Returns :func:`sweep`'s keyword arguments ``scenario``, ``grid``,
+    ``seeds`` and ``overrides``; every value is checked by :func:`sweep` itself.
+    """
+    import tomllib
+
+    from .config.rules import one_of
+
+    file = Path(path)
+    try:
+        table = tomllib.loads(file.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ConfigError(f"sweep file {str(file)!r} cannot be read: {exc.strerror or exc}") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"sweep file {str(file)!r} is not valid TOML: {str(exc).splitlines()[0]}") from None
+    body = table.get("sweep")
+    if not isinstance(body, dict) or set(table) != {"sweep"}:
+        raise ConfigError(f"sweep file {str(file)!r} must hold one [sweep] table (with {', '.join(FILE_KEYS)})")
+    for key in body:
+        one_of("sweep", key, tuple(FILE_KEYS))
+    scenario = body.get("scenario")
+    if not isinstance(scenario, str) or not scenario:
+        raise ConfigError(f"sweep.scenario ({scenario!r}) must be {FILE_KEYS['scenario']}")
+    if scenario.endswith(".toml") and not Path(scenario).is_absolute():
+        scenario = str(file.parent / scenario)
+    if not isinstance(body.get("grid", {}), dict):
+        raise ConfigError(f"sweep.grid ({body['grid']!r}) must be {FILE_KEYS['grid']}")
+    fixed = body.get("set", [])
+    if not isinstance(fixed, list):
+        raise ConfigError(f"sweep.set ({fixed!r}) must be {FILE_KEYS['set']}")
+    return {"scenario": scenario, "grid": body.get("grid", {}), "seeds": body.get("seeds"), "overrides": fixed}
 
 
 def _request(source: str, grid: dict[str, list[Any]], seeds: list[int], overrides: list[str]) -> dict[str, Any]:
@@ -294,27 +341,56 @@ def _line(row: dict) -> str:
     return json.dumps(row, allow_nan=False, default=_json_default) + "\n"
 
 
+def _kept(grp: Any) -> Any:
+    """Per row: the target never lost (``fov_retention == 1``)."""
+    return grp["fov_retention"] == 1.0
+
+
 def aggregate(rows: Any, keys: Sequence[str]) -> Any:
     """Per grid point and vehicle: retention probability (Wilson 95 %), gamma_min quantiles, fallback rate.
 
-    ``retention_p`` is the fraction of runs with ``fov_retention == 1`` (the target never lost).
+    ``retention_p = kept / runs``, the fraction of runs with ``fov_retention == 1`` (the target never lost),
+    with its Wilson score interval ``[retention_lo, retention_hi]`` (:func:`gmt_mpc.intervals.wilson`).
     """
     import pandas as pd
-    from scipy.stats import binomtest
 
     out: list[dict[str, Any]] = []
     ok = rows[rows["vehicle"].notna()] if len(rows) else rows
     for (point, vehicle), grp in (ok.groupby(["point", "vehicle"], sort=True) if len(ok) else ()):
         n = len(grp)
-        kept = int((grp["fov_retention"] == 1.0).sum())
-        ci = binomtest(kept, n).proportion_ci(confidence_level=0.95, method="wilson")
+        kept = int(_kept(grp).sum())
+        lo, hi = wilson(kept, n)
         g = grp["gamma_min"].astype(float)
-        out.append({"point": point, "vehicle": vehicle, **{k: grp[k].iloc[0] for k in keys}, "runs": n,
-                    "errors": int(grp["error"].notna().sum()), "retention_p": kept / n, "retention_lo": ci.low,
-                    "retention_hi": ci.high, "gamma_min_q05": g.quantile(0.05), "gamma_min_q50": g.quantile(0.5),
+        out.append({"point": point, "vehicle": vehicle, **{k: grp[k].iloc[0] for k in keys}, "runs": n, "kept": kept,
+                    "errors": int(grp["error"].notna().sum()), "retention_p": kept / n, "retention_lo": lo,
+                    "retention_hi": hi, "gamma_min_q05": g.quantile(0.05), "gamma_min_q50": g.quantile(0.5),
                     "gamma_min_q95": g.quantile(0.95), "fov_retention_mean": grp["fov_retention"].mean(),
                     "fallback_rate": grp["fallback_rate"].mean()})
     return pd.DataFrame(out, columns=AGGREGATE_COLUMNS[:2] + tuple(keys) + AGGREGATE_COLUMNS[2:])
+
+
+def differences(rows: Any, keys: Sequence[str]) -> Any:
+    """Per grid point, each vehicle's retention probability minus the fixed-altitude vehicle's, on the seeds
+    both ran: the paired table, the difference and Newcombe's paired interval
+    (:func:`gmt_mpc.intervals.paired_difference`). Empty without a fixed-altitude vehicle."""
+    import pandas as pd
+
+    out: list[dict[str, Any]] = []
+    ok = rows[rows["vehicle"].notna()] if len(rows) else rows
+    vehicles = list(dict.fromkeys(ok["vehicle"])) if len(ok) else []
+    if BASELINE in vehicles:
+        for point, grp in ok.groupby("point", sort=True):
+            kept = grp.assign(kept=_kept(grp)).pivot(index="seed", columns="vehicle", values="kept")
+            for vehicle in (v for v in vehicles if v != BASELINE and v in kept):
+                pair = kept[[vehicle, BASELINE]].dropna().astype(bool)
+                a, b = pair[vehicle].to_numpy(), pair[BASELINE].to_numpy()
+                d = paired_difference(int(np.sum(a & b)), int(np.sum(a & ~b)), int(np.sum(~a & b)),
+                                      int(np.sum(~a & ~b)))
+                out.append({"point": point, "pair": f"{vehicle} - {BASELINE}", **{k: grp[k].iloc[0] for k in keys},
+                            "runs": d.n, "both_kept": d.both, "first_only": d.first_only,
+                            "second_only": d.second_only, "neither": d.neither, "retention_diff": d.diff,
+                            "diff_lo": d.low, "diff_hi": d.high})
+    return pd.DataFrame(out, columns=DIFFERENCE_COLUMNS[:2] + tuple(keys) + DIFFERENCE_COLUMNS[2:])
 
 
 #: The exit code of a spawned worker that found itself re-running the user's script (no ``__main__`` guard).
@@ -484,13 +560,13 @@ def _execute(job: _Job, held: Held | None, done_rows: list[dict], notes: list[st
             if len(frame):
                 frame = frame.sort_values(["point", "seed", "vehicle"], na_position="first", kind="stable")
                 frame = frame.reset_index(drop=True)
-            agg = aggregate(frame, job.keys)
+            agg, diff = aggregate(frame, job.keys), differences(frame, job.keys)
             if folder is not None:
-                _write(folder, frame, agg, job.keys)
+                notes += _write(folder, frame, agg, diff, job.keys)
                 _manifest(folder, meta, results, finished=not interrupted, interrupted=interrupted)
     except KeyboardInterrupt:
         interrupted = True
-    return SweepResult(frame, agg, folder, interrupted, len(done), notes)
+    return SweepResult(frame, agg, folder, interrupted, len(done), notes, diff)
 
 
 def _append(sink: Any, rows: list[dict]) -> None:
@@ -526,25 +602,42 @@ def _bar(total: int, initial: int, progress: bool | None) -> Any:
     return tqdm(total=total, initial=initial, desc="sweep", unit=" runs", file=sys.stderr)
 
 
-def _write(folder: Path, rows: Any, agg: Any, keys: Sequence[str]) -> None:
+def _write(folder: Path, rows: Any, agg: Any, diff: Any, keys: Sequence[str]) -> list[str]:
+    """The tables and figures of a sweep folder; returns a note when there is no robustness map."""
     write_text(folder / "rows.csv", rows.to_csv(index=False))
     write_text(folder / "aggregate.csv", agg.to_csv(index=False))
+    write_text(folder / "differences.csv", diff.to_csv(index=False))
     write_text(folder / "rows.json", rows.to_json(orient="records", indent=1))
-    write_text(folder / "aggregate.json", agg.to_json(orient="records", indent=1))
-    if len(agg) and keys:
-        retention_png(agg, keys, folder / "retention.png")
+    body = {"confidence": CONFIDENCE, "intervals": METHODS, "keys": list(keys),
+            "vehicles": json.loads(agg.to_json(orient="records")),
+            "differences": json.loads(diff.to_json(orient="records"))}
+    write_text(folder / "aggregate.json", json.dumps(body, indent=1, allow_nan=False) + "\n")
+    if not len(agg) or not keys:
+        return []
+    _png(folder / "retention.png", "retention", agg, keys)
+    if len(keys) != 2:
+        return [f"no robustness map ({MAP}): it needs exactly two grid keys, this sweep has {len(keys)}; "
+                "retention.png plots the retention against the first"]
+    _png(folder / MAP, "robustness_map", agg, diff, keys)
+    return []
 
 
-def retention_png(agg: Any, keys: Sequence[str], path: Path) -> None:
-    """:func:`gmt_mpc.plots.retention` (retention with Wilson intervals, gamma_min quantiles) as a PNG."""
+#: The heatmap of a two-key sweep.
+MAP = "robustness.png"
+
+
+def _png(path: Path, figure: str, *args: Any) -> None:
+    """``gmt_mpc.plots.<figure>(*args)`` saved as a PNG (atomically)."""
     import matplotlib.pyplot as plt
 
-    from .plots import retention
+    from . import plots
 
-    fig = retention(agg, keys)
-    fig.tight_layout()
-    atomic_write(path, lambda p: fig.savefig(p, dpi=110, format="png"))
+    fig = getattr(plots, figure)(*args)
+    if fig.get_layout_engine() is None:
+        fig.tight_layout()
+    atomic_write(path, lambda p: fig.savefig(p, dpi=110, format="png", bbox_inches="tight"))
     plt.close(fig)
 
 
-__all__ = ["METRICS", "WALL_FIELDS", "SweepResult", "aggregate", "parse_grid", "plan", "run_one", "sweep"]
+__all__ = ["METRICS", "WALL_FIELDS", "SweepResult", "aggregate", "differences", "parse_grid", "plan", "read_plan",
+           "run_one", "sweep"]

@@ -26,8 +26,11 @@ class Target:
     position_m: tuple[float, float] = (0.0, 0.0)
     velocity_mps: tuple[float, float] = (0.0, 0.0)
     segments: tuple[Segment, ...] = ()
+    #: Multiplies every segment's acceleration (a sweep's axis of manoeuvre strength; 1 = as given).
+    accel_scale: float = 1.0
 
     def validate(self, w: str) -> None:
+        nonnegative(f"{w}.accel_scale", self.accel_scale)
         starts = [s.start_s for s in self.segments]
         for i in range(1, len(starts)):
             if starts[i] < starts[i - 1]:
@@ -83,7 +86,10 @@ class Disturbance:
     phi: Channel = Channel(1.0, 130.0, "sin")
     theta: Channel = Channel(1.0, 170.0, "cos")
     psi: Channel = Channel(1.0, 200.0, "cos")
+    #: Multiplies the amplitudes of the translational channels z, x, y (a sweep's axis of wind strength).
+    translational_scale: float = 1.0
 
     def validate(self, w: str) -> None:
+        nonnegative(f"{w}.translational_scale", self.translational_scale)
         for name in ("z", "x", "y", "phi", "theta", "psi"):
             getattr(self, name).validate(f"{w}.{name}")

@@ -15,7 +15,9 @@ loop's QP with the exact solver (:class:`~gmt_mpc.mpc.ConstrainedMPC`) and evalu
 that command given (``override``). Those steps are counted (:attr:`SimResult.python_qp_steps`).
 
 **Periods in chunks.** :data:`CHUNK` periods run in one call (``mapaccum``); a chunk stops being used at
-the first period that raised a flag (an unresolved QP, or a divergence), which is then evaluated alone.
+the first period that raised a flag (an unresolved QP, or a divergence), which is then evaluated alone;
+after a QP solved in Python the periods go one by one until :data:`ALONE` in a row needed none (such QPs
+come in runs, and each would otherwise throw a chunk away).
 
 **Compilation.** :mod:`gmt_mpc.sim.jit`: with a C compiler the graph is generated as C, compiled once and
 cached on disk under a hash of the generated source, so a change to the graph gives a new binary and a
@@ -51,6 +53,8 @@ from .vehicle import VehicleGuidance
 MAX_REGIONS = 4096
 #: Periods per chunk call.
 CHUNK = 32
+#: After a period whose QP Python solved, periods run one by one until this many in a row needed none.
+ALONE = 4
 #: The loops in the order they are solved (the altitude loop's bounds depend on the x-y commands).
 LOOPS = ("x", "y", "z")
 #: Per loop and vehicle, the override of a QP answer: ``[given, e_a, status code, slack, us]``.
@@ -389,32 +393,34 @@ def run(eng: Engine, exo: Any, x0: np.ndarray, logs: RunLogs, qp_calls: list[lis
             call.point_res(1 + v, c[v])
             call.point_res(1 + nv + v, g[v])
 
-    j = 0
+    j, alone = 0, 0
     while j < n_g:
         if j + CHUNK > inputs.j0 + block:
             inputs = _Inputs(exo, n, j, block)
-        chunk.args[0][:] = state
-        inputs.point(chunk, j, CHUNK)
-        logs_at(chunk, j, CHUNK)
-        chunk()
-        aux = chunk.res[-1].reshape(CHUNK, -1)
-        m = min(CHUNK, n_g - j)
-        alerts = np.flatnonzero(aux[:m, 0])
-        good = m if alerts.size == 0 else int(alerts[0])
-        if good:
-            commit(j, aux[:good])
-            state = chunk.res[0].reshape(CHUNK, -1)[good - 1].copy()
-            j += good
-        if bar is not None:
-            bar.update(good)
-        if good == m:
-            continue
+        if not alone:
+            chunk.args[0][:] = state
+            inputs.point(chunk, j, CHUNK)
+            logs_at(chunk, j, CHUNK)
+            chunk()
+            aux = chunk.res[-1].reshape(CHUNK, -1)
+            m = min(CHUNK, n_g - j)
+            alerts = np.flatnonzero(aux[:m, 0])
+            good = m if alerts.size == 0 else int(alerts[0])
+            if good:
+                commit(j, aux[:good])
+                state = chunk.res[0].reshape(CHUNK, -1)[good - 1].copy()
+                j += good
+            if bar is not None:
+                bar.update(good)
+            if good == m:
+                continue
         # one period alone: Python settles the QPs the graph could not, then it is evaluated again
         single.args[0][:] = state
         inputs.point(single, j, 1)
         logs_at(single, j, 1)
         o = single.args[5]
         o[:] = 0.0
+        before = outcome.python_qp_steps
         for _ in range(len(LOOPS) + 1):
             single()
             a = single.res[-1]
@@ -432,6 +438,9 @@ def run(eng: Engine, exo: Any, x0: np.ndarray, logs: RunLogs, qp_calls: list[lis
                     outcome.python_qp_steps += 1
         else:
             raise SimulationError("the compiled period kept asking for QP answers it was given")
+        # Python's QPs come in runs (a manoeuvre the bounds cannot follow): periods go alone until ALONE in a
+        # row needed none, rather than a chunk being thrown away at each
+        alone = ALONE if outcome.python_qp_steps > before else alone - 1 if alone else 0
         commit(j, single.res[-1][None, :])
         state = single.res[0].copy()
         j += 1

@@ -184,7 +184,7 @@ class _ControlSource:
         self.blocks = n_c // BLOCK_STEPS + 1  # the last one holds step n_c (the target's final row)
         tgt = scenario.target
         self.starts = np.array([seg.start_s - 1e-12 for seg in tgt.segments])
-        self.table = [seg.accel_mps2 for seg in tgt.segments]
+        self.table = [tuple(tgt.accel_scale * a for a in seg.accel_mps2) for seg in tgt.segments]
         self.pos0 = np.array([tgt.position_m[0], tgt.position_m[1]], dtype=float)
         self.vel0 = np.array([tgt.velocity_mps[0], tgt.velocity_mps[1]], dtype=float)
         self.terrain = scenario.terrain
@@ -231,6 +231,7 @@ class _ControlSource:
             for i, k in enumerate(("z", "x", "y", "phi", "theta", "psi")):
                 if getattr(self.disturbance, k).amplitude != 0.0:
                     w[:, i] = _channel(getattr(self.disturbance, k), tc)
+            w[:, :3] *= self.disturbance.translational_scale
             if len(self._cache) >= 2:
                 self._cache.pop(next(iter(self._cache)))
             self._cache[b] = Rows(b * BLOCK_STEPS, t, target, np.column_stack([accel, az.ravel()]), w)
