@@ -241,11 +241,15 @@ def check_space(param: str, folder: Path, need: float) -> None:
                           f"{need / 2**20:.0f} MB")
 
 
-def guidance_table(result: SimResult) -> tuple[list[str], np.ndarray]:
-    """The guidance-rate time series: target, then per vehicle its state at the guidance instants,
-    the guidance log, and whether the target was in view."""
+#: Guidance steps per block of ``timeseries.csv``: the table is never built at full length.
+CSV_BLOCK = 4096
+
+
+def guidance_table(result: SimResult, start: int = 0, stop: int | None = None) -> tuple[list[str], np.ndarray]:
+    """The guidance-rate time series of guidance steps ``start .. stop - 1`` (default: all): target, then per
+    vehicle its state at the guidance instants, the guidance log, and whether the target was in view."""
     n = result.scenario.rates.steps_per_guidance
-    idx = np.arange(0, result.steps, n)
+    idx = np.arange(0, result.steps, n)[start:stop]
     cols = ["t", "target_x", "target_y", "target_z"]
     parts = [result.exo.t[idx][:, None], result.exo.target_at(idx)[:, [X, Y, Z]]]
     rows = result.logged(idx)  # the control-rate log may be kept at a lower rate (log_rate_hz)
@@ -253,8 +257,25 @@ def guidance_table(result: SimResult) -> tuple[list[str], np.ndarray]:
         cols += [f"{name}.{s}" for s in STATE] + [f"{name}.{c}" for c in GUIDANCE_COLUMNS[1:]]
         cols.append(f"{name}.in_view")
         state = np.column_stack([log.control_column(s)[rows] for s in STATE])
-        parts += [state, log.guidance[: idx.size, 1:], log.control_column("in_view")[rows][:, None]]
+        parts += [state, log.guidance[start:start + idx.size, 1:], log.control_column("in_view")[rows][:, None]]
     return cols, np.hstack(parts)
+
+
+def write_csv(result: SimResult, path: Path, block: int | None = None) -> None:
+    """``timeseries.csv`` written ``block`` (default :data:`CSV_BLOCK`) guidance steps at a time (memory does
+    not grow with the run); QP outcomes as their status strings. Called through :func:`atomic_write`: whole
+    or not at all."""
+    block = block or CSV_BLOCK
+    steps = -(-result.steps // result.scenario.rates.steps_per_guidance)
+    names = np.array([s.value for s in QPStatus])  # code = index
+    with open(path, "w", encoding="utf-8", newline="") as fh:
+        for start in range(0, max(steps, 1), block):
+            cols, table = guidance_table(result, start, min(start + block, steps))
+            frame = pd.DataFrame(table, columns=cols)
+            for col in cols:  # QP outcomes as their status strings, not codes
+                if col.rpartition(".")[2] in STATUS_COLUMN.values():
+                    frame[col] = names[frame[col].to_numpy(dtype=int)]
+            frame.to_csv(fh, index=False, header=start == 0, float_format="%.10g")
 
 
 def write_run(result: SimResult, folder: Path, plots: bool = True) -> dict[str, Any]:
@@ -275,13 +296,8 @@ def write_run(result: SimResult, folder: Path, plots: bool = True) -> dict[str, 
     interrupted, failure, notes = False, None, []
     try:
         put("scenario.toml", lambda p: p.write_text(config.dumps(result.scenario), encoding="utf-8"))
-        cols, table = guidance_table(result)
-        frame = pd.DataFrame(table, columns=cols)
+        put("timeseries.csv", lambda p: write_csv(result, p))
         names = np.array([s.value for s in QPStatus])  # code = index
-        for col in cols:  # QP outcomes as their status strings, not codes
-            if col.rpartition(".")[2] in STATUS_COLUMN.values():
-                frame[col] = names[frame[col].to_numpy(dtype=int)]
-        put("timeseries.csv", lambda p: frame.to_csv(p, index=False, float_format="%.10g"))
         arrays: dict[str, np.ndarray] = {"t": result.t, "target": result.target,
                                          "control_rows": np.array(CONTROL_COLUMNS),
                                          "guidance_columns": np.array(GUIDANCE_COLUMNS), "qp_status_names": names}

@@ -603,7 +603,7 @@ def _bar(total: int, initial: int, progress: bool | None) -> Any:
 
 
 def _write(folder: Path, rows: Any, agg: Any, diff: Any, keys: Sequence[str]) -> list[str]:
-    """The tables and figures of a sweep folder; returns a note when there is no robustness map."""
+    """The tables and figures of a sweep folder; returns a note when there are more than two keys (no map)."""
     write_text(folder / "rows.csv", rows.to_csv(index=False))
     write_text(folder / "aggregate.csv", agg.to_csv(index=False))
     write_text(folder / "differences.csv", diff.to_csv(index=False))
@@ -614,11 +614,12 @@ def _write(folder: Path, rows: Any, agg: Any, diff: Any, keys: Sequence[str]) ->
     write_text(folder / "aggregate.json", json.dumps(body, indent=1, allow_nan=False) + "\n")
     if not len(agg) or not keys:
         return []
-    _png(folder / "retention.png", "retention", agg, keys)
-    if len(keys) != 2:
+    _png(folder / "retention.png", "retention", agg, keys)  # one key: this line plot is the whole picture
+    if len(keys) > 2:
         return [f"no robustness map ({MAP}): it needs exactly two grid keys, this sweep has {len(keys)}; "
                 "retention.png plots the retention against the first"]
-    _png(folder / MAP, "robustness_map", agg, diff, keys)
+    if len(keys) == 2:
+        _png(folder / MAP, "robustness_map", agg, diff, keys)
     return []
 
 

@@ -148,11 +148,11 @@ def test_map_needs_two_keys():
     ({"guidance.epsilon_m": [1.5, 2.0], "target.accel_scale": [0.5, 1.0]}, True),
     ({"guidance.epsilon_m": [2.0], "target.accel_scale": [1.0], "disturbance.translational_scale": [1.0]}, False),
 ])
-def test_sweep_writes_a_map_for_two_keys_and_a_note_otherwise(tmp_path, grid, maps):
+def test_sweep_writes_a_map_for_two_keys_a_line_plot_for_one_and_a_note_for_three(tmp_path, grid, maps):
     out = tmp_path / "sw"
     res = sweep("paper-nominal", grid, seeds=2, workers=1, overrides=SHORT, out=out, progress=False)
     assert (out / "robustness.png").is_file() == maps and (out / "retention.png").is_file()
-    assert any("no robustness map" in n and f"has {len(grid)}" in n for n in res.notes) != maps
+    assert any("no robustness map" in n and f"has {len(grid)}" in n for n in res.notes) == (len(grid) > 2)
     body = json.loads((out / "aggregate.json").read_text())
     assert body["keys"] == list(grid) and "Newcombe" in body["intervals"]["difference"]
     first = body["vehicles"][0]
