@@ -1,8 +1,9 @@
 """Peak memory of a long run: paper-nominal for 20,000 s (two vehicles), the full-rate logs streamed to disk
 and the control-rate log kept in memory at ``--log-rate`` (default 1 Hz). Reports the peak RSS of the
-process (the goal: under 300 MB), the files written and the wall time. Run:
+process (the goal: under 300 MB), the files written and the wall time; ``--write-run`` also writes the run's
+results as ``gmt-mpc run --no-plots`` does (timeseries.csv in blocks, timeseries.npz, summary.json). Run:
 
-    python benchmarks/long_run_memory.py [--duration 20000] [--log-rate 1] [--engine auto]
+    python benchmarks/long_run_memory.py [--duration 20000] [--log-rate 1] [--engine auto] [--write-run]
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import os
 import resource
 import tempfile
 import time
+from pathlib import Path
 
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
@@ -20,6 +22,7 @@ import numpy as np  # noqa: E402
 
 from gmt_mpc import config  # noqa: E402
 from gmt_mpc.metrics import summarise  # noqa: E402
+from gmt_mpc.output import write_run  # noqa: E402
 from gmt_mpc.sim import compiled  # noqa: E402
 from gmt_mpc.sim.loop import choose_engine, simulate  # noqa: E402
 
@@ -33,6 +36,7 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=20000.0)
     ap.add_argument("--log-rate", type=float, default=1.0)
     ap.add_argument("--engine", default="auto")
+    ap.add_argument("--write-run", action="store_true", help="also write the results (output.write_run)")
     args = ap.parse_args()
     sc = config.load("paper-nominal", [f"duration_s={args.duration}"])
     if choose_engine(sc, args.engine) == "compiled":
@@ -45,6 +49,13 @@ def main() -> None:
         wall = time.perf_counter() - t0
         sizes = {name: os.path.getsize(path) / 2**20 for name, path in res.streamed.items()}
         rows = {name: np.load(path, mmap_mode="r").shape[0] for name, path in res.streamed.items()}
+        simulated_rss = _rss_mib()
+        if args.write_run:
+            t1 = time.perf_counter()
+            write_run(res, Path(tmp), plots=False)
+            csv_mib = os.path.getsize(Path(tmp) / "timeseries.csv") / 2**20
+            print(f"write_run: {time.perf_counter() - t1:.1f} s, timeseries.csv {csv_mib:.0f} MiB; peak RSS after "
+                  f"the simulation {simulated_rss:.0f} MiB, after writing {_rss_mib():.0f} MiB")
     print(f"{sc.name}, {args.duration:.0f} s, {len(sc.vehicles)} vehicles, engine {res.engine}: {wall:.1f} s wall "
           f"(real-time factor {args.duration / wall:,.0f}), complete: {s['complete']}")
     print(f"peak RSS {_rss_mib():.0f} MiB (before the run: {before:.0f} MiB; goal < 300 MB); "

@@ -185,7 +185,7 @@ def _sweep(args: argparse.Namespace) -> int:
         name = Path(args.file).stem
     else:
         if args.scenario is None or not args.grid:
-            raise ConfigError("sweep needs a scenario and at least one --grid KEY=V1,V2,... (or --file)")
+            raise ConfigError("sweep needs at least one --grid KEY=V1,V2,... and a scenario (or --file FILE)")
         plan = {"scenario": args.scenario, "grid": args.grid, "seeds": args.seeds, "overrides": args.set}
         name = Path(args.scenario).stem
     out = args.out if args.out is not None else Path("runs") / f"sweep-{name}"

@@ -83,7 +83,11 @@ class Run:
         return f"{self.point}-{self.seed}"
 
     def overrides(self, base: Sequence[str]) -> list[str]:
-        return [*base, *(assignment(k, v) for k, v in self.values), f"seed={self.seed}"]
+        return [*self.point_overrides(base), f"seed={self.seed}"]
+
+    def point_overrides(self, base: Sequence[str]) -> list[str]:
+        """The overrides of this run's grid point, without the seed."""
+        return [*base, *(assignment(k, v) for k, v in self.values)]
 
     def key(self) -> dict[str, Any]:
         """The fields that say which run a row belongs to."""
@@ -150,11 +154,39 @@ def plan(scenario: str | Path, grid: Mapping[str, Sequence[Any]], seeds: int | S
     return runs
 
 
+#: The grid point a worker loaded last, without its seed: ``{(source, file stamp, overrides): Scenario}``.
+_LOADED: dict[tuple[Any, ...], Any] = {}
+
+
+def _stamp(source: str) -> tuple[int, int] | None:
+    """A scenario file's modification time and size (None for a bundled name): an edited file is loaded again."""
+    try:
+        st = os.stat(source)
+    except OSError:
+        return None
+    return st.st_mtime_ns, st.st_size
+
+
+def point_scenario(source: str, overrides: Sequence[str], run: Run) -> config.Scenario:
+    """``load(source, run.overrides(overrides))``, with the grid point loaded once per worker: a sweep's
+    runs of one point differ only in their seed (checked by :func:`_seed_list`), so the scenario of the last
+    point is kept and given each run's seed (``dataclasses.replace``)."""
+    from dataclasses import replace
+
+    fixed = run.point_overrides(overrides)
+    key = (source, _stamp(source), tuple(fixed))
+    if key not in _LOADED:
+        _LOADED.clear()
+        _LOADED[key] = load(source, fixed)
+    return replace(_LOADED[key], seed=run.seed)
+
+
 def run_one(scenario: str, overrides: Sequence[str], run: Run) -> list[dict[str, Any]]:
     """Run one sweep member and return its rows (one per vehicle).
 
     A failure is a row with its error; only an interruption (Ctrl-C) raises, as KeyboardInterrupt: a run
-    cut short is not a result.
+    cut short is not a result. The scenario of a grid point is loaded once per worker
+    (:func:`point_scenario`), its compiled engine built once per process (``sim.compiled.engine``).
     """
     import warnings
 
@@ -164,7 +196,7 @@ def run_one(scenario: str, overrides: Sequence[str], run: Run) -> list[dict[str,
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            sc = load(scenario, run.overrides(overrides))
+            sc = point_scenario(scenario, overrides, run)
             res = simulate(sc, progress=False)
         if res.interrupted:
             raise KeyboardInterrupt
