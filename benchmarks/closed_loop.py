@@ -42,6 +42,7 @@ def main() -> None:
     ap.add_argument("--python-repeat", type=int, default=3, help="runs of the Python engine")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     args = ap.parse_args()
+    print("load average (1, 5, 15 min) at the start: {:.2f} {:.2f} {:.2f}".format(*os.getloadavg()))
     sc = config.load(args.scenario, args.set)
     t0 = time.perf_counter()
     eng = compiled.engine(sc)
@@ -58,6 +59,8 @@ def main() -> None:
               f"{np.median(lp) * 1e3:.1f} ms: real-time factor {d / med:,.0f} ({nveh * d / med:,.0f} vehicle-s/s)")
     ratio = float(np.median(slow) / np.median(fast))
     print(f"speed-up of compiled over python, same run: {ratio:.1f}x")
+    print("load average (1, 5, 15 min) at the end: {:.2f} {:.2f} {:.2f} on {} cores".format(*os.getloadavg(),
+                                                                                      os.cpu_count()))
     if eng.binary is None:
         print("no C compiler: the compiled engine ran its graph uncompiled (CasADi's virtual machine)")
         return

@@ -28,6 +28,7 @@ def main() -> None:
     args = ap.parse_args()
     from gmt_mpc import config
 
+    print("load average (1, 5, 15 min) at the start: {:.2f} {:.2f} {:.2f}".format(*os.getloadavg()))
     t0 = time.perf_counter()
     compiled.engine(config.load("paper-nominal"))  # compiles the binary if it is not cached yet
     print(f"engine ready in {time.perf_counter() - t0:.1f} s (the workers find the binary on disk)")
@@ -46,6 +47,8 @@ def main() -> None:
     print(f"per run, simulation loop: median {sim.median() * 1e3:.1f} ms, p99 {sim.quantile(0.99) * 1e3:.1f} ms; "
           f"the rest is scenario loading, exogenous sequences, summaries, I/O and process start-up")
     print(f"peak RSS: largest worker {worker_mib:.0f} MiB, parent {parent_mib:.0f} MiB")
+    print("load average (1, 5, 15 min) at the end: {:.2f} {:.2f} {:.2f} on {} cores".format(*os.getloadavg(),
+                                                                                      os.cpu_count()))
 
 
 if __name__ == "__main__":
