@@ -196,6 +196,9 @@ def _sweep(args: argparse.Namespace) -> int:
     if not args.quiet:
         cols = [c for c in ("vehicle", *res.aggregate.columns[2:]) if c in res.aggregate.columns]
         print(res.aggregate[cols].to_string(index=False, float_format=lambda v: f"{v:.3g}"))
+        if res.differences is not None and len(res.differences):  # the paired differences, Newcombe's interval
+            cols = [c for c in ("pair", *res.differences.columns[2:]) if c in res.differences.columns]
+            print(res.differences[cols].to_string(index=False, float_format=lambda v: f"{v:.3g}"))
         print(f"results: {out}" + (f" ({res.skipped} runs resumed)" if res.skipped else ""))
     if res.interrupted:
         print(f"gmt-mpc: {_stopped()}; finished runs are in {Path(out) / 'rows.jsonl'} (--resume continues)",
