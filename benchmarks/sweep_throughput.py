@@ -3,7 +3,7 @@ with the peak memory of a worker. BLAS and OpenMP are capped at one thread (set 
 and inherited by the spawned workers): on busy cores, threads fight each other. Each worker builds the
 compiled engine once (the binary is compiled once, on disk) and reuses it for every seed.
 
-    python benchmarks/sweep_throughput.py [--runs 200] [--workers 2] [--engine auto]
+    python benchmarks/sweep_throughput.py [--runs 200] [--workers 2] [--setup-repeat 15]
 """
 
 from __future__ import annotations
@@ -21,10 +21,33 @@ from gmt_mpc.sim import compiled  # noqa: E402
 from gmt_mpc.sweeps import sweep  # noqa: E402
 
 
+def _setup_reuse(repeat: int) -> None:
+    """One worker's run (``sweeps.run_one``) with the grid point's scenario loaded once and given each seed,
+    against loading it for every run, alternated in this process: medians and their ratio."""
+    import numpy as np
+
+    from gmt_mpc import sweeps
+
+    plan = sweeps.plan("paper-nominal", {"translational.N": [3]}, list(range(repeat + 1)))
+    sweeps.run_one("paper-nominal", [], plan[0])  # warm-up
+    reused, fresh = [], []
+    for run in plan[1:]:
+        for times, clear in ((reused, False), (fresh, True)):
+            if clear:
+                sweeps._LOADED.clear()
+            t0 = time.perf_counter()
+            sweeps.run_one("paper-nominal", [], run)
+            times.append(time.perf_counter() - t0)
+    a, b = float(np.median(reused)), float(np.median(fresh))
+    print(f"one run in a worker (run_one, {repeat} pairs alternated): scenario reused {a * 1e3:.1f} ms, loaded "
+          f"every run {b * 1e3:.1f} ms (median): {b / a:.2f}x, {(b - a) * 1e3:.1f} ms saved per run")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--runs", type=int, default=200, help="runs (seeds) in the sweep")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--setup-repeat", type=int, default=15, help="pairs of runs timed for the set-up reuse")
     args = ap.parse_args()
     from gmt_mpc import config
 
@@ -32,6 +55,7 @@ def main() -> None:
     t0 = time.perf_counter()
     compiled.engine(config.load("paper-nominal"))  # compiles the binary if it is not cached yet
     print(f"engine ready in {time.perf_counter() - t0:.1f} s (the workers find the binary on disk)")
+    _setup_reuse(args.setup_repeat)
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         res = sweep("paper-nominal", {"translational.N": [3]}, seeds=args.runs, workers=args.workers,
