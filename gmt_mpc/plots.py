@@ -414,6 +414,8 @@ def robustness_map(agg: Any, diff: Any, keys: Sequence[str], ax: Axs = None) -> 
         raise ValueError(f"keys ({list(keys)}) must be two grid keys for a map")
     vehicles = sorted(dict.fromkeys(agg["vehicle"]), key=lambda v: v == "fixed-altitude")  # the baseline last
     pairs = list(dict.fromkeys(diff["pair"])) if diff is not None and len(diff) else []
+    first = {v: i for i, v in enumerate(vehicles)}
+    pairs.sort(key=lambda p: first.get(p.split(" - ")[0], len(first)))  # in the order of the vehicles' panels
     panels = len(vehicles) + len(pairs)
     fig, axes = _axes(ax, 1, panels, height=3.6, width=4.2 * panels, layout="constrained")
     images = []

@@ -223,3 +223,18 @@ def test_scale_keys_scale_the_world_exactly():
 def test_negative_scale_is_refused(key):
     with pytest.raises(ConfigError, match=rf"{key} \(-1.0\) must be >= 0"):
         load("paper-nominal", [f"{key}=-1.0"])
+
+
+def test_a_third_vehicle_gets_its_panel_and_its_difference():
+    rows = rows_of({0: [(1.0, 0.0), (1.0, 1.0)], 1: [(0.0, 0.0), (1.0, 0.0)]})
+    nmpc = rows[rows["vehicle"] == "proposed"].assign(vehicle="nmpc-fov", fov_retention=1.0)
+    rows = pd.concat([rows, nmpc], ignore_index=True)
+    diff = differences(rows, ["a", "b"])
+    assert sorted(set(diff["pair"])) == ["nmpc-fov - fixed-altitude", "proposed - fixed-altitude"]
+    third = diff[(diff["pair"] == "nmpc-fov - fixed-altitude") & (diff["point"] == 0)].iloc[0]
+    assert (third["both_kept"], third["first_only"], third["second_only"], third["neither"]) == (1, 1, 0, 0)
+    fig = plots.robustness_map(aggregate(rows, ["a", "b"]), diff, ["a", "b"])
+    titles = [ax.get_title() for ax in fig.axes if ax.images]
+    assert len(titles) == 5 and titles[2].endswith("(fixed altitude, eq. 29)")  # the baseline after the others
+    assert titles[3:] == ["difference: nmpc-fov - fixed-altitude", "difference: proposed - fixed-altitude"]
+    plt.close(fig)
