@@ -586,11 +586,11 @@ class ExactSolver:
         hard = np.array(data.hard, dtype=int)
         soft = self._soft_kept
         a_s, b_s, a_h, b_h = data.A[soft], data.b[soft], data.A[hard], data.b[hard]
-        lp = least_violation(a_s, b_s, a_h, b_h, n)
+        u = least_violation(a_s, b_s, a_h, b_h, n)
         lam = np.zeros(data.A.shape[0])
-        if lp is None:  # HiGHS failed (e.g. bounds ~1e20 it cannot scale): the unconstrained optimum
+        if u is None:  # HiGHS failed (e.g. bounds ~1e20 it cannot scale): the unconstrained optimum
             return np.linalg.solve(data.H, -data.f), lam, False, (), False
-        u = self._clip(lp[0], x)  # the LP meets the hard bounds to its tolerance; the active set needs them exactly
+        u = self._clip(u, x)  # the LP meets the hard bounds to its tolerance; the active set needs them exactly
         kept = self.kept
         if rows_hold(data, kept, u):
             u, lam_k, ok = primal_active_set(data.H, data.f, data.A[kept], data.b[kept], u)

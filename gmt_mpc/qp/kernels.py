@@ -30,10 +30,8 @@ def kkt_maps(h: np.ndarray, a_s: np.ndarray, fq: np.ndarray, bq_s: np.ndarray) -
 
 
 def least_violation(a_s: np.ndarray, b_s: np.ndarray, a_h: np.ndarray, b_h: np.ndarray, n: int
-                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-    """An input inside ``a_h u <= b_h`` of least ``sum max(0, a_s u - b_s)`` (an LP), with the LP's dual
-    weights: ``(u, w, lam)``, ``w`` in [0, 1] per soft row and ``lam >= 0`` per hard row (HiGHS's
-    marginals); None if there is none."""
+                    ) -> np.ndarray | None:
+    """An input inside ``a_h u <= b_h`` of least ``sum max(0, a_s u - b_s)`` (an LP); None if there is none."""
     from scipy.optimize import linprog  # the soft phase only: not imported by the hot path
 
     ns, nh = a_s.shape[0], a_h.shape[0]
@@ -41,10 +39,7 @@ def least_violation(a_s: np.ndarray, b_s: np.ndarray, a_h: np.ndarray, b_h: np.n
     res = linprog(np.r_[np.zeros(n), np.ones(ns)], A_ub=a_ub, b_ub=np.r_[b_s, b_h],
                   bounds=[(None, None)] * n + [(0.0, None)] * ns, method="highs",
                   options={"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10})
-    if res.status != 0:
-        return None
-    marginals = -np.asarray(res.ineqlin.marginals, dtype=float)  # d(objective)/d(b_ub) <= 0
-    return res.x[:n], marginals[:ns], marginals[ns:]
+    return res.x[:n] if res.status == 0 else None
 
 
 def rows_hold(data: QPData, kept: np.ndarray, u: np.ndarray) -> bool:
