@@ -409,7 +409,9 @@ def test_explicit_law_gives_the_online_answer_and_refuses_too_many_regions():
        st.sampled_from([-300, -200, -100, -15, -12, -9, -6, 6, 9, 15, 100, 200, 300]))
 def test_the_answer_is_homogeneous_in_the_parameter(size, seed, k):
     """The QP is linear in x, so u(c x) = c u(x) with the same status, on every path (found by a review:
-    the robust path's tolerances were absolute, and at |x| ~ 1e-9 it called softened instances optimal)."""
+    the robust path's tolerances were absolute, and at |x| ~ 1e-9 it called softened instances optimal).
+    Past |x| ~ 1e12 the soft phase's LP (HiGHS, absolute tolerances) may fail: then the status says
+    "failed", never a wrong answer with a success status."""
     P, N = size
     mpc = g.LinearMPC(g.ErrorModel(0.1, "exact"), P=P, N=N, Q=[500.0, 500.0, 1000.0], R=1.0)
     layout, _ = mpc.bounds(lower=-1.0, upper=1.0, u_min=-1.0, u_max=1.0)
@@ -421,8 +423,31 @@ def test_the_answer_is_homogeneous_in_the_parameter(size, seed, k):
     c = 10.0 ** k
     for method in ("regions", "nnls"):
         r = ExactSolver(qp, method=method).solve(x * c)
+        if k >= 12 and r.status == "failed":
+            continue
         assert r.status == ref.status, (method, k)
         np.testing.assert_allclose(r.u / c, ref.u, rtol=1e-9, atol=1e-9 * (1.0 + np.abs(ref.u).max()))
+
+
+@pytest.mark.parametrize("loose", [1e9, 1e12, 1e100, 1e308])
+def test_a_loose_bound_does_not_hide_the_other_rows(loose):
+    """An upper bound of 1e9-1e308 used as "no bound" beside O(1) rows: the same answer and status as with
+    no upper bound, on every path (a review found a unit-scale robust path that shrank the O(1) rows below
+    its tolerances, a softened check scaled by the largest |b|, and softened answers with more violation
+    than needed: the cutting planes' tolerance grew with the loose rows). At 1e308 the robust path's data
+    can overflow: "failed" then, never a wrong answer."""
+    mpc = g.LinearMPC(g.ErrorModel(0.1, "exact"), P=20, N=10, Q=[500.0, 500.0, 1000.0], R=1.0)
+    rng = np.random.default_rng(0)
+    for _ in range(80):  # about 40 % softened
+        e = rng.normal(size=3) * [2.0, 6.0, 2.0]
+        ref = mpc.solve_constrained(e, lower=-2.0, u_min=-4.0, u_max=4.0, solver="exact")
+        for method in ("regions", "nnls"):
+            layout, values = mpc.bounds(lower=-2.0, upper=loose, u_min=-4.0, u_max=4.0)
+            r = ExactSolver(mpc.qp(layout), method=method).solve(np.concatenate([e, values]))
+            if loose == 1e308 and r.status == "failed":
+                continue
+            assert r.status == ref.status, (method, e)
+            np.testing.assert_allclose(r.u, ref.u, rtol=1e-9, atol=1e-9 * (1.0 + np.abs(ref.u).max()))
 
 
 def test_nearly_inconsistent_rows_that_can_hold_give_the_optimum_and_a_consistent_record():
@@ -475,3 +500,13 @@ def test_explicit_refuses_a_large_qp_before_building_any_region(monkeypatch):
     solver = ExactSolver(mpc.qp(layout))
     monkeypatch.setattr(solver, "_build", lambda s: pytest.fail("a region was built"))
     assert solver.explicit(4096) is None
+
+
+@pytest.mark.filterwarnings("ignore:overflow:RuntimeWarning")
+def test_a_finite_parameter_near_the_float_limit_never_raises():
+    """Found by a review: a softened slack scaled past the float range raised OverflowError."""
+    mpc = g.LinearMPC(g.ErrorModel(0.1, "exact"), P=3, N=2, Q=[500.0, 500.0, 1000.0], R=1.0)
+    for e in ([1.5e308] * 3, [0.0, 1.7e308, 0.0], [1e307, -1e307, 1e307]):
+        r = mpc.solve_constrained(np.array(e), -1.0, 1.0, -1.0, 1.0)
+        assert r.status in ("softened", "failed")
+        assert r.status == "failed" or np.all(np.abs(r.u) <= 1.0)

@@ -481,11 +481,13 @@ class ExactSolver:
                 self._last = found[0]
                 return self._from_region(*found, x)
         self.robust += 1
-        # The QP is homogeneous in x (u(c x) = c u(x), and so are the multipliers and the slack): the robust
-        # path solves it at unit scale, x divided by a power of two (exactly), so that its tolerances are
-        # relative to the parameter's size and no data overflow.
+        # The QP is homogeneous in x (u(c x) = c u(x), and so are the multipliers and the slack). The robust
+        # path's tolerances are TOL (1 + |b_i|) per row, relative for rows of size >= 1: a parameter smaller
+        # than that is multiplied up to unit size by a power of two (exactly) first. A larger one is left as
+        # it is, so that a loose bound (1e12 as "no bound") does not shrink the other rows below the
+        # tolerances (the soft phase's LP is scaled on its own: see _soften).
         size = _size(x)
-        k = math.frexp(size)[1] if size > 0.0 else 0
+        k = min(math.frexp(size)[1], 0) if size > 0.0 else 0
         unit = np.ldexp(x, -k)
         found = self._robust(unit)
         if isinstance(found, QPResult):
@@ -501,10 +503,12 @@ class ExactSolver:
         result = self._result(self._clip(u, unit), unit, lam, active, feasible, ok, data)
         if k == 0:
             return result
-        with np.errstate(over="ignore"):  # multipliers beyond the float range at |x| ~ 1e305 are infinite
-            scaled = replace(result, u=np.ldexp(result.u, k), slack=math.ldexp(result.slack, k),
-                             multipliers=None if result.multipliers is None else np.ldexp(result.multipliers, k))
-        return scaled if np.all(np.isfinite(scaled.u)) else self._overflow()
+        with np.errstate(over="ignore"):  # beyond the float range: infinite (then an overflow, below)
+            u, slack = np.ldexp(result.u, k), float(np.ldexp(result.slack, k))
+            multipliers = None if result.multipliers is None else np.ldexp(result.multipliers, k)
+        if not np.all(np.isfinite(u)):
+            return self._overflow()
+        return replace(result, u=u, slack=slack, multipliers=multipliers)
 
     def _robust(self, x: np.ndarray) -> QPResult | tuple[np.ndarray, np.ndarray, tuple[int, ...], bool, bool, QPData]:
         """The robust path at parameter ``x`` (of unit size): ``(u, multipliers, active, feasible, ok, data)``
@@ -532,6 +536,7 @@ class ExactSolver:
             lam[:] = 0.0
             lam[self.kept] = lam_k
             active, feasible = tuple(int(r) for r in self.kept[lam_k > 0]), True
+            ok = ok and kkt_holds(data, self.kept, u, lam)  # checked, as every answer called optimal
         if not feasible:  # a kept row that the answer breaks: the soft phase finds the least violation
             u, lam, ok, active, feasible = self._soften(data, x)
         return u, lam, active, feasible, ok, data
@@ -551,9 +556,8 @@ class ExactSolver:
         if not feasible:
             soft_kept = self._soft_kept
             g = data.A[soft_kept] @ u - data.b[soft_kept]
-            scale = 1.0 + float(np.max(np.abs(data.b[soft_kept]), initial=0.0))
             kept_slack = float(np.max(g, initial=0.0))
-            feasible = kept_slack <= TOL * scale
+            feasible = bool(np.all(g <= TOL * (1.0 + np.abs(data.b[soft_kept]))))  # row by row, as rows_hold
             slack = max(slack, kept_slack)
         if not ok:
             status = QPStatus.FAILED
@@ -586,20 +590,32 @@ class ExactSolver:
         hard = np.array(data.hard, dtype=int)
         soft = self._soft_kept
         a_s, b_s, a_h, b_h = data.A[soft], data.b[soft], data.A[hard], data.b[hard]
-        u = least_violation(a_s, b_s, a_h, b_h, n)
+        # HiGHS's tolerances are absolute, so its LP leaves out the soft rows that no input inside a box of
+        # hard bounds can break (a loose bound, 1e12 as "no bound", beside rows of size 1 made its answer
+        # inexact), and rows of a typical size far above 1 are divided by a power of two near it (the median
+        # |b|), u multiplied back.
+        can_break = np.ones(soft.size, dtype=bool)
+        if not self._indexed_clip and self._lower_vars.size and self._upper_vars.size:  # a full box
+            lo, hi = self._lower_map @ x, self._upper_map @ x
+            can_break = np.maximum(a_s * hi, a_s * lo).sum(axis=1) > b_s  # the row's largest value in the box
+        lp_s, lp_b = a_s[can_break], b_s[can_break]
+        typical = float(np.median(np.abs(np.r_[lp_b, b_h]))) if lp_b.size + b_h.size else 0.0
+        k = max(math.frexp(typical)[1], 0) if math.isfinite(typical) else 0
+        u = least_violation(lp_s, np.ldexp(lp_b, -k), a_h, np.ldexp(b_h, -k), n)
         lam = np.zeros(data.A.shape[0])
         if u is None:  # HiGHS failed (e.g. bounds ~1e20 it cannot scale): the unconstrained optimum
             return np.linalg.solve(data.H, -data.f), lam, False, (), False
-        u = self._clip(u, x)  # the LP meets the hard bounds to its tolerance; the active set needs them exactly
+        u = self._clip(np.ldexp(u, k), x)  # the LP meets the hard bounds to its tolerance only
         kept = self.kept
         if rows_hold(data, kept, u):
             u, lam_k, ok = primal_active_set(data.H, data.f, data.A[kept], data.b[kept], u)
             lam[kept] = lam_k
+            ok = ok and kkt_holds(data, kept, u, lam)  # checked, as every answer called optimal
             return u, lam, ok, tuple(int(r) for r in kept[lam_k > 0]), True
         violation = np.maximum(a_s @ u - b_s, 0.0)
         v_star = float(violation.sum())
         # the cuts hold to TOL relative to their right-hand sides V* + sum(b_S): the same scale here
-        tol = TOL * (1.0 + v_star + float(np.abs(b_s).sum()))
+        tol = TOL * (1.0 + v_star + float(np.abs(lp_b).sum()))  # over the rows that can break
         # Every cut is tight at the answer, so the working set is degenerate and the active-set method can
         # cycle. If it does, the cuts are solved again with distinct slacks within the tolerance, which break
         # the ties (a perturbation of b, Wolfe 1963), at the price of an answer exact to the tolerance only.
