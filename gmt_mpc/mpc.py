@@ -189,7 +189,7 @@ class LinearMPC:
                 values = [*e.tolist(), *compress((lower, upper, u_min, u_max), given)]
                 total = sum(values)
                 if total - total == 0.0 and (u_min is None or u_max is None or u_min <= u_max):  # type: ignore[operator]
-                    return answer(values)
+                    return answer(np.array(values))
         layout, x = self._parameter(e, lower, upper, u_min, u_max)
         key = (type(lower), type(upper), type(u_min), type(u_max), solver)
         if type(solver) is str and set(key[:4]) <= _SCALAR and key not in self._answers:  # for the next call
@@ -197,13 +197,13 @@ class LinearMPC:
             self._answers[key] = (given, self._answer(_layout(*map(int, given)), solver))
         return self.constrained(layout, solver).policy.answer(x)
 
-    def _answer(self, layout: Layout, solver: str) -> Callable[[list[float]], QPResult]:
-        """The call that answers a parameter given as a list: the exact solver's own when nothing can
+    def _answer(self, layout: Layout, solver: str) -> Callable[[np.ndarray], QPResult]:
+        """The call that answers a parameter formed by the hot path: the exact solver's own when nothing can
         replace its answer, else the fallback policy's."""
         policy = self.constrained(layout, solver).policy
         if policy.answer == policy.backend.solve and isinstance(policy.backend, ExactSolver):
-            return policy.backend.solve_values
-        return lambda values: policy.answer(np.array(values))
+            return policy.backend.solve_array
+        return policy.answer
 
     def solve_with_fallback(self, e: object, lower: object = None, upper: object = None, u_min: object = None,
                             u_max: object = None, solver: str = "exact", rule: str = "horizon") -> QPResult:

@@ -474,22 +474,18 @@ def test_nearly_inconsistent_rows_that_can_hold_give_the_optimum_and_a_consisten
         assert np.abs(data.H @ r.u + data.f + data.A.T @ r.multipliers).max() <= 1e-9 * scale
 
 
-def test_solve_values_checks_what_it_cannot_answer():
-    """The hot path's list: a wrong length or a NaN is the one-line error of solve(), and a list of ints
-    gives the float answer without compiling a new kernel signature (found by a review: a short list was
-    read past its end)."""
+def test_solve_array_checks_what_it_cannot_answer():
+    """The hot path's array: a wrong length or a NaN is the one-line error of solve() (found by a review: a
+    short parameter was read past its end), and the answer is solve()'s."""
     mpc = g.LinearMPC(g.ErrorModel(0.1, "exact"), P=3, N=2, Q=[500.0, 500.0, 1000.0], R=1.0)
     layout, values = mpc.bounds(**BOUNDS)
     solver = ExactSolver(mpc.qp(layout))
-    x = [0.1, 0.0, 0.0, *values.tolist()]
-    expected = solver.solve(np.array(x)).u.copy()
-    for bad, match in ((x[:-1], "shape"), ([*x, 1e9], "shape"), ([np.nan, *x[1:]], "finite")):
+    x = np.array([0.1, 0.0, 0.0, *values.tolist()])
+    expected = solver.solve(x).u.copy()
+    for bad, match in ((x[:-1], "shape"), (np.r_[x, 1e9], "shape"), (np.r_[np.nan, x[1:]], "finite")):
         with pytest.raises(g.ParameterError, match=match):
-            solver.solve_values(bad)
-    kernel = exact_mod.region_kernel()[0]
-    signatures = len(kernel.signatures)
-    np.testing.assert_array_equal(solver.solve_values([int(v) if v == int(v) else v for v in x]).u, expected)
-    assert len(kernel.signatures) == signatures
+            solver.solve_array(bad)
+    np.testing.assert_array_equal(solver.solve_array(x.copy()).u, expected)
 
 
 def test_explicit_refuses_a_large_qp_before_building_any_region(monkeypatch):

@@ -345,14 +345,17 @@ class ExactSolver:
             self._clip(u, x)
         return u
 
-    def solve_values(self, values: list[float]) -> QPResult:
-        """:meth:`solve` for a parameter given as a list of floats (the hot path of
-        :meth:`~gmt_mpc.mpc.LinearMPC.solve_constrained`): checked only when the previous call's set does not
-        hold (a NaN or an infinity never does)."""
-        x = np.array(values, dtype=float)
-        if x.shape != self._shape:
-            return self.solve(x)  # the one-line error
-        return self._solve(x, checked=False)
+    def solve_array(self, x: np.ndarray) -> QPResult:
+        """:meth:`solve` for a float64 array made by the caller (the hot path of
+        :meth:`~gmt_mpc.mpc.LinearMPC.solve_constrained`), checked only when the previous call's set does
+        not hold at it (a NaN, an infinity or a wrong length never does: the compiled test refuses them)."""
+        reg = self._last
+        if reg is not None:
+            y = np.empty(reg.size)
+            if self._test(reg.maps, x, self._meta, TOL, y):
+                self.hits += 1
+                return self._from_region(reg, y, x)
+        return self._solve(self._parameter(x))
 
     def solve_u(self, x: np.ndarray) -> np.ndarray:
         """Only the optimal input sequence for parameter ``x`` (no record on the previous call's set)."""
