@@ -506,3 +506,20 @@ def test_a_finite_parameter_near_the_float_limit_never_raises():
         r = mpc.solve_constrained(np.array(e), -1.0, 1.0, -1.0, 1.0)
         assert r.status in ("softened", "failed")
         assert r.status == "failed" or np.all(np.abs(r.u) <= 1.0)
+
+
+def test_a_late_exact_answer_is_kept_not_solved_again():
+    """The exact solver as its own policy's backend with a deadline it misses: the outcome is "late" and
+    the answer its own, from one call (found by a review: it was solved a second time)."""
+    from gmt_mpc.qp.policy import Fallback
+
+    mpc = g.LinearMPC(g.ErrorModel(0.1, "exact"), P=10, N=3, Q=[500.0, 500.0, 1000.0], R=1.0)
+    layout, values = mpc.bounds(**BOUNDS)
+    qp = mpc.qp(layout)
+    exact = ExactSolver(qp)
+    policy = Fallback(qp, exact, exact, deadline_us=0.0)
+    x = np.concatenate([[-1.5, -3.0, 0.0], values])
+    result, outcome, _ = policy.solve(x)
+    calls = exact.hits + exact.shifts + exact.walks + exact.recalls + exact.robust
+    assert outcome == "late" and calls == 1
+    np.testing.assert_array_equal(result.u, ExactSolver(qp).solve(x).u)

@@ -54,7 +54,8 @@ class Fallback:
         """``(result, outcome, backend time in us)`` for parameter ``x``.
 
         ``outcome`` is the result's status when the backend's answer is used, else RAISED, LATE, INVALID
-        or FAILED (the backend said it failed), and ``result`` is then the exact solver's.
+        or FAILED (the backend said it failed), and ``result`` is then the exact solver's (a late answer of
+        the exact solver itself is kept: solving again would give the same one, later).
         """
         t0 = time.perf_counter_ns()
         try:
@@ -79,7 +80,7 @@ class Fallback:
             outcome = QPStatus.INVALID
         else:
             return res, res.status, us
-        exact = self.exact.solve(x)
+        exact = res if res is not None and self.trusted else self.exact.solve(x)  # late exact: the same answer
         if outcome in (QPStatus.FAILED, QPStatus.RAISED) and exact.status == QPStatus.SOFTENED:
             outcome = QPStatus.SOFTENED  # the backend was right: the hard QP has no feasible point
         return exact, outcome, us
