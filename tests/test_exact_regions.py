@@ -402,3 +402,124 @@ def test_explicit_law_gives_the_online_answer_and_refuses_too_many_regions():
         assert online.status == "optimal" and worst[best] >= -1e-9 * (1 + np.abs(x).max())
         np.testing.assert_allclose(u, online.u, rtol=1e-12, atol=1e-12 * (1 + np.abs(online.u).max()))
     assert "optimal" in statuses
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.sampled_from(SIZES), st.integers(0, 2**32 - 1),
+       st.sampled_from([-300, -200, -100, -15, -12, -9, -6, 6, 9, 15, 100, 200, 300]))
+def test_the_answer_is_homogeneous_in_the_parameter(size, seed, k):
+    """The QP is linear in x, so u(c x) = c u(x) with the same status, on every path (found by a review:
+    the robust path's tolerances were absolute, and at |x| ~ 1e-9 it called softened instances optimal).
+    Past |x| ~ 1e12 the soft phase's LP (HiGHS, absolute tolerances) may fail: then the status says
+    "failed", never a wrong answer with a success status."""
+    P, N = size
+    mpc = g.LinearMPC(g.ErrorModel(0.1, "exact"), P=P, N=N, Q=[500.0, 500.0, 1000.0], R=1.0)
+    layout, _ = mpc.bounds(lower=-1.0, upper=1.0, u_min=-1.0, u_max=1.0)
+    qp = mpc.qp(layout)
+    rng = np.random.default_rng(seed)
+    x = np.concatenate([rng.normal(size=3) * [1.0, 3.0, 1.0],
+                        [-abs(rng.normal()) * 2, abs(rng.normal()) * 3, -abs(rng.normal()) * 4, abs(rng.normal()) * 4]])
+    ref = ExactSolver(qp, method="nnls").solve(x)
+    c = 10.0 ** k
+    for method in ("regions", "nnls"):
+        r = ExactSolver(qp, method=method).solve(x * c)
+        if k >= 12 and r.status == "failed":
+            continue
+        assert r.status == ref.status, (method, k)
+        np.testing.assert_allclose(r.u / c, ref.u, rtol=1e-9, atol=1e-9 * (1.0 + np.abs(ref.u).max()))
+
+
+@pytest.mark.parametrize("loose", [1e9, 1e12, 1e100, 1e308])
+def test_a_loose_bound_does_not_hide_the_other_rows(loose):
+    """An upper bound of 1e9-1e308 used as "no bound" beside O(1) rows: the same answer and status as with
+    no upper bound, on every path (a review found a unit-scale robust path that shrank the O(1) rows below
+    its tolerances, a softened check scaled by the largest |b|, and softened answers with more violation
+    than needed: the cutting planes' tolerance grew with the loose rows). At 1e308 the robust path's data
+    can overflow: "failed" then, never a wrong answer."""
+    mpc = g.LinearMPC(g.ErrorModel(0.1, "exact"), P=20, N=10, Q=[500.0, 500.0, 1000.0], R=1.0)
+    rng = np.random.default_rng(0)
+    for _ in range(80):  # about 40 % softened
+        e = rng.normal(size=3) * [2.0, 6.0, 2.0]
+        ref = mpc.solve_constrained(e, lower=-2.0, u_min=-4.0, u_max=4.0, solver="exact")
+        for method in ("regions", "nnls"):
+            layout, values = mpc.bounds(lower=-2.0, upper=loose, u_min=-4.0, u_max=4.0)
+            r = ExactSolver(mpc.qp(layout), method=method).solve(np.concatenate([e, values]))
+            if loose == 1e308 and r.status == "failed":
+                continue
+            assert r.status == ref.status, (method, e)
+            np.testing.assert_allclose(r.u, ref.u, rtol=1e-9, atol=1e-9 * (1.0 + np.abs(ref.u).max()))
+
+
+def test_nearly_inconsistent_rows_that_can_hold_give_the_optimum_and_a_consistent_record():
+    """A closed-loop state (P = 30, N = 20) whose rows LDP takes for inconsistent, though they can hold (DAQP
+    meets them to 1e-12): the answer is the optimum, as DAQP's and quadprog's, and the record's active rows
+    are those with a multiplier, which satisfy stationarity (a review found "failed" after 3 s, then an
+    "optimal" record whose multipliers missed the cuts)."""
+    mpc = g.LinearMPC(g.ErrorModel(0.1, "exact"), P=30, N=20, Q=[500.0, 500.0, 1000.0], R=1.0)
+    e = np.array([-1.798521764904896, -1.2715941169837652, 9.833186219687235])
+    ref = Reference(Instance(mpc, e, force_nnls=False, **BOUNDS))
+    u_d = daqp_solution(ref)
+    assert u_d is not None
+    layout, values = mpc.bounds(**BOUNDS)
+    qp = mpc.qp(layout)
+    x = np.concatenate([e, values])
+    data = qp.instance(x)
+    for method in ("regions", "nnls"):
+        r = ExactSolver(qp, method=method).solve(x)
+        assert r.status == "optimal"
+        np.testing.assert_allclose(r.u, u_d, rtol=1e-7, atol=1e-7 * (1.0 + np.abs(u_d).max()))
+        assert kkt_residual(ref, r.u) <= 1e-9
+        assert set(r.active) == set(np.flatnonzero(r.multipliers).tolist())
+        scale = 1.0 + np.abs(data.f).max()
+        assert np.abs(data.H @ r.u + data.f + data.A.T @ r.multipliers).max() <= 1e-9 * scale
+
+
+def test_solve_array_checks_what_it_cannot_answer():
+    """The hot path's array: a wrong length or a NaN is the one-line error of solve() (found by a review: a
+    short parameter was read past its end), and the answer is solve()'s."""
+    mpc = g.LinearMPC(g.ErrorModel(0.1, "exact"), P=3, N=2, Q=[500.0, 500.0, 1000.0], R=1.0)
+    layout, values = mpc.bounds(**BOUNDS)
+    solver = ExactSolver(mpc.qp(layout))
+    x = np.array([0.1, 0.0, 0.0, *values.tolist()])
+    expected = solver.solve(x).u.copy()
+    for bad, match in ((x[:-1], "shape"), (np.r_[x, 1e9], "shape"), (np.r_[np.nan, x[1:]], "finite")):
+        with pytest.raises(g.ParameterError, match=match):
+            solver.solve_array(bad)
+    np.testing.assert_array_equal(solver.solve_array(x.copy()).u, expected)
+
+
+def test_explicit_refuses_a_large_qp_before_building_any_region(monkeypatch):
+    """P = 20, N = 10 with a lower output bound and input bounds has millions of candidate sets: None, at
+    once (a review found it building every set first, gigabytes)."""
+    mpc = g.LinearMPC(g.ErrorModel(0.1, "exact"), P=20, N=10, Q=[500.0, 500.0, 1000.0], R=1.0)
+    layout, _ = mpc.bounds(lower=-2.0, u_min=-4.0, u_max=4.0)
+    solver = ExactSolver(mpc.qp(layout))
+    monkeypatch.setattr(solver, "_build", lambda s: pytest.fail("a region was built"))
+    assert solver.explicit(4096) is None
+
+
+@pytest.mark.filterwarnings("ignore:overflow:RuntimeWarning")
+def test_a_finite_parameter_near_the_float_limit_never_raises():
+    """Found by a review: a softened slack scaled past the float range raised OverflowError."""
+    mpc = g.LinearMPC(g.ErrorModel(0.1, "exact"), P=3, N=2, Q=[500.0, 500.0, 1000.0], R=1.0)
+    for e in ([1.5e308] * 3, [0.0, 1.7e308, 0.0], [1e307, -1e307, 1e307]):
+        r = mpc.solve_constrained(np.array(e), -1.0, 1.0, -1.0, 1.0)
+        assert r.status in ("softened", "failed")
+        assert r.status == "failed" or np.all(np.abs(r.u) <= 1.0)
+
+
+def test_a_late_exact_answer_is_kept_not_solved_again():
+    """The exact solver as its own policy's backend with a deadline it misses: the outcome is "late" and
+    the answer its own, from one call (found by a review: it was solved a second time)."""
+    from gmt_mpc.qp.policy import Fallback
+
+    mpc = g.LinearMPC(g.ErrorModel(0.1, "exact"), P=10, N=3, Q=[500.0, 500.0, 1000.0], R=1.0)
+    layout, values = mpc.bounds(**BOUNDS)
+    qp = mpc.qp(layout)
+    exact = ExactSolver(qp)
+    policy = Fallback(qp, exact, exact, deadline_us=0.0)
+    x = np.concatenate([[-1.5, -3.0, 0.0], values])
+    result, outcome, _ = policy.solve(x)
+    calls = exact.hits + exact.shifts + exact.walks + exact.recalls + exact.robust
+    assert outcome == "late" and calls == 1
+    np.testing.assert_array_equal(result.u, ExactSolver(qp).solve(x).u)

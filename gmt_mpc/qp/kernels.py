@@ -30,7 +30,7 @@ def kkt_maps(h: np.ndarray, a_s: np.ndarray, fq: np.ndarray, bq_s: np.ndarray) -
 
 
 def least_violation(a_s: np.ndarray, b_s: np.ndarray, a_h: np.ndarray, b_h: np.ndarray, n: int
-                     ) -> np.ndarray | None:
+                    ) -> np.ndarray | None:
     """An input inside ``a_h u <= b_h`` of least ``sum max(0, a_s u - b_s)`` (an LP); None if there is none."""
     from scipy.optimize import linprog  # the soft phase only: not imported by the hot path
 
