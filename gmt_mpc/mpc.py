@@ -307,9 +307,10 @@ def _bound(name: str, value: object, size: int) -> np.ndarray:
         raise ParameterTypeError(f"{name} ({value!r}) must be a number, {size} numbers or None")
     if np.ndim(value) == 0:
         try:
-            return np.array([v.real(name, float(value))])  # type: ignore[arg-type]
+            number = float(value)  # type: ignore[arg-type]
         except (TypeError, ValueError) as exc:
             raise ParameterTypeError(f"{name} ({value!r}) must be a number, {size} numbers or None") from exc
+        return np.array([v.real(name, number)])  # its own error for NaN or an infinity
     return v.finite_vector(name, value, size)
 
 

@@ -99,9 +99,8 @@ def test_hot_path_rejects_what_the_general_path_rejects():
         m.solve_constrained(e, upper=np.float64("nan"))
 
 
-@pytest.mark.xfail(strict=True, reason="mpc._bound catches v.real's ParameterError (a ValueError) and re-raises "
-                                       "it as a type error: a NaN numpy scalar is reported as 'must be a number'")
 def test_a_nan_numpy_scalar_bound_is_reported_as_not_finite():
+    """Found by the mutation round: _bound caught v.real's ParameterError and called NaN 'not a number'."""
     with pytest.raises(ParameterError, match=r"^upper \(nan\) must be finite$"):
         mpc().solve_constrained([0.0, 0.0, 0.0], upper=np.float64("nan"))
 
