@@ -1,29 +1,34 @@
-"""The nmpc-fov OCP solved by gmt-mpc and by do-mpc (the peer), on the same states, in the same run.
+"""The nmpc-fov OCP's solvers against each other and against do-mpc (the peer), on the same states, same run.
 
     pip install -e '.[peer]'
-    python benchmarks/nmpc_peer.py [--horizon 2s] [--steps 60] [--tol 1e-8]
+    python benchmarks/nmpc_peer.py [--horizon 2s] [--steps 80] [--tol 1e-8] [--solvers ipopt,sqp-rti:qpoases,...]
 
 The OCP (gmt_mpc/nmpc/ocp.py) is written a second time as a do-mpc model: a discrete-time model with
-states ``r, v, i`` (relative position, velocity, error integrals), inputs ``u = [f, phi, theta]``, the
-target-acceleration estimate, yaw and preferred height as time-varying parameters; the same exact
-zero-order-hold update; the cost as do-mpc's stage term ``l(x_k, u_k)`` on the *next* state (so that it
-weighs ``x_1 ... x_P`` as ours does, with no terminal term); the footprint as do-mpc soft nonlinear
-constraints (a slack per stage and row, linear penalty ``penalty_term_cons`` = our ``rho``), also on the
-next state. Ours shares one slack between the two sides of each axis: the two agree whenever the footprint
-has room (``h tan(fov/2) > margin``), as on every state here. do-mpc solves with IPOPT (MUMPS) at the same
-tolerance as ours.
+states ``r, v, i`` (relative position, velocity, error integrals) as decision variables (do-mpc's multiple
+shooting), the yaw-frame thrust vector ``w`` as its input, the target-acceleration estimate, yaw and
+preferred height as time-varying parameters; the same exact zero-order-hold update, written from the
+model's symbols (not from our condensed matrices); the cost as do-mpc's stage term ``l(x_k, u_k)`` on the
+*next* state (so that it weighs ``x_1 ... x_P`` as ours does, with no terminal term); the footprint as
+do-mpc soft nonlinear constraints (a slack per stage and row, linear penalty ``penalty_term_cons`` = our
+``rho``), also on the next state; the tilt cone and the thrust ball as hard nonlinear constraints, ``w_z >=
+f_min`` as a bound. Ours shares one slack between the two sides of each axis and adds ``1e-4 s^2 / 2``:
+the two agree whenever the footprint has room (``h tan(fov/2) > margin``), as on every state here. do-mpc
+solves with IPOPT (MUMPS) at the same tolerance as ours.
 
-The states are a closed loop of the prediction model itself (the plant is the OCP's model, driven by our
-first input; do-mpc is asked at the same states): the vehicle starts low and off-centre under a target that
-accelerates in bursts, so that the constraint binds for part of the run. Printed: per-step solve times
-(median, p99) of each solver, the same-run ratio to do-mpc's median, and the largest first-input difference
-where both converged.
+The states are a closed loop of the prediction model itself, driven by the reference (IPOPT, fully
+converged: ``max_iter`` 200); every solver, and do-mpc, is asked at the same states, each warm-started from
+its own previous answer: the vehicle starts low and off-centre under a target that accelerates in bursts, so
+that the camera constraint and the thrust limit bind for part of the run. Printed, per solver: solve time
+per step (median, p95, p99), iterations (median, max), failures, the first-input difference (max and median
+over the states) from the reference and from do-mpc where both succeeded, the same-run ratio of do-mpc's
+median to this solver's; and the load (``uptime``) before and after.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import subprocess
 import time
 import warnings
 
@@ -31,7 +36,7 @@ import numpy as np
 
 from gmt_mpc import build
 from gmt_mpc.nmpc import Outcome
-from gmt_mpc.nmpc.ocp import FovOCP, acceleration
+from gmt_mpc.nmpc.ocp import FovOCP, inputs_of
 from gmt_mpc.nmpc.solver import NMPCSolver
 from gmt_mpc.nmpc.vehicle import build_ocp
 
@@ -42,19 +47,20 @@ def dompc_controller(ocp: FovOCP, sc: object, tol: float) -> object:
     import do_mpc
 
     nm = sc.nmpc  # type: ignore[attr-defined]
-    Ts, P, g = ocp.Ts, ocp.P, ocp.g
+    Ts, P, g, lim = ocp.Ts, ocp.P, ocp.g, ocp.limits
     model = do_mpc.model.Model("discrete")
     for name, size in (("r", 3), ("v", 3), ("i", 3)):
         model.set_variable("_x", name, (size, 1))
-    model.set_variable("_u", "u", (3, 1))
+    model.set_variable("_u", "w", (3, 1))
     for name, size in (("a_mt", 3), ("psi", 1), ("h", 1)):
         model.set_variable("_tvp", name, (size, 1))
 
     def next_state(m: object) -> tuple:
-        """``(r, v, i)`` at k + 1 and ``e_a``: the OCP's exact update, from the model's symbols."""
+        """``(r, v, i)`` at k + 1 (world frame), ``e_a``, the height offset and the yaw, from the model's symbols."""
         x, u, tvp = m.x, m.u, m.tvp  # type: ignore[attr-defined]
-        r, v, i, psi, h = x["r"], x["v"], x["i"], tvp["psi"], tvp["h"]
-        e_a = acceleration(u["u"], psi, g) - tvp["a_mt"]
+        r, v, i, psi, h, w = x["r"], x["v"], x["i"], tvp["psi"], tvp["h"], u["w"]
+        c, s = ca.cos(psi), ca.sin(psi)
+        e_a = ca.vertcat(c * w[0] - s * w[1], s * w[0] + c * w[1], w[2] - g) - tvp["a_mt"]  # eq. (6)
         off = ca.vertcat(0, 0, h)
         return (r + Ts * v + Ts**2 / 2 * e_a, v + Ts * e_a, i + Ts * (r - off) + Ts**2 / 2 * v + Ts**3 / 6 * e_a,
                 e_a, off, psi)
@@ -77,15 +83,22 @@ def dompc_controller(ocp: FovOCP, sc: object, tol: float) -> object:
     mpc.settings.n_horizon = P
     mpc.settings.t_step = Ts
     mpc.settings.store_full_solution = False
-    mpc.settings.nlpsol_opts = {"ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": 0, "ipopt.tol": tol}
+    mpc.settings.nlpsol_opts = {"ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": 0, "ipopt.tol": tol,
+                                "ipopt.max_iter": 200}
     mpc.set_objective(lterm=model.aux["stage"], mterm=ca.DM(0))
-    mpc.set_rterm(u=0.0)
+    mpc.set_rterm(w=0.0)
     for name, expr in (("xp", xb - (r1[2] * tan_x - mx)), ("xm", -xb - (r1[2] * tan_x - mx)),
                        ("yp", yb - (r1[2] * tan_y - my)), ("ym", -yb - (r1[2] * tan_y - my))):
         mpc.set_nl_cons(name, expr, ub=0.0, soft_constraint=True, penalty_term_cons=nm.slack_penalty)
-    lo, hi = ocp.limits.lower(), ocp.limits.upper()
-    mpc.bounds["lower", "_u", "u"] = np.array(lo).reshape(3, 1)
-    mpc.bounds["upper", "_u", "u"] = np.array(hi).reshape(3, 1)
+    w = model.u["w"]
+    t_phi, t_theta = math.tan(lim.phi_max), math.tan(lim.theta_max)
+    for name, expr in (("px", w[0] - t_theta * w[2]), ("mx", -w[0] - t_theta * w[2]),
+                       ("py", w[1] - t_phi * w[2]), ("my", -w[1] - t_phi * w[2]),
+                       ("thrust", ca.sqrt(ca.sumsqr(w)) - lim.f_max)):
+        mpc.set_nl_cons(name, expr, ub=0.0)
+    lo, hi = lim.thrust_box()
+    mpc.bounds["lower", "_u", "w"] = np.array(lo).reshape(3, 1)
+    mpc.bounds["upper", "_u", "w"] = np.array(hi).reshape(3, 1)
     tvp = mpc.get_tvp_template()
     mpc.current = np.zeros(5)  # type: ignore[attr-defined]
 
@@ -98,6 +111,8 @@ def dompc_controller(ocp: FovOCP, sc: object, tol: float) -> object:
 
     mpc.set_tvp_fun(tvp_fun)
     mpc.setup()
+    mpc.u0 = np.array(ocp.hover).reshape(3, 1)
+    mpc.set_initial_guess()
     return mpc
 
 
@@ -111,53 +126,83 @@ def target_accel(t: float) -> np.ndarray:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--horizon", default="2s")
-    ap.add_argument("--steps", type=int, default=60)
+    ap.add_argument("--steps", type=int, default=80)
     ap.add_argument("--tol", type=float, default=1e-8)
-    ap.add_argument("--solvers", default="sqpmethod:qpoases,sqpmethod:qrqp,ipopt")
+    ap.add_argument("--solvers", default="sqpmethod:qpoases,sqpmethod:piqp,sqp-rti:qpoases,sqp-rti:daqp,"
+                                         "sqp-rti:osqp,sqp-rti:piqp")
+    ap.add_argument("--no-peer", action="store_true", help="skip do-mpc")
     args = ap.parse_args()
+    print("load before:", subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip())
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         horizon = f'"{args.horizon}"' if args.horizon.endswith("s") else args.horizon
         sc = build.load("paper-nominal", ['vehicles=["nmpc-fov"]', f"nmpc.horizon={horizon}"])
     ocp = build_ocp(sc)
-    ours = {name: NMPCSolver(ocp, name, {}, math.inf, sc.nmpc.max_iter, args.tol) for name in args.solvers.split(",")}
-    peer = dompc_controller(ocp, sc, args.tol)
+    names = ["ipopt", *(n for n in args.solvers.split(",") if n != "ipopt")]
+    ours = {name: NMPCSolver(ocp, name, {}, math.inf, 200, args.tol) for name in names}
+    peer = None if args.no_peer else dompc_controller(ocp, sc, args.tol)
     h_pref = 0.9
     state = np.array([0.6, -0.4, 1.3, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])  # r, v, i
-    times: dict[str, list[float]] = {name: [] for name in [*ours, "do-mpc"]}
-    diffs: dict[str, list[float]] = {name: [] for name in ours}
-    active = 0
-    first = next(iter(ours))
+    rows = [*ours, *([] if peer is None else ["do-mpc"])]
+    times: dict[str, list[float]] = {name: [] for name in rows}
+    iters: dict[str, list[int]] = {name: [] for name in rows}
+    fails = dict.fromkeys(rows, 0)
+    to_ref: dict[str, list[float]] = {name: [] for name in rows}
+    to_peer: dict[str, list[float]] = {name: [] for name in ours}
+    active = thrust = 0
     for k in range(args.steps):
         a_mt = target_accel(k * ocp.Ts)
-        p = np.concatenate([state, a_mt, [0.0, h_pref]])
+        psi = 0.3 * math.sin(0.05 * k)
+        p = np.concatenate([state, a_mt, [psi, h_pref]])
         moves = {name: s.step(p) for name, s in ours.items()}
-        peer.current = np.array([*a_mt, 0.0, h_pref])  # type: ignore[attr-defined]
-        t0 = time.perf_counter()
-        u_peer = np.array(peer.make_step(state.reshape(-1, 1))).ravel()  # type: ignore[attr-defined]
-        times["do-mpc"].append((time.perf_counter() - t0) * 1e6)
-        peer_ok = bool(peer.solver_stats["success"])  # type: ignore[attr-defined]
+        ref = moves["ipopt"]
+        u_peer, peer_ok = None, False
+        if peer is not None:
+            peer.current = np.array([*a_mt, psi, h_pref])  # type: ignore[attr-defined]
+            t0 = time.perf_counter()
+            w_peer = np.array(peer.make_step(state.reshape(-1, 1))).ravel()  # type: ignore[attr-defined]
+            times["do-mpc"].append((time.perf_counter() - t0) * 1e6)
+            stats = peer.solver_stats  # type: ignore[attr-defined]
+            peer_ok = bool(stats["success"])
+            iters["do-mpc"].append(int(stats["iter_count"]))
+            fails["do-mpc"] += not peer_ok
+            u_peer = inputs_of(w_peer)
+            if peer_ok and ref.outcome == Outcome.OK:
+                to_ref["do-mpc"].append(float(np.max(np.abs(u_peer - ref.u))))
         for name, m in moves.items():
             times[name].append(m.solve_us)
+            iters[name].append(m.iterations)
+            fails[name] += m.outcome != Outcome.OK
+            if m.outcome == Outcome.OK and ref.outcome == Outcome.OK:
+                to_ref[name].append(float(np.max(np.abs(m.u - ref.u))))
             if peer_ok and m.outcome == Outcome.OK:
-                diffs[name].append(float(np.max(np.abs(m.u - u_peer))))
-        _, margin, _ = ocp.predict(ours[first].last_x, p)
+                to_peer[name].append(float(np.max(np.abs(m.u - u_peer))))
+        _, margin, e_a = ocp.predict(ours["ipopt"].last_x, p)
         active += int(np.min(np.array(margin)) < 1e-3)
-        e_a = np.array(ocp.predict(ocp.guess(np.tile(moves[first].u, (ocp.P, 1))), p)[2])[:, 0]
+        thrust += int(ref.u[0] > ocp.limits.f_max - 1e-6)
+        e_a = np.array(e_a)[:, 0]  # the plant: the model, driven by the reference
         r, v, i = state[0:3], state[3:6], state[6:9]
         off = np.array([0.0, 0.0, h_pref])
         Ts = ocp.Ts
         state = np.concatenate([r + Ts * v + Ts**2 / 2 * e_a, v + Ts * e_a,
                                 i + Ts * (r - off) + Ts**2 / 2 * v + Ts**3 / 6 * e_a])
-    peer_med = float(np.median(times["do-mpc"]))
-    print(f"horizon {ocp.P} steps ({ocp.P * ocp.Ts:g} s), {args.steps} states, tolerance {args.tol:g}; "
-          f"the footprint constraint is active on {active} of them")
-    print("| solver | median us | p99 us | do-mpc median / this median | max |u - u_do-mpc| (both converged) |")
-    print("|---|---|---|---|---|")
-    for name, ts in times.items():
-        ratio = peer_med / float(np.median(ts))
-        d = f"{max(diffs[name]):.2e} ({len(diffs[name])} states)" if diffs.get(name) else "-"
-        print(f"| {name} | {np.median(ts):.0f} | {np.percentile(ts, 99):.0f} | {ratio:.2f} | {d} |")
+    print(f"horizon {ocp.P} steps ({ocp.P * ocp.Ts:g} s), {args.steps} states, tolerance {args.tol:g}; the footprint "
+          f"constraint binds on {active} of them, the thrust limit on {thrust}")
+    peer_med = float(np.median(times["do-mpc"])) if peer is not None else math.nan
+    print("| solver | median us | p95 us | p99 us | iterations median / max | failures | "
+          "abs(u - u_ipopt) max / median (states) | abs(u - u_do-mpc) max / median | do-mpc median / this median |")
+    print("|---" * 9 + "|")
+    for name in rows:
+        ts = np.array(times[name])
+
+        def worst(d: list[float]) -> str:
+            return f"{max(d):.1e} / {np.median(d):.1e} ({len(d)})" if d else "-"
+
+        print(f"| {name} | {np.median(ts):.0f} | {np.percentile(ts, 95):.0f} | {np.percentile(ts, 99):.0f} | "
+              f"{np.median(iters[name]):.0f} / {max(iters[name])} | {fails[name]} | "
+              f"{worst(to_ref[name]) if name != 'ipopt' else '(reference)'} | {worst(to_peer.get(name, []))} | "
+              f"{peer_med / float(np.median(ts)):.1f} |")
+    print("load after:", subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip())
 
 
 if __name__ == "__main__":

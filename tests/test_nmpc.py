@@ -16,7 +16,7 @@ from gmt_mpc.models.error_dynamics import ErrorModel
 from gmt_mpc.mpc import LinearMPC
 from gmt_mpc.nmpc import Outcome
 from gmt_mpc.nmpc import solver as nsolver
-from gmt_mpc.nmpc.ocp import FovOCP, InputLimits, inputs_for
+from gmt_mpc.nmpc.ocp import FovOCP, InputLimits, acceleration, inputs_for, inputs_of
 from gmt_mpc.nmpc.vehicle import build_ocp
 from gmt_mpc.sim.loop import simulate
 
@@ -26,7 +26,8 @@ MARGIN = 0.415  # Delta_xy + Delta_z tan(30 deg) for Table 3's bounds
 LIMITS = InputLimits(3.9, 15.7, 0.4, 0.4)
 Q, QZ, R = (30.0, 10.0, 30.0), (30.0, 10.0, 0.0), 1.0
 SOLVERS = ("ipopt", "sqpmethod:qpoases")
-TIGHT = {"ipopt": {"ipopt": {"tol": 1e-10}}, "sqpmethod:qpoases": {"tol_pr": 1e-8, "tol_du": 1e-8}}
+TIGHT = {"ipopt": {"ipopt": {"tol": 1e-10}}, "sqpmethod:qpoases": {"tol_pr": 1e-8, "tol_du": 1e-8},
+         "sqp-rti:qpoases": {}}
 
 
 def ocp(rho=1e4):
@@ -91,13 +92,14 @@ def test_a_low_start_climbs_to_meet_the_constraint():
     assert move.u[0] > G  # climbing
 
 
-@pytest.mark.parametrize("name", SOLVERS)
+@pytest.mark.parametrize("name", [*SOLVERS, "sqp-rti:qpoases"])
 @pytest.mark.parametrize("psi", [0.0, 0.4])
 def test_agrees_with_the_linear_mpc_without_active_constraints(name, psi):
     """No active constraint, small angles: the first relative acceleration is eq. (51)'s with N = P, per axis.
 
     The cost depends on the inputs only through the relative accelerations and u -> a is one to one, so the
-    agreement is exact up to the solver's tolerance (ocp.py's docstring).
+    agreement is exact up to the solver's tolerance (ocp.py's docstring); with the thrust row inactive, the
+    real-time iteration's one step is the solution too.
     """
     problem = ocp()
     r, v, i, a_mt = (0.05, -0.03, 3.02), (0.02, 0.01, -0.01), (0.01, 0.02, 0.0), (0.1, -0.05, 0.0)
@@ -105,7 +107,8 @@ def test_agrees_with_the_linear_mpc_without_active_constraints(name, psi):
     solver, _ = solve(problem, name, p)
     _, margin, e_a = problem.predict(solver.last_x, p)
     assert np.min(np.array(margin)) > 0.5  # the constraint is far from active
-    assert np.all(np.abs(solver.last_x[:3 * P].reshape(P, 3)[:, 1:]) < 0.05)  # small angles
+    angles = np.array([inputs_of(w)[1:] for w in solver.last_x[:3 * P].reshape(P, 3)])
+    assert np.all(np.abs(angles) < 0.05)  # small angles
     model = ErrorModel(TS, "exact")
     lin_xy, lin_z = LinearMPC(model, P, P, Q, R), LinearMPC(model, P, P, QZ, R)
     expected = [lin_xy.solve([r[0], v[0], i[0]]), lin_xy.solve([r[1], v[1], i[1]]),
@@ -116,12 +119,23 @@ def test_agrees_with_the_linear_mpc_without_active_constraints(name, psi):
 
 
 def test_inputs_for_inverts_the_acceleration_map():
+    """Eq. (6) forward, then back (the yaw-frame thrust vector in between)."""
+    u = np.array([11.0, 0.2, -0.3])
+    a = np.array(acceleration(u, 0.7, G)).ravel()
+    np.testing.assert_allclose(inputs_for(a, 0.7, G), u, atol=1e-12)
+
+
+def test_the_prediction_is_eq6_with_the_plan_in_the_yaw_frame():
+    """A plan of thrust vectors in the yaw frame gives the world relative accelerations of eq. (6)."""
     problem = ocp()
     u = np.array([11.0, 0.2, -0.3])
-    p = params((0.0, 0.0, 3.0), psi=0.7)
-    x = problem.guess(np.tile(u, (P, 1)))
-    a = np.array(problem.predict(x, p)[2])[:, 0]
-    np.testing.assert_allclose(inputs_for(a, 0.7, G), u, atol=1e-12)
+    a = np.array(acceleration(u, 0.7, G)).ravel()
+    c, s = math.cos(0.7), math.sin(0.7)
+    w = np.array([c * a[0] + s * a[1], -s * a[0] + c * a[1], a[2] + G])
+    np.testing.assert_allclose(inputs_of(w), u, atol=1e-12)
+    p = params((0.0, 0.0, 3.0), a_mt=(0.3, -0.2, 0.1), psi=0.7)
+    e_a = np.array(problem.predict(problem.guess(np.tile(w, (P, 1))), p)[2])
+    np.testing.assert_allclose(e_a, np.tile((a - [0.3, -0.2, 0.1])[:, None], (1, P)), atol=1e-12)
 
 
 def test_a_deadline_miss_applies_the_shifted_plan_and_is_counted():
@@ -131,12 +145,12 @@ def test_a_deadline_miss_applies_the_shifted_plan_and_is_counted():
     first = s.step(p)
     assert first.outcome == Outcome.OK
     plan = s.last_x[:3 * P].reshape(P, 3)
-    np.testing.assert_array_equal(first.u, plan[0])
+    np.testing.assert_array_equal(first.u, inputs_of(plan[0]))
     s.deadline_s = 0.0  # every solve is now late
     for k in (1, 2):
         move = s.step(p)
         assert move.outcome == Outcome.LATE
-        np.testing.assert_array_equal(move.u, plan[k])
+        np.testing.assert_array_equal(move.u, inputs_of(plan[k]))
 
 
 def test_a_failed_solve_applies_the_shifted_plan():
@@ -146,7 +160,7 @@ def test_a_failed_solve_applies_the_shifted_plan():
     plan = s.last_x[:3 * P].reshape(P, 3)
     move = s.step(params((math.nan, 0.0, 3.0)))
     assert move.outcome == Outcome.FAILED
-    np.testing.assert_array_equal(move.u, plan[1])
+    np.testing.assert_array_equal(move.u, inputs_of(plan[1]))
 
 
 def short(*overrides):

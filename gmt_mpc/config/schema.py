@@ -201,8 +201,9 @@ class NMPC:
     """
 
     horizon: int | str = "2s"  #: steps, or seconds as "2s" (prediction = control horizon)
-    #: "ipopt", "fatrop" or "sqpmethod:<qp>" (<qp>: a CasADi conic plugin or a QP backend name that has one)
-    solver: str = "ipopt"
+    #: "ipopt", "fatrop", "sqpmethod:<qp>" or "sqp-rti:<qp>" (the real-time iteration; <qp>: a CasADi conic
+    #: plugin or a QP backend name that has one)
+    solver: str = "sqp-rti:qpoases"
     settings: dict[str, float | int | str | bool] = field(default_factory=dict)  #: the solver's own options
     Q: tuple[float, float, float] = (30.0, 10.0, 30.0)
     Q_z: tuple[float, float, float] = (30.0, 10.0, 0.0)

@@ -1,4 +1,5 @@
-"""The optimal-control problem of the ``nmpc-fov`` vehicle: eq. (6) with thrust and tilt as inputs.
+"""The optimal-control problem of the ``nmpc-fov`` vehicle: eq. (6) with thrust and tilt as inputs, lifted to
+the thrust vector.
 
 Relative coordinates: ``r = p - p_mt`` (measured positions, eq. 10), ``v = dp - dp_mt`` (velocities, as the
 linear loops use them) and the integrals ``i`` of the errors ``e = r - [0, 0, h_pref]``. Over each
@@ -13,16 +14,39 @@ relative acceleration ``e_a = a(u) - a_mt_hat`` is then integrated exactly (zero
 
     r+ = r + Ts v + Ts^2/2 e_a,   v+ = v + Ts e_a,   i+ = i + Ts e + Ts^2/2 v + Ts^3/6 e_a.
 
+**Lifting.** The decision variables are not ``u`` but the thrust vector in the yaw frame,
+``w = R_z(psi)' (a + [0, 0, g]) = f [c_phi s_theta, -s_phi, c_phi c_theta]``, one per step (``u`` from ``w``:
+:func:`inputs_of`). The whole problem is solved in the yaw frame (the x-y cost is isotropic and the model
+the same on each axis, so rotating the state and the target's acceleration by ``-psi`` changes nothing): the
+dynamics are then linear in ``w``, the cost is quadratic in ``w`` and the footprint rows are linear in ``w``.
+
+**The input set (a decision; docs/nmpc.md).** The vehicle's limits are taken as the tilt cone and the thrust
+range of the thrust vector,
+
+    |w_x| <= tan(theta_max) w_z,   |w_y| <= tan(phi_max) w_z,   f_min <= w_z,   |w| <= f_max,
+
+the linear loops' per-axis bound ``|a_x| <= tilt_fraction g tan(limit)`` (eq. 50's input bounds) with ``g``
+replaced by the vertical thrust ``w_z``. It lies inside the Euler box of ``u``: ``tan|theta| = |w_x| / w_z``,
+``tan|phi| = |w_y| / sqrt(w_x^2 + w_z^2) <= |w_y| / w_z`` and ``f = |w| >= w_z``; it gives up at most a
+factor ``cos(theta)`` of roll authority while the pitch is also tilted (3 % at 0.25 rad), and at most
+``f_min (1 / cos - 1)`` of the thrust range's unused low end. In exchange the set is convex (a polyhedral cone
+cut by a ball) where the Euler box is not, so **the whole OCP is convex** (a second-order-cone program): one
+optimum, reached from any start. Its one nonlinear row per step, ``|w| <= f_max``, is convex and acts on one
+step's ``w``: what multiple shooting buys in general (the nonlinearity not propagated through the horizon,
+the Lagrangian's curvature stage-wise) without state variables, because the dynamics are linear in ``w``.
+The Lagrangian's Hessian is the cost's plus ``lambda_k (I - w_k w_k' / |w_k|^2) / |w_k|`` per step, positive
+semidefinite, and one SQP step is the exact solution whenever the thrust row is inactive.
+
 Cost over ``k + 1 ... k + P`` (P = N, the control horizon is the whole horizon): per axis the weights ``Q``
 on ``[e, de, int e]`` (x, y: the footprint centre is the point under the vehicle, Assumption 1) and ``Q_z``
 (the altitude preference: ``h_pref`` above the target, low), plus ``R |e_a|^2`` (input effort, as in eq. 49)
-and the exact L1 penalty ``rho * sum(s)`` on the slacks of the footprint constraint
+and the exact L1 penalty ``rho * sum(s) + SLACK_CURVATURE / 2 * sum(s^2)`` on the slacks of the footprint
+constraint
 
     |x_b| <= (z - z_mt) tan(fov_x / 2) - margin_x + s_x,   |y_b| <= ... + s_y,   s >= 0,
 
 with ``x_b, y_b`` the target offset in the body-yawed camera frame (sim/camera.py) and the margin from the
-error bounds (:func:`footprint_margins`). The inputs are bounded (hard): ``f`` within the collective range,
-``|phi|, |theta|`` within the tilt fraction of the attitude limits (:class:`InputLimits`).
+error bounds (:func:`footprint_margins`).
 
 Because the cost and the constraints depend on ``u`` only through ``e_a`` and the map ``u -> a`` is one to
 one (``f > 0``, ``|phi|, |theta| < pi/2``), the problem without active constraints is the linear MPC of
@@ -40,10 +64,14 @@ import numpy as np
 from ..config import Scenario
 from ..guidance import ErrorBounds
 
-#: Added to the Gauss-Newton Hessian's diagonal (the slacks enter the cost linearly), relative to 1.
-REGULARISATION = 1e-8
+#: Curvature of the slack penalty: it makes every QP's Hessian positive definite and leaves the penalty
+#: exact (``s^2`` has zero slope at ``s = 0``); where a slack is used, it moves the effective weight from
+#: ``rho`` to ``rho + 1e-4 s``.
+SLACK_CURVATURE = 1e-4
 #: Parameter vector layout: r (x, y, z), v (x, y, z), i (x, y, z), a_mt_hat (x, y, z), psi, h_pref.
 N_PARAM = 14
+#: Constraint rows per step: 4 footprint, 2 pitch, 2 roll (linear), 1 thrust (convex, nonlinear); stage-major.
+ROWS = 9
 
 
 @dataclass(frozen=True)
@@ -73,6 +101,11 @@ class InputLimits:
     def upper(self) -> list[float]:
         return [self.f_max, self.phi_max, self.theta_max]
 
+    def thrust_box(self) -> tuple[list[float], list[float]]:
+        """Simple bounds on ``w``: ``w_z`` within ``[f_min, f_max]``, and the cone's (redundant) widest ``w_x, w_y``."""
+        tx, ty = math.tan(self.theta_max), math.tan(self.phi_max)
+        return [-tx * self.f_max, -ty * self.f_max, self.f_min], [tx * self.f_max, ty * self.f_max, self.f_max]
+
 
 def footprint_margins(bounds: ErrorBounds, tan_half: tuple[float, float], extra: float = 0.0) -> tuple[float, float]:
     """Margins of the footprint constraint, m, from the error bounds of eq. (10).
@@ -96,12 +129,21 @@ def acceleration(u: ca.SX, psi: ca.SX, g: float) -> ca.SX:
 
 def inputs_for(a: np.ndarray, psi: float, g: float) -> np.ndarray:
     """The inverse of :func:`acceleration`: ``[f, phi, theta]`` giving acceleration ``a`` (eq. 54's map)."""
-    ax, ay, az = (float(v) for v in a)
-    f = math.sqrt(ax * ax + ay * ay + (az + g) ** 2)
     c, s = math.cos(psi), math.sin(psi)
-    phi = math.asin(max(-1.0, min(1.0, (ax * s - ay * c) / f)))
-    theta = math.atan2(ax * c + ay * s, az + g)
-    return np.array([f, phi, theta])
+    ax, ay, az = (float(v) for v in a)
+    return inputs_of(np.array([c * ax + s * ay, -s * ax + c * ay, az + g]))
+
+
+def inputs_of(w: np.ndarray) -> np.ndarray:
+    """``[f, phi, theta]`` of a yaw-frame thrust vector ``w = f [c_phi s_theta, -s_phi, c_phi c_theta]``."""
+    wx, wy, wz = (float(v) for v in w)
+    return np.array([math.sqrt(wx * wx + wy * wy + wz * wz), math.atan2(-wy, math.hypot(wx, wz)),
+                     math.atan2(wx, wz)])
+
+
+def yawed(v: ca.SX, c: ca.SX, s: ca.SX) -> ca.SX:
+    """``R_z(psi)' v`` of a 3-vector (world to yaw frame), with ``c, s = cos psi, sin psi``."""
+    return ca.vertcat(c * v[0] + s * v[1], -s * v[0] + c * v[1], v[2])
 
 
 class FovOCP:
@@ -130,11 +172,16 @@ class FovOCP:
     Attributes
     ----------
     nlp : dict
-        ``x`` (``[u_0 ... u_{P-1}, s_1 ... s_P]``: 3P inputs then 2P slacks), ``p``, ``f``, ``g`` (4P rows <= 0).
-    residual : casadi.SX
-        The weighted residuals whose squared norm is the cost without the penalty (for Gauss-Newton).
+        ``x`` (``[w_0 ... w_{P-1}, s_1 ... s_P]``: 3P yaw-frame thrust vectors then 2P slacks), ``p``, ``f``,
+        ``g`` (:data:`ROWS` rows <= 0 per step, stage-major).
+    qp_data : casadi.Function
+        ``(x0, p, lam_g) -> (h, g, a, uba)``: the QP of one exact-Hessian SQP step at ``x0`` (multipliers
+        ``lam_g``) in absolute variables, ``min 1/2 x'hx + g'x  s.t.  a x <= uba`` (the rows linearised at
+        ``x0``: all exact but the thrust rows).
+    hess_lag : casadi.Function
+        The Lagrangian's Hessian in CasADi's ``hess_lag`` form, for ``sqpmethod``.
     predict : casadi.Function
-        ``(x, p) -> (r[3, P], footprint slack-free margins[2, P], e_a[3, P])``.
+        ``(x, p) -> (r[3, P], footprint slack-free margins[2, P], e_a[3, P])``, ``r`` and ``e_a`` in the world.
     """
 
     def __init__(self, Ts: float, P: int, Q: tuple[float, float, float], Q_z: tuple[float, float, float], R: float,
@@ -142,50 +189,58 @@ class FovOCP:
                  rho: float) -> None:
         self.Ts, self.P, self.limits, self.g = Ts, P, limits, g
         self.tan_half, self.margins = tan_half, margins
-        U, S, p = ca.SX.sym("U", 3, P), ca.SX.sym("S", 2, P), ca.SX.sym("p", N_PARAM)
-        a_mt, psi = p[9:12], p[12]
-        z = ca.vertcat(p[0:9], p[13])  # the affine part: r, v, i, h_pref
+        W, S, p = ca.SX.sym("W", 3, P), ca.SX.sym("S", 2, P), ca.SX.sym("p", N_PARAM)
+        c, s = ca.cos(p[12]), ca.sin(p[12])
+        z = ca.vertcat(yawed(p[0:3], c, s), yawed(p[3:6], c, s), yawed(p[6:9], c, s), p[13])  # yaw frame
         # The dynamics are linear in the relative accelerations: residuals and positions are affine maps
         # of (z, e_a), taken from the recursion once (as numbers).
         res_z, res_e, pos_z, pos_e = _linear_maps(Ts, P, Q, Q_z, R)
-        EA = ca.vertcat(*(acceleration(U[:, k], psi, g) - a_mt for k in range(P)))
-        self.x = ca.vertcat(ca.vec(U), ca.vec(S))
-        self.residual = ca.mtimes(ca.DM(res_z), z) + ca.mtimes(ca.DM(res_e), EA)
-        r = ca.reshape(ca.mtimes(ca.DM(pos_z), z) + ca.mtimes(ca.DM(pos_e), EA), 3, P)
-        c, s = ca.cos(psi), ca.sin(psi)
-        xb, yb = c * r[0, :] + s * r[1, :], -s * r[0, :] + c * r[1, :]
+        EA = ca.vec(W - ca.repmat(ca.vertcat(0, 0, g) + yawed(p[9:12], c, s), 1, P))
+        self.x = ca.vertcat(ca.vec(W), ca.vec(S))
+        residual = ca.mtimes(ca.DM(res_z), z) + ca.mtimes(ca.DM(res_e), EA)
+        r = ca.reshape(ca.mtimes(ca.DM(pos_z), z) + ca.mtimes(ca.DM(pos_e), EA), 3, P)  # r_b: yaw frame
         room = ca.vertcat(r[2, :] * tan_half[0] - margins[0], r[2, :] * tan_half[1] - margins[1])
-        rows = ca.vertcat(xb - room[0, :] - S[0, :], -xb - room[0, :] - S[0, :],
-                          yb - room[1, :] - S[1, :], -yb - room[1, :] - S[1, :])
-        cost = ca.sumsqr(self.residual) + rho * ca.sum1(ca.vec(S))
-        self.nlp = {"x": self.x, "p": p, "f": cost, "g": ca.vec(rows)}
-        margin = room - ca.vertcat(ca.fabs(xb), ca.fabs(yb))
-        self.predict = ca.Function("nmpc_predict", [self.x, p], [r, margin, ca.reshape(EA, 3, P)],
+        t_phi, t_theta = math.tan(limits.phi_max), math.tan(limits.theta_max)
+        norm = ca.sqrt(ca.sum1(W ** 2))
+        rows = ca.vertcat(r[0, :] - room[0, :] - S[0, :], -r[0, :] - room[0, :] - S[0, :],
+                          r[1, :] - room[1, :] - S[1, :], -r[1, :] - room[1, :] - S[1, :],
+                          W[0, :] - t_theta * W[2, :], -W[0, :] - t_theta * W[2, :],
+                          W[1, :] - t_phi * W[2, :], -W[1, :] - t_phi * W[2, :], norm - limits.f_max)
+        cost = ca.sumsqr(residual) + rho * ca.sum1(ca.vec(S)) + SLACK_CURVATURE / 2 * ca.sumsqr(S)
+        g_rows = ca.vec(rows)
+        self.nlp = {"x": self.x, "p": p, "f": cost, "g": g_rows}
+        cost_hessian = ca.DM(ca.blockcat([[ca.DM(2.0 * res_e.T @ res_e), ca.DM(3 * P, 2 * P)],
+                                          [ca.DM(2 * P, 3 * P), SLACK_CURVATURE * ca.DM.eye(2 * P)]]))
+        lam, lam_f = ca.SX.sym("lam_g", ROWS * P), ca.SX.sym("lam_f")
+        # The Lagrangian's Hessian: the cost's plus the thrust rows' (the others are linear).
+        rows_hessian = ca.hessian(ca.dot(lam, g_rows), self.x)[0]
+        hess = ca.SX(cost_hessian) + rows_hessian
+        jac = ca.jacobian(g_rows, self.x)
+        grad = ca.jacobian(cost, self.x).T
+        self.hess_lag = ca.Function("nlp_hess_l", [self.x, p, lam_f, lam],
+                                    [lam_f * ca.SX(cost_hessian) + rows_hessian],
+                                    ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
+        self.qp_data = ca.Function("nmpc_qp", [self.x, p, lam],
+                                   [hess, grad - ca.mtimes(hess, self.x), jac, ca.mtimes(jac, self.x) - g_rows],
+                                   ["x0", "p", "lam_g"], ["h", "g", "a", "uba"])
+        margin = room - ca.vertcat(ca.fabs(r[0, :]), ca.fabs(r[1, :]))
+        back = ca.horzcat(*(yawed(r[:, k], c, -s) for k in range(P)))  # to the world frame
+        ea = ca.reshape(EA, 3, P)
+        ea_world = ca.horzcat(*(yawed(ea[:, k], c, -s) for k in range(P)))
+        self.predict = ca.Function("nmpc_predict", [self.x, p], [back, margin, ea_world],
                                    ["x", "p"], ["r", "margin", "e_a"])
-        self._gn = (EA, 2.0 * res_e.T @ res_e)
-        self.lbx = np.concatenate([np.tile(limits.lower(), P), np.zeros(2 * P)])
-        self.ubx = np.concatenate([np.tile(limits.upper(), P), np.full(2 * P, np.inf)])
-        self.ubg = np.zeros(4 * P)
-        self.hover = np.array([g, 0.0, 0.0])
+        lo, hi = limits.thrust_box()
+        self.lbx = np.concatenate([np.tile(lo, P), np.zeros(2 * P)])
+        self.ubx = np.concatenate([np.tile(hi, P), np.full(2 * P, np.inf)])
+        self.ubg = np.zeros(ROWS * P)
+        self.hover = np.array([0.0, 0.0, g])
 
     @property
     def nx(self) -> int:
         return int(self.x.shape[0])
 
-    def gauss_newton(self) -> ca.Function:
-        """The Gauss-Newton Hessian of the cost, ``lam_f D' (2 M'M) D`` with ``M`` the (constant) Jacobian of
-        the residuals in the relative accelerations and ``D`` the (block-diagonal) Jacobian of those in the
-        inputs; the penalty is linear. It is positive semidefinite, so every SQP subproblem is a convex QP
-        that any conic plugin solves."""
-        EA, mm = self._gn
-        d = ca.jacobian(EA, self.x)
-        lam_f, lam_g = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", self.nlp["g"].shape[0])
-        h = lam_f * ca.mtimes([d.T, ca.DM(mm), d]) + REGULARISATION * ca.SX.eye(self.nx)  # the slacks have none
-        return ca.Function("nlp_hess_l", [self.x, self.nlp["p"], lam_f, lam_g], [h],
-                           ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
-
     def guess(self, plan: np.ndarray) -> np.ndarray:
-        """A primal start from a (P, 3) input plan, slacks zero."""
+        """A primal start from a (P, 3) plan of yaw-frame thrust vectors, slacks zero."""
         return np.concatenate([plan.reshape(-1), np.zeros(2 * self.P)])
 
 

@@ -3,16 +3,19 @@
 Names (``nmpc.solver``):
 
 * ``"ipopt"``: CasADi's interface to IPOPT, exact Hessian;
-* ``"sqpmethod:<qp>"``: CasADi's SQP with a Gauss-Newton Hessian (:meth:`FovOCP.gauss_newton`), its QP
+* ``"sqpmethod:<qp>"``: CasADi's SQP with the Lagrangian's exact Hessian (:attr:`FovOCP.hess_lag`), its QP
   subproblems solved by the CasADi ``conic`` plugin ``<qp>``. ``<qp>`` is a plugin name (``qrqp``,
   ``osqp``...) or a QP-backend name of :mod:`gmt_mpc.qp.registry` that has one (``osqp``, ``daqp``,
   ``casadi:<plugin>``, ``qpsolvers:<solver>`` where CasADi has a plugin of that name), so that swapping
   QP backends applies to the SQP too;
+* ``"sqp-rti:<qp>"``: the real-time iteration (acados' ``SQP_RTI``): one exact-Hessian SQP step per guidance
+  step from the shifted previous plan, its QP solved by the conic plugin ``<qp>`` (:class:`RealTimeIteration`);
 * ``"fatrop"``: offered only where its plugin loads and solves a probe (:func:`check`).
 
 On every guidance step the solver starts from the shifted previous solution (primal, and the multipliers
-for the SQP). A solve that fails (the solver's own success flag, or an exception) or takes longer than the
-deadline is not applied: the shifted previous plan is, and the step is counted (:class:`Outcome`).
+for the SQPs), rotated to the current yaw (the plan is in the yaw frame, :mod:`.ocp`). A solve that fails
+(the solver's own success flag, or an exception) or takes longer than the deadline is not applied: the
+shifted previous plan is, and the step is counted (:class:`Outcome`).
 """
 
 from __future__ import annotations
@@ -36,9 +39,15 @@ from ..errors import BackendUnavailableError, SolverError, UnknownNameError
 from ..qp import casadi_backend
 from ..qp.base import silent_stdout
 from . import Outcome
-from .ocp import FovOCP
+from .ocp import ROWS, FovOCP, inputs_of
 
-NLP_SOLVERS = ("ipopt", "sqpmethod", "fatrop")
+NLP_SOLVERS = ("ipopt", "sqpmethod", "sqp-rti", "fatrop")
+#: The names that take a QP plugin after the colon.
+WITH_QP = ("sqpmethod", "sqp-rti")
+#: Conic options for this problem beyond quietness: qpOASES starting with the bounds active (its default)
+#: meets a degenerate working set (its "TQ factorisation" failure) from far starts, where the slacks' and
+#: ``w_z``'s bounds are active together; started inactive, it solves them.
+QP_OPTIONS: dict[str, dict[str, Any]] = {"qpoases": {"initialStatusBounds": "inactive"}}
 #: QP-backend families of gmt_mpc.qp whose solver CasADi also has as a conic plugin of the same name.
 _SAME_NAME = ("osqp", "daqp")
 
@@ -62,9 +71,9 @@ def qp_plugin(name: str) -> str:
 def parse(solver: str) -> tuple[str, str | None]:
     """``(nlp_solver, qp_plugin or None)`` of a name; a one-line :class:`UnknownNameError` if it is none."""
     nlp, _, qp = solver.partition(":")
-    if nlp not in NLP_SOLVERS or (nlp == "sqpmethod") != bool(qp):
-        raise UnknownNameError(f"nmpc.solver ({solver!r}) must be 'ipopt', 'fatrop' or 'sqpmethod:<qp>' with <qp> "
-                               f"a CasADi conic plugin ({', '.join(casadi_backend.PLUGINS)})")
+    if nlp not in NLP_SOLVERS or (nlp in WITH_QP) != bool(qp):
+        raise UnknownNameError(f"nmpc.solver ({solver!r}) must be 'ipopt', 'fatrop', 'sqpmethod:<qp>' or "
+                               f"'sqp-rti:<qp>' with <qp> a CasADi conic plugin ({', '.join(casadi_backend.PLUGINS)})")
     return nlp, qp_plugin(qp) if qp else None
 
 
@@ -74,7 +83,7 @@ def check(solver: str) -> None:
     if qp is not None and qp not in casadi_backend.installed():
         raise BackendUnavailableError(f"nmpc.solver ({solver!r}): the CasADi conic plugin {qp!r} "
                                       f"{casadi_backend.missing(qp)}")
-    if nlp != "sqpmethod" and nlp not in nlp_installed():
+    if nlp not in WITH_QP and nlp not in nlp_installed():
         raise BackendUnavailableError(f"nmpc.solver ({solver!r}): CasADi's {nlp!r} plugin does not load or "
                                       "solve a probe NLP here")
 
@@ -107,7 +116,12 @@ def _base_options(nlp: str, qp: str | None, max_iter: int, tol: float) -> dict[s
     assert qp is not None
     return {"print_time": False, "print_iteration": False, "print_header": False, "print_status": False,
             "max_iter": max_iter, "tol_pr": tol, "tol_du": tol, "qpsol": qp,
-            "qpsol_options": {"error_on_fail": False, **casadi_backend.QUIET.get(qp, {})}}
+            "qpsol_options": _qp_options(qp)}
+
+
+def _qp_options(plugin: str) -> dict[str, Any]:
+    """The conic plugin's options here: no exception on failure (it is counted), quiet, :data:`QP_OPTIONS`."""
+    return {"error_on_fail": False, **casadi_backend.QUIET.get(plugin, {}), **QP_OPTIONS.get(plugin, {})}
 
 
 def _merge(opts: dict[str, Any], settings: Mapping[str, Any]) -> dict[str, Any]:
@@ -155,6 +169,54 @@ class Move:
     outcome: Outcome
     solve_us: float
     iterations: int
+    #: ``|x_new - x_start|_inf`` of the step (the real-time iteration's convergence error; NaN for others)
+    step_norm: float = math.nan
+
+
+class RealTimeIteration:
+    """One exact-Hessian SQP step per call (acados' ``SQP_RTI``), with :func:`casadi.nlpsol`'s call signature.
+
+    The QP at the start ``x0`` and multipliers ``lam_g0`` (:attr:`FovOCP.qp_data`): the cost and every row but
+    the thrust rows exactly (quadratic and linear in the lifted variables), the thrust rows linearised at
+    ``x0``, the Hessian the Lagrangian's (exact; positive definite). The tangent plane of the thrust ball lets
+    a step overshoot ``|w| <= f_max``; such rows are pulled back radially onto the ball, which keeps them
+    in the tilt cone (a cone is closed under scaling) and above ``f_min`` (the cone's ``w_z / |w|`` is at
+    least ``cos`` of the largest tilt).
+    Its sparsity is fixed, so the conic plugin is built once. Started from the shifted previous plan, the
+    iteration's error along a trajectory is the step it takes (``stats()["step_norm"]``): it is zero at the
+    NLP's solution, and one step is the solution itself whenever the nonlinear rows are inactive.
+
+    Parameters
+    ----------
+    ocp : FovOCP
+    plugin : str
+        A CasADi conic plugin.
+    settings : mapping
+        The plugin's own options, merged over the quiet defaults.
+    """
+
+    def __init__(self, ocp: FovOCP, plugin: str, settings: Mapping[str, Any]) -> None:
+        self.qp_data, self.P, self.f_max = ocp.qp_data, ocp.P, ocp.limits.f_max
+        sparsity = {"h": ocp.qp_data.sparsity_out("h"), "a": ocp.qp_data.sparsity_out("a")}
+        opts = _merge(_qp_options(plugin), settings)
+        self.conic = ca.conic("nmpc_rti", plugin, sparsity, opts)
+        self._stats: dict[str, Any] = {}
+
+    def __call__(self, *, x0: np.ndarray, p: np.ndarray, lbx: np.ndarray, ubx: np.ndarray, ubg: np.ndarray,
+                 lam_x0: np.ndarray, lam_g0: np.ndarray) -> dict[str, Any]:
+        h, g, a, uba = self.qp_data(x0, p, lam_g0)
+        res = self.conic(h=h, g=g, a=a, lba=-ca.inf, uba=uba, lbx=lbx, ubx=ubx, x0=x0,
+                         lam_x0=lam_x0, lam_a0=lam_g0)
+        x = np.array(res["x"]).ravel()
+        w = x[: 3 * self.P].reshape(self.P, 3)  # a view: the rows pulled back onto the thrust ball in place
+        w *= np.minimum(1.0, self.f_max / np.maximum(np.linalg.norm(w, axis=1), 1e-12))[:, None]
+        stats = self.conic.stats()
+        self._stats = {"success": bool(stats.get("success", False)) and bool(np.all(np.isfinite(x))),
+                       "iter_count": 1, "step_norm": float(np.max(np.abs(x - x0)))}
+        return {"x": x, "lam_x": res["lam_x"], "lam_g": res["lam_a"]}
+
+    def stats(self) -> dict[str, Any]:
+        return self._stats
 
 
 class NMPCSolver:
@@ -166,13 +228,16 @@ class NMPCSolver:
     solver : str
         A name (module docstring).
     settings : mapping
-        The solver's own options, merged over the quiet defaults (``{"ipopt": {"mu_init": 1e-3}}``).
+        The solver's own options, merged over the quiet defaults (``{"ipopt": {"mu_init": 1e-3}}``; for
+        ``sqp-rti`` the conic plugin's).
     deadline_s : float
         A solve that takes longer is not applied (the shifted previous plan is).
     max_iter : int
+        (``sqp-rti``: one iteration by definition; ignored.)
     tol : float
     jit : bool
-        Compile the NLP's functions to C (:func:`compiled`, cached by content).
+        Compile the NLP's functions to C (:func:`compiled`, cached by content; not for ``sqp-rti``, whose
+        one function is small).
     """
 
     def __init__(self, ocp: FovOCP, solver: str, settings: Mapping[str, Any], deadline_s: float, max_iter: int,
@@ -180,32 +245,38 @@ class NMPCSolver:
         check(solver)
         self.ocp, self.name, self.deadline_s = ocp, solver, deadline_s
         nlp, qp = parse(solver)
-        opts = _base_options(nlp, qp, max_iter, tol)
-        if nlp == "sqpmethod":
-            opts["hess_lag"] = ocp.gauss_newton()
-        if nlp == "ipopt" and math.isfinite(deadline_s):
-            opts["ipopt"]["max_wall_time"] = max(deadline_s, 1e-6)  # no point in going on past it
-        opts = _merge(opts, settings)
-        self._dual = nlp == "sqpmethod"
+        if nlp == "sqp-rti" and jit:
+            raise SolverError(f"nmpc.jit (true) applies to the NLP solvers, not to nmpc.solver ({solver!r})")
+        self._dual = nlp in WITH_QP
         try:
             with silent_stdout():
-                self.solver = ca.nlpsol("nmpc", nlp, ocp.nlp, opts)
-                if jit:
-                    self.solver = ca.nlpsol("nmpc", nlp, compiled(self.solver), opts)
+                if nlp == "sqp-rti":
+                    assert qp is not None
+                    self.solver: Any = RealTimeIteration(ocp, qp, settings)
+                else:
+                    opts = _options(ocp, nlp, qp, settings, deadline_s, max_iter, tol)
+                    self.solver = ca.nlpsol("nmpc", nlp, ocp.nlp, opts)
+                    if jit:
+                        self.solver = ca.nlpsol("nmpc", nlp, compiled(self.solver), opts)
         except (RuntimeError, OSError, subprocess.CalledProcessError) as exc:  # e.g. hpipm wants stage structure
             found = re.findall(r"\.cpp:\d+: (.+)", str(exc))  # CasADi's innermost message last
             why = found[-1] if found else (str(exc).strip().splitlines() or [type(exc).__name__])[0]
             raise SolverError(f"nmpc.solver ({solver!r}) could not be built with these settings: {why}") from None
         P = ocp.P
-        self.plan = np.tile(ocp.hover, (P, 1))  #: row 0 is applied at the coming step
+        self.plan = np.tile(ocp.hover, (P, 1))  #: yaw-frame thrust vectors; row 0 is applied at the coming step
+        self.psi = 0.0  #: the yaw the plan's frame is at
         self.slack = np.zeros((P, 2))
         self.lam_x = np.zeros(ocp.nx)
-        self.lam_g = np.zeros(4 * P)
-        self.last_x = ocp.guess(self.plan)  #: the last accepted solution (inputs then slacks)
+        self.lam_g = np.zeros(ROWS * P)
+        self.last_x = ocp.guess(self.plan)  #: the last accepted solution (thrust vectors then slacks)
 
     def step(self, p: np.ndarray) -> Move:
         """Solve for parameter ``p`` (:data:`~gmt_mpc.nmpc.ocp.N_PARAM` values) and advance the plan one step."""
         ocp = self.ocp
+        psi = float(p[12])
+        if math.isfinite(psi) and psi != self.psi:  # the shifted plan in the new yaw frame
+            self.plan = _rotated(self.plan, self.psi - psi)
+            self.psi = psi
         x0 = np.concatenate([self.plan.reshape(-1), self.slack.reshape(-1)])
         args: dict[str, Any] = {"x0": x0, "p": p, "lbx": ocp.lbx, "ubx": ocp.ubx, "ubg": ocp.ubg}
         if self._dual:
@@ -219,7 +290,7 @@ class NMPCSolver:
             ok = bool(stats.get("success", False))
             iterations = int(stats.get("iter_count", -1))
         except RuntimeError:  # CasADi raises on NaN in the problem's functions, e.g. from a NaN parameter
-            us, ok, iterations, res = (time.perf_counter() - t0) * 1e6, False, -1, None
+            us, ok, iterations, res, stats = (time.perf_counter() - t0) * 1e6, False, -1, None, {}
         if us > self.deadline_s * 1e6:  # late whatever it returned (IPOPT stops itself at the deadline)
             outcome = Outcome.LATE
         elif not ok or res is None:
@@ -232,11 +303,31 @@ class NMPCSolver:
             self.plan = x[: 3 * ocp.P].reshape(ocp.P, 3)
             self.slack = x[3 * ocp.P:].reshape(ocp.P, 2)
             self.lam_x = _shift(np.array(res["lam_x"]).ravel(), ocp.P, (3, 2))
-            self.lam_g = _shift(np.array(res["lam_g"]).ravel(), ocp.P, (4,))
-        u = self.plan[0].copy()
+            self.lam_g = _shift(np.array(res["lam_g"]).ravel(), ocp.P, (ROWS,))
+        u = inputs_of(self.plan[0])
         self.plan = np.vstack([self.plan[1:], self.plan[-1:]])  # the shifted plan: next step's start
         self.slack = np.vstack([self.slack[1:], self.slack[-1:]])
-        return Move(u, outcome, us, iterations)
+        return Move(u, outcome, us, iterations, float(stats.get("step_norm", math.nan)))
+
+
+def _options(ocp: FovOCP, nlp: str, qp: str | None, settings: Mapping[str, Any], deadline_s: float, max_iter: int,
+             tol: float) -> dict[str, Any]:
+    """The nlpsol options of a name: quiet defaults, the exact Hessian for the SQP, IPOPT stopped at
+    the deadline, then ``settings``."""
+    opts = _base_options(nlp, qp, max_iter, tol)
+    if nlp == "sqpmethod":
+        opts["hess_lag"] = ocp.hess_lag
+    if nlp == "ipopt" and math.isfinite(deadline_s):
+        opts["ipopt"]["max_wall_time"] = max(deadline_s, 1e-6)  # no point in going on past it
+    return _merge(opts, settings)
+
+
+def _rotated(plan: np.ndarray, angle: float) -> np.ndarray:
+    """``R_z(angle)`` applied to each row: yaw-frame vectors at ``psi_old`` expressed at ``psi_old - angle``."""
+    c, s = math.cos(angle), math.sin(angle)
+    out = plan.copy()
+    out[:, 0], out[:, 1] = c * plan[:, 0] - s * plan[:, 1], s * plan[:, 0] + c * plan[:, 1]
+    return out
 
 
 def _shift(values: np.ndarray, P: int, widths: tuple[int, ...]) -> np.ndarray:
