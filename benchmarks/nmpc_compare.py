@@ -1,9 +1,12 @@
 """The three vehicles (eq. 20, eq. 29, the FOV-constrained NMPC) on every bundled scenario and the stress grid.
 
     python benchmarks/nmpc_compare.py [--grid short|full|none] [--seeds 1] [--workers 2] [--out runs/nmpc-compare]
-                                      [--set nmpc.solver="sqpmethod:qpoases"]
+                                      [--set nmpc.solver="sqpmethod:qpoases"] [--ideal runs/x/rows.csv]
+    python benchmarks/nmpc_compare.py --from-rows runs/rt/rows.csv --ideal runs/ideal/rows.csv --out runs/both
 
 Writes ``rows.csv``, ``table.md`` and ``compare.png`` into ``--out`` and prints the table (gmt_mpc.nmpc.compare).
+``--ideal``: the rows of a run without a deadline (``--set nmpc.deadline_fraction=1000``), whose NMPC the
+figure draws beside; ``--from-rows``: reuse a run's rows instead of running.
 """
 
 from __future__ import annotations
@@ -26,18 +29,24 @@ def main() -> int:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", type=Path, default=Path("runs/nmpc-compare"))
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    ap.add_argument("--ideal", type=Path, help="rows.csv of a run without a deadline, drawn beside")
+    ap.add_argument("--from-rows", type=Path, help="rows.csv of an earlier run: table and figure only")
     args = ap.parse_args()
     if args.seeds < 1 or args.workers < 1:
         ap.error(f"--seeds ({args.seeds}) and --workers ({args.workers}) must be >= 1")
     args.out.mkdir(parents=True, exist_ok=True)
     grid = {"short": True, "full": False, "none": None}[args.grid]
-    job_list = compare.jobs(list(bundled()), grid, range(args.seeds), args.set)
-    rows = list(tqdm(compare.run(job_list, args.workers), total=len(job_list), desc="runs", file=sys.stderr,
-                     disable=None))
-    pd.DataFrame(rows).to_csv(args.out / "rows.csv", index=False)
+    if args.from_rows:
+        rows = compare.read_rows(args.from_rows)
+    else:
+        job_list = compare.jobs(list(bundled()), grid, range(args.seeds), args.set)
+        rows = list(tqdm(compare.run(job_list, args.workers), total=len(job_list), desc="runs", file=sys.stderr,
+                         disable=None))
+        pd.DataFrame(rows).to_csv(args.out / "rows.csv", index=False)
     text = compare.markdown(rows)
     (args.out / "table.md").write_text(text + "\n", encoding="utf-8")
-    compare.figure(rows).savefig(args.out / "compare.png", dpi=110)
+    ideal = compare.read_rows(args.ideal) if args.ideal else ()
+    compare.figure(rows, ideal).savefig(args.out / "compare.png", dpi=110)
     print(text)
     return 0
 

@@ -123,30 +123,44 @@ def markdown(rows: Sequence[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def figure(rows: Sequence[dict[str, Any]]) -> Any:
+def figure(rows: Sequence[dict[str, Any]], ideal: Sequence[dict[str, Any]] = ()) -> Any:
     """Left: the least footprint margin of each vehicle on each bundled scenario. Right: the stress grid's
-    mean FOV retention against the burst ratio, per vehicle."""
+    mean FOV retention against the burst ratio, per vehicle. ``ideal``: the rows of a run without a
+    deadline, whose NMPC is drawn beside (``nmpc-fov, no deadline``)."""
     import numpy as np
     from matplotlib.figure import Figure
 
     ok = [r for r in rows if not r.get("error")]
+    series = [(name, name, ok) for name in THREE]
+    if ideal:
+        series.append(("nmpc-fov", "nmpc-fov, no deadline", [r for r in ideal if not r.get("error")]))
     fig = Figure(figsize=(11, 3.8), layout="constrained")
     left, right = fig.subplots(1, 2)
-    scen = [r for r in ok if r["set"] == "scenario"]
-    x = np.arange(len(scen))
-    for k, name in enumerate(THREE):
-        left.bar(x + (k - 1) * 0.27, [r[f"{name}.footprint_margin_min"] for r in scen], 0.27, label=name)
-    left.axhline(0.0, color="k", lw=0.8)
-    left.set_xticks(x, [r["case"] for r in scen], rotation=20, fontsize=8)
-    left.set_ylabel("least footprint margin (fraction of half-side; < 0: lost)")
-    left.legend(fontsize=8)
-    grid = [r for r in ok if r["set"] == "stress"]
-    ratios = sorted({r["ratio"] for r in grid})
-    for name, style in zip(THREE, ("o-", "s--", "^-"), strict=True):
+    width = 0.8 / len(series)
+    for k, (name, label, sel) in enumerate(series):
+        scen = [r for r in sel if r["set"] == "scenario"]
+        x = np.arange(len(scen))
+        left.bar(x + (k - (len(series) - 1) / 2) * width, [r[f"{name}.footprint_margin_min"] for r in scen],
+                 width, label=label)
+        left.set_xticks(x, [r["case"] for r in scen], rotation=20, fontsize=8)
+        grid = [r for r in sel if r["set"] == "stress"]
+        ratios = sorted({r["ratio"] for r in grid})
         right.plot(ratios, [np.mean([r[f"{name}.fov_retention"] for r in grid if r["ratio"] == q]) for q in ratios],
-                   style, label=name)
+                   ("o-", "s--", "^-", "v:")[k], label=label)
+    left.axhline(0.0, color="k", lw=0.8)
+    left.set_ylim(bottom=max(left.get_ylim()[0], -2.0))  # a lost target's margin is unbounded below
+    left.set_ylabel("least footprint margin (half-sides; < 0: lost; axis cut at -2)", fontsize=8)
+    left.legend(fontsize=8)
     right.set_xlabel("burst per axis / tilt authority (stress grid)")
-    right.set_ylabel(f"FOV retention, mean over {len(grid)} runs")
+    right.set_ylabel(f"FOV retention, mean over {len([r for r in ok if r['set'] == 'stress'])} runs")
     right.grid(alpha=0.3)
     right.legend(fontsize=8)
     return fig
+
+
+def read_rows(path: Any) -> list[dict[str, Any]]:
+    """The rows of a ``rows.csv`` written by ``benchmarks/nmpc_compare.py`` (empty cells as None)."""
+    import pandas as pd
+
+    frame = pd.read_csv(path)
+    return frame.astype(object).where(frame.notna(), None).to_dict("records")
