@@ -202,6 +202,10 @@ def test_the_ocp_follows_the_scenario():
     ("nmpc.R=0", ["nmpc.R", "> 0"]),
     ('nmpc.solver="sqpmethod:hpipm"', ["'sqpmethod:hpipm'", "could not be built"]),  # it needs stage structure
     ('nmpc.settings={nonsense=1}', ["could not be built", "nonsense"]),
+    ('nmpc.solver="sqp-rti"', ["nmpc.solver", "'sqp-rti'", "sqp-rti:<qp>"]),
+    ('nmpc.solver="sqp-rti:exact"', ["'exact'", "no CasADi conic plugin"]),
+    ('nmpc.solver="ipopt:qpoases"', ["nmpc.solver", "'ipopt:qpoases'"]),
+    ("nmpc.jit=true", ["nmpc.jit", "'sqp-rti:qpoases'"]),  # the default solver: no JIT
 ])
 def test_bad_settings_give_one_line_errors(capsys, setting, words):
     code = cli.main(["run", "--no-plots", "--quiet", "--set", 'vehicles=["nmpc-fov"]', "--set", setting])

@@ -10,7 +10,6 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gmt_mpc import cli
 from gmt_mpc.nmpc import Outcome
 from gmt_mpc.nmpc import solver as nsolver
 from gmt_mpc.nmpc.ocp import FovOCP, InputLimits, acceleration
@@ -153,23 +152,3 @@ def test_the_real_time_iteration_converges_to_the_full_solve_along_a_trajectory(
     assert 1e-4 < max(errors) < 1e-2
     assert max(errors[-10:]) < 1e-6
     assert max(steps[-10:]) < 2e-2 < 1.0 < max(steps[:5])
-
-
-@pytest.mark.parametrize(("setting", "words"), [
-    ('nmpc.solver="sqp-rti"', ["nmpc.solver", "'sqp-rti'", "sqp-rti:<qp>"]),
-    ('nmpc.solver="sqp-rti:exact"', ["'exact'", "no CasADi conic plugin"]),
-    ('nmpc.solver="ipopt:qpoases"', ["nmpc.solver", "'ipopt:qpoases'"]),
-])
-def test_bad_solver_names_give_one_line_errors(capsys, setting, words):
-    code = cli.main(["run", "--no-plots", "--quiet", "--set", 'vehicles=["nmpc-fov"]', "--set", setting])
-    err = capsys.readouterr().err.strip()
-    assert code != 0 and len(err.splitlines()) == 1 and "Traceback" not in err
-    for w in words:
-        assert w in err
-
-
-def test_jit_with_the_real_time_iteration_is_refused_in_one_line(capsys):
-    code = cli.main(["run", "--no-plots", "--quiet", "--set", 'vehicles=["nmpc-fov"]', "--set",
-                     'nmpc.solver="sqp-rti:qpoases"', "--set", "nmpc.jit=true"])
-    err = capsys.readouterr().err.strip()
-    assert code != 0 and len(err.splitlines()) == 1 and "nmpc.jit" in err and "sqp-rti" in err
