@@ -20,6 +20,7 @@ from tqdm import tqdm
 
 from gmt_mpc.config import bundled
 from gmt_mpc.nmpc import compare
+from gmt_mpc.output import atomic_write, write_text
 
 
 def main() -> int:
@@ -40,13 +41,16 @@ def main() -> int:
         rows = compare.read_rows(args.from_rows)
     else:
         job_list = compare.jobs(list(bundled()), grid, range(args.seeds), args.set)
-        rows = list(tqdm(compare.run(job_list, args.workers), total=len(job_list), desc="runs", file=sys.stderr,
-                         disable=None))
-        pd.DataFrame(rows).to_csv(args.out / "rows.csv", index=False)
+        rows = []
+        for row in tqdm(compare.run(job_list, args.workers), total=len(job_list), desc="runs", file=sys.stderr,
+                        disable=None):
+            rows.append(row)  # rows.csv holds every finished run, so a stopped run keeps them
+            atomic_write(args.out / "rows.csv", lambda tmp: pd.DataFrame(rows).to_csv(tmp, index=False))
     text = compare.markdown(rows)
-    (args.out / "table.md").write_text(text + "\n", encoding="utf-8")
+    write_text(args.out / "table.md", text + "\n")
     ideal = compare.read_rows(args.ideal) if args.ideal else ()
-    compare.figure(rows, ideal).savefig(args.out / "compare.png", dpi=110)
+    fig = compare.figure(rows, ideal)
+    atomic_write(args.out / "compare.png", lambda tmp: fig.savefig(tmp, dpi=110))
     print(text)
     return 0
 
