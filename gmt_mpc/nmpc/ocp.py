@@ -20,22 +20,23 @@ relative acceleration ``e_a = a(u) - a_mt_hat`` is then integrated exactly (zero
 the same on each axis, so rotating the state and the target's acceleration by ``-psi`` changes nothing): the
 dynamics are then linear in ``w``, the cost is quadratic in ``w`` and the footprint rows are linear in ``w``.
 
-**The input set (a decision; docs/nmpc.md).** The vehicle's limits are taken as the tilt cone and the thrust
-range of the thrust vector,
+**The input set.** The vehicle's limits in terms of ``w`` (``tan theta = w_x / w_z``, ``tan phi = -w_y /
+sqrt(w_x^2 + w_z^2)``, ``f = |w|``):
 
-    |w_x| <= tan(theta_max) w_z,   |w_y| <= tan(phi_max) w_z,   f_min <= w_z,   |w| <= f_max,
+    |w_x| <= tan(theta_max) w_z,   |w_y| <= tan(phi_max) sqrt(w_x^2 + w_z^2),   f_min <= w_z,   |w| <= f_max,
 
-the linear loops' per-axis bound ``|a_x| <= tilt_fraction g tan(limit)`` (eq. 50's input bounds) with ``g``
-replaced by the vertical thrust ``w_z``. It lies inside the Euler box of ``u``: ``tan|theta| = |w_x| / w_z``,
-``tan|phi| = |w_y| / sqrt(w_x^2 + w_z^2) <= |w_y| / w_z`` and ``f = |w| >= w_z``; it gives up at most a
-factor ``cos(theta)`` of roll authority while the pitch is also tilted (3 % at 0.25 rad), and at most
-``f_min (1 / cos - 1)`` of the thrust range's unused low end. In exchange the set is convex (a polyhedral cone
-cut by a ball) where the Euler box is not, so **the whole OCP is convex** (a second-order-cone program): one
-optimum, reached from any start. Its one nonlinear row per step, ``|w| <= f_max``, is convex and acts on one
-step's ``w``: what multiple shooting buys in general (the nonlinearity not propagated through the horizon,
-the Lagrangian's curvature stage-wise) without state variables, because the dynamics are linear in ``w``.
-The Lagrangian's Hessian is the cost's plus ``lambda_k (I - w_k w_k' / |w_k|^2) / |w_k|`` per step, positive
-semidefinite, and one SQP step is the exact solution whenever the thrust row is inactive.
+exactly the Euler box of ``u`` but for the low thrust bound, taken on ``w_z = f cos(phi) cos(theta)``
+instead of ``f`` (conservative, and convex; the low end of the range is not used in flight). The pitch
+rows are linear, the thrust row convex, the roll rows mildly concave (the curvature of
+``sqrt(w_x^2 + w_z^2)`` in ``w_x`` is ``1 / w_z``, about 0.1 per m/s^2 at hover). All act on one step's
+``w``: what multiple shooting buys in general (the nonlinearity not propagated through the horizon, the
+Lagrangian's curvature stage-wise) without state variables, because the dynamics are linear in ``w``. The
+SQPs' Hessian is the cost's plus the thrust rows' curvature ``lambda_k (I - w_k w_k' / |w_k|^2) / |w_k|``
+(positive semidefinite), without the roll rows' (negative): every subproblem is a convex QP, and one SQP
+step is the exact solution whenever the thrust and roll rows are inactive. (A tilt cone ``|w_y| <=
+tan(phi_max) w_z`` would make the whole OCP convex; it gives up a factor ``cos(theta)`` of roll authority
+while the vehicle also pitches, and in the closed loop on ``paper-accel-error`` that small loss made the NMPC
+oscillate between 3 and 11 m after 110 s, 0.92 retention instead of 1.00: docs/nmpc.md.)
 
 Cost over ``k + 1 ... k + P`` (P = N, the control horizon is the whole horizon): per axis the weights ``Q``
 on ``[e, de, int e]`` (x, y: the footprint centre is the point under the vehicle, Assumption 1) and ``Q_z``
@@ -70,7 +71,8 @@ from ..guidance import ErrorBounds
 SLACK_CURVATURE = 1e-4
 #: Parameter vector layout: r (x, y, z), v (x, y, z), i (x, y, z), a_mt_hat (x, y, z), psi, h_pref.
 N_PARAM = 14
-#: Constraint rows per step: 4 footprint, 2 pitch, 2 roll (linear), 1 thrust (convex, nonlinear); stage-major.
+#: Constraint rows per step: 4 footprint, 2 pitch (linear), 2 roll (nonlinear, concave), 1 thrust (convex);
+#: stage-major.
 ROWS = 9
 
 
@@ -102,9 +104,9 @@ class InputLimits:
         return [self.f_max, self.phi_max, self.theta_max]
 
     def thrust_box(self) -> tuple[list[float], list[float]]:
-        """Simple bounds on ``w``: ``w_z`` within ``[f_min, f_max]``, and the cone's (redundant) widest ``w_x, w_y``."""
-        tx, ty = math.tan(self.theta_max), math.tan(self.phi_max)
-        return [-tx * self.f_max, -ty * self.f_max, self.f_min], [tx * self.f_max, ty * self.f_max, self.f_max]
+        """Simple bounds on ``w``: ``w_z`` within ``[f_min, f_max]``, and the (redundant) widest ``w_x, w_y``."""
+        sx, sy = math.sin(self.theta_max), math.sin(self.phi_max)
+        return [-sx * self.f_max, -sy * self.f_max, self.f_min], [sx * self.f_max, sy * self.f_max, self.f_max]
 
 
 def footprint_margins(bounds: ErrorBounds, tan_half: tuple[float, float], extra: float = 0.0) -> tuple[float, float]:
@@ -175,11 +177,11 @@ class FovOCP:
         ``x`` (``[w_0 ... w_{P-1}, s_1 ... s_P]``: 3P yaw-frame thrust vectors then 2P slacks), ``p``, ``f``,
         ``g`` (:data:`ROWS` rows <= 0 per step, stage-major).
     qp_data : casadi.Function
-        ``(x0, p, lam_g) -> (h, g, a, uba)``: the QP of one exact-Hessian SQP step at ``x0`` (multipliers
-        ``lam_g``) in absolute variables, ``min 1/2 x'hx + g'x  s.t.  a x <= uba`` (the rows linearised at
-        ``x0``: all exact but the thrust rows).
+        ``(x0, p, lam_g) -> (h, g, a, uba)``: the QP of one SQP step at ``x0`` (multipliers ``lam_g``) in
+        absolute variables, ``min 1/2 x'hx + g'x  s.t.  a x <= uba`` (the rows linearised at ``x0``: exact but
+        for the roll and thrust rows).
     hess_lag : casadi.Function
-        The Lagrangian's Hessian in CasADi's ``hess_lag`` form, for ``sqpmethod``.
+        The same Hessian in CasADi's ``hess_lag`` form, for ``sqpmethod``.
     predict : casadi.Function
         ``(x, p) -> (r[3, P], footprint slack-free margins[2, P], e_a[3, P])``, ``r`` and ``e_a`` in the world.
     """
@@ -202,18 +204,21 @@ class FovOCP:
         room = ca.vertcat(r[2, :] * tan_half[0] - margins[0], r[2, :] * tan_half[1] - margins[1])
         t_phi, t_theta = math.tan(limits.phi_max), math.tan(limits.theta_max)
         norm = ca.sqrt(ca.sum1(W ** 2))
+        n_xz = ca.sqrt(W[0, :] ** 2 + W[2, :] ** 2)  # f cos(phi)
         rows = ca.vertcat(r[0, :] - room[0, :] - S[0, :], -r[0, :] - room[0, :] - S[0, :],
                           r[1, :] - room[1, :] - S[1, :], -r[1, :] - room[1, :] - S[1, :],
                           W[0, :] - t_theta * W[2, :], -W[0, :] - t_theta * W[2, :],
-                          W[1, :] - t_phi * W[2, :], -W[1, :] - t_phi * W[2, :], norm - limits.f_max)
+                          W[1, :] - t_phi * n_xz, -W[1, :] - t_phi * n_xz, norm - limits.f_max)
         cost = ca.sumsqr(residual) + rho * ca.sum1(ca.vec(S)) + SLACK_CURVATURE / 2 * ca.sumsqr(S)
         g_rows = ca.vec(rows)
         self.nlp = {"x": self.x, "p": p, "f": cost, "g": g_rows}
         cost_hessian = ca.DM(ca.blockcat([[ca.DM(2.0 * res_e.T @ res_e), ca.DM(3 * P, 2 * P)],
                                           [ca.DM(2 * P, 3 * P), SLACK_CURVATURE * ca.DM.eye(2 * P)]]))
         lam, lam_f = ca.SX.sym("lam_g", ROWS * P), ca.SX.sym("lam_f")
-        # The Lagrangian's Hessian: the cost's plus the thrust rows' (the others are linear).
-        rows_hessian = ca.hessian(ca.dot(lam, g_rows), self.x)[0]
+        # The Hessian of the SQPs: the cost's plus the thrust rows' curvature (convex; the multipliers clipped
+        # at 0), without the roll rows' (concave): positive definite, every QP convex.
+        lam_thrust = ca.fmax(ca.reshape(lam, ROWS, P)[ROWS - 1, :], 0)
+        rows_hessian = ca.hessian(ca.dot(ca.vec(lam_thrust), ca.vec(norm)), self.x)[0]
         hess = ca.SX(cost_hessian) + rows_hessian
         jac = ca.jacobian(g_rows, self.x)
         grad = ca.jacobian(cost, self.x).T

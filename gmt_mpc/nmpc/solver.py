@@ -3,12 +3,12 @@
 Names (``nmpc.solver``):
 
 * ``"ipopt"``: CasADi's interface to IPOPT, exact Hessian;
-* ``"sqpmethod:<qp>"``: CasADi's SQP with the Lagrangian's exact Hessian (:attr:`FovOCP.hess_lag`), its QP
+* ``"sqpmethod:<qp>"``: CasADi's SQP with the Hessian of :attr:`FovOCP.hess_lag`, its QP
   subproblems solved by the CasADi ``conic`` plugin ``<qp>``. ``<qp>`` is a plugin name (``qrqp``,
   ``osqp``...) or a QP-backend name of :mod:`gmt_mpc.qp.registry` that has one (``osqp``, ``daqp``,
   ``casadi:<plugin>``, ``qpsolvers:<solver>`` where CasADi has a plugin of that name), so that swapping
   QP backends applies to the SQP too;
-* ``"sqp-rti:<qp>"``: the real-time iteration (acados' ``SQP_RTI``): one exact-Hessian SQP step per guidance
+* ``"sqp-rti:<qp>"``: the real-time iteration (acados' ``SQP_RTI``): one SQP step per guidance
   step from the shifted previous plan, its QP solved by the conic plugin ``<qp>`` (:class:`RealTimeIteration`);
 * ``"fatrop"``: offered only where its plugin loads and solves a probe (:func:`check`).
 
@@ -174,14 +174,14 @@ class Move:
 
 
 class RealTimeIteration:
-    """One exact-Hessian SQP step per call (acados' ``SQP_RTI``), with :func:`casadi.nlpsol`'s call signature.
+    """One SQP step per call (acados' ``SQP_RTI``), with :func:`casadi.nlpsol`'s call signature.
 
     The QP at the start ``x0`` and multipliers ``lam_g0`` (:attr:`FovOCP.qp_data`): the cost and every row but
-    the thrust rows exactly (quadratic and linear in the lifted variables), the thrust rows linearised at
-    ``x0``, the Hessian the Lagrangian's (exact; positive definite). The tangent plane of the thrust ball lets
-    a step overshoot ``|w| <= f_max``; such rows are pulled back radially onto the ball, which keeps them
-    in the tilt cone (a cone is closed under scaling) and above ``f_min`` (the cone's ``w_z / |w|`` is at
-    least ``cos`` of the largest tilt).
+    the roll and thrust rows exactly (quadratic and linear in the lifted variables), those linearised at
+    ``x0``, the Hessian the cost's plus the thrust rows' curvature (positive definite). The tangent plane of
+    the thrust ball lets a step overshoot ``|w| <= f_max``; such rows are pulled back radially onto the
+    ball, which keeps the tilt rows (homogeneous in ``w``) and ``w_z >= f_min`` (``w_z / |w|`` is at least
+    the cosines of the tilt limits).
     Its sparsity is fixed, so the conic plugin is built once. Started from the shifted previous plan, the
     iteration's error along a trajectory is the step it takes (``stats()["step_norm"]``): it is zero at the
     NLP's solution, and one step is the solution itself whenever the nonlinear rows are inactive.
@@ -312,7 +312,7 @@ class NMPCSolver:
 
 def _options(ocp: FovOCP, nlp: str, qp: str | None, settings: Mapping[str, Any], deadline_s: float, max_iter: int,
              tol: float) -> dict[str, Any]:
-    """The nlpsol options of a name: quiet defaults, the exact Hessian for the SQP, IPOPT stopped at
+    """The nlpsol options of a name: quiet defaults, :attr:`FovOCP.hess_lag` for the SQP, IPOPT stopped at
     the deadline, then ``settings``."""
     opts = _base_options(nlp, qp, max_iter, tol)
     if nlp == "sqpmethod":
