@@ -10,8 +10,8 @@ preferred height as time-varying parameters; the same exact zero-order-hold upda
 model's symbols (not from our condensed matrices); the cost as do-mpc's stage term ``l(x_k, u_k)`` on the
 *next* state (so that it weighs ``x_1 ... x_P`` as ours does, with no terminal term); the footprint as
 do-mpc soft nonlinear constraints (a slack per stage and row, linear penalty ``penalty_term_cons`` = our
-``rho``), also on the next state; the tilt cone and the thrust ball as hard nonlinear constraints, ``w_z >=
-f_min`` as a bound. Ours shares one slack between the two sides of each axis and adds ``1e-4 s^2 / 2``:
+``rho``), also on the next state; the tilt and thrust limits as hard nonlinear constraints, ``w_z >= f_min``
+as a bound. Ours shares one slack between the two sides of each axis and adds ``1e-4 s^2 / 2``:
 the two agree whenever the footprint has room (``h tan(fov/2) > margin``), as on every state here. do-mpc
 solves with IPOPT (MUMPS) at the same tolerance as ours.
 
@@ -93,7 +93,8 @@ def dompc_controller(ocp: FovOCP, sc: object, tol: float) -> object:
     w = model.u["w"]
     t_phi, t_theta = math.tan(lim.phi_max), math.tan(lim.theta_max)
     for name, expr in (("px", w[0] - t_theta * w[2]), ("mx", -w[0] - t_theta * w[2]),
-                       ("py", w[1] - t_phi * w[2]), ("my", -w[1] - t_phi * w[2]),
+                       ("py", w[1] - t_phi * ca.sqrt(w[0] ** 2 + w[2] ** 2)),
+                       ("my", -w[1] - t_phi * ca.sqrt(w[0] ** 2 + w[2] ** 2)),
                        ("thrust", ca.sqrt(ca.sumsqr(w)) - lim.f_max)):
         mpc.set_nl_cons(name, expr, ub=0.0)
     lo, hi = lim.thrust_box()
