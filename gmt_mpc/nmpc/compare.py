@@ -133,7 +133,9 @@ def figure(rows: Sequence[dict[str, Any]], ideal: Sequence[dict[str, Any]] = ())
     ok = [r for r in rows if not r.get("error")]
     series = [(name, name, ok) for name in THREE]
     if ideal:
-        series.append(("nmpc-fov", "nmpc-fov, no deadline", [r for r in ideal if not r.get("error")]))
+        sel = [r for r in ideal if not r.get("error")]
+        runs = sum(r["set"] == "stress" for r in sel)
+        series.append(("nmpc-fov", f"nmpc-fov, no deadline ({runs} stress runs)", sel))
     fig = Figure(figsize=(11, 3.8), layout="constrained")
     left, right = fig.subplots(1, 2)
     width = 0.8 / len(series)
