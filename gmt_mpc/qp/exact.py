@@ -68,7 +68,7 @@ CACHE_BYTES = 64 * 2**20
 
 
 _F64 = np.dtype(np.float64)
-#: A region that holds at ``x``, with ``y = maps @ x`` as an array and as a list.
+#: A region that holds at ``x``, with its ``y = maps @ x``.
 _Found = tuple["_Region", np.ndarray]
 #: The region test: ``(maps, x, meta, tol, y) -> holds`` (:func:`gmt_mpc.qp._regions.evaluate`).
 _Kernel = Callable[[np.ndarray, np.ndarray, np.ndarray, float, np.ndarray], bool]
