@@ -127,9 +127,11 @@ def measure(P: int, N: int, steps: int, repeat: int, daqp: object) -> None:
     print(f"P={P} N={N}: {n} instances, {active.mean():.0%} with an active bound, {(~ok).mean():.0%} "
           f"softened; {repeat} passes")
     base = np.median(rows["daqp"][mask]) if "daqp" in rows else None
+    warm = np.median(rows["daqp Model warm"][mask]) if "daqp Model warm" in rows else None
     for name, t in rows.items():
         t_ok = t[mask]
         ratio = f"{np.median(t_ok) / base:5.2f}x daqp's time" if base else ""
+        ratio += f", {np.median(t_ok) / warm:5.2f}x daqp.Model's" if warm else ""
         print(f"{'':7s} {name:16s} {np.median(t_ok):10.2f} {np.percentile(t_ok, 99):9.2f}  {ratio}")
     if (~ok).any():
         t = rows["exact"][~mask]
@@ -156,7 +158,7 @@ def main() -> None:
     except ImportError:
         daqp = None
         print("daqp is not installed (pip install daqp): exact alone")
-    print(f"{'P,N':7s} {'method':16s} {'median us':>10s} {'p99 us':>9s}  vs daqp (median)")
+    print(f"{'P,N':7s} {'method':16s} {'median us':>10s} {'p99 us':>9s}  vs daqp.solve, vs daqp.Model warm (medians)")
     for P, N in SIZES:
         measure(P, N, args.steps, args.repeat, daqp)
 

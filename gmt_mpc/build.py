@@ -90,13 +90,13 @@ def check(scenario: Scenario) -> Scenario:
         check_solver(scenario.translational.qp_solver)
     except GmtMpcError as exc:
         raise ConfigError(f"translational.qp_solver: {exc}") from None
-    if "nmpc-fov" in scenario.vehicles:
-        from .nmpc.solver import check as check_nmpc
+    from .nmpc.solver import check as check_nmpc
+    from .nmpc.solver import parse as parse_nmpc
 
-        try:
-            check_nmpc(scenario.nmpc.solver)
-        except GmtMpcError as exc:
-            raise ConfigError(str(exc)) from None
+    try:  # the name always; whether its plugins load here only when the vehicle flies
+        (check_nmpc if "nmpc-fov" in scenario.vehicles else parse_nmpc)(scenario.nmpc.solver)
+    except GmtMpcError as exc:
+        raise ConfigError(str(exc)) from None
     tr, q = scenario.translational, scenario.quadrotor
     hover = q.m * q.g / (4.0 * q.k1)
     lo, hi = tr.collective_range

@@ -10,6 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+import gmt_mpc as g
 from gmt_mpc.nmpc import Outcome
 from gmt_mpc.nmpc import solver as nsolver
 from gmt_mpc.nmpc.ocp import FovOCP, InputLimits, acceleration
@@ -151,3 +152,21 @@ def test_the_real_time_iteration_converges_to_the_full_solve_along_a_trajectory(
     assert 1e-4 < max(errors) < 0.1  # off where a linearisation is inexact (the cold first steps)
     assert max(errors[-10:]) < 1e-6
     assert max(steps[-10:]) < 2e-2 < 1.0 < max(steps[:5])
+
+
+@pytest.mark.parametrize(("name", "match"), [("sqpmethod:superscs", "never return"), ("sqp-rti:hpipm", "stage"),
+                                             ("sqpmethod:hpipm", "stage")])
+def test_unsuitable_qp_plugins_are_refused_by_name(name, match):
+    """Found by a review: sqpmethod with superscs never returned (and ignored SIGTERM); hpipm failed with
+    CasADi's internal assertion."""
+    from gmt_mpc.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=match):
+        g.load_scenario("paper-nominal", [f"nmpc.solver={name}", 'vehicles=["proposed", "nmpc-fov"]'])
+
+
+def test_a_misspelt_nmpc_solver_is_refused_even_when_no_nmpc_vehicle_flies():
+    from gmt_mpc.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=r"nmpc.solver \('nosuch'\)"):
+        g.load_scenario("paper-nominal", ["nmpc.solver=nosuch"])

@@ -50,6 +50,12 @@ WITH_QP = ("sqpmethod", "sqp-rti")
 QP_OPTIONS: dict[str, dict[str, Any]] = {"qpoases": {"initialStatusBounds": "inactive"}}
 #: QP-backend families of gmt_mpc.qp whose solver CasADi also has as a conic plugin of the same name.
 _SAME_NAME = ("osqp", "daqp")
+#: Conic plugins refused as an NLP solver's QP, with the reason (found by a review of this OCP).
+UNSUITABLE: dict[tuple[str, str], str] = {
+    ("sqpmethod", "superscs"): "its QPs from sqpmethod never return here (a run that ignores Ctrl-C and SIGTERM)",
+    ("sqpmethod", "hpipm"): "it needs the OCP's stage structure, which this formulation does not give",
+    ("sqp-rti", "hpipm"): "it needs the OCP's stage structure, which this formulation does not give",
+}
 
 
 def qp_plugin(name: str) -> str:
@@ -74,7 +80,10 @@ def parse(solver: str) -> tuple[str, str | None]:
     if nlp not in NLP_SOLVERS or (nlp in WITH_QP) != bool(qp):
         raise UnknownNameError(f"nmpc.solver ({solver!r}) must be 'ipopt', 'fatrop', 'sqpmethod:<qp>' or "
                                f"'sqp-rti:<qp>' with <qp> a CasADi conic plugin ({', '.join(casadi_backend.PLUGINS)})")
-    return nlp, qp_plugin(qp) if qp else None
+    plugin = qp_plugin(qp) if qp else None
+    if plugin is not None and (nlp, plugin) in UNSUITABLE:
+        raise UnknownNameError(f"nmpc.solver ({solver!r}) cannot use {plugin!r}: {UNSUITABLE[nlp, plugin]}")
+    return nlp, plugin
 
 
 def check(solver: str) -> None:
