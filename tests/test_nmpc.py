@@ -200,7 +200,7 @@ def test_the_ocp_follows_the_scenario():
     ('nmpc.solver="sqpmethod:exact"', ["'exact'", "no CasADi conic plugin"]),
     ('nmpc.solver="sqpmethod:cplex"', ["'cplex'", "conic plugin"]),
     ("nmpc.R=0", ["nmpc.R", "> 0"]),
-    ('nmpc.solver="sqpmethod:hpipm"', ["'sqpmethod:hpipm'", "could not be built"]),  # it needs stage structure
+    ('nmpc.solver="sqpmethod:hpipm"', ["'sqpmethod:hpipm'", "cannot use 'hpipm'", "stage structure"]),
     ('nmpc.settings={nonsense=1}', ["could not be built", "nonsense"]),
     ('nmpc.solver="sqp-rti"', ["nmpc.solver", "'sqp-rti'", "sqp-rti:<qp>"]),
     ('nmpc.solver="sqp-rti:exact"', ["'exact'", "no CasADi conic plugin"]),
