@@ -144,8 +144,10 @@ def _run(args: argparse.Namespace) -> int:
     scenario = _load(args)
     choose_engine(scenario, args.engine)  # before the folder is made
     if scenario.rates.steps_per_guidance % log_stride(scenario, args.log_rate):  # the CSV needs each guidance step
+        spg = scenario.rates.steps_per_guidance
+        rates = ", ".join(f"{scenario.rates.control_hz / k:g}" for k in range(1, spg + 1) if spg % k == 0)
         raise ParameterError(f"log_rate_hz ({args.log_rate}) must be a multiple of rates.guidance_hz "
-                             f"({scenario.rates.guidance_hz})")
+                             f"({scenario.rates.guidance_hz}) that divides rates.control_hz: one of {rates} Hz")
     with run_folder(args.out, scenario, args.force) as held:  # claimed and checked before simulating
         folder = held.path
         if held.note and not args.quiet:

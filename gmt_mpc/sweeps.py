@@ -248,11 +248,15 @@ def _grid(grid: Any) -> dict[str, list[Any]]:
             if not values:
                 raise ConfigError(f"grid {key} has no values")
             out[key] = list(values)
-        return out
-    if not isinstance(grid, Sequence) or not all(isinstance(g, str) for g in grid):
+    elif not isinstance(grid, Sequence) or not all(isinstance(g, str) for g in grid):
         raise ParameterTypeError(f"grid ({grid!r}) must be a mapping {{key: [values]}} or a list of "
                                  "'KEY=V1,V2,...' strings")
-    return parse_grid(list(grid))
+    else:
+        out = parse_grid(list(grid))
+    for key, values in out.items():  # as the seeds: a repeated point would run twice and count twice
+        if len({repr(v) for v in values}) != len(values):
+            raise ConfigError(f"grid {key} ({values!r}) has a repeat")
+    return out
 
 
 #: The keys of a sweep file's ``[sweep]`` table, and what each holds.

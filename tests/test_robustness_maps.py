@@ -238,3 +238,14 @@ def test_a_third_vehicle_gets_its_panel_and_its_difference():
     assert len(titles) == 5 and titles[2].endswith("(fixed altitude, eq. 29)")  # the baseline after the others
     assert titles[3:] == ["difference: nmpc-fov - fixed-altitude", "difference: proposed - fixed-altitude"]
     plt.close(fig)
+
+
+def test_a_repeated_grid_value_is_refused_from_the_cli_and_from_a_mapping():
+    """Found by a review: a repeated grid value ran the same point twice (repeated seeds were refused)."""
+    from gmt_mpc.errors import ConfigError
+    from gmt_mpc.sweeps import _grid
+
+    for grid in (["translational.R=1,1"], {"translational.R": [1.0, 1.0]}):
+        with pytest.raises(ConfigError, match=r"translational.R .* has a repeat"):
+            _grid(grid)
+    assert _grid({"translational.R": [1.0, 2.0]}) == {"translational.R": [1.0, 2.0]}

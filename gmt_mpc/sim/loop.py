@@ -161,8 +161,9 @@ def log_stride(scenario: Scenario, log_rate_hz: float | None) -> int:
     rate = v_.positive("log_rate_hz", log_rate_hz)
     ratio = scenario.rates.control_hz / rate
     if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+        examples = ", ".join(f"{scenario.rates.control_hz / k:g}" for k in (1, 2, 4, 5, 10))
         raise ParameterError(f"log_rate_hz ({log_rate_hz}) must be rates.control_hz ({scenario.rates.control_hz}) "
-                             "divided by a whole number")
+                             f"divided by a whole number (e.g. {examples} Hz)")
     return round(ratio)
 
 
