@@ -349,13 +349,7 @@ class ExactSolver:
         """:meth:`solve` for a float64 array made by the caller (the hot path of
         :meth:`~gmt_mpc.mpc.LinearMPC.solve_constrained`), checked only when the previous call's set does
         not hold at it (a NaN, an infinity or a wrong length never does: the compiled test refuses them)."""
-        reg = self._last
-        if reg is not None:
-            y = np.empty(reg.size)
-            if self._test(reg.maps, x, self._meta, TOL, y):
-                self.hits += 1
-                return self._from_region(reg, y, x)
-        return self._solve(self._parameter(x))
+        return self._solve(x, checked=False)
 
     def solve_u(self, x: np.ndarray) -> np.ndarray:
         """Only the optimal input sequence for parameter ``x`` (no record on the previous call's set)."""
@@ -535,14 +529,21 @@ class ExactSolver:
         lam[rows] = lam_s[:, 0]
         feasible = found_set is not None and kkt_holds(data, self.kept, u, lam)
         if found_set is not None and not feasible and rows_hold(data, self.kept, u):
-            u, lam_k, ok = primal_active_set(data.H, data.f, data.A[self.kept], data.b[self.kept], u)
-            lam[:] = 0.0
-            lam[self.kept] = lam_k
-            active, feasible = tuple(int(r) for r in self.kept[lam_k > 0]), True
-            ok = ok and kkt_holds(data, self.kept, u, lam)  # checked, as every answer called optimal
+            u, lam, ok, active = self._finish(data, u)
+            feasible = True
         if not feasible:  # a kept row that the answer breaks: the soft phase finds the least violation
             u, lam, ok, active, feasible = self._soften(data, x)
         return u, lam, active, feasible, ok, data
+
+    def _finish(self, data: QPData, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool, tuple[int, ...]]:
+        """The optimum from an input ``u`` that meets the kept rows (a primal active set): ``(u, multipliers
+        of every row, ok, active rows)``, ``ok`` only if it converged and meets the KKT conditions (as every
+        answer called optimal)."""
+        kept = self.kept
+        u, lam_k, ok = primal_active_set(data.H, data.f, data.A[kept], data.b[kept], u)
+        lam = np.zeros(data.A.shape[0])
+        lam[kept] = lam_k
+        return u, lam, ok and kkt_holds(data, kept, u, lam), tuple(int(r) for r in kept[lam_k > 0])
 
     def _overflow(self) -> QPResult:
         """The record of a parameter so large that the QP's data overflow: failed, with NaN inputs."""
@@ -609,12 +610,8 @@ class ExactSolver:
         if u is None:  # HiGHS failed (e.g. bounds ~1e20 it cannot scale): the unconstrained optimum
             return np.linalg.solve(data.H, -data.f), lam, False, (), False
         u = self._clip(np.ldexp(u, k), x)  # the LP meets the hard bounds to its tolerance only
-        kept = self.kept
-        if rows_hold(data, kept, u):
-            u, lam_k, ok = primal_active_set(data.H, data.f, data.A[kept], data.b[kept], u)
-            lam[kept] = lam_k
-            ok = ok and kkt_holds(data, kept, u, lam)  # checked, as every answer called optimal
-            return u, lam, ok, tuple(int(r) for r in kept[lam_k > 0]), True
+        if rows_hold(data, self.kept, u):
+            return (*self._finish(data, u), True)
         violation = np.maximum(a_s @ u - b_s, 0.0)
         v_star = float(violation.sum())
         # the cuts hold to TOL relative to their right-hand sides V* + sum(b_S): the same scale here
