@@ -96,7 +96,7 @@ class LinearMPC:
         self._pos = np.arange(self.P) * model.nx + POSITION  # rows of Y that are positions
         self._qps: dict[Layout, ParametricQP] = {}
         self._loops: dict[tuple, ConstrainedMPC] = {}
-        self._answers: dict[tuple, Any] = {}  # (bound types, solver) -> (which are given, the answer)
+        self._answers: dict[tuple, _Hot] = {}  # (bound types, solver) -> the hot path's answer
 
     # -- closed form --------------------------------------------------------------------------------
     def solve(self, e: object) -> np.ndarray:
@@ -180,30 +180,41 @@ class LinearMPC:
             ``mpc.constrained(layout, solver).backend.solve(x)``. This method never raises on an
             infeasible problem.
         """
-        # The hot path: e a float64 array of shape (3,), the bounds Python floats or None (a key met
-        # before), all finite and u_min <= u_max (else the general path validates and says what is wrong).
-        if type(e) is np.ndarray and e.dtype is _F64 and e.shape == (3,) and type(solver) is str:
-            known = self._answers.get((type(lower), type(upper), type(u_min), type(u_max), solver))
-            if known is not None:
-                given, answer = known
-                values = [*e.tolist(), *compress((lower, upper, u_min, u_max), given)]
-                total = sum(values)
-                if total - total == 0.0 and (u_min is None or u_max is None or u_min <= u_max):  # type: ignore[operator]
-                    return answer(np.array(values))
+        # The hot path, for bounds that are Python floats or None (a key met before). When they are the
+        # last ones checked, the exact solver's previous set is tested at e as it is; else (or on a miss)
+        # e a float64 array of shape (3,), everything finite and u_min <= u_max make the parameter here.
+        # Anything else goes to the general path, which validates and says what is wrong.
+        if type(e) is np.ndarray and type(solver) is str:
+            hot = self._answers.get((type(lower), type(upper), type(u_min), type(u_max), solver))
+            if hot is not None:
+                bounds = (lower, upper, u_min, u_max)
+                if hot.last is not None and bounds == hot.bounds:  # floats or None: NaN is never equal
+                    try:  # a NaN, an infinity or a wrong length is never a hit
+                        found = hot.last(e, hot.tail)
+                    except TypeError:  # not a float64 vector: the compiled test has no signature for it
+                        found = None
+                    if found is not None:
+                        return found
+                if e.dtype is _F64 and e.shape == (3,):
+                    values = [*e.tolist(), *compress(bounds, hot.given)]
+                    total = sum(values)
+                    if total - total == 0.0 and (u_min is None or u_max is None or u_min <= u_max):  # type: ignore[operator]
+                        x = np.array(values)
+                        hot.bounds, hot.tail = bounds, x[3:]  # checked: the next call with them skips this
+                        return hot.answer(x)
         layout, x = self._parameter(e, lower, upper, u_min, u_max)
         key = (type(lower), type(upper), type(u_min), type(u_max), solver)
         if type(solver) is str and set(key[:4]) <= _SCALAR and key not in self._answers:  # for the next call
-            given = tuple(k is float for k in key[:4])
-            self._answers[key] = (given, self._answer(_layout(*map(int, given)), solver))
+            self._answers[key] = self._hot(tuple(k is float for k in key[:4]), solver)
         return self.constrained(layout, solver).policy.answer(x)
 
-    def _answer(self, layout: Layout, solver: str) -> Callable[[np.ndarray], QPResult]:
-        """The call that answers a parameter formed by the hot path: the exact solver's own when nothing can
-        replace its answer, else the fallback policy's."""
-        policy = self.constrained(layout, solver).policy
+    def _hot(self, given: tuple[bool, ...], solver: str) -> _Hot:
+        """The hot path's calls for bounds of the types ``given`` (float or None): the exact solver's own
+        when nothing can replace its answer, else the fallback policy's."""
+        policy = self.constrained(_layout(*map(int, given)), solver).policy
         if policy.answer == policy.backend.solve and isinstance(policy.backend, ExactSolver):
-            return policy.backend.solve_array
-        return policy.answer
+            return _Hot(given, policy.backend.solve_array, policy.backend.solve_last)
+        return _Hot(given, policy.answer, None)
 
     def solve_with_fallback(self, e: object, lower: object = None, upper: object = None, u_min: object = None,
                             u_max: object = None, solver: str = "exact", rule: str = "horizon") -> QPResult:
@@ -298,6 +309,24 @@ def _layout(*sizes: int) -> Layout:
 
 _F64 = np.dtype(np.float64)
 _SCALAR = frozenset({float, type(None)})
+
+
+class _Hot:
+    """The hot path of :meth:`LinearMPC.solve_constrained` for one type of each bound and one solver.
+
+    ``answer(x)`` answers a parameter ``x = [e, values of the given bounds]`` formed and checked there;
+    ``last(e, tail)``, the exact solver's :meth:`~gmt_mpc.qp.ExactSolver.solve_last` (None for other
+    backends), answers without forming ``x`` when the previous call's set holds, with ``tail`` the values
+    of ``bounds``, the last bounds checked.
+    """
+
+    __slots__ = ("answer", "bounds", "given", "last", "tail")
+
+    def __init__(self, given: tuple[bool, ...], answer: Callable[[np.ndarray], QPResult],
+                 last: Callable[[np.ndarray, np.ndarray], QPResult | None] | None) -> None:
+        self.given, self.answer, self.last = given, answer, last
+        self.bounds: tuple[float | None, ...] | None = None
+        self.tail = np.empty(0)
 
 
 def _bound(name: str, value: object, size: int) -> np.ndarray:

@@ -2,7 +2,8 @@
 
 The reference below is written from the rule's statement (ExactSolver's docstring), with NumPy's own
 product and clip: y = maps @ x; a hit when y is finite and every check is >= 0 or >= -TOL times the size
-of its terms; on a hit, u is clipped into the lower then the upper bound rows.
+of its terms; on a hit, u is clipped into the lower then the upper bound rows. The kernel takes x in two
+pieces, x = [head, tail] (the MPC's error state and its bounds): any split gives the same bits.
 """
 
 from __future__ import annotations
@@ -14,6 +15,8 @@ from hypothesis import strategies as st
 
 from gmt_mpc.qp.exact import region_kernel
 from gmt_mpc.qp.kernels import TOL
+
+WHOLE = np.empty(0)
 
 
 def reference(maps: np.ndarray, x: np.ndarray, meta: np.ndarray, tol: float) -> tuple[np.ndarray, bool]:
@@ -43,15 +46,21 @@ def regions(draw):
     maps = rng.normal(size=(m, p)) * 10.0 ** rng.integers(-3, 4, size=(m, 1))
     x = rng.normal(size=p) * 10.0 ** draw(st.integers(-6, 6))
     meta = np.array([nc, nc, nc + n, nc + n if lo else -1, nc + n + n * lo if hi else -1], dtype=np.int64)
-    return maps, x, meta
+    return maps, x, meta, draw(st.integers(0, p))
 
 
 @settings(max_examples=300, deadline=None)
 @given(regions())
 def test_the_compiled_test_agrees_with_numpy(region):
-    maps, x, meta = region
+    maps, x, meta, split = region
     y = np.empty(maps.shape[0])
-    holds = region_kernel()[0](maps, x, meta, TOL, y)
+    holds = region_kernel()[0](maps, x, WHOLE, meta, TOL, y)
+    # x in two pieces (the head a strided, read-only copy, as a caller's state may be): the same bits
+    head = np.repeat(x[:split], 2)[::2]
+    head.flags.writeable = False
+    y_split = np.empty(maps.shape[0])
+    assert region_kernel()[0](maps, head, x[split:].copy(), meta, TOL, y_split) == holds
+    np.testing.assert_array_equal(y_split, y)
     ref, ref_holds = reference(maps, x, meta, TOL)
     scale = np.abs(maps) @ np.abs(x)  # the size of each entry's terms: its rounding is a few ulps of it
     if holds == ref_holds:
@@ -72,7 +81,7 @@ def test_a_check_within_the_relative_tolerance_holds(x, holds):
     meta = np.array([1, 1, 2, -1, -1], dtype=np.int64)
     x = np.array(x)
     y = np.empty(2)
-    assert region_kernel()[0](maps, x, meta, TOL, y) is holds
+    assert region_kernel()[0](maps, x, WHOLE, meta, TOL, y) is holds
     np.testing.assert_array_equal(y, maps @ x)
 
 
@@ -81,14 +90,25 @@ def test_the_size_of_a_check_counts_every_term():
     holds. Its first term alone (0) or the size of the signed products would make it fail."""
     maps = np.array([[0.0, 1.0, -1.0], [1.0, 0.0, 0.0]])
     y = np.empty(2)
-    assert region_kernel()[0](maps, np.array([5.0, 1.0, 1.0 + 1e-12]), np.array([1, 1, 2, -1, -1]), TOL, y)
+    assert region_kernel()[0](maps, np.array([5.0, 1.0, 1.0 + 1e-12]), WHOLE, np.array([1, 1, 2, -1, -1]), TOL, y)
 
 
 def test_a_parameter_or_output_of_the_wrong_length_is_never_read_past():
     maps = np.ones((3, 4))
     meta = np.array([1, 1, 2, -1, -1], dtype=np.int64)
-    assert not region_kernel()[0](maps, np.ones(3), meta, TOL, np.empty(3))
-    assert not region_kernel()[0](maps, np.ones(4), meta, TOL, np.empty(2))
+    assert not region_kernel()[0](maps, np.ones(3), WHOLE, meta, TOL, np.empty(3))
+    assert not region_kernel()[0](maps, np.ones(4), WHOLE, meta, TOL, np.empty(2))
+    assert not region_kernel()[0](maps, np.ones(2), np.ones(1), meta, TOL, np.empty(3))  # the pieces' sum
+    assert not region_kernel()[0](maps, np.ones(2), np.ones(3), meta, TOL, np.empty(3))
+
+
+def test_only_float64_vectors_are_taken():
+    """The signatures are given: another dtype or a matrix is a TypeError (the MPC's hot path then takes
+    the general one), never a compilation inside a timed call."""
+    maps, meta, y = np.ones((3, 4)), np.array([1, 1, 2, -1, -1], dtype=np.int64), np.empty(3)
+    for head in (np.ones(2, dtype=np.int64), np.ones(2, dtype=np.float32), np.ones((2, 1))):
+        with pytest.raises(TypeError, match="No matching definition"):
+            region_kernel()[0](maps, head, np.ones(2), meta, TOL, y)
 
 
 def test_without_a_writable_cache_the_kernels_compile_in_memory(monkeypatch):
@@ -111,11 +131,11 @@ def test_without_a_writable_cache_the_kernels_compile_in_memory(monkeypatch):
 def test_an_overflow_is_not_a_hit_and_u_is_clipped_lower_then_upper():
     kernel = region_kernel()[0]
     y = np.empty(2)
-    assert not kernel(np.array([[1.0], [1e308]]), np.array([1e10]), np.array([1, 1, 2, -1, -1]), TOL, y)
+    assert not kernel(np.array([[1.0], [1e308]]), np.array([1e10]), WHOLE, np.array([1, 1, 2, -1, -1]), TOL, y)
     # u = 5 with lower bound 7 and upper bound 6 (crossed): the upper bound, applied last, wins
     maps = np.array([[5.0], [7.0], [6.0]])
     y = np.empty(3)
-    assert kernel(maps, np.array([1.0]), np.array([0, 0, 1, 1, 2]), TOL, y)
+    assert kernel(maps, np.array([1.0]), WHOLE, np.array([0, 0, 1, 1, 2]), TOL, y)
     assert y[0] == 6.0
 
 

@@ -71,7 +71,9 @@ _F64 = np.dtype(np.float64)
 #: A region that holds at ``x``, with its ``y = maps @ x``.
 _Found = tuple["_Region", np.ndarray]
 #: The region test: ``(maps, x, meta, tol, y) -> holds`` (:func:`gmt_mpc.qp._regions.evaluate`).
-_Kernel = Callable[[np.ndarray, np.ndarray, np.ndarray, float, np.ndarray], bool]
+_Kernel = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float, np.ndarray], bool]
+#: The empty tail of a parameter passed whole (see :func:`gmt_mpc.qp._regions.evaluate`).
+_WHOLE = np.empty(0)
 #: The fields of a region's record that are the same for every call (see ``ExactSolver._from_region``).
 _RECORD = {"status": QPStatus.OPTIMAL, "slack": 0.0, "solver": "exact", "iterations": None, "message": "region",
            "max_violation": None, "primal_residual": None, "kkt_residual": None, "validated": None}
@@ -90,7 +92,7 @@ def region_kernel() -> tuple[_Kernel, Callable[[np.ndarray, int, int, float], in
     from ._regions import evaluate, walk_step
 
     y = np.empty(2)
-    evaluate(np.eye(2), np.ones(2), np.array([1, 1, 2, -1, -1]), TOL, y)
+    evaluate(np.eye(2), np.ones(2), _WHOLE, np.array([1, 1, 2, -1, -1]), TOL, y)
     walk_step(y, 1, 2, -TOL)
     return evaluate, walk_step
 
@@ -185,6 +187,7 @@ class ExactSolver:
         full_hi = self._upper_vars.tolist() == list(range(n))
         self._indexed_clip = not ((full_lo or not self._lower_vars.size) and (full_hi or not self._upper_vars.size))
         self._has_dropped = bool(self.dropped.size)
+        self._clipped = not (self._indexed_clip or self._has_dropped)
         self._dropped_map = -qp.B_q[self.dropped]  # A_j = 0, so A_j u - b_j = -B_q,j x
         tail = [np.zeros((0, qp.B_q.shape[1]))]
         if full_lo:
@@ -202,6 +205,7 @@ class ExactSolver:
         self._regions: dict[tuple[int, ...], _Region | None] = {}
         self._bytes = 0
         self._last: _Region | None = None
+        self._missed = _WHOLE  # the y of the last failed test of the previous call's set (solve_last)
         self._recent: list[_Region | None] = [None]  # the regions found last by shifts and walks, latest first
         self.hits = self.shifts = self.walks = self.recalls = self.robust = 0
         if self.method == "regions":
@@ -316,21 +320,26 @@ class ExactSolver:
                     return other, y
         return None
 
-    def _from_region(self, reg: _Region, y: np.ndarray, x: np.ndarray) -> QPResult:
-        """The record of a region's answer ``y`` (tested and clipped by :meth:`_evaluate`), with no copies:
-        ``u`` and the multipliers are views of ``y``.
+    def _from_region(self, reg: _Region, y: np.ndarray, x: np.ndarray, tail: np.ndarray = _WHOLE) -> QPResult:
+        """The record of a region's answer ``y`` (tested and clipped by :meth:`_evaluate`) at the parameter
+        ``[x, tail]``, with no copies: ``u`` and the multipliers are views of ``y``.
 
         An active hard bound holds exactly by construction, and ``u`` is clipped into the others (its
         rounding may cross one by an ulp).
         """
-        u = self._region_u(y, x)
         # The record without the frozen dataclass's __init__ (which sets each of its 13 fields through
         # object.__setattr__): the same fields, filled in place from the region's own. This is the hot path.
         r = object.__new__(QPResult)
         d = r.__dict__
         d.update(reg.record)
-        d["u"] = u
+        d["u"] = u = y[self._u]
         d["multipliers"] = y[self._lam]
+        if self._clipped:  # every bound applied by the compiled test, no dropped row: the common case
+            return r
+        if tail.size:
+            x = np.concatenate((x, tail))
+        if self._indexed_clip:
+            self._clip(u, x)
         if self._has_dropped:  # the same product as the robust path's, so that both say the same
             worst_dropped = float(self._dropped_map.dot(x).max())
             if worst_dropped > 0.0:
@@ -350,6 +359,20 @@ class ExactSolver:
         :meth:`~gmt_mpc.mpc.LinearMPC.solve_constrained`), checked only when the previous call's set does
         not hold at it (a NaN, an infinity or a wrong length never does: the compiled test refuses them)."""
         return self._solve(x, checked=False)
+
+    def solve_last(self, head: np.ndarray, tail: np.ndarray = _WHOLE) -> QPResult | None:
+        """:meth:`solve`'s answer at ``x = [head, tail]`` when the previous call's set holds there, else
+        None (and no other path is tried). The MPC's hot path: ``head`` is its error state as given (any
+        float64 vector), ``tail`` its bounds' values, a contiguous array made once. A NaN, an infinity or
+        a wrong length never holds (the compiled test refuses them), so nothing is checked here."""
+        reg = self._last
+        if reg is None:
+            return None
+        self._missed = y = np.empty(reg.size)  # on a miss, _solve's walk starts from it
+        if self._test(reg.maps, head, tail, self._meta, TOL, y):
+            self.hits += 1
+            return self._from_region(reg, y, head, tail)
+        return None
 
     def solve_u(self, x: np.ndarray) -> np.ndarray:
         """Only the optimal input sequence for parameter ``x`` (no record on the previous call's set)."""
@@ -382,7 +405,7 @@ class ExactSolver:
         ``y``, are >= 0 or within ``TOL`` of the size of their terms; ``y`` is finite). On a hit ``u`` is
         clipped into the bound vectors. Compiled: :func:`gmt_mpc.qp._regions.evaluate`."""
         y = np.empty(reg.size)
-        return y, self._test(reg.maps, x, self._meta, TOL, y)
+        return y, self._test(reg.maps, x, _WHOLE, self._meta, TOL, y)
 
     # -- nnls -------------------------------------------------------------------------------------------
     def _active_set_nnls(self, data: QPData) -> tuple[int, ...] | None:
@@ -453,11 +476,10 @@ class ExactSolver:
     def _solve(self, x: np.ndarray, checked: bool = True) -> QPResult:
         """:meth:`solve` for a float64 vector of the right length, finite unless not ``checked``."""
         reg = self._last
-        if reg is not None:
-            y = np.empty(reg.size)
-            if self._test(reg.maps, x, self._meta, TOL, y):  # the previous call's set (_evaluate): the hot path
-                self.hits += 1
-                return self._from_region(reg, y, x)
+        hit = self.solve_last(x)  # the previous call's set: the hot path
+        if hit is not None:
+            return hit
+        y = self._missed
         if not checked:
             x = self._parameter(x)
         if reg is not None:
