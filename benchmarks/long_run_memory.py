@@ -1,7 +1,9 @@
 """Peak memory of a long run: paper-nominal for 20,000 s (two vehicles), the full-rate logs streamed to disk
-and the control-rate log kept in memory at ``--log-rate`` (default 1 Hz). Reports the peak RSS of the
-process (the goal: under 300 MB), the files written and the wall time; ``--write-run`` also writes the run's
-results as ``gmt-mpc run --no-plots`` does (timeseries.csv in blocks, timeseries.npz, summary.json). Run:
+(and read back from there: no guidance rows are held in memory) and the control-rate log kept in memory at
+``--log-rate`` (default 1 Hz). Reports the peak RSS of the process (the goal: under 300 MB) after each
+phase (imports, the engine's build, the run, its summary), the files written and the wall time;
+``--write-run`` also writes the run's results as ``gmt-mpc run --stream --no-plots`` does (timeseries.csv
+in blocks, from the streamed files; timeseries.npz; summary.json). Run:
 
     python benchmarks/long_run_memory.py [--duration 20000] [--log-rate 1] [--engine auto] [--write-run]
 """
@@ -39,8 +41,9 @@ def main() -> None:
     ap.add_argument("--write-run", action="store_true", help="also write the results (output.write_run)")
     args = ap.parse_args()
     sc = config.load("paper-nominal", [f"duration_s={args.duration}"])
+    imported = _rss_mib()
     if choose_engine(sc, args.engine) == "compiled":
-        compiled.engine(sc)  # built (and compiled) before the measurement starts
+        compiled.engine(sc)  # built (and compiled) before the run
     before = _rss_mib()
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
@@ -50,6 +53,8 @@ def main() -> None:
         sizes = {name: os.path.getsize(path) / 2**20 for name, path in res.streamed.items()}
         rows = {name: np.load(path, mmap_mode="r").shape[0] for name, path in res.streamed.items()}
         simulated_rss = _rss_mib()
+        print(f"peak RSS after the imports {imported:.0f} MiB, the engine's build {before:.0f} MiB, the run and "
+              f"its summary {simulated_rss:.0f} MiB")
         if args.write_run:
             t1 = time.perf_counter()
             write_run(res, Path(tmp), plots=False)
@@ -58,8 +63,8 @@ def main() -> None:
                   f"the simulation {simulated_rss:.0f} MiB, after writing {_rss_mib():.0f} MiB")
     print(f"{sc.name}, {args.duration:.0f} s, {len(sc.vehicles)} vehicles, engine {res.engine}: {wall:.1f} s wall "
           f"(real-time factor {args.duration / wall:,.0f}), complete: {s['complete']}")
-    print(f"peak RSS {_rss_mib():.0f} MiB (before the run: {before:.0f} MiB; goal < 300 MB); "
-          f"in memory: control log at {args.log_rate:g} Hz, guidance log at full rate")
+    print(f"peak RSS {_rss_mib():.0f} MiB = {_rss_mib() * 2**20 / 1e6:.0f} MB (goal < 300 MB); in memory: the "
+          f"control log at {args.log_rate:g} Hz; the guidance log is read from its file")
     for name in sorted(sizes):
         print(f"  streamed {name}.npy: {rows[name]} rows, {sizes[name]:.0f} MiB")
 

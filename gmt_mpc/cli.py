@@ -54,10 +54,12 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--seed", type=int, help="random seed of the sensor errors")
     run.add_argument("--qp-solver", help="QP backend for the altitude constraint (eq. 50)")
     run.add_argument("--log-rate", type=float, metavar="HZ",
-                     help="keep the control-rate log at HZ, a multiple of the guidance rate (default: every step)")
+                     help="keep the control-rate log at HZ, a multiple of the guidance rate (any rate that divides "
+                          "the control rate with --stream; default: every step)")
     run.add_argument("--stream", action="store_true",
                      help="write the full-rate logs to OUT/control.<vehicle>.npy, guidance.<vehicle>.npy as the run "
-                          "goes (memory stays flat with --log-rate; the files are valid after Ctrl-C)")
+                          "goes and read back from there (memory stays flat with --log-rate; the files are valid after "
+                          "Ctrl-C)")
     run.add_argument("--engine", choices=("auto", *ENGINES), default="auto",
                      help="compiled: a guidance period per compiled call (exact QP solver only); python: guidance "
                           "in Python (any backend); stepwise: a slow check; auto (default): the fastest that fits")
@@ -143,11 +145,13 @@ def _run(args: argparse.Namespace) -> int:
 
     scenario = _load(args)
     choose_engine(scenario, args.engine)  # before the folder is made
-    if scenario.rates.steps_per_guidance % log_stride(scenario, args.log_rate):  # the CSV needs each guidance step
+    stride = log_stride(scenario, args.log_rate)
+    if scenario.rates.steps_per_guidance % stride and not args.stream:  # the CSV needs each guidance step's state
         spg = scenario.rates.steps_per_guidance
         rates = ", ".join(f"{scenario.rates.control_hz / k:g}" for k in range(1, spg + 1) if spg % k == 0)
         raise ParameterError(f"log_rate_hz ({args.log_rate}) must be a multiple of rates.guidance_hz "
-                             f"({scenario.rates.guidance_hz}) that divides rates.control_hz: one of {rates} Hz")
+                             f"({scenario.rates.guidance_hz}) that divides rates.control_hz: one of {rates} Hz "
+                             "(any rate with --stream)")
     with run_folder(args.out, scenario, args.force) as held:  # claimed and checked before simulating
         folder = held.path
         if held.note and not args.quiet:

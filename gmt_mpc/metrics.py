@@ -183,11 +183,11 @@ def _versions() -> dict[str, str]:
 @functools.cache
 def backend_version(name: str) -> str:
     """Version of the package behind a QP backend name."""
-    from .qp.qpsolvers_backend import PACKAGES
-
     family, _, solver = name.partition(":")
     pkg = {"exact": "gmt-mpc", "osqp": "osqp", "daqp": "daqp", "casadi": "casadi"}.get(family)
-    if family == "qpsolvers":
+    if family == "qpsolvers":  # imported here only: it loads every qpsolvers backend (about 16 MiB)
+        from .qp.qpsolvers_backend import PACKAGES
+
         pkg = PACKAGES.get(solver, solver)
     try:
         return metadata.version(pkg) if pkg else "unknown"

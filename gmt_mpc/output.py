@@ -17,6 +17,7 @@ import contextlib
 import errno
 import json
 import os
+import re
 import shutil
 import tempfile
 from collections.abc import Callable
@@ -25,7 +26,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pandas as pd
 
 try:
     import fcntl
@@ -251,31 +251,41 @@ def guidance_table(result: SimResult, start: int = 0, stop: int | None = None) -
     n = result.scenario.rates.steps_per_guidance
     idx = np.arange(0, result.steps, n)[start:stop]
     cols = ["t", "target_x", "target_y", "target_z"]
-    parts = [result.exo.t[idx][:, None], result.exo.target_at(idx)[:, [X, Y, Z]]]
-    rows = result.logged(idx)  # the control-rate log may be kept at a lower rate (log_rate_hz)
+    parts = [result.exo.t_at(idx)[:, None], result.exo.target_at(idx)[:, [X, Y, Z]]]
     for name, log in result.vehicles.items():
         cols += [f"{name}.{s}" for s in STATE] + [f"{name}.{c}" for c in GUIDANCE_COLUMNS[1:]]
         cols.append(f"{name}.in_view")
-        state = np.column_stack([log.control_column(s)[rows] for s in STATE])
-        parts += [state, log.guidance[start:start + idx.size, 1:], log.control_column("in_view")[rows][:, None]]
+        # the control-rate log may be kept at a lower rate (log_rate_hz): a streamed run reads its file
+        rows = result.control_at(name, idx)
+        state = rows[:, [CONTROL_COLUMNS.index(s) for s in STATE]]
+        parts += [state, log.guidance_rows(start, start + idx.size)[:, 1:],
+                  rows[:, CONTROL_COLUMNS.index("in_view"), None]]
     return cols, np.hstack(parts)
+
+
+#: A ``nan`` field of a CSV line (written empty, as pandas writes a missing value).
+_NAN_FIELD = re.compile(r"(?<![^,\n])nan(?![^,\n])")
 
 
 def write_csv(result: SimResult, path: Path, block: int | None = None) -> None:
     """``timeseries.csv`` written ``block`` (default :data:`CSV_BLOCK`) guidance steps at a time (memory does
-    not grow with the run); QP outcomes as their status strings. Called through :func:`atomic_write`: whole
-    or not at all."""
+    not grow with the run); numbers as ``%.10g``, NaN as an empty field, QP outcomes as their status
+    strings. Called through :func:`atomic_write`: whole or not at all."""
     block = block or CSV_BLOCK
     steps = -(-result.steps // result.scenario.rates.steps_per_guidance)
-    names = np.array([s.value for s in QPStatus])  # code = index
+    names = [s.value for s in QPStatus]  # code = index
     with open(path, "w", encoding="utf-8", newline="") as fh:
         for start in range(0, max(steps, 1), block):
             cols, table = guidance_table(result, start, min(start + block, steps))
-            frame = pd.DataFrame(table, columns=cols)
-            for col in cols:  # QP outcomes as their status strings, not codes
-                if col.rpartition(".")[2] in STATUS_COLUMN.values():
-                    frame[col] = names[frame[col].to_numpy(dtype=int)]
-            frame.to_csv(fh, index=False, header=start == 0, float_format="%.10g")
+            status = [i for i, col in enumerate(cols) if col.rpartition(".")[2] in STATUS_COLUMN.values()]
+            if start == 0:
+                fh.write(",".join(cols) + "\n")
+            line = ",".join("%s" if i in status else "%.10g" for i in range(len(cols))) + "\n"
+            rows = table.tolist()
+            for row in rows:  # QP outcomes as their status strings, not codes
+                for i in status:
+                    row[i] = names[int(row[i])]
+            fh.write(_NAN_FIELD.sub("", "".join(line % tuple(row) for row in rows)))
 
 
 def write_run(result: SimResult, folder: Path, plots: bool = True) -> dict[str, Any]:
@@ -303,7 +313,8 @@ def write_run(result: SimResult, folder: Path, plots: bool = True) -> dict[str, 
                                          "guidance_columns": np.array(GUIDANCE_COLUMNS), "qp_status_names": names}
         for name, log in result.vehicles.items():
             arrays[f"{name}.control"] = log.control
-            arrays[f"{name}.guidance"] = log.guidance
+            if "guidance" not in log.files:  # a streamed run's is its file, guidance.<vehicle>.npy
+                arrays[f"{name}.guidance"] = log.guidance
         put("timeseries.npz", lambda p: np.savez(p, **arrays))  # float logs barely compress
         if plots:
             from .plots import save_figures

@@ -23,6 +23,9 @@ HEADER = """# Outputs of a run
 - `timeseries.npz`: everything at the control rate (100 Hz) and the guidance rate: `<vehicle>.control` with
   its columns named in `control_rows`, `<vehicle>.guidance` with its columns in `guidance_columns`, the
   same names as the CSV; the QP outcomes there are integer codes, named in `qp_status_names` (code = index);
+  with `--log-rate` the control log at that rate;
+- with `--stream`: `control.<vehicle>.npy` and `guidance.<vehicle>.npy`, the full-rate logs written as the run
+  goes (`timeseries.npz` then holds no `<vehicle>.guidance`: it is `guidance.<vehicle>.npy`);
 - `fig*.png`: the figures (`gmt_mpc.plots`);
 - `summary.json`, last (a folder with a summary is complete). Its fields follow; `gmt-mpc schema` prints the
   JSON Schema they are checked against (`gmt_mpc/summary.schema.json`).

@@ -82,6 +82,10 @@ class Exogenous:
             out[sel] = block.target[steps[sel] - block.k0]
         return out
 
+    def t_at(self, steps: np.ndarray) -> np.ndarray:
+        """The times of control steps ``steps`` (``t[steps]`` without the whole sequence), s."""
+        return np.asarray(steps) * self._source.h
+
     @functools.cached_property
     def _all(self) -> Rows:
         return self.rows(0, self.n_c)

@@ -58,14 +58,32 @@ def status_code(status: QPStatus) -> float:
 
 @dataclass
 class VehicleLog:
-    """The logs of one vehicle: control rate (CONTROL_COLUMNS) and guidance rate (GUIDANCE_COLUMNS)."""
+    """The logs of one vehicle: control rate (CONTROL_COLUMNS) and guidance rate (GUIDANCE_COLUMNS).
+
+    A streamed run's guidance log is its file (``files["guidance"]``, mapped read-only as ``guidance``):
+    :meth:`guidance_column` and :meth:`guidance_rows` read it in blocks, so memory holds only what they
+    return. ``files["control"]`` is the full-rate control log of a streamed run.
+    """
 
     control: np.ndarray
     guidance: np.ndarray
+    files: dict[str, Path] = field(default_factory=dict)
 
     def guidance_column(self, name: str) -> np.ndarray:
         """One guidance-rate column by name."""
-        return self.guidance[:, _G_INDEX[name]]
+        i = _G_INDEX[name]
+        if "guidance" not in self.files:
+            return self.guidance[:, i]
+        out = np.empty(self.guidance.shape[0])
+        for start, rows in read_blocks(self.files["guidance"], 0, out.size):
+            out[start:start + rows.shape[0]] = rows[:, i]
+        return out
+
+    def guidance_rows(self, start: int, stop: int) -> np.ndarray:
+        """Guidance steps ``start .. stop - 1`` of the guidance-rate log (a copy when it is streamed)."""
+        if "guidance" not in self.files:
+            return self.guidance[start:stop]
+        return read_rows(self.files["guidance"], start, stop)
 
     def control_column(self, name: str) -> np.ndarray:
         """One control-rate column by name (a state name such as ``"z"``, or ``"v1"``, ``"in_view"``...)."""
@@ -77,6 +95,49 @@ class VehicleLog:
         known = codes[(codes >= 0) & (codes < len(QPStatus))].astype(np.intp)  # codes are whole numbers
         counts = np.bincount(known, minlength=len(QPStatus)).tolist()
         return {s: counts[s.code] for s in QPStatus}
+
+
+#: Rows per read of a streamed log (:func:`read_blocks`).
+READ_ROWS = 8192
+
+
+def _data_start(f: BinaryIO) -> tuple[int, int]:
+    """``(rows, columns)`` of an open 2-D float64 ``.npy`` file, left at the start of its data."""
+    major, _ = np.lib.format.read_magic(f)
+    read = np.lib.format.read_array_header_1_0 if major == 1 else np.lib.format.read_array_header_2_0
+    shape, fortran, dtype = read(f)
+    if len(shape) != 2 or fortran or dtype != np.dtype("<f8"):
+        raise ParameterError(f"{getattr(f, 'name', 'log')!r}: a streamed log must be a C-ordered 2-D float64 array "
+                             f"(got shape {shape}, dtype {dtype})")
+    return shape[0], shape[1]
+
+
+def read_blocks(path: Path, start: int, stop: int, rows: int = READ_ROWS) -> Any:
+    """Rows ``start .. stop - 1`` of a streamed ``.npy`` log, read (not mapped) ``rows`` at a time:
+    yields ``(offset from start, block)``."""
+    with open(path, "rb") as f:
+        total, cols = _data_start(f)
+        stop = min(stop, total)
+        f.seek(start * cols * 8, 1)
+        for a in range(start, stop, rows):
+            b = min(a + rows, stop)
+            yield a - start, np.fromfile(f, dtype="<f8", count=(b - a) * cols).reshape(b - a, cols)
+
+
+def _mapped(path: Path) -> np.ndarray:
+    """A streamed log mapped read-only (pages are read when touched), or read when it has no rows."""
+    with open(path, "rb") as f:
+        rows, cols = _data_start(f)
+    return np.load(path, mmap_mode="r") if rows else np.empty((0, cols))
+
+
+def read_rows(path: Path, start: int, stop: int) -> np.ndarray:
+    """Rows ``start .. stop - 1`` of a streamed ``.npy`` log, read (not mapped)."""
+    blocks = [b for _, b in read_blocks(path, start, stop, max(stop - start, 1))]
+    if blocks:
+        return blocks[0]
+    with open(path, "rb") as f:
+        return np.empty((0, _data_start(f)[1]))
 
 
 @dataclass
@@ -105,7 +166,7 @@ class SimResult:
     @property
     def t(self) -> np.ndarray:
         """Control-step times of the logged steps (every ``log_stride``-th), s."""
-        return self.exo.t[: self.steps : self.log_stride]
+        return self.exo.t_at(np.arange(0, self.steps, self.log_stride))
 
     @property
     def target(self) -> np.ndarray:
@@ -120,11 +181,21 @@ class SimResult:
                                  "every guidance step; choose a log rate that is a multiple of rates.guidance_hz")
         return steps // self.log_stride
 
+    def control_at(self, vehicle: str, steps: np.ndarray) -> np.ndarray:
+        """``vehicle``'s control-rate rows at control steps ``steps`` (increasing): from the kept log, or,
+        for steps it does not keep, read from the streamed full-rate file."""
+        log = self.vehicles[vehicle]
+        steps = np.asarray(steps, dtype=int)
+        if "control" not in log.files or not np.any(steps % self.log_stride) or not steps.size:
+            return log.control[self.logged(steps)]
+        return read_rows(log.files["control"], int(steps[0]), int(steps[-1]) + 1)[steps - steps[0]]
+
     def guidance_frame(self, vehicle: str = "proposed") -> Any:
         """One vehicle's guidance-rate log as a pandas DataFrame (columns: GUIDANCE_COLUMNS)."""
         import pandas as pd
 
-        return pd.DataFrame(self.vehicles[vehicle].guidance, columns=list(GUIDANCE_COLUMNS))
+        log = self.vehicles[vehicle]
+        return pd.DataFrame(log.guidance_rows(0, log.guidance.shape[0]), columns=list(GUIDANCE_COLUMNS))
 
     def control_frame(self, vehicle: str = "proposed") -> Any:
         """One vehicle's control-rate log as a DataFrame: time, then CONTROL_COLUMNS."""
@@ -179,7 +250,8 @@ class RunLogs:
     :meth:`done` which periods are final. By default every row is kept in memory (one array for the whole
     run). With ``stride > 1`` or ``stream``, the engines write into a window of :data:`WINDOW` periods that
     is emptied as it fills: its final rows go to the streamed files (full rate) and, every ``stride``-th
-    control step, to the in-memory log, so memory stays flat however long the run.
+    control step, to the in-memory log, so memory stays flat however long the run. A streamed run keeps no
+    guidance rows in memory: its :class:`VehicleLog` reads them from the file.
 
     Parameters
     ----------
@@ -210,7 +282,7 @@ class RunLogs:
         self.files: dict[str, ChunkedNpy] = {}
         if self.windowed:
             self.kept_c = np.empty((nv, -(-n_c // stride), nc_))
-            self.kept_g = np.empty((nv, n_g, ng_))
+            self.kept_g = np.empty((nv, 0 if stream is not None else n_g, ng_))  # a streamed one is its file
             if stream is not None:
                 Path(stream).mkdir(parents=True, exist_ok=True)
                 for v in names:
@@ -248,7 +320,8 @@ class RunLogs:
         first = -(-k0 // self.stride) * self.stride  # the first kept step at or after k0
         self.kept_c[:, first // self.stride:-(-k1 // self.stride)] = rows[:, first - k0::self.stride]
         m = self.final - self.base
-        self.kept_g[:, self.base:self.final] = self.g[:, :m]
+        if not self.files:
+            self.kept_g[:, self.base:self.final] = self.g[:, :m]
         for i, v in enumerate(self.names):
             if self.files:
                 self.files[f"control.{v}"].append(rows[i])
@@ -268,5 +341,9 @@ class RunLogs:
             c, g = self.kept_c[:, : -(-done // self.stride)], self.kept_g[:, : self.final]
         else:
             c, g = self.c[:, :done], self.g[:, : self.final]
-        logs = {v: VehicleLog(c[i], g[i]) for i, v in enumerate(self.names)}
-        return logs, {name: f.path for name, f in self.files.items()}
+        paths = {name: f.path for name, f in self.files.items()}
+        if paths:
+            return {v: VehicleLog(c[i], _mapped(paths[f"guidance.{v}"]),
+                                  {k: paths[f"{k}.{v}"] for k in ("control", "guidance")})
+                    for i, v in enumerate(self.names)}, paths
+        return {v: VehicleLog(c[i], g[i]) for i, v in enumerate(self.names)}, paths
