@@ -1,9 +1,11 @@
 """Real-time factor of a closed-loop scenario on both engines, in the same run (default: paper-nominal, 250 s,
 two vehicles).
 
-Each run is timed around the whole ``simulate()`` call: the per-run set-up (exogenous sequences, buffers)
-is included, the compilation is not (the compiled engine is built once first, as a sweep worker does; its
-build and compile times are reported, and how many runs they take to pay back). Run:
+Each run is timed around the whole ``simulate()`` call, each with its own seed as in a sweep: the per-run
+set-up (the scenario's check, the sensor sequences, buffers) is included; the target and wind sequences,
+which do not depend on the seed, are built once per process, as in a sweep worker; the compilation is not
+(the compiled engine is built once first, as a sweep worker does; its build and compile times are
+reported, and how many runs they take to pay back). Run:
 
     python benchmarks/closed_loop.py [SCENARIO] [--repeat 9] [--python-repeat 3] [--set KEY=VALUE ...]
 """
@@ -13,6 +15,7 @@ from __future__ import annotations
 import argparse
 import os
 import time
+from dataclasses import replace
 
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
@@ -25,11 +28,13 @@ from gmt_mpc.sim.loop import simulate  # noqa: E402
 
 
 def _walls(sc: config.Scenario, engine: str, repeat: int) -> tuple[np.ndarray, np.ndarray]:
-    """Wall time of ``repeat`` whole simulate() calls, and of their loops alone."""
+    """Wall time of ``repeat`` whole simulate() calls, each with its own seed (as a sweep's runs), and of their
+    loops alone."""
     total, loop = [], []
-    for _ in range(repeat):
+    for seed in range(1, repeat + 1):
+        run = replace(sc, seed=sc.seed + seed)
         t0 = time.perf_counter()
-        res = simulate(sc, progress=False, engine=engine)
+        res = simulate(run, progress=False, engine=engine)
         total.append(time.perf_counter() - t0)
         loop.append(res.sim_wall_s)
     return np.array(total), np.array(loop)

@@ -28,6 +28,18 @@ from .stops import SIGNALS
 
 #: Seconds between a worker's checks that its parent is still there.
 ORPHAN_POLL_S = 0.5
+#: The thread-count variables of OpenMP and the BLAS libraries, set to 1 in every worker.
+THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def one_thread() -> None:
+    """Cap OpenMP and BLAS at one thread in this process: the libraries loaded already (``threadpoolctl``) and
+    those loaded later (the variables). Workers share the cores; threads inside each would fight over them
+    (the NNLS path lost 30x to it on busy cores)."""
+    from threadpoolctl import threadpool_limits
+
+    os.environ.update(dict.fromkeys(THREAD_VARIABLES, "1"))
+    threadpool_limits(1)
 
 
 @dataclass(frozen=True)
@@ -42,6 +54,7 @@ def _serve(conn: Connection, fn: Callable[..., Any], args: tuple[Any, ...], pare
     for s in SIGNALS:
         signal.signal(s, signal.SIG_IGN)
     signal.pthread_sigmask(signal.SIG_UNBLOCK, SIGNALS)  # blocked by the parent while it started this one
+    one_thread()
     threading.Thread(target=_exit_when_orphaned, args=(parent,), daemon=True).start()
     while True:
         try:

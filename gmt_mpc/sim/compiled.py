@@ -53,6 +53,8 @@ from .vehicle import VehicleGuidance
 MAX_REGIONS = 4096
 #: Periods per chunk call.
 CHUNK = 32
+#: Periods of exogenous inputs prepared at a time (about 0.9 kB each).
+INPUT_PERIODS = 4096
 #: After a period whose QP Python solved, periods run one by one until this many in a row needed none.
 ALONE = 4
 #: The loops in the order they are solved (the altitude loop's bounds depend on the x-y commands).
@@ -324,16 +326,20 @@ class _Inputs:
         k0 = j * n
         k1 = np.minimum(k0 + n, n_c)
         a, b = j0 * n, (j0 + size) * n
-        rows = exo.rows(min(a, n_c), min(b, n_c))
-        # rows of the block, relative to its start; a view unless padded past the run's end
-        steps = slice(0, b - a) if b <= n_c else np.minimum(np.arange(a, b), n_c - 1) - rows.k0
+        rows = exo.rows(a, min(b, n_c))
+        real = min(b, n_c) - a  # the block's control steps inside the run
         self.head = np.ascontiguousarray(np.concatenate(
             [rows.t[k0 - rows.k0, None], rows.target[k0 - rows.k0], rows.target_accel[k0 - rows.k0],
              exo.uav_error[j], exo.mt_error[j], exo.accel_error[j]], axis=1))
-        self.w = rows.w[steps]
-        self.tp = np.ascontiguousarray(rows.target[steps][:, [X, Y, Z]])
+        # the last step repeated past the run's end; w is a view of the sequence unless padded
+        self.w = rows.w[:real] if real == b - a else np.concatenate(
+            [rows.w[:real], np.repeat(rows.w[real - 1:real], b - a - real, axis=0)])
+        self.tp = np.empty((b - a, 3))
+        for c, col in enumerate((X, Y, Z)):
+            self.tp[:real, c] = rows.target[:real, col]
+        self.tp[real:] = self.tp[real - 1]
         self.end = np.ascontiguousarray(rows.target[k1 - rows.k0][:, [X, Y, Z]])
-        self.j0, self.n = j0, n
+        self.j0, self.n, self.size = j0, n, size
 
     def point(self, call: _Call, j: int, count: int) -> None:
         """Bind ``call``'s inputs 1-4 to periods ``j .. j + count - 1``."""
@@ -371,8 +377,12 @@ def run(eng: Engine, exo: Any, x0: np.ndarray, logs: RunLogs, qp_calls: list[lis
     single, chunk = eng.calls()
     state = initial_vector(eng, x0)
     d_off, u_off, c_off, p_off = lay.offsets()
-    block = CHUNK * 32
-    inputs = _Inputs(exo, n, 0, block)
+
+    def inputs_from(j: int) -> _Inputs:
+        """The inputs of :data:`INPUT_PERIODS` periods from ``j``, or of the chunks left in the run."""
+        return _Inputs(exo, n, j, min(INPUT_PERIODS, -(-(n_g - j) // CHUNK) * CHUNK))
+
+    inputs = inputs_from(0)
 
     width = [k.z_loop.qp.B_q.shape[1] for k in eng.guid]
 
@@ -395,8 +405,8 @@ def run(eng: Engine, exo: Any, x0: np.ndarray, logs: RunLogs, qp_calls: list[lis
 
     j, alone = 0, 0
     while j < n_g:
-        if j + CHUNK > inputs.j0 + block:
-            inputs = _Inputs(exo, n, j, block)
+        if j + CHUNK > inputs.j0 + inputs.size:
+            inputs = inputs_from(j)
         if not alone:
             chunk.args[0][:] = state
             inputs.point(chunk, j, CHUNK)

@@ -238,7 +238,10 @@ class _ControlSource:
             w[:, :3] *= self.disturbance.translational_scale
             if len(self._cache) >= 2:
                 self._cache.pop(next(iter(self._cache)))
-            self._cache[b] = Rows(b * BLOCK_STEPS, t, target, np.column_stack([accel, az.ravel()]), w)
+            rows = Rows(b * BLOCK_STEPS, t, target, np.column_stack([accel, az.ravel()]), w)
+            for a in (rows.t, rows.target, rows.target_accel, rows.w):
+                a.flags.writeable = False  # shared by the runs that reuse this source
+            self._cache[b] = rows
         return self._cache[b]
 
 
@@ -260,4 +263,19 @@ def generate(scenario: Scenario) -> Exogenous:
         uav_error[lost] = np.nan
         mt_error[lost] = np.nan
     return Exogenous(n_c=n_c, uav_error=uav_error, mt_error=mt_error, accel_error=accel_error,
-                     _source=_ControlSource(scenario, n_c))
+                     _source=_control_source(scenario, n_c))
+
+
+#: The last control-rate source built in this process, by what it depends on (see :func:`_control_source`).
+_SOURCES: dict[str, _ControlSource] = {}
+
+
+def _control_source(scenario: Scenario, n_c: int) -> _ControlSource:
+    """The target and disturbance sequences of ``n_c`` control steps, reused while they are the same: they
+    depend on the target, terrain, disturbance and control rate, not on the seed, so the runs of a sweep's
+    grid point share their blocks (read-only). One source is kept: at most two blocks in memory."""
+    key = repr((scenario.rates.control_hz, scenario.target, scenario.terrain, scenario.disturbance, n_c))
+    if key not in _SOURCES:
+        _SOURCES.clear()
+        _SOURCES[key] = _ControlSource(scenario, n_c)
+    return _SOURCES[key]
