@@ -76,10 +76,11 @@ class Exogenous:
         """The true target state at the control steps ``steps`` (sorted), block by block."""
         steps = np.asarray(steps, dtype=int)
         out = np.empty((steps.size, 6))
-        for b in np.unique(steps // BLOCK_STEPS).tolist():
-            sel = (steps // BLOCK_STEPS) == b
-            block = self._source.block(min(b, self._source.blocks - 1))
-            out[sel] = block.target[steps[sel] - block.k0]
+        blocks = steps // BLOCK_STEPS
+        edges = [0, *(np.flatnonzero(np.diff(blocks)) + 1).tolist(), steps.size]  # runs of one block
+        for a, b in zip(edges[:-1], edges[1:], strict=True):
+            block = self._source.block(min(int(blocks[a]), self._source.blocks - 1))
+            out[a:b] = block.target[steps[a:b] - block.k0]
         return out
 
     def t_at(self, steps: np.ndarray) -> np.ndarray:
