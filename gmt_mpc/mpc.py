@@ -188,13 +188,17 @@ class LinearMPC:
             hot = self._answers.get((type(lower), type(upper), type(u_min), type(u_max), solver))
             if hot is not None:
                 bounds = (lower, upper, u_min, u_max)
-                if hot.last is not None and bounds == hot.bounds:  # floats or None: NaN is never equal
+                if tested := hot.last is not None and bounds == hot.bounds:  # floats or None: NaN is never equal
                     try:  # a NaN, an infinity or a wrong length is never a hit
-                        found = hot.last(e, hot.tail)
+                        found = hot.last(e, hot.tail)  # type: ignore[misc]
                     except TypeError:  # not a float64 vector: the compiled test has no signature for it
-                        found = None
+                        found, tested = None, False
                     if found is not None:
                         return found
+                    if tested and e.shape == (3,):  # a miss at a float64 e: x from the kept tail, if e is finite
+                        total = sum(e.tolist())
+                        if total - total == 0.0:
+                            return hot.answer(np.concatenate((e, hot.tail)), True)
                 if e.dtype is _F64 and e.shape == (3,):
                     values = [*e.tolist(), *compress(bounds, hot.given)]
                     total = sum(values)
@@ -317,12 +321,13 @@ class _Hot:
     ``answer(x)`` answers a parameter ``x = [e, values of the given bounds]`` formed and checked there;
     ``last(e, tail)``, the exact solver's :meth:`~gmt_mpc.qp.ExactSolver.solve_last` (None for other
     backends), answers without forming ``x`` when the previous call's set holds, with ``tail`` the values
-    of ``bounds``, the last bounds checked.
+    of ``bounds``, the last bounds checked. After its miss, ``answer`` is the exact solver's
+    :meth:`~gmt_mpc.qp.ExactSolver.solve_array`, called with ``tested=True`` (the test is not repeated).
     """
 
     __slots__ = ("answer", "bounds", "given", "last", "tail")
 
-    def __init__(self, given: tuple[bool, ...], answer: Callable[[np.ndarray], QPResult],
+    def __init__(self, given: tuple[bool, ...], answer: Callable[..., QPResult],
                  last: Callable[[np.ndarray, np.ndarray], QPResult | None] | None) -> None:
         self.given, self.answer, self.last = given, answer, last
         self.bounds: tuple[float | None, ...] | None = None

@@ -354,11 +354,13 @@ class ExactSolver:
             self._clip(u, x)
         return u
 
-    def solve_array(self, x: np.ndarray) -> QPResult:
+    def solve_array(self, x: np.ndarray, tested: bool = False) -> QPResult:
         """:meth:`solve` for a float64 array made by the caller (the hot path of
         :meth:`~gmt_mpc.mpc.LinearMPC.solve_constrained`), checked only when the previous call's set does
-        not hold at it (a NaN, an infinity or a wrong length never does: the compiled test refuses them)."""
-        return self._solve(x, checked=False)
+        not hold at it (a NaN, an infinity or a wrong length never does: the compiled test refuses them).
+        ``tested``: the caller has checked ``x`` (finite, of the right length) and :meth:`solve_last` has
+        just missed at it: neither the checks nor the test are repeated."""
+        return self._solve(x, checked=tested, tested=tested)
 
     def solve_last(self, head: np.ndarray, tail: np.ndarray = _WHOLE) -> QPResult | None:
         """:meth:`solve`'s answer at ``x = [head, tail]`` when the previous call's set holds there, else
@@ -371,6 +373,12 @@ class ExactSolver:
         self._missed = y = np.empty(reg.size)  # on a miss, _solve's walk starts from it
         if self._test(reg.maps, head, tail, self._meta, TOL, y):
             self.hits += 1
+            if self._clipped:  # _from_region's record, inlined (a call costs 0.3 us of a 2 us hot path)
+                r = object.__new__(QPResult)
+                d = r.__dict__
+                d.update(reg.record)
+                d["u"], d["multipliers"] = y[self._u], y[self._lam]
+                return r
             return self._from_region(reg, y, head, tail)
         return None
 
@@ -473,12 +481,14 @@ class ExactSolver:
         """
         return self._solve(self._parameter(x))
 
-    def _solve(self, x: np.ndarray, checked: bool = True) -> QPResult:
-        """:meth:`solve` for a float64 vector of the right length, finite unless not ``checked``."""
+    def _solve(self, x: np.ndarray, checked: bool = True, tested: bool = False) -> QPResult:
+        """:meth:`solve` for a float64 vector of the right length, finite unless not ``checked``; the
+        previous call's set already tested at ``x`` (and missed) when ``tested``."""
         reg = self._last
-        hit = self.solve_last(x)  # the previous call's set: the hot path
-        if hit is not None:
-            return hit
+        if not tested:
+            hit = self.solve_last(x)  # the previous call's set: the hot path
+            if hit is not None:
+                return hit
         y = self._missed
         if not checked:
             x = self._parameter(x)
