@@ -151,9 +151,11 @@ def test_bench_qp_cli_writes_raw_times_machine_and_explains_every_column(tmp_pat
     assert sizes == set(bench.SIZES)
     for r in data["exact_against_daqp"]:
         assert r["ratio"] == pytest.approx(r["exact_solve_u_us"] / r["daqp_model_cold_us"])
+        assert r["public_ratio"] == pytest.approx(r["exact_public_us"] / r["daqp_solve_us"])
     claims = [line for line in out.splitlines() if line.startswith("- P=")]
-    assert len(claims) == len(bench.SIZES)
-    assert all("exact.solve_u" in c and "daqp.Model" in c and "first pass" in c for c in claims)
+    assert len(claims) == 2 * len(bench.SIZES)
+    assert sum("exact.solve_u" in c and "daqp.Model" in c and "first pass" in c for c in claims) == len(bench.SIZES)
+    assert sum("the public call" in c and "daqp.solve" in c for c in claims) == len(bench.SIZES)
     assert (tmp_path / "qpb" / MODULE).is_file() and (tmp_path / "b.png").is_file()
 
 

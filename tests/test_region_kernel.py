@@ -53,18 +53,23 @@ def regions(draw):
 @given(regions())
 def test_the_compiled_test_agrees_with_numpy(region):
     maps, x, meta, split = region
-    y = np.empty(maps.shape[0])
+    y = np.full(maps.shape[0], 7.0)
     holds = region_kernel()[0](maps, x, WHOLE, meta, TOL, y)
     # x in two pieces (the head a strided, read-only copy, as a caller's state may be): the same bits
     head = np.repeat(x[:split], 2)[::2]
     head.flags.writeable = False
-    y_split = np.empty(maps.shape[0])
+    y_split = np.full(maps.shape[0], 7.0)
     assert region_kernel()[0](maps, head, x[split:].copy(), meta, TOL, y_split) == holds
     np.testing.assert_array_equal(y_split, y)
     ref, ref_holds = reference(maps, x, meta, TOL)
     scale = np.abs(maps) @ np.abs(x)  # the size of each entry's terms: its rounding is a few ulps of it
+    nc = int(meta[0])
+    failed = not np.all((ref[:nc] >= 0.0) | (ref[:nc] >= -TOL * scale[:nc]))
+    written = nc if failed and not holds else len(y)  # a failed check: only the checks are written
+    np.testing.assert_array_equal(y[written:], 7.0)
     if holds == ref_holds:
-        np.testing.assert_allclose(y, ref, rtol=0, atol=0 if not scale.size else 1e-13 * float(scale.max()) + 1e-300)
+        atol = 0 if not scale.size else 1e-13 * float(scale.max()) + 1e-300
+        np.testing.assert_allclose(y[:written], ref[:written], rtol=0, atol=atol)
     else:  # only a check within rounding of the tolerance's edge can differ between two summation orders
         nc = int(meta[0])
         edge = np.abs(ref[:nc] + TOL * scale[:nc]) <= 1e-13 * scale[:nc]
@@ -82,7 +87,7 @@ def test_a_check_within_the_relative_tolerance_holds(x, holds):
     x = np.array(x)
     y = np.empty(2)
     assert region_kernel()[0](maps, x, WHOLE, meta, TOL, y) is holds
-    np.testing.assert_array_equal(y, maps @ x)
+    np.testing.assert_array_equal(y[:1] if not holds else y, (maps @ x)[:1] if not holds else maps @ x)
 
 
 def test_the_size_of_a_check_counts_every_term():

@@ -67,13 +67,14 @@ def sizes_markdown(rows: list[dict[str, Any]]) -> str:
              "bench.trajectories, as benchmarks/mpc_solve.py; the instances exact solves as optimal), medians in us. "
              "exact keeps the critical regions it meets: its first pass meets them, later passes find them cached "
              "(as a closed loop revisiting its active sets does).", "",
-             "| P | N | exact.solve_u, first pass | exact.solve_u | exact.solve | daqp.Model cold | daqp.Model warm | "
-             "daqp.solve (one-shot) | exact.solve_u / daqp.Model cold |", "|---|---|---|---|---|---|---|---|---|"]
+             "| P | N | exact.solve_u, first pass | exact.solve_u | exact.solve | public call | daqp.Model cold | "
+             "daqp.Model warm | daqp.solve (one-shot) | exact.solve_u / daqp.Model cold | public / daqp.solve |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['P']} | {r['N']} | {r['exact_first_pass_us']:.2f} | {r['exact_solve_u_us']:.2f} | "
-                     f"{r['exact_solve_us']:.2f} | "
+                     f"{r['exact_solve_us']:.2f} | {r['exact_public_us']:.2f} | "
                      f"{r['daqp_model_cold_us']:.2f} | {r['daqp_model_warm_us']:.2f} | {r['daqp_solve_us']:.2f} | "
-                     f"{r['ratio']:.2f} |")
+                     f"{r['ratio']:.2f} | {r['public_ratio']:.2f} |")
     return "\n".join(lines)
 
 
@@ -86,6 +87,10 @@ def claims(result: dict[str, Any], sizes: list[dict[str, Any]]) -> list[str]:
         out.append(f"P={r['P']}, N={r['N']}: exact (exact.solve_u, regions cached, {exact:.2f} us; first pass "
                    f"{r['exact_first_pass_us']:.2f} us) is {verdict} than DAQP's own call (daqp.Model update + solve, "
                    f"cold, {daqp:.2f} us), same run")
+        public, one_shot = r["exact_public_us"], r["daqp_solve_us"]
+        verdict = f"{one_shot / public:.2f}x faster" if public < one_shot else f"{public / one_shot:.2f}x slower"
+        out.append(f"P={r['P']}, N={r['N']}: the public call (LinearMPC.solve_constrained, {public:.2f} us) is "
+                   f"{verdict} than daqp.solve ({one_shot:.2f} us, its data formed beforehand), same run")
     b = result["backends"]
     ex = next((v for v in b.values() if v["backend"] == "exact"), None)
     for start in ("warm", "cold"):

@@ -276,8 +276,11 @@ def exact_against_daqp(quick: bool = False, sizes: Sequence[tuple[int, int]] = S
     microseconds over the instances exact solves as optimal (DAQP calls the softened ones infeasible):
     ``exact.solve_u`` on its first pass (``exact_first_pass_us``: its regions not met yet) and over the next
     passes; ``exact.solve`` (the record); DAQP's reusable workspace (``daqp.Model`` ``update`` + ``solve``,
-    the data in DAQP's form beforehand) cold and warm; the one-shot ``daqp.solve``. ``ratio`` is exact's
-    ``solve_u`` over DAQP's cold ``Model`` call (< 1: exact faster).
+    the data in DAQP's form beforehand) cold and warm; the one-shot ``daqp.solve``; and the public call
+    ``LinearMPC.solve_constrained(e, **BOUNDS)`` (``exact_public_us``: the checks, the parameter and the
+    record included) on the same sequence, its solver warm from the earlier passes. ``ratio`` is exact's
+    ``solve_u`` over DAQP's cold ``Model`` call, ``public_ratio`` the public call over ``daqp.solve``
+    (< 1: exact faster).
     """
     from threadpoolctl import threadpool_limits
 
@@ -311,8 +314,11 @@ def _size_row(P: int, N: int, steps: int, repeat: int) -> dict[str, Any]:
            "exact_solve_us": median(lambda: (functools.partial(exact.solve, x) for x in xs)),
            "daqp_model_cold_us": median(lambda: _own_calls(cold, np.array(xs))),
            "daqp_model_warm_us": median(lambda: _own_calls(warm, np.array(xs))),
-           "daqp_solve_us": median(lambda: (functools.partial(daqp.solve, *a) for a in one_shot))}
+           "daqp_solve_us": median(lambda: (functools.partial(daqp.solve, *a) for a in one_shot)),
+           "exact_public_us": median(lambda: (functools.partial(traj.mpc.solve_constrained, e, **BOUNDS)
+                                              for e in traj.states))}
     row["ratio"] = row["exact_solve_u_us"] / row["daqp_model_cold_us"]
+    row["public_ratio"] = row["exact_public_us"] / row["daqp_solve_us"]
     return row
 
 

@@ -48,15 +48,21 @@ def _evaluate(maps: np.ndarray, head: np.ndarray, tail: np.ndarray, meta: np.nda
     (``y[U0:U1]``) then clipped into the bound rows of ``y``.
 
     A check holds when it is >= 0, or >= ``-tol`` times the size of its terms ``sum_j |maps_rj x_j|`` (the
-    scale of its rounding). An overflow (inf or NaN anywhere in ``y``) is not a hit. (Not covered: Numba
-    compiles it; the tests check it against NumPy.)
+    scale of its rounding). An overflow (inf or NaN anywhere in ``y``) is not a hit. The checks (the first
+    ``nc`` rows) come first: when one fails, only they are written (a walk from this region reads no
+    other row), and the rest of ``y`` is left as it was. (Not covered: Numba compiles it; the tests check
+    it against NumPy.)
     """
     m, p = maps.shape
     h = head.shape[0]
     if h + tail.shape[0] != p or y.shape[0] != m:  # never read or write past an array
         return False
+    nc = meta[NC]
+    holds = True
     total = 0.0
     for i in range(m):
+        if i == nc and not holds:
+            return False
         acc = 0.0
         for j in range(h):
             acc += maps[i, j] * head[j]
@@ -64,17 +70,15 @@ def _evaluate(maps: np.ndarray, head: np.ndarray, tail: np.ndarray, meta: np.nda
             acc += maps[i, j] * tail[j - h]
         y[i] = acc
         total += acc
-    if total - total != 0.0:
-        return False
-    for i in range(meta[NC]):
-        if y[i] < 0.0:
+        if i < nc and acc < 0.0 and holds:
             terms = 0.0
             for j in range(h):
                 terms += abs(maps[i, j] * head[j])
             for j in range(h, p):
                 terms += abs(maps[i, j] * tail[j - h])
-            if not y[i] >= -tol * terms:
-                return False
+            holds = acc >= -tol * terms
+    if not holds or total - total != 0.0:
+        return False
     u0, u1, lo, hi = meta[U0], meta[U1], meta[LO], meta[HI]
     for k in range(u1 - u0):
         if lo >= 0 and y[u0 + k] < y[lo + k]:
