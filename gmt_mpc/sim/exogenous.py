@@ -8,6 +8,7 @@ the acceleration-estimate errors (eq. 53) are computed up front from the scenari
 from __future__ import annotations
 
 import functools
+import itertools
 from dataclasses import dataclass, replace
 
 import casadi as ca
@@ -78,7 +79,7 @@ class Exogenous:
         out = np.empty((steps.size, 6))
         blocks = steps // BLOCK_STEPS
         edges = [0, *(np.flatnonzero(np.diff(blocks)) + 1).tolist(), steps.size]  # runs of one block
-        for a, b in zip(edges[:-1], edges[1:], strict=True):
+        for a, b in itertools.pairwise(edges):
             block = self._source.block(min(int(blocks[a]), self._source.blocks - 1))
             out[a:b] = block.target[steps[a:b] - block.k0]
         return out
