@@ -22,7 +22,7 @@ optimum. That test (the product, the checks, the clip into the input bounds) is 
 
 When no input inside the hard rows (input bounds) meets every soft row (output bounds), the answer is
 the lexicographic one (status ``"softened"``): first the least total violation ``V*`` of the soft rows, a
-linear program (``scipy.optimize.linprog``, HiGHS), then the least cost among the inputs whose violation
+linear program (HiGHS, through ``highspy``), then the least cost among the inputs whose violation
 is ``V*``. That set is ``{E in the hard rows: sum_i max(0, A_i E - b_i) <= V*}``, the intersection of the
 half-spaces ``sum_{i in S} (A_i E - b_i) <= V*`` over every subset ``S`` of the soft rows; the solver adds
 the one violated at the current answer (a cutting plane) and re-solves exactly until none is, which takes
@@ -50,7 +50,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ParameterError, ParameterTypeError, SolverError
-from .kernels import TOL, kkt_holds, kkt_maps, least_violation, primal_active_set, rows_hold
+from .kernels import TOL, highs, kkt_holds, kkt_maps, least_violation, primal_active_set, rows_hold
 from .problem import ParametricQP, QPData, QPResult, QPStatus
 
 #: ``"regions"`` (the default: cached critical regions, then the robust path) or ``"nnls"`` (the robust
@@ -206,6 +206,7 @@ class ExactSolver:
         self._bytes = 0
         self._last: _Region | None = None
         self._missed = _WHOLE  # the y of the last failed test of the previous call's set (solve_last)
+        self._highs: Any = None  # the soft phase's LP solver (kernels.highs), made at its first use
         self._recent: list[_Region | None] = [None]  # the regions found last by shifts and walks, latest first
         self.hits = self.shifts = self.walks = self.recalls = self.robust = 0
         if self.method == "regions":
@@ -353,6 +354,11 @@ class ExactSolver:
         if self._indexed_clip:
             self._clip(u, x)
         return u
+
+    def __getstate__(self) -> dict[str, Any]:
+        """The state to pickle (a sweep sends its scenario's loops to workers): the soft phase's HiGHS
+        instance cannot be pickled, and is made again at the next soft phase."""
+        return {**self.__dict__, "_highs": None}
 
     def solve_array(self, x: np.ndarray, tested: bool = False) -> QPResult:
         """:meth:`solve` for a float64 array made by the caller (the hot path of
@@ -637,7 +643,9 @@ class ExactSolver:
         lp_s, lp_b = a_s[can_break], b_s[can_break]
         typical = float(np.median(np.abs(np.r_[lp_b, b_h]))) if lp_b.size + b_h.size else 0.0
         k = max(math.frexp(typical)[1], 0) if math.isfinite(typical) else 0
-        u = least_violation(lp_s, np.ldexp(lp_b, -k), a_h, np.ldexp(b_h, -k), n)
+        if self._highs is None:
+            self._highs = highs()
+        u = least_violation(lp_s, np.ldexp(lp_b, -k), a_h, np.ldexp(b_h, -k), n, self._highs)
         lam = np.zeros(data.A.shape[0])
         if u is None:  # HiGHS failed (e.g. bounds ~1e20 it cannot scale): the unconstrained optimum
             return np.linalg.solve(data.H, -data.f), lam, False, (), False

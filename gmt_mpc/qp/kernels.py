@@ -1,11 +1,15 @@
 """The linear-algebra kernels of the exact solver (:mod:`gmt_mpc.qp.exact`).
 
 The KKT system of an active set, a primal active-set method (Nocedal & Wright, *Numerical Optimization*,
-alg. 16.3), the least-violation linear program of the soft phase (HiGHS through ``scipy.optimize.linprog``),
-and the checks that keep the solver from reporting success on a wrong answer.
+alg. 16.3), the least-violation linear program of the soft phase (HiGHS through its own Python API,
+``highspy``), and the checks that keep the solver from reporting success on a wrong answer.
 """
 
 from __future__ import annotations
+
+import os
+import sys
+from typing import Any
 
 import numpy as np
 
@@ -29,17 +33,64 @@ def kkt_maps(h: np.ndarray, a_s: np.ndarray, fq: np.ndarray, bq_s: np.ndarray) -
     return sol[:n], sol[n:]
 
 
-def least_violation(a_s: np.ndarray, b_s: np.ndarray, a_h: np.ndarray, b_h: np.ndarray, n: int
-                    ) -> np.ndarray | None:
-    """An input inside ``a_h u <= b_h`` of least ``sum max(0, a_s u - b_s)`` (an LP); None if there is none."""
-    from scipy.optimize import linprog  # the soft phase only: not imported by the hot path
+def highs() -> Any:
+    """A HiGHS instance for :func:`least_violation`: silent, presolve off (the LPs are small, and each is new:
+    presolve cost more than it saved), feasibility tolerances 1e-10. Its constructor prints a banner to
+    the standard output once per process, which would corrupt a run's output: it goes to /dev/null."""
+    import highspy  # the soft phase only: not imported by the hot path
 
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 1)
+            solver = highspy.Highs()
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+    for name, value in (("output_flag", False), ("presolve", "off"), ("primal_feasibility_tolerance", 1e-10),
+                        ("dual_feasibility_tolerance", 1e-10)):
+        solver.setOptionValue(name, value)
+    return solver
+
+
+def least_violation(a_s: np.ndarray, b_s: np.ndarray, a_h: np.ndarray, b_h: np.ndarray, n: int, solver: Any
+                    ) -> np.ndarray | None:
+    """An input inside ``a_h u <= b_h`` of least ``sum max(0, a_s u - b_s)``; None if there is none.
+
+    The LP in ``(u, s)``: minimise ``sum s`` subject to ``a_s u - s <= b_s``, ``a_h u <= b_h``, ``s >= 0``,
+    solved by ``solver`` (a :func:`highs` instance; its model is replaced). A hard row on one input (an
+    input bound) is passed as that column's bound, which the simplex method meets exactly when it is active
+    (as a row it may end up within the feasibility tolerance of it, and the cutting planes would start from
+    a violation that much too large).
+    """
+    import highspy
+
+    inf = highspy.kHighsInf
+    single = np.count_nonzero(a_h, axis=1) == 1
+    col = np.argmax(a_h[single] != 0.0, axis=1)
+    coef = a_h[single, col]
+    value = b_h[single] / coef
+    lower, upper = np.full(n, -inf), np.full(n, inf)
+    np.minimum.at(upper, col[coef > 0.0], value[coef > 0.0])
+    np.maximum.at(lower, col[coef < 0.0], value[coef < 0.0])
+    a_h, b_h = a_h[~single], b_h[~single]
     ns, nh = a_s.shape[0], a_h.shape[0]
-    a_ub = np.block([[a_s, -np.eye(ns)], [a_h, np.zeros((nh, ns))]])
-    res = linprog(np.r_[np.zeros(n), np.ones(ns)], A_ub=a_ub, b_ub=np.r_[b_s, b_h],
-                  bounds=[(None, None)] * n + [(0.0, None)] * ns, method="highs",
-                  options={"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10})
-    return res.x[:n] if res.status == 0 else None
+    rows = np.block([[a_s, -np.eye(ns)], [a_h, np.zeros((nh, ns))]])
+    lp = highspy.HighsLp()
+    lp.num_col_, lp.num_row_ = n + ns, ns + nh
+    lp.col_cost_ = np.r_[np.zeros(n), np.ones(ns)]
+    lp.col_lower_, lp.col_upper_ = np.r_[lower, np.zeros(ns)], np.r_[upper, np.full(ns, inf)]
+    lp.row_lower_, lp.row_upper_ = np.full(ns + nh, -inf), np.r_[b_s, b_h]
+    lp.a_matrix_.format_ = highspy.MatrixFormat.kRowwise
+    row, column = np.nonzero(rows)
+    lp.a_matrix_.start_ = np.searchsorted(row, np.arange(ns + nh + 1)).astype(np.int32)
+    lp.a_matrix_.index_, lp.a_matrix_.value_ = column.astype(np.int32), rows[row, column]
+    solver.passModel(lp)
+    solver.run()
+    if solver.getModelStatus() != highspy.HighsModelStatus.kOptimal:
+        return None
+    return np.array(solver.getSolution().col_value[:n])
 
 
 def rows_hold(data: QPData, kept: np.ndarray, u: np.ndarray) -> bool:

@@ -1,0 +1,92 @@
+"""The soft phase's least-violation LP (gmt_mpc.qp.kernels.least_violation, HiGHS through highspy).
+
+Checked against SciPy's linprog (its own copy of HiGHS, with presolve) on random LPs, by hand values, and
+for what a caller sees: no banner on the standard output.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.optimize import linprog
+
+from gmt_mpc.qp.kernels import highs, least_violation
+
+
+def violation(a_s: np.ndarray, b_s: np.ndarray, u: np.ndarray) -> float:
+    return float(np.maximum(a_s @ u - b_s, 0.0).sum())
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(1, 6), st.integers(0, 12), st.integers(0, 3), st.integers(0, 2**32 - 1))
+def test_the_least_violation_is_scipys(n, ns, general, seed):
+    """The least total violation over a box of input bounds (some inputs bounded on one side only) and a
+    few general hard rows, against linprog's: the same value to 1e-9 of the rows' size; the input meets
+    the hard rows."""
+    rng = np.random.default_rng(seed)
+    a_s, b_s = rng.normal(size=(ns, n)), rng.normal(size=ns) - 2.0
+    box = [(i, s) for i in range(n) for s in (1.0, -1.0) if rng.uniform() < 0.8]
+    a_box = np.array([s * np.eye(n)[i] for i, s in box]).reshape(len(box), n)
+    a_gen = rng.normal(size=(general, n))
+    a_h = np.vstack([a_box, a_gen])
+    b_h = np.r_[rng.uniform(0.5, 2.0, size=len(box)), np.abs(rng.normal(size=general)) + 1.0]  # u = 0 holds
+    u = least_violation(a_s, b_s, a_h, b_h, n, highs())
+    ref = linprog(np.r_[np.zeros(n), np.ones(ns)], A_ub=np.block([[a_s, -np.eye(ns)], [a_h, np.zeros((len(b_h), ns))]]),
+                  b_ub=np.r_[b_s, b_h], bounds=[(None, None)] * n + [(0.0, None)] * ns, method="highs")
+    assert u is not None and ref.status == 0
+    scale = 1.0 + np.abs(a_s).sum() + np.abs(b_s).sum()
+    assert abs(violation(a_s, b_s, u) - violation(a_s, b_s, ref.x[:n])) <= 1e-9 * scale
+    assert np.all(a_h @ u - b_h <= 1e-9 * (1.0 + np.abs(b_h)))
+
+
+def test_an_active_input_bound_is_met_exactly():
+    """Hand values: u1 + u2 >= 5 (as -u1 - u2 <= -5) with both inputs in [-0.1, 0.1]: the least violation
+    puts both inputs at 0.1, to the bit (a bound passed as an LP row could end within HiGHS's
+    tolerance of it)."""
+    u = least_violation(np.array([[-1.0, -1.0]]), np.array([-5.0]), np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0],
+                                                                               [0.0, -1.0]]),
+                        np.full(4, 0.1), 2, highs())
+    assert u is not None and u.tolist() == [0.1, 0.1]
+
+
+def test_two_bounds_on_one_input_the_tighter_holds_and_crossed_ones_have_no_answer():
+    solver = highs()
+    a_h = np.array([[1.0, 0.0], [2.0, 0.0], [0.0, -1.0]])  # u1 <= 1 and 2 u1 <= 1 (u1 <= 0.5); u2 >= -3
+    u = least_violation(np.array([[-1.0, 0.0]]), np.array([-4.0]), a_h, np.array([1.0, 1.0, 3.0]), 2, solver)
+    assert u is not None and u[0] == 0.5
+    crossed = least_violation(np.zeros((0, 1)), np.zeros(0), np.array([[1.0], [-1.0]]), np.array([1.0, -2.0]), 1,
+                              solver)  # u <= 1 and u >= 2
+    assert crossed is None
+
+
+def test_no_soft_row_gives_an_input_inside_the_hard_rows():
+    u = least_violation(np.zeros((0, 2)), np.zeros(0), np.array([[1.0, 1.0], [-1.0, 0.0]]), np.array([1.0, 2.0]), 2,
+                        highs())
+    assert u is not None and u[0] + u[1] <= 1.0 + 1e-12 and u[0] >= -2.0 - 1e-12
+
+
+def test_the_solver_prints_nothing_on_the_standard_output():
+    """HiGHS's constructor prints a banner once per process: it would corrupt a run's output."""
+    code = ("from gmt_mpc.qp.kernels import highs, least_violation; import numpy as np; "
+            "print(least_violation(np.array([[1.0]]), np.array([-1.0]), np.array([[-1.0]]), np.array([0.0]), 1, "
+            "highs()).tolist() == [0.0])")  # u >= 0: the least violation of u <= -1 is at u = 0
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout == "True\n" and "HiGHS" not in out.stderr
+
+
+def test_a_solver_after_its_soft_phase_pickles_and_answers_alike():
+    """A sweep sends built loops to its workers: the HiGHS instance is not pickled, but made again."""
+    import pickle
+
+    import gmt_mpc as g
+
+    m = g.LinearMPC(g.ErrorModel(0.1, "exact"), P=3, N=2, Q=[500.0, 500.0, 1000.0], R=1.0)
+    first = m.solve_constrained([0.0, 0.0, 0.0], lower=5.0, u_min=-0.1, u_max=0.1)
+    assert first.status == "softened"
+    copy = pickle.loads(pickle.dumps(m))
+    again = copy.solve_constrained([0.0, 0.1, 0.0], lower=5.0, u_min=-0.1, u_max=0.1)
+    np.testing.assert_array_equal(again.u, m.solve_constrained([0.0, 0.1, 0.0], lower=5.0, u_min=-0.1, u_max=0.1).u)
