@@ -9,6 +9,7 @@ from .timing import TIGHT, can_warm_start
 
 #: What ``gmt-mpc bench qp`` found about a backend at its default settings (re-run it to check here).
 CAVEATS = {
+    "exact": "no warm_start setting (the warm column): every call starts from the previous call's active set",
     "osqp": "default tolerances (1e-3) miss the 1e-6 check on most active instances: use bench.TIGHT's settings",
     "qpsolvers:osqp": "default tolerances (1e-3) miss the 1e-6 check: use bench.TIGHT's settings",
     "qpsolvers:proxqp": "default tolerances miss the 1e-6 check on about a third of instances: use bench.TIGHT's",
