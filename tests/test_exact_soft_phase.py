@@ -90,3 +90,45 @@ def test_a_solver_after_its_soft_phase_pickles_and_answers_alike():
     copy = pickle.loads(pickle.dumps(m))
     again = copy.solve_constrained([0.0, 0.1, 0.0], lower=5.0, u_min=-0.1, u_max=0.1)
     np.testing.assert_array_equal(again.u, m.solve_constrained([0.0, 0.1, 0.0], lower=5.0, u_min=-0.1, u_max=0.1).u)
+
+
+def test_the_robust_path_runs_blas_on_one_thread_and_restores_it(monkeypatch):
+    """On busy cores OpenBLAS's threads made a 2x2 triangular solve of the robust path take milliseconds:
+    the robust path and the soft phase run with BLAS on one thread, and the caller's setting comes back."""
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    import gmt_mpc as g
+    from gmt_mpc.qp import exact
+
+    seen: list[set[int]] = []
+    lp = exact.least_violation
+
+    def spy(*args):
+        seen.append({i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"})
+        return lp(*args)
+
+    monkeypatch.setattr(exact, "least_violation", spy)
+    m = g.LinearMPC(g.ErrorModel(0.1, "exact"), P=3, N=2, Q=[500.0, 500.0, 1000.0], R=1.0)
+    with threadpool_limits(limits=2, user_api="blas"):
+        assert m.solve_constrained([0.0, 0.0, 0.0], lower=5.0, u_min=-0.1, u_max=0.1).status == "softened"
+        after = {i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"}
+    assert seen == [{1}] and after == {2}
+
+
+def test_without_a_standard_output_the_soft_phase_still_answers():
+    """A process whose file descriptor 1 is closed (a daemon, `cmd >&-`): nothing to keep the banner from."""
+    code = ("import os, sys; os.close(1); import gmt_mpc as g; "
+            "m = g.LinearMPC(g.ErrorModel(0.1, 'exact'), P=3, N=2, Q=[500.0, 500.0, 1000.0], R=1.0); "
+            "sys.stderr.write(m.solve_constrained([0.0, 0.0, 0.0], lower=5.0, u_min=-0.1, u_max=0.1).status)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert (out.returncode, out.stderr) == (0, "softened")
+
+
+def test_threads_making_their_first_solvers_at_once_leave_the_standard_output_as_it_was():
+    """The banner is kept from file descriptor 1 once per process, under a lock: threads making HiGHS
+    instances at once never leave fd 1 on /dev/null."""
+    code = ("import threading; from gmt_mpc.qp.kernels import highs; "
+            "ts = [threading.Thread(target=lambda: [highs() for _ in range(20)]) for _ in range(4)]; "
+            "[t.start() for t in ts]; [t.join() for t in ts]; print('visible')")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout == "visible\n"

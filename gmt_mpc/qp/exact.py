@@ -50,7 +50,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ParameterError, ParameterTypeError, SolverError
-from .kernels import TOL, highs, kkt_holds, kkt_maps, least_violation, primal_active_set, rows_hold
+from .kernels import TOL, highs, kkt_holds, kkt_maps, least_violation, one_blas_thread, primal_active_set, rows_hold
 from .problem import ParametricQP, QPData, QPResult, QPStatus
 
 #: ``"regions"`` (the default: cached critical regions, then the robust path) or ``"nnls"`` (the robust
@@ -215,10 +215,13 @@ class ExactSolver:
 
     @staticmethod
     def warm_up() -> None:
-        """Import what the robust path and the soft phase use (SciPy, about 0.3-0.5 s the first time), so
-        that a timed first call does not pay for it (the closed loop's deadline)."""
+        """Import what the robust path and the soft phase use (SciPy and HiGHS, about 0.3-0.5 s the first
+        time) and make the process's first HiGHS instance, so that a timed first call does not pay for it
+        (the closed loop's deadline)."""
         for module in ("scipy.linalg", "scipy.optimize"):
             importlib.import_module(module)
+        highs()
+        one_blas_thread()
 
     def explicit(self, max_regions: int) -> ExplicitQP | None:
         """Every critical region of the QP (explicit MPC, offline), built as the online solver builds them
@@ -516,6 +519,12 @@ class ExactSolver:
                 self._last = found[0]
                 return self._from_region(*found, x)
         self.robust += 1
+        with one_blas_thread():
+            return self._robust_answer(x)
+
+    def _robust_answer(self, x: np.ndarray) -> QPResult:
+        """:meth:`_solve` when no cached region holds at ``x``: the robust path, then the region of the set
+        it found (which warm-starts the next call), or its own record."""
         # The QP is homogeneous in x (u(c x) = c u(x), and so are the multipliers and the slack). The robust
         # path's tolerances are TOL (1 + |b_i|) per row, relative for rows of size >= 1: a parameter smaller
         # than that is multiplied up to unit size by a power of two (exactly) first. A larger one is left as

@@ -7,8 +7,10 @@ alg. 16.3), the least-violation linear program of the soft phase (HiGHS through 
 
 from __future__ import annotations
 
+import functools
 import os
 import sys
+import threading
 from typing import Any
 
 import numpy as np
@@ -33,25 +35,63 @@ def kkt_maps(h: np.ndarray, a_s: np.ndarray, fq: np.ndarray, bq_s: np.ndarray) -
     return sol[:n], sol[n:]
 
 
+def one_blas_thread() -> Any:
+    """A context in which BLAS and LAPACK run on one thread (``threadpoolctl``), for the robust path and the
+    soft phase: their matrices are at most a few hundred rows, where threads only cost, and on busy cores
+    OpenBLAS's default threads made a 2x2 triangular solve take 8 ms instead of microseconds. Restored on
+    exit (about 30 us). The libraries are looked up once, after SciPy's own OpenBLAS is loaded. The limit
+    is process-wide: two threads in it at once may leave BLAS at one thread."""
+    return _blas().limit(limits=1, user_api="blas")
+
+
+@functools.cache
+def _blas() -> Any:
+    import scipy.linalg  # noqa: F401  (its OpenBLAS, loaded before the controller looks)
+    from threadpoolctl import ThreadpoolController
+
+    return ThreadpoolController()
+
+
 def highs() -> Any:
     """A HiGHS instance for :func:`least_violation`: silent, presolve off (the LPs are small, and each is new:
-    presolve cost more than it saved), feasibility tolerances 1e-10. Its constructor prints a banner to
-    the standard output once per process, which would corrupt a run's output: it goes to /dev/null."""
+    presolve cost more than it saved), feasibility tolerances 1e-10."""
     import highspy  # the soft phase only: not imported by the hot path
 
-    sys.stdout.flush()
-    saved = os.dup(1)
-    try:
-        with open(os.devnull, "w") as null:
-            os.dup2(null.fileno(), 1)
-            solver = highspy.Highs()
-    finally:
-        os.dup2(saved, 1)
-        os.close(saved)
+    _first_highs(highspy)
+    solver = highspy.Highs()
     for name, value in (("output_flag", False), ("presolve", "off"), ("primal_feasibility_tolerance", 1e-10),
                         ("dual_feasibility_tolerance", 1e-10)):
         solver.setOptionValue(name, value)
     return solver
+
+
+_FIRST = threading.Lock()
+_QUIET: list[bool] = []  # [True] once the process's first HiGHS instance was made
+
+
+def _first_highs(highspy: Any) -> None:
+    """Make the process's first HiGHS instance with the standard output (file descriptor 1) sent to
+    /dev/null: HiGHS prints a banner there at its first construction in a process (only then), which would
+    corrupt a run's output. Once per process, under a lock (another thread's output in that instant is
+    lost too); with no file descriptor 1 (closed), nothing to protect."""
+    with _FIRST:
+        if _QUIET:
+            return
+        _QUIET.append(True)
+        try:
+            if sys.stdout is not None:
+                sys.stdout.flush()
+            saved = os.dup(1)
+        except (OSError, ValueError):  # fd 1 closed, or sys.stdout closed: the banner goes nowhere visible
+            highspy.Highs()
+            return
+        try:
+            with open(os.devnull, "w") as null:
+                os.dup2(null.fileno(), 1)
+                highspy.Highs()
+        finally:
+            os.dup2(saved, 1)
+            os.close(saved)
 
 
 def least_violation(a_s: np.ndarray, b_s: np.ndarray, a_h: np.ndarray, b_h: np.ndarray, n: int, solver: Any
