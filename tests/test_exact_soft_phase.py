@@ -94,25 +94,33 @@ def test_a_solver_after_its_soft_phase_pickles_and_answers_alike():
 
 def test_the_robust_path_runs_blas_on_one_thread_and_restores_it(monkeypatch):
     """On busy cores OpenBLAS's threads made a 2x2 triangular solve of the robust path take milliseconds:
-    the robust path and the soft phase run with BLAS on one thread, and the caller's setting comes back."""
+    the robust path and the soft phase run with BLAS on one thread, and the caller's setting comes back.
+    (Only the libraries that take two threads are watched: a BLAS built single-threaded, as another
+    test's solver may load, stays at one.)"""
     from threadpoolctl import threadpool_info, threadpool_limits
 
     import gmt_mpc as g
     from gmt_mpc.qp import exact
 
-    seen: list[set[int]] = []
+    def threads() -> dict[str, int]:
+        return {i["filepath"]: i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"}
+
+    seen: list[dict[str, int]] = []
     lp = exact.least_violation
 
     def spy(*args):
-        seen.append({i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"})
+        seen.append(threads())
         return lp(*args)
 
     monkeypatch.setattr(exact, "least_violation", spy)
     m = g.LinearMPC(g.ErrorModel(0.1, "exact"), P=3, N=2, Q=[500.0, 500.0, 1000.0], R=1.0)
+    exact.ExactSolver.warm_up()  # every BLAS the robust path uses is loaded before the limit below
     with threadpool_limits(limits=2, user_api="blas"):
+        before = threads()
         assert m.solve_constrained([0.0, 0.0, 0.0], lower=5.0, u_min=-0.1, u_max=0.1).status == "softened"
-        after = {i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"}
-    assert seen == [{1}] and after == {2}
+        after = threads()
+    two = {path for path, n in before.items() if n == 2}
+    assert two and after == before and len(seen) == 1 and all(seen[0][path] == 1 for path in two)
 
 
 def test_without_a_standard_output_the_soft_phase_still_answers():
