@@ -22,8 +22,8 @@ BOUND_SETS = [dict(lower=-2.0, upper=3.0, u_min=-4.0, u_max=4.0), dict(lower=-2.
               dict(lower=-0.5, upper=3.0, u_min=-4.0, u_max=4.0), dict(lower=-2.0, upper=0.0, u_min=-4.0, u_max=-0.0)]
 
 
-def mpc(P: int = 3, N: int = 2) -> g.LinearMPC:
-    return g.LinearMPC(g.ErrorModel(0.1, "exact"), P=P, N=N, Q=[500.0, 500.0, 1000.0], R=1.0)
+def mpc(P: int = 3, N: int = 2, model: str = "exact") -> g.LinearMPC:
+    return g.LinearMPC(g.ErrorModel(0.1, model), P=P, N=N, Q=[500.0, 500.0, 1000.0], R=1.0)
 
 
 def as_kind(e: np.ndarray, kind: str) -> object:
@@ -47,14 +47,15 @@ def reference(m: g.LinearMPC, e: object, bounds: dict[str, float]):
 
 
 @settings(max_examples=40, deadline=None)
-@given(st.sampled_from([(3, 2), (10, 3), (20, 10)]),
+@given(st.sampled_from([(3, 2), (10, 3), (20, 10)]), st.sampled_from(["exact", "euler"]),
        st.lists(st.tuples(st.floats(-1.0, 1.0), st.integers(0, len(BOUND_SETS) - 1),
                           st.sampled_from(["owned", "read-only", "strided", "float32", "list"]),
                           st.booleans()), min_size=2, max_size=25))
-def test_every_answer_is_a_fresh_solvers_whatever_came_before(size, steps):
+def test_every_answer_is_a_fresh_solvers_whatever_came_before(size, model, steps):
     """A closed-loop-like sequence (small steps, sometimes a jump; the bounds mostly kept, sometimes
-    changed; every kind of state array): each answer is that of a fresh solver at its own parameter."""
-    m = mpc(*size)
+    changed; every kind of state array): each answer is that of a fresh solver at its own parameter. Under
+    Euler the first output row has no input in it (dropped), and its violation is the record's slack."""
+    m = mpc(*size, model=model)
     rng = np.random.default_rng(len(steps))
     a, b = m.model.A, m.model.B[:, 0]
     e = np.array([-1.5, -3.0, 0.0])
@@ -63,7 +64,8 @@ def test_every_answer_is_a_fresh_solvers_whatever_came_before(size, steps):
         state = as_kind(e, kind)
         got = m.solve_constrained(state, **bounds)
         ref = reference(m, state, bounds)
-        assert (got.status, got.active) == (ref.status, ref.active)
+        assert (got.status, got.active, got.dropped) == (ref.status, ref.active, ref.dropped)
+        assert got.slack == pytest.approx(ref.slack, rel=1e-9, abs=1e-12)
         np.testing.assert_allclose(got.u, ref.u, rtol=1e-9, atol=1e-12)
         np.testing.assert_allclose(got.multipliers, ref.multipliers, rtol=1e-9, atol=1e-9)
         e = a @ np.asarray(state, dtype=float) + b * got.u[0]
@@ -137,3 +139,19 @@ def test_solve_last_answers_only_at_the_previous_set():
                                rtol=1e-9, atol=1e-12)
     assert solver.solve_last(-e, values) is None  # another active set
     assert solver.solve_last(e, values[:-1]) is None  # a short tail is never read past
+
+
+def test_under_euler_a_broken_dropped_row_is_softened_on_the_hot_path_too():
+    """Hand values: under Euler e(k+1|k) = e + Ts de/dt has no input in it (the row is dropped). At
+    e = -2.15, de/dt = 1 it is -2.05, below lower = -2 by 0.05 whatever the input, and the later steps
+    rise above -2 for any input in [-4, 4] (e(k+2|k) = -1.95 + 0.01 u_0): every answer is softened with
+    slack 0.05, the hot path's (the previous set holding at a nearby state) as well."""
+    m = mpc(model="euler")
+    bounds = dict(lower=-2.0, upper=3.0, u_min=-4.0, u_max=4.0)
+    for k in range(4):
+        e = np.array([-2.15, 1.0 - 1e-4 * k, 0.0])
+        got = m.solve_constrained(e, **bounds)
+        assert got.status == "softened" and got.dropped == (0, 3)  # the first step's lower and upper rows
+        assert got.slack == pytest.approx(0.05 + 1e-5 * k, rel=1e-9)
+    solver = m.constrained(m.bounds(**bounds)[0]).backend
+    assert solver.hits >= 2  # the last calls were answered by the previous set

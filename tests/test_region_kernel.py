@@ -185,3 +185,18 @@ def test_views_and_read_only_parameters_give_the_same_answer_without_a_new_compi
         np.testing.assert_array_equal(solver.solve(variant).u, expected)
         np.testing.assert_array_equal(solver.solve_u(variant), expected)
     assert len(kernel.signatures) == signatures
+
+
+def test_a_failed_check_is_not_reset_by_a_later_one_within_the_tolerance():
+    """Hand values (a reviewer's): check 0 is -1 (fails), check 1 is -1e-12 (within TOL of its terms): no hit."""
+    maps = np.array([[1.0, -2.0], [1.0, -1.0], [1.0, 0.0]])
+    assert not region_kernel()[0](maps, np.array([1.0, 1.0 + 1e-12]), WHOLE, np.array([2, 2, 3, -1, -1]), TOL,
+                                  np.empty(3))
+
+
+def test_the_tolerance_counts_the_terms_of_the_tail():
+    """Hand values (a reviewer's): the check x_0 - x_1 with head (1,) and tail (1 + 1.5e-9,) is -1.5e-9, its
+    terms of size 2, half of them in the tail: within TOL of 2, not of 1, so it holds only if they count."""
+    maps = np.array([[1.0, -1.0], [1.0, 0.0]])
+    assert region_kernel()[0](maps, np.array([1.0]), np.array([1.0 + 1.5e-9]), np.array([1, 1, 2, -1, -1]), TOL,
+                              np.empty(2))
