@@ -177,10 +177,10 @@ class LinearMPC:
             phase cannot settle: its linear program fails (bounds so large that HiGHS cannot scale them,
             ~1e20), or its cutting planes do not converge (the active-set method cycling on their degenerate
             working set: about one softened instance in eight at P = 30, N = 20 in a review's random draws,
-            none at smaller horizons); ``u`` is then clipped into the box. An answer of another backend is validated and, if it fails, raises
-            or is wrong, replaced by the exact solver's (``solver`` says who answered); its raw answer is
-            ``mpc.constrained(layout, solver).backend.solve(x)``. This method never raises on an
-            infeasible problem.
+            none at smaller horizons); ``u`` is then clipped into the box. An answer of another backend is
+            validated and, if it fails, raises or is wrong, replaced by the exact solver's (``solver`` says
+            who answered); its raw answer is ``mpc.constrained(layout, solver).backend.solve(x)``. This
+            method never raises on an infeasible problem.
         """
         # The hot path, for bounds that are Python floats or None (a key met before). When they are the
         # last ones checked, the exact solver's previous set is tested at e as it is; else (or on a miss)
