@@ -175,9 +175,9 @@ class LinearMPC:
             second, and ``slack`` is the largest violation. Rows that no input enters (row 1 under Euler,
             since ``C B = 0``) are left out of the QP and count as violation. ``"failed"`` when the soft
             phase cannot settle: its linear program fails (bounds so large that HiGHS cannot scale them,
-            ~1e20), or its cutting planes do not converge (the active-set method cycling on their degenerate
-            working set: about one softened instance in eight at P = 30, N = 20 in a review's random draws,
-            none at smaller horizons); ``u`` is then clipped into the box. An answer of another backend is
+            ~1e20), or its cutting planes do not converge (none of a reviewer's 800 random instances, 98 %
+            softened, at the four benchmark sizes, since the fix of the active-set method's stationarity
+            test); ``u`` is then clipped into the box. An answer of another backend is
             validated and, if it fails, raises or is wrong, replaced by the exact solver's (``solver`` says
             who answered); its raw answer is ``mpc.constrained(layout, solver).backend.solve(x)``. This
             method never raises on an infeasible problem.

@@ -10,6 +10,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.optimize import linprog
@@ -140,3 +141,31 @@ def test_threads_making_their_first_solvers_at_once_leave_the_standard_output_as
             "[t.start() for t in ts]; [t.join() for t in ts]; print('visible')")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout == "visible\n"
+
+
+@pytest.mark.parametrize(("e", "lower", "u_max"), [
+    ([-0.48314951464260525, 2.015832891923969, -1.0545548440464312], 2.300704067661183, 0.09932756822070517),
+    ([-0.02153785031632843, 1.5912831371471237, 0.6166483777194441], 2.6555461594479706, 0.04284428613391304),
+])
+def test_softened_instances_at_a_long_horizon_settle_at_the_least_violation(e, lower, u_max):
+    """A reviewer's draws at P = 30, N = 20 that came back "failed": the cutting-plane QP's primal active set
+    crept along steps of 1e-8 (rounding of an ill-conditioned KKT system with 20 rows working) to its
+    iteration limit. Now softened, the hard rows hold, and the violation is SciPy's least one."""
+    import gmt_mpc as g
+    from gmt_mpc.qp import ExactSolver
+
+    m = g.LinearMPC(g.ErrorModel(0.1, "exact"), P=30, N=20, Q=[500.0, 500.0, 1000.0], R=1.0)
+    layout, values = m.bounds(lower=lower, u_min=-u_max, u_max=u_max)
+    qp = m.qp(layout)
+    x = np.r_[e, values]
+    r = ExactSolver(qp).solve(x)
+    d = qp.instance(x)
+    hard = np.array(d.hard)
+    soft = np.array([i for i in range(d.A.shape[0]) if i not in set(d.hard) | set(r.dropped)])
+    n, ns = d.H.shape[0], soft.size
+    ref = linprog(np.r_[np.zeros(n), np.ones(ns)], A_ub=np.block([[d.A[soft], -np.eye(ns)],
+                                                                 [d.A[hard], np.zeros((hard.size, ns))]]),
+                  b_ub=np.r_[d.b[soft], d.b[hard]], bounds=[(None, None)] * n + [(0.0, None)] * ns, method="highs")
+    assert r.status == "softened" and ref.status == 0
+    assert np.all(d.A[hard] @ r.u <= d.b[hard] + 1e-12)
+    assert violation(d.A[soft], d.b[soft], r.u) == pytest.approx(ref.fun, rel=1e-9)

@@ -28,9 +28,7 @@ half-spaces ``sum_{i in S} (A_i E - b_i) <= V*`` over every subset ``S`` of the 
 the one violated at the current answer (a cutting plane) and re-solves exactly until none is, which takes
 at most one round per distinct ``S`` (capped at :data:`MAX_CUTS`; past it the status is ``"failed"``).
 Every cut is tight at the answer; when that degeneracy makes the active-set method cycle, the cuts are
-solved again with slacks spread within the tolerance; when it still cycles, the status is ``"failed"``
-(about one softened instance in eight at P = 30, N = 20, none at smaller horizons, in a review's random
-draws; an LDP/NNLS solve of the cut QP was tried and was not exact to the tolerance either).
+solved again with slacks spread within the tolerance; when it still cycles, the status is ``"failed"``.
 
 Hard simple bounds hold exactly: an active one is copied from the parameter, and an answer is clipped
 into the others. Rows with no input in them (``C B = 0`` under Euler) are left out and reported; see

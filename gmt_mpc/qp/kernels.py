@@ -155,7 +155,11 @@ def primal_active_set(H: np.ndarray, f: np.ndarray, A: np.ndarray, b: np.ndarray
 
     Returns ``(u, multipliers, converged)``. Rows that ``u`` meets to within :data:`TOL` start active.
     Each iteration solves the equality-constrained step on the working set, then either moves to the
-    first blocking row (and adds it) or, at a stationary point, drops the most negative multiplier.
+    first blocking row (and adds it) or, at a stationary point, drops the most negative multiplier. The
+    point is stationary when the step is within :data:`TOL` of zero, and also, whatever its rounding, when
+    ``n`` rows are working (they fix ``u``) or the last step was a full one (it reached the minimum on the
+    working rows): at long horizons an ill-conditioned KKT system gave steps of 1e-8 there, and the method
+    crept along them to its iteration limit.
     """
     m, n = A.shape
     u = np.asarray(u, dtype=float).copy()
@@ -165,6 +169,7 @@ def primal_active_set(H: np.ndarray, f: np.ndarray, A: np.ndarray, b: np.ndarray
             working.append(int(i))
     lam_full = np.zeros(m)
     dependent: set[int] = set()  # rows found in the span of the working rows when they would block
+    settled = False  # the last step was a full one
     for _ in range(max_iter or 20 * (m + n) + 50):
         k = len(working)
         kkt = np.zeros((n + k, n + k))
@@ -176,7 +181,8 @@ def primal_active_set(H: np.ndarray, f: np.ndarray, A: np.ndarray, b: np.ndarray
         except np.linalg.LinAlgError:  # the working rows are independent by construction; a failure is reported
             return u, lam_full, False
         p, lam = sol[:n], sol[n:]
-        if np.max(np.abs(p), initial=0.0) <= TOL * (1.0 + np.max(np.abs(u), initial=0.0)):
+        if settled or k == n or np.max(np.abs(p), initial=0.0) <= TOL * (1.0 + np.max(np.abs(u), initial=0.0)):
+            settled = False
             if k == 0 or lam.min() >= -TOL * (1.0 + np.abs(lam).max()):
                 lam_full[:] = 0.0
                 lam_full[working] = lam
@@ -202,4 +208,6 @@ def primal_active_set(H: np.ndarray, f: np.ndarray, A: np.ndarray, b: np.ndarray
         if block is not None:
             working.append(block)
             dependent.clear()
+        else:
+            settled = True
     return u, lam_full, False
