@@ -7,8 +7,10 @@ alg. 16.3), the least-violation linear program of the soft phase (HiGHS through 
 
 from __future__ import annotations
 
+import functools
 import os
 import sys
+import threading
 from typing import Any
 
 import numpy as np
@@ -33,25 +35,63 @@ def kkt_maps(h: np.ndarray, a_s: np.ndarray, fq: np.ndarray, bq_s: np.ndarray) -
     return sol[:n], sol[n:]
 
 
+def one_blas_thread() -> Any:
+    """A context in which BLAS and LAPACK run on one thread (``threadpoolctl``), for the robust path and the
+    soft phase: their matrices are at most a few hundred rows, where threads only cost, and on busy cores
+    OpenBLAS's default threads made a 2x2 triangular solve take 8 ms instead of microseconds. Restored on
+    exit (about 30 us). The libraries are looked up once, after SciPy's own OpenBLAS is loaded. The limit
+    is process-wide: two threads in it at once may leave BLAS at one thread."""
+    return _blas().limit(limits=1, user_api="blas")
+
+
+@functools.cache
+def _blas() -> Any:
+    import scipy.linalg  # noqa: F401  (its OpenBLAS, loaded before the controller looks)
+    from threadpoolctl import ThreadpoolController
+
+    return ThreadpoolController()
+
+
 def highs() -> Any:
     """A HiGHS instance for :func:`least_violation`: silent, presolve off (the LPs are small, and each is new:
-    presolve cost more than it saved), feasibility tolerances 1e-10. Its constructor prints a banner to
-    the standard output once per process, which would corrupt a run's output: it goes to /dev/null."""
+    presolve cost more than it saved), feasibility tolerances 1e-10."""
     import highspy  # the soft phase only: not imported by the hot path
 
-    sys.stdout.flush()
-    saved = os.dup(1)
-    try:
-        with open(os.devnull, "w") as null:
-            os.dup2(null.fileno(), 1)
-            solver = highspy.Highs()
-    finally:
-        os.dup2(saved, 1)
-        os.close(saved)
+    _first_highs(highspy)
+    solver = highspy.Highs()
     for name, value in (("output_flag", False), ("presolve", "off"), ("primal_feasibility_tolerance", 1e-10),
                         ("dual_feasibility_tolerance", 1e-10)):
         solver.setOptionValue(name, value)
     return solver
+
+
+_FIRST = threading.Lock()
+_QUIET: list[bool] = []  # [True] once the process's first HiGHS instance was made
+
+
+def _first_highs(highspy: Any) -> None:
+    """Make the process's first HiGHS instance with the standard output (file descriptor 1) sent to
+    /dev/null: HiGHS prints a banner there at its first construction in a process (only then), which would
+    corrupt a run's output. Once per process, under a lock (another thread's output in that instant is
+    lost too); with no file descriptor 1 (closed), nothing to protect."""
+    with _FIRST:
+        if _QUIET:
+            return
+        _QUIET.append(True)
+        try:
+            if sys.stdout is not None:
+                sys.stdout.flush()
+            saved = os.dup(1)
+        except (OSError, ValueError):  # fd 1 closed, or sys.stdout closed: the banner goes nowhere visible
+            highspy.Highs()
+            return
+        try:
+            with open(os.devnull, "w") as null:
+                os.dup2(null.fileno(), 1)
+                highspy.Highs()
+        finally:
+            os.dup2(saved, 1)
+            os.close(saved)
 
 
 def least_violation(a_s: np.ndarray, b_s: np.ndarray, a_h: np.ndarray, b_h: np.ndarray, n: int, solver: Any
@@ -115,7 +155,11 @@ def primal_active_set(H: np.ndarray, f: np.ndarray, A: np.ndarray, b: np.ndarray
 
     Returns ``(u, multipliers, converged)``. Rows that ``u`` meets to within :data:`TOL` start active.
     Each iteration solves the equality-constrained step on the working set, then either moves to the
-    first blocking row (and adds it) or, at a stationary point, drops the most negative multiplier.
+    first blocking row (and adds it) or, at a stationary point, drops the most negative multiplier. The
+    point is stationary when the step is within :data:`TOL` of zero, and also, whatever its rounding, when
+    ``n`` rows are working (they fix ``u``) or the last step was a full one (it reached the minimum on the
+    working rows): at long horizons an ill-conditioned KKT system gave steps of 1e-8 there, and the method
+    crept along them to its iteration limit.
     """
     m, n = A.shape
     u = np.asarray(u, dtype=float).copy()
@@ -125,6 +169,7 @@ def primal_active_set(H: np.ndarray, f: np.ndarray, A: np.ndarray, b: np.ndarray
             working.append(int(i))
     lam_full = np.zeros(m)
     dependent: set[int] = set()  # rows found in the span of the working rows when they would block
+    settled = False  # the last step was a full one
     for _ in range(max_iter or 20 * (m + n) + 50):
         k = len(working)
         kkt = np.zeros((n + k, n + k))
@@ -136,7 +181,8 @@ def primal_active_set(H: np.ndarray, f: np.ndarray, A: np.ndarray, b: np.ndarray
         except np.linalg.LinAlgError:  # the working rows are independent by construction; a failure is reported
             return u, lam_full, False
         p, lam = sol[:n], sol[n:]
-        if np.max(np.abs(p), initial=0.0) <= TOL * (1.0 + np.max(np.abs(u), initial=0.0)):
+        if settled or k == n or np.max(np.abs(p), initial=0.0) <= TOL * (1.0 + np.max(np.abs(u), initial=0.0)):
+            settled = False
             if k == 0 or lam.min() >= -TOL * (1.0 + np.abs(lam).max()):
                 lam_full[:] = 0.0
                 lam_full[working] = lam
@@ -162,4 +208,6 @@ def primal_active_set(H: np.ndarray, f: np.ndarray, A: np.ndarray, b: np.ndarray
         if block is not None:
             working.append(block)
             dependent.clear()
+        else:
+            settled = True
     return u, lam_full, False
