@@ -350,7 +350,7 @@ def _gone(pids, timeout):
 def test_a_killed_worker_is_a_failed_row_and_the_sweep_goes_on(tmp_path):
     out = tmp_path / "sw"
     argv = ["sweep", "paper-nominal", "--grid", "translational.N=2,3", "--seeds", "2", "--workers", "2",
-            "--out", out, "--quiet", "--set", "duration_s=150"]
+            "--out", out, "--quiet", "--set", "duration_s=3000"]  # long enough to be busy when killed
     proc = cli_process(*argv)
     os.kill(_workers_of(proc)[0], signal.SIGKILL)
     _, err = proc.communicate(timeout=300)
@@ -360,7 +360,7 @@ def test_a_killed_worker_is_a_failed_row_and_the_sweep_goes_on(tmp_path):
     assert len(lost) == 1 and "worker process died (killed by SIGKILL)" in lost[0]["error"]
     assert len({r["run_id"] for r in rows}) == 4 and len(rows) == 1 + 3 * 2  # the others all finished
     again = sweep("paper-nominal", ["translational.N=2,3"], seeds=2, out=out, resume=True, workers=1,
-                  overrides=["duration_s=150"], progress=False)
+                  overrides=["duration_s=3000"], progress=False)
     assert again.skipped == 3 and again.rows["error"].isna().all() and len(again.rows) == 8  # retried
 
 
