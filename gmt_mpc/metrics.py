@@ -54,8 +54,10 @@ def vehicle_summary(log: VehicleLog, t: np.ndarray) -> dict[str, Any]:
     vehicle prefers), m, over guidance steps: how much higher than z_0 the vehicle flew.
     The ``nlp_*`` fields are the ``nmpc-fov`` vehicle's (0 or None for the others): ``nlp_solves`` NLP
     solves, ``nlp_solve_us`` their wall times (us), ``nlp_iterations`` their iterations (median, max),
-    ``nlp_failures`` the solves that failed and ``nlp_deadline_misses`` those longer than the deadline
-    (both applied the shifted previous plan instead).
+    ``nlp_failures`` the steps where every solver of the fallback chain failed and ``nlp_deadline_misses``
+    those longer than the deadline (both applied the shifted previous plan, or the safe input once the plan
+    was too old: ``nlp_safe_inputs``); ``nlp_recovered`` the steps where the solver failed and a retry or a
+    fallback solver solved in time (:class:`~gmt_mpc.nmpc.Outcome`).
     """
     col = log.guidance_column
     in_view = log.control_column("in_view") > 0.5
@@ -111,8 +113,10 @@ def vehicle_summary(log: VehicleLog, t: np.ndarray) -> dict[str, Any]:
                          for q, pct in (("median", 50), ("p95", 95), ("p99", 99), ("max", 100))},
         "nlp_iterations": {"median": _num(float(np.median(nlp_it))) if nlp_it.size else None,
                            "max": int(np.max(nlp_it)) if nlp_it.size else None},
-        "nlp_failures": int(np.sum(nlp_status[solved] == Outcome.FAILED)),
-        "nlp_deadline_misses": int(np.sum(nlp_status[solved] == Outcome.LATE)),
+        "nlp_failures": int(np.sum(np.isin(nlp_status, (Outcome.FAILED, Outcome.FAILED_SAFE)))),
+        "nlp_deadline_misses": int(np.sum(np.isin(nlp_status, (Outcome.LATE, Outcome.LATE_SAFE)))),
+        "nlp_recovered": int(np.sum(nlp_status == Outcome.RECOVERED)),
+        "nlp_safe_inputs": int(np.sum(np.isin(nlp_status, (Outcome.LATE_SAFE, Outcome.FAILED_SAFE)))),
         "z_min": _num(np.min(col("z_hat"), initial=np.inf)),
         "z_max": _num(np.max(col("z_hat"), initial=-np.inf)),
     }

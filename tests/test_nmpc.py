@@ -172,10 +172,14 @@ def test_deadline_misses_and_failures_are_counted_in_the_summary_and_the_run_com
     v = late["vehicles"]["nmpc-fov"]
     assert late["complete"] and v["nlp_solves"] == 20 and v["nlp_deadline_misses"] == 20
     assert late["vehicles"]["proposed"]["nlp_solves"] == 0
-    failed = summarise(simulate(short('nmpc.solver="ipopt"', "nmpc.max_iter=1"), progress=False))
+    failed = summarise(simulate(short('nmpc.solver="ipopt"', "nmpc.max_iter=1", "nmpc.fallback=[]"), progress=False))
     v = failed["vehicles"]["nmpc-fov"]
     assert failed["complete"] and v["nlp_failures"] > 0 and v["nlp_failures"] + v["nlp_deadline_misses"] <= 20
     assert set(v["nlp_solve_us"]) == {"median", "p95", "p99", "max"}
+    # the same failures, each solved by the fallback (the real-time iteration with PIQP)
+    recovered = summarise(simulate(short('nmpc.solver="ipopt"', "nmpc.max_iter=1"), progress=False))
+    w = recovered["vehicles"]["nmpc-fov"]
+    assert w["nlp_recovered"] == v["nlp_failures"] and w["nlp_failures"] == 0
 
 
 def test_the_vehicle_keeps_the_target_on_a_short_run():
@@ -206,6 +210,16 @@ def test_the_ocp_follows_the_scenario():
     ('nmpc.solver="sqp-rti:exact"', ["'exact'", "no CasADi conic plugin"]),
     ('nmpc.solver="ipopt:qpoases"', ["nmpc.solver", "'ipopt:qpoases'"]),
     ("nmpc.jit=true", ["nmpc.jit", "'sqp-rti:qpoases'"]),  # the default solver: no JIT
+    ("nmpc.plan_max_age=0", ["nmpc.plan_max_age", ">= 1"]),
+    ("nmpc.plan_max_age=20", ["nmpc.plan_max_age", "shorter than nmpc.horizon", "20 steps"]),
+    ('nmpc.plan_max_age="0.25s"', ["nmpc.plan_max_age", "whole number"]),
+    ('nmpc.safe_input="land"', ["nmpc.safe_input", "'land'", "'linear-mpc'"]),
+    ('nmpc.fallback=["snopt"]', ["nmpc.fallback", "'snopt'"]),
+    ('nmpc.fallback=["sqp-rti:cplex"]', ["nmpc.fallback", "'cplex'"]),
+    ('nmpc.fallback=["sqp-rti:qpoases"]', ["nmpc.fallback", "must not repeat"]),
+    ('nmpc.fallback=["ipopt", "ipopt"]', ["nmpc.fallback", "must not repeat"]),
+    ('nmpc.fallback=["sqpmethod:hpipm"]', ["nmpc.fallback", "cannot use 'hpipm'"]),
+    ('nmpc.fallback="ipopt"', ["nmpc.fallback"]),
 ])
 def test_bad_settings_give_one_line_errors(capsys, setting, words):
     code = cli.main(["run", "--no-plots", "--quiet", "--set", 'vehicles=["nmpc-fov"]', "--set", setting])

@@ -13,7 +13,7 @@ import re
 from dataclasses import dataclass, field
 
 from .._validate import horizon_steps
-from ..choices import DISCRETIZATIONS, RULES
+from ..choices import DISCRETIZATIONS, RULES, SAFE_INPUTS
 from ..errors import ConfigError, ParameterError
 from ..models.params import QuadrotorParams
 from .rules import nonnegative, one_of, positive, rule
@@ -218,12 +218,25 @@ class NMPC:
     #: a solve longer than this fraction of the guidance period is late: the shifted previous plan is applied
     deadline_fraction: float = 1.0
     jit: bool = False  #: compile the NLP's functions to C (cached by content in ~/.cache/gmt-mpc)
+    #: solvers tried in order when the solver fails (not when it is late), while the deadline has not passed
+    fallback: tuple[str, ...] = ("sqp-rti:piqp",)
+    #: the oldest shifted plan applied after a late or failed solve (steps, or seconds as "0.5s"); an older
+    #: plan is replaced by the safe input
+    plan_max_age: int | str = "0.5s"
+    #: the input when the plan is too old: "linear-mpc" (eq. 51's first move, clipped to the input box) or "hover"
+    safe_input: str = "linear-mpc"
 
     def validate(self, w: str, Ts: float) -> None:
         try:
-            horizon_steps(f"{w}.horizon", self.horizon, Ts)
+            P = horizon_steps(f"{w}.horizon", self.horizon, Ts)
+            age = horizon_steps(f"{w}.plan_max_age", self.plan_max_age, Ts)
         except ParameterError as exc:
             raise ConfigError(str(exc)) from None
+        rule(age < P, f"{w}.plan_max_age ({self.plan_max_age!r}, {age} steps) must be shorter than {w}.horizon "
+             f"({self.horizon!r}, {P} steps): the plan has no input beyond it")
+        one_of(f"{w}.safe_input", self.safe_input, SAFE_INPUTS)
+        rule(len(set(self.fallback)) == len(self.fallback) and self.solver not in self.fallback,
+             f"{w}.fallback ({list(self.fallback)}) must not repeat a name or {w}.solver ({self.solver!r})")
         nonnegative(f"{w}.Q", self.Q)
         nonnegative(f"{w}.Q_z", self.Q_z)
         rule(self.Q[0] > 0 and self.Q_z[0] > 0, f"{w}.Q[0] ({self.Q[0]}) and {w}.Q_z[0] ({self.Q_z[0]}) must be "

@@ -12,9 +12,31 @@ import enum
 
 
 class Outcome(enum.IntEnum):
-    """What happened to one guidance step's solve (the code stored in the ``nlp_status`` log column)."""
+    """What happened to one guidance step's solve (the code stored in the ``nlp_status`` log column).
+
+    The fallback chain (:class:`gmt_mpc.nmpc.solver.NMPCSolver`): the solver, then on a failure the same QP
+    on a fresh solver (``sqp-rti``) and the ``nmpc.fallback`` solvers, while the deadline has not passed;
+    if none solved in time, the shifted previous plan while it is at most ``nmpc.plan_max_age`` steps old,
+    else the safe input (``nmpc.safe_input``).
+    """
 
     NONE = -1  #: no NLP (the paper's vehicles)
     OK = 0
     LATE = 1  #: took longer than the deadline: the shifted previous plan was applied
-    FAILED = 2  #: the solver failed or raised: the shifted previous plan was applied
+    FAILED = 2  #: every solver of the chain failed or raised: the shifted previous plan was applied
+    RECOVERED = 3  #: the solver failed, a retry or a fallback solver solved in time: its answer was applied
+    LATE_SAFE = 4  #: late, and the plan older than ``nmpc.plan_max_age``: the safe input was applied
+    FAILED_SAFE = 5  #: failed, and the plan older than ``nmpc.plan_max_age``: the safe input was applied
+
+    @property
+    def late(self) -> bool:
+        return self in (Outcome.LATE, Outcome.LATE_SAFE)
+
+    @property
+    def failed(self) -> bool:
+        return self in (Outcome.FAILED, Outcome.FAILED_SAFE)
+
+    @property
+    def solved(self) -> bool:
+        """A fresh answer was applied."""
+        return self in (Outcome.OK, Outcome.RECOVERED)

@@ -103,6 +103,19 @@ class InputLimits:
     def upper(self) -> list[float]:
         return [self.f_max, self.phi_max, self.theta_max]
 
+    def clip(self, w: np.ndarray) -> np.ndarray:
+        """A yaw-frame thrust vector moved into the input set of the module docstring: ``w_z`` into
+        ``[f_min, f_max]``, then ``w_x`` and ``w_y`` into their tilt rows at that ``w_z``, then pulled back
+        radially onto ``|w| <= f_max`` (which keeps the tilt rows and ``w_z >= f_min``, as in the real-time
+        iteration). Clipping ``[f, phi, theta]`` instead would turn a command below free fall (``w_z < 0``)
+        into full thrust at the tilt limit."""
+        wx, wy, wz = (float(v) for v in w)
+        wz = min(max(wz, self.f_min), self.f_max)
+        wx = float(np.clip(wx, -math.tan(self.theta_max) * wz, math.tan(self.theta_max) * wz))
+        lim_y = math.tan(self.phi_max) * math.hypot(wx, wz)
+        out = np.array([wx, float(np.clip(wy, -lim_y, lim_y)), wz])
+        return out * min(1.0, self.f_max / float(np.linalg.norm(out)))
+
     def thrust_box(self) -> tuple[list[float], list[float]]:
         """Simple bounds on ``w``: ``w_z`` within ``[f_min, f_max]``, and the (redundant) widest ``w_x, w_y``."""
         sx, sy = math.sin(self.theta_max), math.sin(self.phi_max)

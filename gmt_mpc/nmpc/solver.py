@@ -13,9 +13,11 @@ Names (``nmpc.solver``):
 * ``"fatrop"``: offered only where its plugin loads and solves a probe (:func:`check`).
 
 On every guidance step the solver starts from the shifted previous solution (primal, and the multipliers
-for the SQPs), rotated to the current yaw (the plan is in the yaw frame, :mod:`.ocp`). A solve that fails
-(the solver's own success flag, or an exception) or takes longer than the deadline is not applied: the
-shifted previous plan is, and the step is counted (:class:`Outcome`).
+for the SQPs), rotated to the current yaw (the plan is in the yaw frame, :mod:`.ocp`). The fallback chain
+(:class:`NMPCSolver`, counted by :class:`Outcome`): a failed solve (the solver's own success flag, or an
+exception) is retried by the fallback solvers, in order, while the deadline has not passed (``sqp-rti``
+first retries its QP on a fresh solver itself); a step with no answer in time applies the shifted previous
+plan while it is at most ``max_age`` steps old, and the safe input after that.
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ import os
 import re
 import subprocess
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -206,22 +208,45 @@ class RealTimeIteration:
 
     def __init__(self, ocp: FovOCP, plugin: str, settings: Mapping[str, Any]) -> None:
         self.qp_data, self.P, self.f_max = ocp.qp_data, ocp.P, ocp.limits.f_max
-        sparsity = {"h": ocp.qp_data.sparsity_out("h"), "a": ocp.qp_data.sparsity_out("a")}
-        opts = _merge(_qp_options(plugin), settings)
-        self.conic = ca.conic("nmpc_rti", plugin, sparsity, opts)
+        self._sparsity = {"h": ocp.qp_data.sparsity_out("h"), "a": ocp.qp_data.sparsity_out("a")}
+        self._plugin, self._opts = plugin, _merge(_qp_options(plugin), settings)
+        self.conic = self._fresh()
         self._stats: dict[str, Any] = {}
+
+    def _fresh(self) -> ca.Function:
+        """A new conic solver: new memory, so no hot start from an earlier QP."""
+        with silent_stdout():
+            return ca.conic("nmpc_rti", self._plugin, self._sparsity, self._opts)
+
+    def _solve(self, qp: dict[str, Any]) -> tuple[dict[str, Any], bool]:
+        res = self.conic(**qp)
+        ok = bool(self.conic.stats().get("success", False)) and bool(np.all(np.isfinite(np.array(res["x"]))))
+        return res, ok
+
+    def solve_qp(self, qp: dict[str, Any]) -> tuple[dict[str, Any], bool, bool]:
+        """``(result, success, retried)`` of one QP (``conic``'s arguments), retried once on a fresh solver.
+
+        CasADi's qpOASES hot-starts every call from the previous QP and never starts afresh after a failed
+        one, so a single failure (a "TQ factorisation" in the homotopy between two QPs that differ much) made
+        every later call fail ("previous QP is not solved"): on a failure the same QP is solved again by a
+        new solver, from a cold start (docs/nmpc.md, "The fallback chain").
+        """
+        res, ok = self._solve(qp)
+        if ok:
+            return res, True, False
+        self.conic = self._fresh()
+        res, ok = self._solve(qp)
+        return res, ok, True
 
     def __call__(self, *, x0: np.ndarray, p: np.ndarray, lbx: np.ndarray, ubx: np.ndarray, ubg: np.ndarray,
                  lam_x0: np.ndarray, lam_g0: np.ndarray) -> dict[str, Any]:
         h, g, a, uba = self.qp_data(x0, p, lam_g0)
-        res = self.conic(h=h, g=g, a=a, lba=-ca.inf, uba=uba, lbx=lbx, ubx=ubx, x0=x0,
-                         lam_x0=lam_x0, lam_a0=lam_g0)
+        res, ok, retried = self.solve_qp({"h": h, "g": g, "a": a, "lba": -ca.inf, "uba": uba, "lbx": lbx, "ubx": ubx,
+                                          "x0": x0, "lam_x0": lam_x0, "lam_a0": lam_g0})
         x = np.array(res["x"]).ravel()
         w = x[: 3 * self.P].reshape(self.P, 3)  # a view: the rows pulled back onto the thrust ball in place
         w *= np.minimum(1.0, self.f_max / np.maximum(np.linalg.norm(w, axis=1), 1e-12))[:, None]
-        stats = self.conic.stats()
-        self._stats = {"success": bool(stats.get("success", False)) and bool(np.all(np.isfinite(x))),
-                       "iter_count": 1, "step_norm": float(np.max(np.abs(x - x0)))}
+        self._stats = {"success": ok, "iter_count": 1, "retried": retried, "step_norm": float(np.max(np.abs(x - x0)))}
         return {"x": x, "lam_x": res["lam_x"], "lam_g": res["lam_a"]}
 
     def stats(self) -> dict[str, Any]:
@@ -229,7 +254,7 @@ class RealTimeIteration:
 
 
 class NMPCSolver:
-    """A :class:`FovOCP` solved by name, receding horizon.
+    """A :class:`FovOCP` solved by name, receding horizon, with the fallback chain of the module docstring.
 
     Parameters
     ----------
@@ -238,46 +263,66 @@ class NMPCSolver:
         A name (module docstring).
     settings : mapping
         The solver's own options, merged over the quiet defaults (``{"ipopt": {"mu_init": 1e-3}}``; for
-        ``sqp-rti`` the conic plugin's).
+        ``sqp-rti`` the conic plugin's). Not given to the fallback solvers.
     deadline_s : float
-        A solve that takes longer is not applied (the shifted previous plan is).
+        A step whose solves take longer is not applied (the shifted previous plan is).
     max_iter : int
         (``sqp-rti``: one iteration by definition; ignored.)
     tol : float
     jit : bool
         Compile the NLP's functions to C (:func:`compiled`, cached by content; not for ``sqp-rti``, whose
         one function is small).
+    fallback : sequence of str
+        Solvers tried in order after a failed solve (not after a late one), from the same start, while the
+        deadline has not passed.
+    max_age : int, optional
+        The oldest shifted plan applied (steps since it was solved; default ``P - 1``, its last input).
+    safe : callable, optional
+        ``p -> [f, phi, theta]``: the input applied when the plan is older (default: hover thrust, level).
     """
 
     def __init__(self, ocp: FovOCP, solver: str, settings: Mapping[str, Any], deadline_s: float, max_iter: int,
-                 tol: float, jit: bool = False) -> None:
-        check(solver)
+                 tol: float, jit: bool = False, fallback: Sequence[str] = (), max_age: int | None = None,
+                 safe: Callable[[np.ndarray], np.ndarray] | None = None) -> None:
         self.ocp, self.name, self.deadline_s = ocp, solver, deadline_s
-        nlp, qp = parse(solver)
-        if nlp == "sqp-rti" and jit:
+        if parse(solver)[0] == "sqp-rti" and jit:
             raise SolverError(f"nmpc.jit (true) applies to the NLP solvers, not to nmpc.solver ({solver!r})")
-        self._dual = nlp in WITH_QP
-        try:
-            with silent_stdout():
-                if nlp == "sqp-rti":
-                    assert qp is not None
-                    self.solver: Any = RealTimeIteration(ocp, qp, settings)
-                else:
-                    opts = _options(ocp, nlp, qp, settings, deadline_s, max_iter, tol)
-                    self.solver = ca.nlpsol("nmpc", nlp, ocp.nlp, opts)
-                    if jit:
-                        self.solver = ca.nlpsol("nmpc", nlp, compiled(self.solver), opts)
-        except (RuntimeError, OSError, subprocess.CalledProcessError) as exc:  # e.g. hpipm wants stage structure
-            found = re.findall(r"\.cpp:\d+: (.+)", str(exc))  # CasADi's innermost message last
-            why = found[-1] if found else (str(exc).strip().splitlines() or [type(exc).__name__])[0]
-            raise SolverError(f"nmpc.solver ({solver!r}) could not be built with these settings: {why}") from None
+        #: ``(callable with nlpsol's signature, takes multipliers)`` of the solver, then of each fallback
+        self.chain = [_build(ocp, name, settings if k == 0 else {}, deadline_s, max_iter, tol,
+                             jit and parse(name)[0] != "sqp-rti", "nmpc.fallback" if k else "nmpc.solver")
+                      for k, name in enumerate([solver, *fallback])]
+        self.solver = self.chain[0][0]
         P = ocp.P
+        self.max_age = P - 1 if max_age is None else max_age
+        self.safe = safe if safe is not None else (lambda _p: inputs_of(ocp.hover))
+        self.age = 0  #: guidance steps since the plan was solved
         self.plan = np.tile(ocp.hover, (P, 1))  #: yaw-frame thrust vectors; row 0 is applied at the coming step
         self.psi = 0.0  #: the yaw the plan's frame is at
         self.slack = np.zeros((P, 2))
         self.lam_x = np.zeros(ocp.nx)
         self.lam_g = np.zeros(ROWS * P)
         self.last_x = ocp.guess(self.plan)  #: the last accepted solution (thrust vectors then slacks)
+
+    def _attempts(self, p: np.ndarray, t0: float) -> tuple[dict[str, Any] | None, dict[str, Any], int, bool]:
+        """The chain from the shifted plan: ``(result, its stats, iterations, recovered)``; ``result`` None if
+        none solved (a fallback is not started once the deadline has passed)."""
+        ocp = self.ocp
+        x0 = np.concatenate([self.plan.reshape(-1), self.slack.reshape(-1)])
+        args: dict[str, Any] = {"x0": x0, "p": p, "lbx": ocp.lbx, "ubx": ocp.ubx, "ubg": ocp.ubg}
+        iterations = -1
+        for k, (solver, dual) in enumerate(self.chain):
+            if k and time.perf_counter() - t0 > self.deadline_s:
+                break
+            try:
+                with np.errstate(all="ignore"):
+                    res = solver(**(dict(args, lam_x0=self.lam_x, lam_g0=self.lam_g) if dual else args))
+                stats = solver.stats()
+            except RuntimeError:  # CasADi raises on NaN in the problem's functions, e.g. from a NaN parameter
+                continue
+            iterations = max(iterations, 0) + int(stats.get("iter_count", 0))
+            if stats.get("success", False):
+                return res, stats, iterations, k > 0 or bool(stats.get("retried", False))
+        return None, {}, iterations, False
 
     def step(self, p: np.ndarray) -> Move:
         """Solve for parameter ``p`` (:data:`~gmt_mpc.nmpc.ocp.N_PARAM` values) and advance the plan one step."""
@@ -286,37 +331,54 @@ class NMPCSolver:
         if math.isfinite(psi) and psi != self.psi:  # the shifted plan in the new yaw frame
             self.plan = _rotated(self.plan, self.psi - psi)
             self.psi = psi
-        x0 = np.concatenate([self.plan.reshape(-1), self.slack.reshape(-1)])
-        args: dict[str, Any] = {"x0": x0, "p": p, "lbx": ocp.lbx, "ubx": ocp.ubx, "ubg": ocp.ubg}
-        if self._dual:
-            args.update(lam_x0=self.lam_x, lam_g0=self.lam_g)
         t0 = time.perf_counter()
-        try:
-            with np.errstate(all="ignore"):
-                res = self.solver(**args)
-            us = (time.perf_counter() - t0) * 1e6
-            stats = self.solver.stats()
-            ok = bool(stats.get("success", False))
-            iterations = int(stats.get("iter_count", -1))
-        except RuntimeError:  # CasADi raises on NaN in the problem's functions, e.g. from a NaN parameter
-            us, ok, iterations, res, stats = (time.perf_counter() - t0) * 1e6, False, -1, None, {}
+        res, stats, iterations, recovered = self._attempts(p, t0)
+        us = (time.perf_counter() - t0) * 1e6
         if us > self.deadline_s * 1e6:  # late whatever it returned (IPOPT stops itself at the deadline)
             outcome = Outcome.LATE
-        elif not ok or res is None:
+        elif res is None:
             outcome = Outcome.FAILED
         else:
-            outcome = Outcome.OK
-        if outcome == Outcome.OK:
+            outcome = Outcome.RECOVERED if recovered else Outcome.OK
+        if outcome.solved:
+            assert res is not None
             x = np.array(res["x"]).ravel()
             self.last_x = x
             self.plan = x[: 3 * ocp.P].reshape(ocp.P, 3)
             self.slack = x[3 * ocp.P:].reshape(ocp.P, 2)
             self.lam_x = _shift(np.array(res["lam_x"]).ravel(), ocp.P, (3, 2))
             self.lam_g = _shift(np.array(res["lam_g"]).ravel(), ocp.P, (ROWS,))
-        u = inputs_of(self.plan[0])
+            self.age = 0
+        else:
+            self.age += 1
+        if self.age <= self.max_age:
+            u = inputs_of(self.plan[0])
+        else:  # the plan is too old to use (docs/nmpc.md, "Fallback")
+            u = np.asarray(self.safe(p), dtype=float)
+            outcome = Outcome.LATE_SAFE if outcome == Outcome.LATE else Outcome.FAILED_SAFE
         self.plan = np.vstack([self.plan[1:], self.plan[-1:]])  # the shifted plan: next step's start
         self.slack = np.vstack([self.slack[1:], self.slack[-1:]])
         return Move(u, outcome, us, iterations, float(stats.get("step_norm", math.nan)))
+
+
+def _build(ocp: FovOCP, solver: str, settings: Mapping[str, Any], deadline_s: float, max_iter: int, tol: float,
+           jit: bool, key: str) -> tuple[Any, bool]:
+    """One solver of the chain by name: ``(callable with nlpsol's signature, whether it takes multipliers)``;
+    a one-line :class:`SolverError` naming ``key`` if it cannot be built."""
+    check(solver)
+    nlp, qp = parse(solver)
+    try:
+        with silent_stdout():
+            if nlp == "sqp-rti":
+                assert qp is not None
+                return RealTimeIteration(ocp, qp, settings), True
+            opts = _options(ocp, nlp, qp, settings, deadline_s, max_iter, tol)
+            out = ca.nlpsol("nmpc", nlp, ocp.nlp, opts)
+            return (ca.nlpsol("nmpc", nlp, compiled(out), opts) if jit else out), nlp in WITH_QP
+    except (RuntimeError, OSError, subprocess.CalledProcessError) as exc:  # e.g. hpipm wants stage structure
+        found = re.findall(r"\.cpp:\d+: (.+)", str(exc))  # CasADi's innermost message last
+        why = found[-1] if found else (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        raise SolverError(f"{key} ({solver!r}) could not be built with these settings: {why}") from None
 
 
 def _options(ocp: FovOCP, nlp: str, qp: str | None, settings: Mapping[str, Any], deadline_s: float, max_iter: int,

@@ -22,7 +22,7 @@ from ..mpc import LinearMPC
 from ..qp.problem import QPStatus
 from ..sim.record import guidance_row, status_code
 from ..sim.vehicle import VehicleGuidance
-from .ocp import FovOCP, InputLimits, acceleration, footprint_margins
+from .ocp import FovOCP, InputLimits, acceleration, footprint_margins, inputs_of
 from .solver import NMPCSolver
 
 
@@ -54,14 +54,38 @@ class NMPCVehicle(VehicleGuidance):
 
     def __init__(self, scenario: Scenario, mpc: LinearMPC) -> None:
         super().__init__(scenario, False, mpc)
+        from .._validate import horizon_steps
+
         self.ocp = build_ocp(scenario)
+        self.mpc = mpc
         nm = scenario.nmpc
+        self.z_integral = nm.Q_z[2] > 0
+        safe = self.linear_move if nm.safe_input == "linear-mpc" else self.hover
         self.solver = NMPCSolver(self.ocp, nm.solver, nm.settings, nm.deadline_fraction * self.Ts, nm.max_iter,
-                                 nm.tolerance, nm.jit)
+                                 nm.tolerance, nm.jit, nm.fallback,
+                                 horizon_steps("nmpc.plan_max_age", nm.plan_max_age, self.Ts), safe)
         self.h_pref = preferred_height(scenario, self.z0_above)
         self._fix: tuple[float, ...] | None = None
         u, psi = ca.SX.sym("u", 3), ca.SX.sym("psi")
         self._accel = ca.Function("nmpc_accel", [u, psi], [acceleration(u, psi, self.g)])
+
+    def linear_move(self, p: np.ndarray) -> np.ndarray:
+        """The safe input ``"linear-mpc"``: per axis the linear MPC's first move (eq. 51) on the measured errors
+        ``[e, de, int e]`` of the NMPC's parameter ``p``, plus ``a_mt_hat`` (eq. 52-53), as thrust and tilt
+        (eq. 54's map) moved into the input set (:meth:`InputLimits.clip`). The altitude integral is left out
+        when the NMPC does not weigh it (``nmpc.Q_z[2] = 0``, the default): nothing holds it down while the
+        NMPC flies (the constraint keeps the vehicle above its preference), so it holds the NMPC's history,
+        not the present error."""
+        e = (p[0], p[1], p[2] - p[13])
+        i = (p[6], p[7], p[8] if self.z_integral else 0.0)
+        e_a = [float(self.mpc.solve([e[k], p[3 + k], i[k]])[0]) for k in range(3)]
+        c, s = math.cos(p[12]), math.sin(p[12])
+        a = np.add(e_a, p[9:12])
+        return inputs_of(self.ocp.limits.clip(np.array([c * a[0] + s * a[1], -s * a[0] + c * a[1], a[2] + self.g])))
+
+    def hover(self, _p: np.ndarray) -> np.ndarray:
+        """The safe input ``"hover"``: hover thrust, level."""
+        return inputs_of(self.ocp.hover)
 
     def _measure(self, x: np.ndarray, target: np.ndarray, nu: np.ndarray, nm: np.ndarray
                  ) -> tuple[tuple[float, ...], bool]:
