@@ -1,6 +1,7 @@
 """The three vehicles (eq. 20, eq. 29, the FOV-constrained NMPC) on every bundled scenario and the stress grid.
 
-    python benchmarks/nmpc_compare.py [--grid short|full|none] [--seeds 1] [--workers 2] [--out runs/nmpc-compare]
+    python benchmarks/nmpc_compare.py [--grid short|full|none] [--seeds 1] [--ratios 0.6,1,1.3] [--workers 2]
+                                      [--out runs/nmpc-compare]
                                       [--set nmpc.solver="sqpmethod:qpoases"] [--ideal runs/x/rows.csv]
     python benchmarks/nmpc_compare.py --from-rows runs/rt/rows.csv --ideal runs/ideal/rows.csv --out runs/both
 
@@ -27,6 +28,8 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--grid", choices=("short", "full", "none"), default="full")
     ap.add_argument("--seeds", type=int, default=1)
+    ap.add_argument("--ratios", help="comma-separated burst ratios of the stress grid (default: all of "
+                                     "gmt_mpc.bench.stress.RATIOS)")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", type=Path, default=Path("runs/nmpc-compare"))
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
@@ -40,7 +43,11 @@ def main() -> int:
     if args.from_rows:
         rows = compare.read_rows(args.from_rows)
     else:
-        job_list = compare.jobs(list(bundled()), grid, range(args.seeds), args.set)
+        try:
+            ratios = None if args.ratios is None else [float(r) for r in args.ratios.split(",")]
+        except ValueError:
+            ap.error(f"--ratios ({args.ratios!r}) must be comma-separated numbers")
+        job_list = compare.jobs(list(bundled()), grid, range(args.seeds), args.set, ratios)
         rows = []
         for row in tqdm(compare.run(job_list, args.workers), total=len(job_list), desc="runs", file=sys.stderr,
                         disable=None):

@@ -17,7 +17,7 @@ THREE = ("proposed", "fixed-altitude", "nmpc-fov")
 VEHICLES_OVERRIDE = 'vehicles=["proposed", "fixed-altitude", "nmpc-fov"]'
 #: The columns of a row, per vehicle.
 FIELDS = ("fov_retention", "footprint_margin_min", "z_above_z0_mean", "saturated_fraction", "nlp_median_us",
-          "nlp_p99_us", "nlp_max_us", "nlp_deadline_misses", "nlp_failures")
+          "nlp_p99_us", "nlp_max_us", "nlp_deadline_misses", "nlp_failures", "nlp_recovered", "nlp_safe_inputs")
 
 
 def vehicle_row(v: dict[str, Any], steps: float) -> dict[str, Any]:
@@ -26,7 +26,8 @@ def vehicle_row(v: dict[str, Any], steps: float) -> dict[str, Any]:
     return {"fov_retention": v["fov_retention"], "footprint_margin_min": v["footprint_margin_min"],
             "z_above_z0_mean": v["z_above_z0_mean"], "saturated_fraction": v["saturated_steps"] / steps,
             "nlp_median_us": us["median"], "nlp_p99_us": us["p99"], "nlp_max_us": us["max"],
-            "nlp_deadline_misses": v["nlp_deadline_misses"], "nlp_failures": v["nlp_failures"]}
+            "nlp_deadline_misses": v["nlp_deadline_misses"], "nlp_failures": v["nlp_failures"],
+            "nlp_recovered": v["nlp_recovered"], "nlp_safe_inputs": v["nlp_safe_inputs"]}
 
 
 def run_one(label: dict[str, Any], source: str, overrides: Sequence[str]) -> dict[str, Any]:
@@ -53,14 +54,16 @@ def run_one(label: dict[str, Any], source: str, overrides: Sequence[str]) -> dic
 
 
 def jobs(scenarios: Sequence[str], stress_short: bool | None, seeds: Sequence[int],
-         overrides: Sequence[str] = ()) -> list[tuple[dict[str, Any], str, tuple[str, ...]]]:
+         overrides: Sequence[str] = (), ratios: Sequence[float] | None = None
+         ) -> list[tuple[dict[str, Any], str, tuple[str, ...]]]:
     """``(label, source, overrides)`` of each run: the bundled scenarios at their own seed, then the stress
-    grid (``stress_short``: the short grid, None: none) at each seed."""
+    grid (``stress_short``: the short grid, None: none; ``ratios``: these burst ratios, default all) at each
+    seed."""
     from ..bench import stress
 
     out = [({"set": "scenario", "case": name, "seed": None}, name, tuple(overrides)) for name in scenarios]
     if stress_short is not None:
-        for case in stress.cases(short=stress_short):
+        for case in stress.cases(short=stress_short, ratios=stress.RATIOS if ratios is None else ratios):
             for seed in seeds:
                 out.append(({"set": "stress", "case": case.label, "factor": case.factor, "level": case.level,
                              "ratio": case.ratio, "seed": seed}, stress.BASE,
