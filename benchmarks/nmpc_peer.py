@@ -3,6 +3,10 @@
     pip install -e '.[peer]'
     python benchmarks/nmpc_peer.py [--horizon 2s] [--steps 80] [--tol 1e-8] [--solvers ipopt,sqp-rti:qpoases,...]
 
+A solver name may end in ``+jit`` (the NLP's functions as cached C code, ``nmpc.jit``) and ``+tuned`` (IPOPT
+options :data:`TUNED`); do-mpc runs twice, with its defaults and with the same :data:`TUNED` options
+(``do-mpc+tuned``), so that a ratio is not an option do-mpc could have had too.
+
 The OCP (gmt_mpc/nmpc/ocp.py) is written a second time as a do-mpc model: a discrete-time model with
 states ``r, v, i`` (relative position, velocity, error integrals) as decision variables (do-mpc's multiple
 shooting), the yaw-frame thrust vector ``w`` as its input, the target-acceleration estimate, yaw and
@@ -41,8 +45,8 @@ from gmt_mpc.nmpc.solver import NMPCSolver
 from gmt_mpc.nmpc.vehicle import build_ocp
 
 
-def dompc_controller(ocp: FovOCP, sc: object, tol: float) -> object:
-    """The same OCP as a do-mpc MPC (module docstring)."""
+def dompc_controller(ocp: FovOCP, sc: object, tol: float, ipopt: dict | None = None) -> object:
+    """The same OCP as a do-mpc MPC (module docstring); ``ipopt``: further IPOPT options."""
     import casadi as ca
     import do_mpc
 
@@ -84,7 +88,7 @@ def dompc_controller(ocp: FovOCP, sc: object, tol: float) -> object:
     mpc.settings.t_step = Ts
     mpc.settings.store_full_solution = False
     mpc.settings.nlpsol_opts = {"ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": 0, "ipopt.tol": tol,
-                                "ipopt.max_iter": 200}
+                                "ipopt.max_iter": 200, **{f"ipopt.{k}": v for k, v in (ipopt or {}).items()}}
     mpc.set_objective(lterm=model.aux["stage"], mterm=ca.DM(0))
     mpc.set_rterm(w=0.0)
     for name, expr in (("xp", xb - (r1[2] * tan_x - mx)), ("xm", -xb - (r1[2] * tan_x - mx)),
@@ -117,6 +121,18 @@ def dompc_controller(ocp: FovOCP, sc: object, tol: float) -> object:
     return mpc
 
 
+#: IPOPT options tried for speed (``<name>+tuned``), given to do-mpc's IPOPT too (``do-mpc+tuned``): no
+#: gradient scaling (IPOPT's ``tol`` then applies to the unscaled problem, whose objective gradient is up to
+#: ``rho`` = 1e4: stricter, not looser) and the adaptive barrier update.
+TUNED = {"nlp_scaling_method": "none", "mu_strategy": "adaptive"}
+
+
+def variant(name: str) -> dict:
+    """The settings of a solver name with the benchmark's suffixes: ``+jit`` (cached C code of the NLP's
+    functions, ``nmpc.jit``), ``+tuned`` (:data:`TUNED`, IPOPT only)."""
+    return {"ipopt": dict(TUNED)} if "+tuned" in name else {}
+
+
 def target_accel(t: float) -> np.ndarray:
     """Bursts of 2 m/s^2 per axis (about 0.8 of the tilt authority at the default limits)."""
     phase = t % 8.0
@@ -129,8 +145,8 @@ def main() -> None:
     ap.add_argument("--horizon", default="2s")
     ap.add_argument("--steps", type=int, default=80)
     ap.add_argument("--tol", type=float, default=1e-8)
-    ap.add_argument("--solvers", default="sqpmethod:qpoases,sqpmethod:piqp,sqp-rti:qpoases,sqp-rti:daqp,"
-                                         "sqp-rti:osqp,sqp-rti:piqp")
+    ap.add_argument("--solvers", default="ipopt+jit,ipopt+jit+tuned,sqpmethod:qpoases,sqpmethod:piqp,"
+                                         "sqp-rti:qpoases,sqp-rti:daqp,sqp-rti:osqp,sqp-rti:piqp")
     ap.add_argument("--no-peer", action="store_true", help="skip do-mpc")
     args = ap.parse_args()
     print("load before:", subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip())
@@ -140,16 +156,18 @@ def main() -> None:
         sc = build.load("paper-nominal", ['vehicles=["nmpc-fov"]', f"nmpc.horizon={horizon}"])
     ocp = build_ocp(sc)
     names = ["ipopt", *(n for n in args.solvers.split(",") if n != "ipopt")]
-    ours = {name: NMPCSolver(ocp, name, {}, math.inf, 200, args.tol) for name in names}
-    peer = None if args.no_peer else dompc_controller(ocp, sc, args.tol)
+    ours = {name: NMPCSolver(ocp, name.split("+")[0], variant(name), math.inf, 200, args.tol, jit="+jit" in name,
+                             fallback=()) for name in names}
+    peers = {} if args.no_peer else {"do-mpc": dompc_controller(ocp, sc, args.tol),
+                                     "do-mpc+tuned": dompc_controller(ocp, sc, args.tol, TUNED)}
     h_pref = 0.9
     state = np.array([0.6, -0.4, 1.3, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])  # r, v, i
-    rows = [*ours, *([] if peer is None else ["do-mpc"])]
+    rows = [*ours, *peers]
     times: dict[str, list[float]] = {name: [] for name in rows}
     iters: dict[str, list[int]] = {name: [] for name in rows}
     fails = dict.fromkeys(rows, 0)
     to_ref: dict[str, list[float]] = {name: [] for name in rows}
-    to_peer: dict[str, list[float]] = {name: [] for name in ours}
+    to_peer: dict[str, list[float]] = {name: [] for name in rows}
     active = thrust = 0
     for k in range(args.steps):
         a_mt = target_accel(k * ocp.Ts)
@@ -158,18 +176,22 @@ def main() -> None:
         moves = {name: s.step(p) for name, s in ours.items()}
         ref = moves["ipopt"]
         u_peer, peer_ok = None, False
-        if peer is not None:
+        for pname, peer in peers.items():
             peer.current = np.array([*a_mt, psi, h_pref])  # type: ignore[attr-defined]
             t0 = time.perf_counter()
             w_peer = np.array(peer.make_step(state.reshape(-1, 1))).ravel()  # type: ignore[attr-defined]
-            times["do-mpc"].append((time.perf_counter() - t0) * 1e6)
+            times[pname].append((time.perf_counter() - t0) * 1e6)
             stats = peer.solver_stats  # type: ignore[attr-defined]
-            peer_ok = bool(stats["success"])
-            iters["do-mpc"].append(int(stats["iter_count"]))
-            fails["do-mpc"] += not peer_ok
-            u_peer = inputs_of(w_peer)
-            if peer_ok and ref.outcome == Outcome.OK:
-                to_ref["do-mpc"].append(float(np.max(np.abs(u_peer - ref.u))))
+            ok = bool(stats["success"])
+            iters[pname].append(int(stats["iter_count"]))
+            fails[pname] += not ok
+            u = inputs_of(w_peer)
+            if ok and ref.outcome == Outcome.OK:
+                to_ref[pname].append(float(np.max(np.abs(u - ref.u))))
+            if pname == "do-mpc":
+                u_peer, peer_ok = u, ok
+            elif ok and peer_ok:
+                to_peer[pname].append(float(np.max(np.abs(u - u_peer))))
         for name, m in moves.items():
             times[name].append(m.solve_us)
             iters[name].append(m.iterations)
@@ -189,10 +211,11 @@ def main() -> None:
                                 i + Ts * (r - off) + Ts**2 / 2 * v + Ts**3 / 6 * e_a])
     print(f"horizon {ocp.P} steps ({ocp.P * ocp.Ts:g} s), {args.steps} states, tolerance {args.tol:g}; the footprint "
           f"constraint binds on {active} of them, the thrust limit on {thrust}")
-    peer_med = float(np.median(times["do-mpc"])) if peer is not None else math.nan
+    med = {name: float(np.median(times[name])) if times[name] else math.nan for name in ("do-mpc", "do-mpc+tuned")}
     print("| solver | median us | p95 us | p99 us | iterations median / max | failures | "
-          "abs(u - u_ipopt) max / median (states) | abs(u - u_do-mpc) max / median | do-mpc median / this median |")
-    print("|---" * 9 + "|")
+          "abs(u - u_ipopt) max / median (states) | abs(u - u_do-mpc) max / median | do-mpc median / this | "
+          "do-mpc+tuned median / this |")
+    print("|---" * 10 + "|")
     for name in rows:
         ts = np.array(times[name])
 
@@ -202,7 +225,7 @@ def main() -> None:
         print(f"| {name} | {np.median(ts):.0f} | {np.percentile(ts, 95):.0f} | {np.percentile(ts, 99):.0f} | "
               f"{np.median(iters[name]):.0f} / {max(iters[name])} | {fails[name]} | "
               f"{worst(to_ref[name]) if name != 'ipopt' else '(reference)'} | {worst(to_peer.get(name, []))} | "
-              f"{peer_med / float(np.median(ts)):.1f} |")
+              f"{med['do-mpc'] / float(np.median(ts)):.1f} | {med['do-mpc+tuned'] / float(np.median(ts)):.1f} |")
     print("load after:", subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip())
 
 
