@@ -19,6 +19,9 @@ VEHICLES_OVERRIDE = 'vehicles=["proposed", "fixed-altitude", "nmpc-fov"]'
 FIELDS = ("fov_retention", "footprint_margin_min", "z_above_z0_mean", "saturated_fraction", "nlp_median_us",
           "nlp_p99_us", "nlp_max_us", "nlp_deadline_misses", "nlp_failures", "nlp_recovered", "nlp_safe_inputs")
 
+#: The fallback chain's counts (late, failed, recovered, safe input), in the tables' order.
+CHAIN = ("nlp_deadline_misses", "nlp_failures", "nlp_recovered", "nlp_safe_inputs")
+
 
 def vehicle_row(v: dict[str, Any], steps: float) -> dict[str, Any]:
     """The comparison's fields of one vehicle's summary."""
@@ -90,14 +93,14 @@ def markdown(rows: Sequence[dict[str, Any]]) -> str:
         return "-" if x is None else format(x, fmt)
 
     lines = ["| run | vehicle | FOV retention | min footprint margin | mean z - z_0 (m) | saturated | "
-             "NLP median / p99 / max (ms) vs budget | late / failed |", "|---" * 8 + "|"]
+             "NLP median / p99 / max (ms) vs budget | late / failed / recovered / safe input |", "|---" * 8 + "|"]
     ok = [r for r in rows if not r.get("error")]
     for r in (r for r in ok if r["set"] == "scenario"):
         for name in THREE:
             g = {k: r[f"{name}.{k}"] for k in FIELDS}
             nlp = (" / ".join(f"{g[k] / 1e3:.3g}" for k in ("nlp_median_us", "nlp_p99_us", "nlp_max_us"))
                    + f" vs {r['budget_us'] / 1e3:g}" if g["nlp_median_us"] is not None else "-")
-            late = f"{g['nlp_deadline_misses']} / {g['nlp_failures']}" if name == "nmpc-fov" else "-"
+            late = " / ".join(str(g[k]) for k in CHAIN) if name == "nmpc-fov" else "-"
             lines.append(f"| {r['case']} | {name} | {cell(g['fov_retention'], '.4f')} | "
                          f"{cell(g['footprint_margin_min'], '.3f')} | {cell(g['z_above_z0_mean'], '.2f')} | "
                          f"{cell(100 * g['saturated_fraction'], '.2f')} % | {nlp} | {late} |")
@@ -112,8 +115,7 @@ def markdown(rows: Sequence[dict[str, Any]]) -> str:
 
             kept = sum(r[f"{name}.fov_retention"] == 1.0 for r in grid)
             worst = min(r[f"{name}.footprint_margin_min"] for r in grid)
-            late = (f"{sum(r[f'{name}.nlp_deadline_misses'] for r in grid)} / "
-                    f"{sum(r[f'{name}.nlp_failures'] for r in grid)}" if name == "nmpc-fov" else "-")
+            late = " / ".join(str(sum(r[f"{name}.{k}"] for r in grid)) for k in CHAIN) if name == "nmpc-fov" else "-"
             nlp = (f"{mean('nlp_median_us') / 1e3:.3g} / {mean('nlp_p99_us') / 1e3:.3g} / "
                    f"{max(r[f'{name}.nlp_max_us'] for r in grid) / 1e3:.3g} vs {grid[0]['budget_us'] / 1e3:g}"
                    if name == "nmpc-fov" else "-")
@@ -123,6 +125,51 @@ def markdown(rows: Sequence[dict[str, Any]]) -> str:
     failed = [r for r in rows if r.get("error")]
     if failed:
         lines.append(f"\n{len(failed)} runs failed: " + "; ".join(f"{r['case']}: {r['error']}" for r in failed))
+    return "\n".join(lines)
+
+
+def _kept(row: dict[str, Any], name: str) -> bool:
+    """The vehicle kept the target throughout the run (``fov_retention == 1``) and did not diverge."""
+    return row[f"{name}.fov_retention"] == 1.0 and row.get("diverged_vehicle") != name
+
+
+def seeds_table(rows: Sequence[dict[str, Any]], ideal: Sequence[dict[str, Any]] = ()) -> str:
+    """The stress grid over seeds: per vehicle the runs that kept the target throughout as ``k/n`` with the
+    95 % Wilson interval (:func:`gmt_mpc.intervals.wilson`), the mean retention and the divergences, pooled
+    and per factor level. ``ideal``: the rows of a run without a deadline, whose NMPC is the column
+    "converged"; only the (case, seed) pairs both hold are counted, so every column is on the same runs."""
+    from ..intervals import wilson
+
+    def key(r: dict[str, Any]) -> tuple[str, int]:
+        return str(r["case"]), int(r["seed"])
+
+    grid = {key(r): r for r in rows if r["set"] == "stress" and not r.get("error")}
+    conv = {key(r): r for r in ideal if r["set"] == "stress" and not r.get("error")}
+    pairs = sorted(set(grid) & set(conv)) if ideal else sorted(grid)
+    columns = [("proposed", "proposed", grid), ("fixed-altitude", "fixed-altitude", grid)]
+    if ideal:
+        columns.append(("NMPC converged (no deadline)", "nmpc-fov", conv))
+    columns.append(("NMPC real-time (100 ms deadline)", "nmpc-fov", grid))
+
+    def cell(sel: list[tuple[str, int]], name: str, src: dict[Any, dict[str, Any]]) -> str:
+        k = sum(_kept(src[c], name) for c in sel)
+        lo, hi = wilson(k, len(sel))
+        return f"{k}/{len(sel)} [{lo:.2f}, {hi:.2f}]"
+
+    levels = list(dict.fromkeys((grid[c]["factor"], grid[c]["level"]) for c in pairs))
+    seeds = sorted({c[1] for c in pairs})
+    lines = [f"Runs that kept the target throughout, k/n [95 % Wilson interval]; {len(pairs)} runs "
+             f"(seeds {', '.join(map(str, seeds))})", "",
+             "| factor level | " + " | ".join(c[0] for c in columns) + " |", "|---" * (len(columns) + 1) + "|"]
+    for factor, level in levels:
+        sel = [c for c in pairs if (grid[c]["factor"], grid[c]["level"]) == (factor, level)]
+        lines.append(f"| {factor} {level} | " + " | ".join(cell(sel, n, src) for _, n, src in columns) + " |")
+    lines.append("| **all** | " + " | ".join(f"**{cell(pairs, n, src)}**" for _, n, src in columns) + " |")
+    mean = " | ".join(f"{sum(src[c][f'{n}.fov_retention'] for c in pairs) / max(1, len(pairs)):.3f}"
+                      for _, n, src in columns)
+    lines.append(f"| mean FOV retention | {mean} |")
+    div = " | ".join(str(sum(src[c].get("diverged_vehicle") == n for c in pairs)) for _, n, src in columns)
+    lines.append(f"| diverged | {div} |")
     return "\n".join(lines)
 
 
