@@ -93,11 +93,11 @@ def check(scenario: Scenario) -> Scenario:
     from .nmpc.solver import check as check_nmpc
     from .nmpc.solver import parse as parse_nmpc
 
-    for key, name in (("", scenario.nmpc.solver), *(("nmpc.fallback: ", f) for f in scenario.nmpc.fallback)):
+    for key, name in (("nmpc.solver", scenario.nmpc.solver), *(("nmpc.fallback", f) for f in scenario.nmpc.fallback)):
         try:  # the name always; whether its plugins load here only when the vehicle flies
-            (check_nmpc if "nmpc-fov" in scenario.vehicles else parse_nmpc)(name)
+            (check_nmpc if "nmpc-fov" in scenario.vehicles else parse_nmpc)(name, key)
         except GmtMpcError as exc:
-            raise ConfigError(f"{key}{exc}") from None
+            raise ConfigError(str(exc)) from None
     tr, q = scenario.translational, scenario.quadrotor
     hover = q.m * q.g / (4.0 * q.k1)
     lo, hi = tr.collective_range

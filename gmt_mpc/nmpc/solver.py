@@ -60,42 +60,45 @@ UNSUITABLE: dict[tuple[str, str], str] = {
 }
 
 
-def qp_plugin(name: str) -> str:
-    """The CasADi conic plugin behind a QP name (a plugin name or a :mod:`gmt_mpc.qp` backend name)."""
+def qp_plugin(name: str, key: str = "nmpc.solver") -> str:
+    """The CasADi conic plugin behind a QP name (a plugin name or a :mod:`gmt_mpc.qp` backend name); ``key``
+    names the setting in the errors."""
     family, _, solver = name.partition(":")
     if family == "casadi" or (family == "qpsolvers" and solver in casadi_backend.PLUGINS):
         plugin = solver
     elif not solver and (family in _SAME_NAME or family in casadi_backend.PLUGINS):
         plugin = family
     else:
-        raise UnknownNameError(f"nmpc.solver's QP ({name!r}) has no CasADi conic plugin; use one of "
+        raise UnknownNameError(f"{key}'s QP ({name!r}) has no CasADi conic plugin; use one of "
                                f"{', '.join(casadi_backend.PLUGINS)} (or 'casadi:<plugin>')")
     if plugin not in casadi_backend.PLUGINS:
-        raise UnknownNameError(f"nmpc.solver's QP ({name!r}): {plugin!r} is not a CasADi conic plugin gmt-mpc "
+        raise UnknownNameError(f"{key}'s QP ({name!r}): {plugin!r} is not a CasADi conic plugin gmt-mpc "
                                f"drives; use one of {', '.join(casadi_backend.PLUGINS)}")
     return plugin
 
 
-def parse(solver: str) -> tuple[str, str | None]:
-    """``(nlp_solver, qp_plugin or None)`` of a name; a one-line :class:`UnknownNameError` if it is none."""
+def parse(solver: str, key: str = "nmpc.solver") -> tuple[str, str | None]:
+    """``(nlp_solver, qp_plugin or None)`` of a name; a one-line :class:`UnknownNameError` naming ``key`` if it
+    is none."""
     nlp, _, qp = solver.partition(":")
     if nlp not in NLP_SOLVERS or (nlp in WITH_QP) != bool(qp):
-        raise UnknownNameError(f"nmpc.solver ({solver!r}) must be 'ipopt', 'fatrop', 'sqpmethod:<qp>' or "
+        raise UnknownNameError(f"{key} ({solver!r}) must be 'ipopt', 'fatrop', 'sqpmethod:<qp>' or "
                                f"'sqp-rti:<qp>' with <qp> a CasADi conic plugin ({', '.join(casadi_backend.PLUGINS)})")
-    plugin = qp_plugin(qp) if qp else None
+    plugin = qp_plugin(qp, key) if qp else None
     if plugin is not None and (nlp, plugin) in UNSUITABLE:
-        raise UnknownNameError(f"nmpc.solver ({solver!r}) cannot use {plugin!r}: {UNSUITABLE[nlp, plugin]}")
+        raise UnknownNameError(f"{key} ({solver!r}) cannot use {plugin!r}: {UNSUITABLE[nlp, plugin]}")
     return nlp, plugin
 
 
-def check(solver: str) -> None:
-    """Raise a one-line error unless ``solver`` is a valid name whose plugins load and solve here."""
-    nlp, qp = parse(solver)
+def check(solver: str, key: str = "nmpc.solver") -> None:
+    """Raise a one-line error naming ``key`` unless ``solver`` is a valid name whose plugins load and solve
+    here."""
+    nlp, qp = parse(solver, key)
     if qp is not None and qp not in casadi_backend.installed():
-        raise BackendUnavailableError(f"nmpc.solver ({solver!r}): the CasADi conic plugin {qp!r} "
+        raise BackendUnavailableError(f"{key} ({solver!r}): the CasADi conic plugin {qp!r} "
                                       f"{casadi_backend.missing(qp)}")
     if nlp not in WITH_QP and nlp not in nlp_installed():
-        raise BackendUnavailableError(f"nmpc.solver ({solver!r}): CasADi's {nlp!r} plugin does not load or "
+        raise BackendUnavailableError(f"{key} ({solver!r}): CasADi's {nlp!r} plugin does not load or "
                                       "solve a probe NLP here")
 
 
@@ -365,8 +368,8 @@ def _build(ocp: FovOCP, solver: str, settings: Mapping[str, Any], deadline_s: fl
            jit: bool, key: str) -> tuple[Any, bool]:
     """One solver of the chain by name: ``(callable with nlpsol's signature, whether it takes multipliers)``;
     a one-line :class:`SolverError` naming ``key`` if it cannot be built."""
-    check(solver)
-    nlp, qp = parse(solver)
+    check(solver, key)
+    nlp, qp = parse(solver, key)
     try:
         with silent_stdout():
             if nlp == "sqp-rti":
