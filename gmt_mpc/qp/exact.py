@@ -22,7 +22,7 @@ optimum. That test (the product, the checks, the clip into the input bounds) is 
 
 When no input inside the hard rows (input bounds) meets every soft row (output bounds), the answer is
 the lexicographic one (status ``"softened"``): first the least total violation ``V*`` of the soft rows, a
-linear program (``scipy.optimize.linprog``, HiGHS), then the least cost among the inputs whose violation
+linear program (HiGHS, through ``highspy``), then the least cost among the inputs whose violation
 is ``V*``. That set is ``{E in the hard rows: sum_i max(0, A_i E - b_i) <= V*}``, the intersection of the
 half-spaces ``sum_{i in S} (A_i E - b_i) <= V*`` over every subset ``S`` of the soft rows; the solver adds
 the one violated at the current answer (a cutting plane) and re-solves exactly until none is, which takes
@@ -50,7 +50,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ParameterError, ParameterTypeError, SolverError
-from .kernels import TOL, kkt_holds, kkt_maps, least_violation, primal_active_set, rows_hold
+from .kernels import TOL, highs, kkt_holds, kkt_maps, least_violation, primal_active_set, rows_hold
 from .problem import ParametricQP, QPData, QPResult, QPStatus
 
 #: ``"regions"`` (the default: cached critical regions, then the robust path) or ``"nnls"`` (the robust
@@ -206,6 +206,7 @@ class ExactSolver:
         self._bytes = 0
         self._last: _Region | None = None
         self._missed = _WHOLE  # the y of the last failed test of the previous call's set (solve_last)
+        self._highs: Any = None  # the soft phase's LP solver (kernels.highs), made at its first use
         self._recent: list[_Region | None] = [None]  # the regions found last by shifts and walks, latest first
         self.hits = self.shifts = self.walks = self.recalls = self.robust = 0
         if self.method == "regions":
@@ -354,11 +355,18 @@ class ExactSolver:
             self._clip(u, x)
         return u
 
-    def solve_array(self, x: np.ndarray) -> QPResult:
+    def __getstate__(self) -> dict[str, Any]:
+        """The state to pickle (a sweep sends its scenario's loops to workers): the soft phase's HiGHS
+        instance cannot be pickled, and is made again at the next soft phase."""
+        return {**self.__dict__, "_highs": None}
+
+    def solve_array(self, x: np.ndarray, tested: bool = False) -> QPResult:
         """:meth:`solve` for a float64 array made by the caller (the hot path of
         :meth:`~gmt_mpc.mpc.LinearMPC.solve_constrained`), checked only when the previous call's set does
-        not hold at it (a NaN, an infinity or a wrong length never does: the compiled test refuses them)."""
-        return self._solve(x, checked=False)
+        not hold at it (a NaN, an infinity or a wrong length never does: the compiled test refuses them).
+        ``tested``: the caller has checked ``x`` (finite, of the right length) and :meth:`solve_last` has
+        just missed at it: neither the checks nor the test are repeated."""
+        return self._solve(x, checked=tested, tested=tested)
 
     def solve_last(self, head: np.ndarray, tail: np.ndarray = _WHOLE) -> QPResult | None:
         """:meth:`solve`'s answer at ``x = [head, tail]`` when the previous call's set holds there, else
@@ -371,6 +379,12 @@ class ExactSolver:
         self._missed = y = np.empty(reg.size)  # on a miss, _solve's walk starts from it
         if self._test(reg.maps, head, tail, self._meta, TOL, y):
             self.hits += 1
+            if self._clipped:  # _from_region's record, inlined (a call costs 0.3 us of a 2 us hot path)
+                r = object.__new__(QPResult)
+                d = r.__dict__
+                d.update(reg.record)
+                d["u"], d["multipliers"] = y[self._u], y[self._lam]
+                return r
             return self._from_region(reg, y, head, tail)
         return None
 
@@ -473,12 +487,14 @@ class ExactSolver:
         """
         return self._solve(self._parameter(x))
 
-    def _solve(self, x: np.ndarray, checked: bool = True) -> QPResult:
-        """:meth:`solve` for a float64 vector of the right length, finite unless not ``checked``."""
+    def _solve(self, x: np.ndarray, checked: bool = True, tested: bool = False) -> QPResult:
+        """:meth:`solve` for a float64 vector of the right length, finite unless not ``checked``; the
+        previous call's set already tested at ``x`` (and missed) when ``tested``."""
         reg = self._last
-        hit = self.solve_last(x)  # the previous call's set: the hot path
-        if hit is not None:
-            return hit
+        if not tested:
+            hit = self.solve_last(x)  # the previous call's set: the hot path
+            if hit is not None:
+                return hit
         y = self._missed
         if not checked:
             x = self._parameter(x)
@@ -627,7 +643,9 @@ class ExactSolver:
         lp_s, lp_b = a_s[can_break], b_s[can_break]
         typical = float(np.median(np.abs(np.r_[lp_b, b_h]))) if lp_b.size + b_h.size else 0.0
         k = max(math.frexp(typical)[1], 0) if math.isfinite(typical) else 0
-        u = least_violation(lp_s, np.ldexp(lp_b, -k), a_h, np.ldexp(b_h, -k), n)
+        if self._highs is None:
+            self._highs = highs()
+        u = least_violation(lp_s, np.ldexp(lp_b, -k), a_h, np.ldexp(b_h, -k), n, self._highs)
         lam = np.zeros(data.A.shape[0])
         if u is None:  # HiGHS failed (e.g. bounds ~1e20 it cannot scale): the unconstrained optimum
             return np.linalg.solve(data.H, -data.f), lam, False, (), False
