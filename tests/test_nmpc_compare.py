@@ -23,5 +23,6 @@ def test_counts_kept_runs_on_the_runs_both_sets_hold_with_wilson_intervals():
     all_row = next(line for line in text.splitlines() if line.startswith("| **all**"))
     # proposed 2/3; fixed-altitude 1/3; converged NMPC 2/3 (a/0 lost, b/0 kept); real-time 1/3 (a/1 diverged)
     assert [c.strip("* ").split(" ")[0] for c in all_row.split("|")[2:-1]] == ["2/3", "1/3", "2/3", "1/3"]
+    assert all_row.split("|")[2].strip("* ").endswith("; 0.967")  # proposed: (1 + 1 + 0.9) / 3
     assert "3 runs (seeds 0, 1)" in text
     assert "| diverged | 0 | 0 | 0 | 1 |" in text

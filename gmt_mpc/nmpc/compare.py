@@ -154,20 +154,19 @@ def seeds_table(rows: Sequence[dict[str, Any]], ideal: Sequence[dict[str, Any]] 
     def cell(sel: list[tuple[str, int]], name: str, src: dict[Any, dict[str, Any]]) -> str:
         k = sum(_kept(src[c], name) for c in sel)
         lo, hi = wilson(k, len(sel))
-        return f"{k}/{len(sel)} [{lo:.2f}, {hi:.2f}]"
+        mean = sum(src[c][f"{name}.fov_retention"] for c in sel) / len(sel)
+        return f"{k}/{len(sel)} [{lo:.2f}, {hi:.2f}]; {mean:.3f}"
 
-    levels = list(dict.fromkeys((grid[c]["factor"], grid[c]["level"]) for c in pairs))
+    chosen = set(pairs)
+    levels = list(dict.fromkeys((r["factor"], r["level"]) for c, r in grid.items() if c in chosen))
     seeds = sorted({c[1] for c in pairs})
-    lines = [f"Runs that kept the target throughout, k/n [95 % Wilson interval]; {len(pairs)} runs "
-             f"(seeds {', '.join(map(str, seeds))})", "",
+    lines = [f"Runs that kept the target throughout, k/n [95 % Wilson interval]; mean FOV retention; {len(pairs)} "
+             f"runs (seeds {', '.join(map(str, seeds))})", "",
              "| factor level | " + " | ".join(c[0] for c in columns) + " |", "|---" * (len(columns) + 1) + "|"]
     for factor, level in levels:
         sel = [c for c in pairs if (grid[c]["factor"], grid[c]["level"]) == (factor, level)]
         lines.append(f"| {factor} {level} | " + " | ".join(cell(sel, n, src) for _, n, src in columns) + " |")
     lines.append("| **all** | " + " | ".join(f"**{cell(pairs, n, src)}**" for _, n, src in columns) + " |")
-    mean = " | ".join(f"{sum(src[c][f'{n}.fov_retention'] for c in pairs) / max(1, len(pairs)):.3f}"
-                      for _, n, src in columns)
-    lines.append(f"| mean FOV retention | {mean} |")
     div = " | ".join(str(sum(src[c].get("diverged_vehicle") == n for c in pairs)) for _, n, src in columns)
     lines.append(f"| diverged | {div} |")
     return "\n".join(lines)
