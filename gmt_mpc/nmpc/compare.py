@@ -175,16 +175,20 @@ def seeds_table(rows: Sequence[dict[str, Any]], ideal: Sequence[dict[str, Any]] 
 def figure(rows: Sequence[dict[str, Any]], ideal: Sequence[dict[str, Any]] = ()) -> Any:
     """Left: the least footprint margin of each vehicle on each bundled scenario. Right: the stress grid's
     mean FOV retention against the burst ratio, per vehicle. ``ideal``: the rows of a run without a
-    deadline, whose NMPC is drawn beside (``nmpc-fov, no deadline``)."""
+    deadline, whose NMPC is drawn beside (``nmpc-fov, no deadline``); then only the stress runs both hold."""
     import numpy as np
     from matplotlib.figure import Figure
 
     ok = [r for r in rows if not r.get("error")]
+    if ideal:  # the stress runs both sets hold, as in seeds_table
+        sel = [r for r in ideal if not r.get("error")]
+        both = {(r["case"], r["seed"]) for r in sel if r["set"] == "stress"}
+        ok = [r for r in ok if r["set"] != "stress" or (r["case"], r["seed"]) in both]
+        both &= {(r["case"], r["seed"]) for r in ok}
+        sel = [r for r in sel if r["set"] != "stress" or (r["case"], r["seed"]) in both]
     series = [(name, name, ok) for name in THREE]
     if ideal:
-        sel = [r for r in ideal if not r.get("error")]
-        runs = sum(r["set"] == "stress" for r in sel)
-        series.append(("nmpc-fov", f"nmpc-fov, no deadline ({runs} stress runs)", sel))
+        series.append(("nmpc-fov", f"nmpc-fov, no deadline ({len(both)} stress runs)", sel))
     fig = Figure(figsize=(11, 3.8), layout="constrained")
     left, right = fig.subplots(1, 2)
     width = 0.8 / len(series)
