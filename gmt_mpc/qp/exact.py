@@ -28,7 +28,9 @@ half-spaces ``sum_{i in S} (A_i E - b_i) <= V*`` over every subset ``S`` of the 
 the one violated at the current answer (a cutting plane) and re-solves exactly until none is, which takes
 at most one round per distinct ``S`` (capped at :data:`MAX_CUTS`; past it the status is ``"failed"``).
 Every cut is tight at the answer; when that degeneracy makes the active-set method cycle, the cuts are
-solved again with slacks spread within the tolerance.
+solved again with slacks spread within the tolerance; when it still cycles, the status is ``"failed"``
+(about one softened instance in eight at P = 30, N = 20, none at smaller horizons, in a review's random
+draws; an LDP/NNLS solve of the cut QP was tried and was not exact to the tolerance either).
 
 Hard simple bounds hold exactly: an active one is copied from the parameter, and an answer is clipped
 into the others. Rows with no input in them (``C B = 0`` under Euler) are left out and reported; see
@@ -50,7 +52,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ParameterError, ParameterTypeError, SolverError
-from .kernels import TOL, highs, kkt_holds, kkt_maps, least_violation, primal_active_set, rows_hold
+from .kernels import TOL, highs, kkt_holds, kkt_maps, least_violation, one_blas_thread, primal_active_set, rows_hold
 from .problem import ParametricQP, QPData, QPResult, QPStatus
 
 #: ``"regions"`` (the default: cached critical regions, then the robust path) or ``"nnls"`` (the robust
@@ -215,10 +217,13 @@ class ExactSolver:
 
     @staticmethod
     def warm_up() -> None:
-        """Import what the robust path and the soft phase use (SciPy, about 0.3-0.5 s the first time), so
-        that a timed first call does not pay for it (the closed loop's deadline)."""
+        """Import what the robust path and the soft phase use (SciPy and HiGHS, about 0.3-0.5 s the first
+        time) and make the process's first HiGHS instance, so that a timed first call does not pay for it
+        (the closed loop's deadline)."""
         for module in ("scipy.linalg", "scipy.optimize"):
             importlib.import_module(module)
+        highs()
+        one_blas_thread()
 
     def explicit(self, max_regions: int) -> ExplicitQP | None:
         """Every critical region of the QP (explicit MPC, offline), built as the online solver builds them
@@ -516,6 +521,12 @@ class ExactSolver:
                 self._last = found[0]
                 return self._from_region(*found, x)
         self.robust += 1
+        with one_blas_thread():
+            return self._robust_answer(x)
+
+    def _robust_answer(self, x: np.ndarray) -> QPResult:
+        """:meth:`_solve` when no cached region holds at ``x``: the robust path, then the region of the set
+        it found (which warm-starts the next call), or its own record."""
         # The QP is homogeneous in x (u(c x) = c u(x), and so are the multipliers and the slack). The robust
         # path's tolerances are TOL (1 + |b_i|) per row, relative for rows of size >= 1: a parameter smaller
         # than that is multiplied up to unit size by a power of two (exactly) first. A larger one is left as
