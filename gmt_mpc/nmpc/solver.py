@@ -196,7 +196,8 @@ class RealTimeIteration:
     the thrust ball lets a step overshoot ``|w| <= f_max``; such rows are pulled back radially onto the
     ball, which keeps the tilt rows (homogeneous in ``w``) and ``w_z >= f_min`` (``w_z / |w|`` is at least
     the cosines of the tilt limits).
-    Its sparsity is fixed, so the conic plugin is built once. Started from the shifted previous plan, the
+    Its sparsity is fixed, so the conic plugin is built once, and again only after a failed QP
+    (:meth:`solve_qp`). Started from the shifted previous plan, the
     iteration's error along a trajectory is the step it takes (``stats()["step_norm"]``): it is zero at the
     NLP's solution, and one step is the solution itself whenever the nonlinear rows are inactive.
 
