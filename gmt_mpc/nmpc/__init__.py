@@ -29,14 +29,6 @@ class Outcome(enum.IntEnum):
     FAILED_SAFE = 5  #: failed, and the plan older than ``nmpc.plan_max_age``: the safe input was applied
 
     @property
-    def late(self) -> bool:
-        return self in (Outcome.LATE, Outcome.LATE_SAFE)
-
-    @property
-    def failed(self) -> bool:
-        return self in (Outcome.FAILED, Outcome.FAILED_SAFE)
-
-    @property
     def solved(self) -> bool:
         """A fresh answer was applied."""
         return self in (Outcome.OK, Outcome.RECOVERED)
