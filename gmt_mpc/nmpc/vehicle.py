@@ -60,7 +60,7 @@ class NMPCVehicle(VehicleGuidance):
         self.mpc = mpc
         nm = scenario.nmpc
         self.z_integral = nm.Q_z[2] > 0
-        safe = self.linear_move if nm.safe_input == "linear-mpc" else self.hover
+        safe = self.linear_move if nm.safe_input == "linear-mpc" else None  # None: the solver's hover input
         self.solver = NMPCSolver(self.ocp, nm.solver, nm.settings, nm.deadline_fraction * self.Ts, nm.max_iter,
                                  nm.tolerance, nm.jit, nm.fallback,
                                  horizon_steps("nmpc.plan_max_age", nm.plan_max_age, self.Ts), safe)
@@ -82,10 +82,6 @@ class NMPCVehicle(VehicleGuidance):
         c, s = math.cos(p[12]), math.sin(p[12])
         a = np.add(e_a, p[9:12])
         return inputs_of(self.ocp.limits.clip(np.array([c * a[0] + s * a[1], -s * a[0] + c * a[1], a[2] + self.g])))
-
-    def hover(self, _p: np.ndarray) -> np.ndarray:
-        """The safe input ``"hover"``: hover thrust, level."""
-        return inputs_of(self.ocp.hover)
 
     def _measure(self, x: np.ndarray, target: np.ndarray, nu: np.ndarray, nm: np.ndarray
                  ) -> tuple[tuple[float, ...], bool]:
