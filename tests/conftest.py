@@ -1,8 +1,10 @@
 """Shared test settings."""
 
+import json
 import os
 from pathlib import Path
 
+import pytest
 from hypothesis import Phase, settings
 
 #: Overrides that start 1 m up (gamma(0) < 0), so that the altitude QP is needed from the first steps. The
@@ -30,3 +32,53 @@ def pytest_ignore_collect(collection_path: Path, config: object) -> bool | None:
     if _MUTATION_TESTS is None or not collection_path.name.startswith("test_") or collection_path.suffix != ".py":
         return None
     return collection_path.name not in _MUTATION_TESTS.split(",")
+
+
+def _statistics_run() -> bool:
+    """Whether this is mutmut's statistics run (which records the functions each test calls)."""
+    return os.environ.get("MUTANT_UNDER_TEST") == "stats"
+
+
+def mutation_scope(fixture_name: str, config: pytest.Config) -> str:
+    """A module-scoped fixture's scope: "function" in mutmut's statistics run, so that every test using it
+    is recorded as calling what the fixture calls (not only the module's first test, which would then be
+    the only one run against those functions' mutants)."""
+    return "function" if _statistics_run() else "module"
+
+
+@pytest.fixture(autouse=True)
+def _fresh_caches_in_mutation_statistics() -> None:
+    """In mutmut's statistics run, each test starts without the process's cached graphs (the compiled
+    engines, the target's map), so that each test that uses one is recorded as calling the functions that
+    build it (the guidance law, the attitude period): else only the first test of a graph would be run
+    against their mutants."""
+    if _statistics_run():
+        from gmt_mpc.sim import compiled, exogenous
+
+        compiled._ENGINES.clear()
+        exogenous._target_map.cache_clear()
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Under tools/mutation.py, in a mutant's run: its tests fastest first, and those slower than a limit skipped.
+
+    ``GMT_MPC_MUTATION_DURATIONS`` names mutmut's statistics (``mutmut-stats.json``, each test's duration in the
+    clean run). mutmut's fork server hands a mutant's tests over in no particular order and stops at the first
+    failure (``-x``), so running the fast ones first gives the same verdict sooner. ``GMT_MPC_MUTATION_SKIP_SLOWER``
+    (seconds) skips the slower tests: a cheaper selection whose kills are a lower bound of the full one's
+    (docs/testing.md, the sampling plan). The clean and statistics runs of mutmut are left as they are.
+    """
+    path = os.environ.get("GMT_MPC_MUTATION_DURATIONS")
+    if not path or "__mutmut_" not in os.environ.get("MUTANT_UNDER_TEST", ""):
+        return
+    try:
+        durations = json.loads(Path(path).read_text(encoding="utf-8"))["duration_by_test"]
+    except (OSError, ValueError, KeyError):  # mutmut rewriting it: mutmut's order, every test (a full run)
+        return
+    items.sort(key=lambda item: durations.get(item.nodeid, 0.0))
+    limit = os.environ.get("GMT_MPC_MUTATION_SKIP_SLOWER")
+    if limit:
+        skip = pytest.mark.skip(reason=f"slower than {limit} s in the clean run (GMT_MPC_MUTATION_SKIP_SLOWER)")
+        for item in items:
+            if durations.get(item.nodeid, 0.0) > float(limit):
+                item.add_marker(skip)

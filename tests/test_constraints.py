@@ -26,6 +26,7 @@ from gmt_mpc.qp import ExactSolver, available, kernels, solve_qp
 from gmt_mpc.qp import exact as exact_mod
 from gmt_mpc.qp.policy import Fallback
 from gmt_mpc.qp.problem import VALIDATION_TOL
+from tests.conftest import mutation_scope
 
 FAST = settings(max_examples=120, deadline=None)
 SOME = settings(max_examples=60, deadline=None)
@@ -515,7 +516,7 @@ def test_backends_through_fallback(name, inst):
 
 
 # -- 5. bad inputs ---------------------------------------------------------------------------------------------
-@pytest.fixture(scope="module")
+@pytest.fixture(scope=mutation_scope)
 def mpc3():
     return g.LinearMPC(g.ErrorModel(0.1, "exact"), P=3, N=2, Q=[500, 500, 1000], R=1.0)
 

@@ -15,7 +15,7 @@ from gmt_mpc.errors import ParameterError
 from gmt_mpc.qp import ExactSolver
 from gmt_mpc.qp.exact import solve_qp
 from gmt_mpc.qp.policy import Fallback
-from gmt_mpc.qp.problem import QPData, QPStatus, validate
+from gmt_mpc.qp.problem import ParametricQP, QPData, QPStatus, validate
 from gmt_mpc.qp.registry import make_backend
 
 
@@ -249,3 +249,84 @@ def test_kkt_holds_by_hand(f, u, lam, holds):
 
     data = QPData(np.eye(1), np.array([f]), np.eye(1), np.array([2.0]), ())
     assert kkt_holds(data, np.array([0]), np.array([u]), np.array([lam])) is holds
+
+
+# -- the robust path's recovery, solve_last, the deadline's boundary (qp's fourth mutation run) ----------------
+def _hand_qp(f, A, b, hard=()):
+    """``min 1/2 |u|^2 + f'u  s.t.  A u <= b`` as a ParametricQP of the one parameter x = 1."""
+    f, b = np.asarray(f, dtype=float), np.asarray(b, dtype=float)
+    return ParametricQP(H=np.eye(f.size), A=np.asarray(A, dtype=float), F_q=f[:, None], B_q=b[:, None], hard=hard)
+
+
+@pytest.fixture
+def no_soft_phase(monkeypatch):
+    """The soft phase's LP refused: a QP whose kept rows can all hold must be answered without it."""
+    import gmt_mpc.qp.exact as exact_module
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("the soft phase ran, but the kept rows can hold")
+
+    monkeypatch.setattr(exact_module, "least_violation", refuse)
+
+
+@pytest.mark.parametrize(("f", "A", "b", "u", "lam"), [
+    ([-1.5, -0.5], np.eye(2), [1.0, 1.0], [1.0, 0.5], [0.5, 0.0]),  # u1 <= 1 active with lambda 1/2
+    ([-2.0, -3.0], [[1.0, 1.0]], [1.0], [0.0, 1.0], [2.0]),  # on u1 + u2 = 1: u - (2, 3) + lambda (1, 1) = 0
+    ([0.5, -0.5], [[1.0, 0.0], [-1.0, 0.0]], [1.0, 1.0], [-0.5, 0.5], [0.0, 0.0]),  # inside: the free optimum
+])
+def test_feasible_qps_take_no_soft_phase_by_hand(no_soft_phase, f, A, b, u, lam):
+    for method in ("nnls", "regions"):
+        res = ExactSolver(_hand_qp(f, A, b), method).solve(np.ones(1))
+        assert res.status == QPStatus.OPTIMAL and res.slack == 0.0
+        np.testing.assert_allclose(res.u, u, atol=1e-12)
+        np.testing.assert_allclose(res.multipliers, lam, atol=1e-12)
+
+
+@pytest.mark.parametrize("method", ["nnls", "regions"])
+@pytest.mark.parametrize("broken", [0.0, 0.25])
+def test_a_wrong_active_set_guess_is_finished_to_the_optimum(no_soft_phase, monkeypatch, method, broken):
+    # min 1/2 |u|^2 - 1.5 u1 - 0.5 u2  s.t.  u1 <= 1, u2 <= 1 (and a row with no input, 0 <= -broken): the
+    # optimum is (1, 1/2) with multipliers (1/2, 0). The guess "both rows active" puts u at (1, 1), where the
+    # rows hold but u2's multiplier is -1/2: the robust path must finish from there (a primal active set)
+    # rather than soften the QP, and report the active row of the optimum.
+    qp = _hand_qp([-1.5, -0.5], [[1.0, 0.0], [0.0, 1.0], [0.0, 0.0]], [1.0, 1.0, -broken])
+    solver = ExactSolver(qp, method)
+    monkeypatch.setattr(solver, "_active_set_nnls", lambda data: (0, 1))
+    monkeypatch.setattr(solver, "_last", None)  # the robust path first, also for the regions
+    res = solver.solve(np.ones(1))
+    np.testing.assert_allclose(res.u, [1.0, 0.5], atol=1e-12)
+    np.testing.assert_allclose(res.multipliers, [0.5, 0.0, 0.0], atol=1e-12)
+    assert res.active == (0,)
+    assert (res.status, res.slack) == ((QPStatus.SOFTENED, broken) if broken else (QPStatus.OPTIMAL, 0.0))
+
+
+def test_solve_last_answers_only_where_the_previous_set_holds():
+    # min 1/2 u^2 - c u  s.t.  u <= 1 for the parameter x = (c, 1): u = min(c, 1)
+    qp = ParametricQP(H=np.eye(1), A=np.eye(1), F_q=np.array([[-1.0, 0.0]]), B_q=np.array([[0.0, 1.0]]))
+    solver = ExactSolver(qp)
+    assert solver.solve(np.array([0.5, 1.0])).u.tolist() == [0.5] and solver.hits == 1  # the free set, as built
+    assert solver.solve(np.array([0.25, 1.0])).u.tolist() == [0.25] and solver.hits == 2
+    assert solver.solve_last(np.array([3.0, 1.0])) is None and solver.hits == 2  # the bound is active there
+    res = solver.solve(np.array([3.0, 1.0]))  # found (not a hit); its set is then the previous one
+    assert res.u.tolist() == [1.0] and res.active == (0,) and solver.hits == 2
+    last = solver.solve_last(np.array([2.0]), np.array([1.0]))  # x = [head, tail]
+    assert last is not None and last.u.tolist() == [1.0] and last.multipliers.tolist() == [1.0]
+    assert solver.hits == 3
+    assert solver.solve_last(np.array([0.5]), np.array([1.0])) is None  # inside: the bound's set fails
+
+
+def test_an_answer_exactly_at_the_deadline_is_not_late(monkeypatch):
+    mpc = g.LinearMPC(g.ErrorModel(0.1, "exact"), P=10, N=3, Q=[30, 10, 30], R=1.0)
+    qp = mpc.qp(mpc.bounds(lower=-2.0)[0])
+    exact = ExactSolver(qp)
+    x = np.array([-1.95, -2.0, 0.0, -2.0])
+    import gmt_mpc.qp.policy as policy_module
+
+    for took_ns, outcome in ((5000, QPStatus.OPTIMAL), (5001, QPStatus.LATE)):
+        clock = iter((0, took_ns))  # the backend's call takes took_ns on this clock
+        monkeypatch.setattr(policy_module.time, "perf_counter_ns", clock.__next__)
+        policy = Fallback(qp, make_backend("daqp", qp, None), exact, deadline_us=5.0)  # "longer than" 5 us
+        res, got, us = policy.solve(x)
+        monkeypatch.undo()
+        assert got == outcome and us == took_ns / 1e3
+        assert res.solver == ("daqp" if outcome == QPStatus.OPTIMAL else "exact")

@@ -12,13 +12,13 @@ from gmt_mpc import config
 from gmt_mpc.guidance import ReferenceFilter
 from gmt_mpc.models.quadrotor import X, Y, Z
 from gmt_mpc.sim.loop import simulate
-from tests.conftest import LOW_START
+from tests.conftest import LOW_START, mutation_scope
 
 OVERRIDES = ["duration_s=6.0", "seed=5", *LOW_START, "guidance.dz0_m=3.1", "guidance.epsilon_m=1.7",
              "translational.input_bounds=true"]
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope=mutation_scope)
 def run():
     return simulate(config.load("paper-accel-error", OVERRIDES), progress=False)
 

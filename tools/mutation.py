@@ -24,6 +24,7 @@ found equivalent (``tools/mutation_equivalent.toml``, each group with its reason
 from __future__ import annotations
 
 import argparse
+import fnmatch
 import json
 import os
 import shutil
@@ -40,6 +41,9 @@ ROOT = Path(__file__).resolve().parents[1]
 WORK = ROOT / ".mutation"
 #: The survivors read and found equivalent, grouped by reason (the score leaves them out).
 EQUIVALENT = ROOT / "tools" / "mutation_equivalent.toml"
+
+#: The mutants tried with the cheaper selection of tests (``--skip-slower``), in the module's work folder.
+SKIP_SLOWER = "skip_slower.json"
 
 #: Tests that are slow, start subprocesses (where mutmut's test-to-function map cannot see) or time
 #: things; no module's subset runs them.
@@ -65,6 +69,8 @@ class Module:
 
 _QP_TESTS = ("tests/test_qp.py", "tests/test_constraints.py", "tests/test_backends.py",
              "tests/test_qp_validation.py", "tests/test_exact_tolerance.py", "tests/test_nnls_ldp.py")
+_SIM_TESTS = ("tests/test_sim.py", "tests/test_camera_yaw.py", "tests/test_sim_guidance_law.py",
+              "tests/test_hardening.py", "tests/test_logs.py", "tests/test_mutants_sim.py")
 MODULES = {
     "guidance": Module(("gmt_mpc/guidance.py",), ("tests/test_guidance.py", "tests/test_guidance_contracts.py")),
     "control": Module(("gmt_mpc/control.py",),
@@ -73,9 +79,10 @@ MODULES = {
     "output": Module(("gmt_mpc/output.py",), ("tests/test_atomic_write.py", "tests/test_run_output.py")),
     "config": Module(("gmt_mpc/config/*",),
                      ("tests/test_config.py", "tests/test_config_boundaries.py", "tests/test_overrides.py")),
-    "sim": Module(("gmt_mpc/sim/*",),
-                  ("tests/test_sim.py", "tests/test_camera_yaw.py", "tests/test_sim_guidance_law.py",
-                   "tests/test_hardening.py", "tests/test_logs.py", "tests/test_mutants_sim.py")),
+    # the simulator in two work folders (a file added to a folder later would get no test statistics: mutmut
+    # collects them once per folder): the guidance and attitude periods and the logs, then the loops and engines
+    "sim": Module(tuple(f"gmt_mpc/sim/{f}.py" for f in ("vehicle", "inner", "camera", "record")), _SIM_TESTS),
+    "sim-loop": Module(tuple(f"gmt_mpc/sim/{f}.py" for f in ("loop", "compiled", "exogenous", "jit")), _SIM_TESTS),
     "mpc": Module(("gmt_mpc/mpc.py",),
                   ("tests/test_mpc.py", "tests/test_mpc_contracts.py", "tests/test_mutants_mpc.py", *_QP_TESTS)),
     # the solver and its checks; the adapters of the external backends are "qp-backends"
@@ -160,18 +167,45 @@ def results(name: str) -> dict[str, str]:
     return out
 
 
-def run(name: str, max_children: int, mutants: list[str] | None = None, only: tuple[str, ...] = ()) -> int:
+def run(name: str, max_children: int, mutants: list[str] | None = None, only: tuple[str, ...] = (),
+        skip_slower: float | None = None) -> int:
     """Run (or resume) mutmut on one module, or only on the named ``mutants`` or the files ``only``; its
-    output goes to ``.mutation/<name>/run.log``."""
+    output goes to ``.mutation/<name>/run.log``.
+
+    Each mutant's tests run fastest first (``tests/conftest.py``, from mutmut's statistics); ``skip_slower``
+    (seconds) skips those slower than that in the clean run, a cheaper selection whose kills are a lower bound
+    (each mutant so tried is listed in ``.mutation/<name>/skip_slower.json`` with the limit)."""
     folder = prepare(name, only)
     env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1",
                GMT_MPC_HYPOTHESIS_PROFILE="mutation",
-               GMT_MPC_MUTATION_TESTS=",".join(Path(t).name for t in MODULES[name].tests if (ROOT / t).exists()))
+               GMT_MPC_MUTATION_TESTS=",".join(Path(t).name for t in MODULES[name].tests if (ROOT / t).exists()),
+               GMT_MPC_MUTATION_DURATIONS=str(folder / "mutants" / "mutmut-stats.json"))
+    env.pop("GMT_MPC_MUTATION_SKIP_SLOWER", None)
+    before = set(tried(name))
+    if skip_slower is not None:
+        env["GMT_MPC_MUTATION_SKIP_SLOWER"] = str(skip_slower)
     with open(folder / "run.log", "a", encoding="utf-8") as log:
         proc = subprocess.run([sys.executable, "-m", "mutmut", "run", "--max-children", str(max_children),
                                *(mutants or [])],
                               cwd=folder, env=env, stdout=log, stderr=subprocess.STDOUT, check=False)
+    now = {k for k in tried(name) if k not in before or any(fnmatch.fnmatch(k, m) for m in mutants or ())}
+    limits = skipped_slower(name)
+    limits.update(dict.fromkeys(now, skip_slower))
+    limits = {k: v for k, v in limits.items() if v is not None}  # a mutant tried again with every test
+    if limits or (WORK / name / SKIP_SLOWER).exists():
+        (WORK / name / SKIP_SLOWER).write_text(json.dumps(limits, indent=1, sort_keys=True), encoding="utf-8")
     return proc.returncode
+
+
+def tried(name: str) -> list[str]:
+    """The mutants of a module that have a verdict (killed or not)."""
+    return [k for k, s in results(name).items() if s in KILLED | NOT_KILLED]
+
+
+def skipped_slower(name: str) -> dict[str, float | None]:
+    """The mutants of a module last tried with the cheaper selection (``--skip-slower``), with its limit."""
+    path = WORK / name / SKIP_SLOWER
+    return json.loads(path.read_text(encoding="utf-8")) if path.exists() else {}
 
 
 def equivalent() -> dict[str, str]:
@@ -217,6 +251,12 @@ def report(names: list[str], diffs: bool) -> str:
     if total[1] > total[2]:
         lines.append(f"| **all** | | | {total[0]} | {total[1] - total[0]} | {total[2]} | | "
                      f"{total[0] / (total[1] - total[2]):.1%} | |")
+    for name in names:
+        limits = skipped_slower(name)
+        if limits:
+            lines.append(f"\n{name}: {len(limits)} of the tried mutants ran without their tests slower than "
+                         f"{', '.join(f'{v:g}' for v in sorted(set(limits.values())))} s (--skip-slower): "
+                         "its score is a lower bound")
     lines += ["", "Survivors not listed as equivalent:"]
     for name, key, status in survivors:
         lines.append(f"- {name}: `{key}` ({status})")
@@ -244,6 +284,9 @@ def main(argv: list[str] | None = None) -> int:
                              "first or again")
     parser.add_argument("--only", nargs="+", default=(), metavar="FILE",
                         help="mutate only these files of the module (e.g. gmt_mpc/sim/loop.py), when time is short")
+    parser.add_argument("--skip-slower", type=float, metavar="SECONDS",
+                        help="skip each mutant's tests that took longer than this in the clean run: a cheaper "
+                             "selection whose score is a lower bound (docs/testing.md, the sampling plan)")
     args = parser.parse_args(argv)
     names = args.modules or list(MODULES)
     if not args.report:
@@ -251,13 +294,14 @@ def main(argv: list[str] | None = None) -> int:
             if args.fresh:
                 shutil.rmtree(WORK / name / "mutants", ignore_errors=True)
                 (WORK / name / "only").unlink(missing_ok=True)
+                (WORK / name / SKIP_SLOWER).unlink(missing_ok=True)
             same = equivalent()
             again = (sorted(k for k, st in results(name).items() if st in NOT_KILLED and k not in same)
                      if args.survivors else args.mutants)
             if args.survivors and not again:
                 continue
             print(f"{name}: running mutmut (log: {WORK / name / 'run.log'})", flush=True)
-            code = run(name, args.max_children, again, tuple(args.only))
+            code = run(name, args.max_children, again, tuple(args.only), args.skip_slower)
             if code:
                 print(f"{name}: mutmut exited with {code}; see the log", file=sys.stderr)
     print(report(names, args.diffs))

@@ -1,0 +1,132 @@
+"""What a mutant's test run costs, and whether a cheaper way of running the tests gives the same verdicts.
+
+Runs mutants of a module that ``tools/mutation.py`` has already tried, again, the way mutmut's fork server
+runs them: one process imports and collects the tests, and each mutant's tests (mutmut's selection for the
+mutated function) run with ``pytest -x`` in a child forked from it. Each run records the child's CPU time and
+wall time, its verdict and the first test that failed, and compares the verdict with mutmut's.
+
+Two orders of the same tests: ``set`` (mutmut's: the order of a Python set) and ``fast`` (fastest first, by
+the clean run's durations, as ``tests/conftest.py`` orders them under ``tools/mutation.py``). With ``fast``,
+the first failure is the cheapest failing test, so the verdict of every cheaper selection "skip the tests
+slower than S" follows from the same run: killed exactly when that test's clean duration is at most S.
+
+Usage (from the repository root, after ``tools/mutation.py`` has tried some of the module)::
+
+    nice -n 19 python tools/mutation_timing.py sim --sample 60 --orders fast
+    nice -n 19 python tools/mutation_timing.py sim --sample 20 --orders set fast --slowest
+
+The results go to ``.mutation/<module>/timing.json`` (one entry per mutant and order, kept across runs).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import random
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import mutation  # tools/mutation.py: the module table and mutmut's configuration
+
+
+def sample(name: str, size: int, slowest: bool, seed: int) -> list[str]:
+    """Known results (killed or survived) of a module: ``size`` of them at random, or of the functions whose
+    estimated time (the clean durations of their selected tests) is largest if ``slowest``."""
+    stats = json.loads((mutation.WORK / name / "mutants" / "mutmut-stats.json").read_text(encoding="utf-8"))
+    known = sorted(k for k, s in mutation.results(name).items() if s in mutation.KILLED | mutation.NOT_KILLED)
+    rng = random.Random(seed)
+    rng.shuffle(known)
+    if slowest:
+        cost = {k: estimate(stats, k) for k in known}
+        known.sort(key=lambda k: -cost[k])  # stable: random within a function
+    return known[:size]
+
+
+def tests_of(stats: dict, mutant: str) -> list[str]:
+    """mutmut's tests for a mutant: those that called the mutated function in the statistics run."""
+    return list(set(stats["tests_by_mangled_function_name"].get(mutant.rsplit("__mutmut_", 1)[0], ())))
+
+
+def estimate(stats: dict, mutant: str) -> float:
+    """The clean run's total duration of a mutant's tests (mutmut's estimate of a survivor's run)."""
+    return sum(stats["duration_by_test"][t] for t in tests_of(stats, mutant))
+
+
+class FirstFailure:
+    """A pytest plugin that writes the node id of the first failed test to a file."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+
+    def pytest_runtest_logreport(self, report: object) -> None:
+        """Record the node id of a failed report, if none is recorded yet."""
+        if getattr(report, "failed", False) and not self.path.exists():
+            self.path.write_text(report.nodeid, encoding="utf-8")  # type: ignore[attr-defined]
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the sampled mutants in each order and print the comparison."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("module", choices=list(mutation.MODULES))
+    parser.add_argument("--sample", type=int, default=60, help="how many known mutants (default 60)")
+    parser.add_argument("--slowest", action="store_true", help="the mutants of the slowest functions first")
+    parser.add_argument("--orders", nargs="+", choices=("set", "fast"), default=["fast"])
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+
+    folder = mutation.WORK / args.module / "mutants"
+    stats_path = folder / "mutmut-stats.json"
+    stats = json.loads(stats_path.read_text(encoding="utf-8"))
+    known = mutation.results(args.module)
+    chosen = sample(args.module, args.sample, args.slowest, args.seed)
+    out_path = mutation.WORK / args.module / "timing.json"
+    done = json.loads(out_path.read_text(encoding="utf-8")) if out_path.exists() else {}
+
+    cfg = mutation.mutmut_config(mutation.MODULES[args.module])
+    os.environ.update(OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1",
+                      GMT_MPC_HYPOTHESIS_PROFILE="mutation",
+                      GMT_MPC_MUTATION_TESTS=",".join(Path(t).name for t in mutation.MODULES[args.module].tests))
+    os.chdir(folder)
+    sys.path.insert(0, str(folder))
+    import pytest
+
+    # the fork server's warm-up: import and collect once
+    pytest.main(["--rootdir=.", "--collect-only", "-qqq", *cfg["pytest_add_cli_args_test_selection"],
+                 *cfg["pytest_add_cli_args"]])
+    for mutant in chosen:
+        for order in args.orders:
+            key = f"{mutant} {order}"
+            if key in done:
+                continue
+            tests = tests_of(stats, mutant)
+            failed = Path(f"/tmp/mutation_timing_{os.getpid()}.txt")
+            failed.unlink(missing_ok=True)
+            start = time.perf_counter()
+            pid = os.fork()
+            if pid == 0:
+                sys.stdout = sys.stderr = open(os.devnull, "w")  # noqa: SIM115
+                os.environ["MUTANT_UNDER_TEST"] = mutant
+                if order == "fast":  # what tests/conftest.py does under tools/mutation.py (pytest keeps this order)
+                    tests.sort(key=lambda t: stats["duration_by_test"][t])
+                code = pytest.main(["--rootdir=.", "--tb=native", "-x", "-q", "-p", "no:randomly", *tests,
+                                    *cfg["pytest_add_cli_args"]], plugins=[FirstFailure(failed)])
+                os._exit(int(code))
+            _, status, usage = os.wait4(pid, 0)
+            code = os.waitstatus_to_exitcode(status)
+            first = failed.read_text(encoding="utf-8") if failed.exists() else None
+            failed.unlink(missing_ok=True)
+            done[key] = {"mutant": mutant, "order": order, "known": known.get(mutant), "exit": code,
+                         "killed": code != 0, "first_failure": first,
+                         "first_failure_duration": stats["duration_by_test"].get(first) if first else None,
+                         "cpu_s": usage.ru_utime + usage.ru_stime, "wall_s": time.perf_counter() - start,
+                         "tests": len(tests), "estimate_s": estimate(stats, mutant)}
+            out_path.write_text(json.dumps(done, indent=1), encoding="utf-8")
+            print(json.dumps(done[key]), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
