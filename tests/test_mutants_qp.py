@@ -242,12 +242,15 @@ def test_fallback_trusts_only_the_exact_solver_itself():
     (-3.0, 2.5, 0.5, False),  # stationary, but the row is broken
     (-3.0, 2.0, 0.5, False),  # feasible, complementary, not stationary
     # the stationarity tolerance is 1e-9 (1 + max|f| + max|H u|) = 6e-9 here
-    (-3.0, 2.0, 1.0 + 4e-9, True), (-3.0, 2.0, 1.0 + 8e-9, False),
+    (-3.0, 2.0, 1.0 + 4e-9, True), (-3.0, 2.0, 1.0 + 6.5e-9, False), (-3.0, 2.0, 1.0 + 8e-9, False),
+    # |f| and |H u| below 1 count as they are: 1e-9 (1 + 0.5 + 0.25) = 1.75e-9 for u <= 1/4 active
+    (-0.5, 0.25, 0.25 + 1.5e-9, True), (-0.5, 0.25, 0.25 + 2e-9, False),
 ])
 def test_kkt_holds_by_hand(f, u, lam, holds):
     from gmt_mpc.qp.kernels import kkt_holds
 
-    data = QPData(np.eye(1), np.array([f]), np.eye(1), np.array([2.0]), ())
+    b = 0.25 if f == -0.5 else 2.0
+    data = QPData(np.eye(1), np.array([f]), np.eye(1), np.array([b]), ())
     assert kkt_holds(data, np.array([0]), np.array([u]), np.array([lam])) is holds
 
 
@@ -313,6 +316,20 @@ def test_solve_last_answers_only_where_the_previous_set_holds():
     assert last is not None and last.u.tolist() == [1.0] and last.multipliers.tolist() == [1.0]
     assert solver.hits == 3
     assert solver.solve_last(np.array([0.5]), np.array([1.0])) is None  # inside: the bound's set fails
+
+
+def test_solve_last_reports_a_broken_row_of_its_tail():
+    # min 1/2 u^2 - c u  s.t.  u <= d, and 0 <= d - 1 (a row with no input) for x = [head, tail] = [c, d, 1]
+    qp = ParametricQP(H=np.eye(1), A=np.array([[1.0], [0.0]]), F_q=np.array([[-1.0, 0.0, 0.0]]),
+                      B_q=np.array([[0.0, 1.0, 0.0], [0.0, 1.0, -1.0]]))  # x = (c, d, 1): 0 <= d - 1
+    assert qp.dropped == (1,)
+    solver = ExactSolver(qp)
+    assert solver.solve(np.array([0.5, 0.75, 1.0])).status == QPStatus.SOFTENED  # the free set, d - 1 < 0
+    res = solver.solve_last(np.array([0.25]), np.array([0.5, 1.0]))
+    assert res is not None and res.u.tolist() == [0.25]
+    assert res.status == QPStatus.SOFTENED and res.slack == 0.5  # the row with no input, broken by 1 - d
+    fine = solver.solve_last(np.array([0.25]), np.array([1.5, 1.0]))
+    assert fine is not None and fine.status == QPStatus.OPTIMAL and fine.slack == 0.0
 
 
 def test_an_answer_exactly_at_the_deadline_is_not_late(monkeypatch):

@@ -27,6 +27,7 @@ import argparse
 import fnmatch
 import json
 import os
+import random
 import shutil
 import subprocess
 import sys
@@ -36,6 +37,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import tomli_w
+from scipy.stats import binomtest
 
 ROOT = Path(__file__).resolve().parents[1]
 WORK = ROOT / ".mutation"
@@ -44,6 +46,8 @@ EQUIVALENT = ROOT / "tools" / "mutation_equivalent.toml"
 
 #: The mutants tried with the cheaper selection of tests (``--skip-slower``), in the module's work folder.
 SKIP_SLOWER = "skip_slower.json"
+#: The random draws of untried mutants (``--sample``), in the module's work folder.
+SAMPLES = "samples.json"
 
 #: Tests that are slow, start subprocesses (where mutmut's test-to-function map cannot see) or time
 #: things; no module's subset runs them.
@@ -188,7 +192,8 @@ def run(name: str, max_children: int, mutants: list[str] | None = None, only: tu
         proc = subprocess.run([sys.executable, "-m", "mutmut", "run", "--max-children", str(max_children),
                                *(mutants or [])],
                               cwd=folder, env=env, stdout=log, stderr=subprocess.STDOUT, check=False)
-    now = {k for k in tried(name) if k not in before or any(fnmatch.fnmatch(k, m) for m in mutants or ())}
+    rerun = mutants if proc.returncode == 0 else ()  # named mutants tried again (all of them, if mutmut finished)
+    now = {k for k in tried(name) if k not in before or any(fnmatch.fnmatch(k, m) for m in rerun or ())}
     limits = skipped_slower(name)
     limits.update(dict.fromkeys(now, skip_slower))
     limits = {k: v for k, v in limits.items() if v is not None}  # a mutant tried again with every test
@@ -200,6 +205,39 @@ def run(name: str, max_children: int, mutants: list[str] | None = None, only: tu
 def tried(name: str) -> list[str]:
     """The mutants of a module that have a verdict (killed or not)."""
     return [k for k, s in results(name).items() if s in KILLED | NOT_KILLED]
+
+
+def draw(name: str, size: int, seed: int, patterns: list[str] | None) -> list[str]:
+    """``size`` of a module's untried mutants (matching ``patterns``, if given), uniformly at random; the draw
+    is appended to ``.mutation/<name>/samples.json`` (with how many it was drawn from)."""
+    untried = sorted(k for k, s in results(name).items() if s not in KILLED | NOT_KILLED
+                     and (not patterns or any(fnmatch.fnmatch(k, p) for p in patterns)))
+    chosen = sorted(random.Random(seed).sample(untried, min(size, len(untried))))
+    path = WORK / name / SAMPLES
+    draws = json.loads(path.read_text(encoding="utf-8")) if path.exists() else []
+    draws.append({"seed": seed, "patterns": patterns or [], "drawn_from": len(untried), "mutants": chosen})
+    path.write_text(json.dumps(draws, indent=1), encoding="utf-8")
+    return chosen
+
+
+def sample_scores(name: str) -> list[str]:
+    """One line per recorded draw: its verdicts so far and the kill rate's 95 % Wilson interval, the estimate
+    for the mutants it was drawn from."""
+    path = WORK / name / SAMPLES
+    statuses, same = results(name), equivalent()
+    lines = []
+    for d in json.loads(path.read_text(encoding="utf-8")) if path.exists() else []:
+        tried = [k for k in d["mutants"] if statuses.get(k) in KILLED | NOT_KILLED and k not in same]
+        killed = sum(statuses[k] in KILLED for k in tried)
+        n = len(tried)
+        if not n:
+            continue
+        p = killed / n
+        ci = binomtest(killed, n).proportion_ci(0.95, method="wilson")
+        lines.append(f"{name}: sample (seed {d['seed']}{', ' + ' '.join(d['patterns']) if d['patterns'] else ''}) of "
+                     f"{len(d['mutants'])} of {d['drawn_from']} untried: {n} tried, {killed} killed ({p:.1%}; 95 % "
+                     f"interval {ci.low:.1%} - {ci.high:.1%})")
+    return lines
 
 
 def skipped_slower(name: str) -> dict[str, float | None]:
@@ -257,6 +295,8 @@ def report(names: list[str], diffs: bool) -> str:
             lines.append(f"\n{name}: {len(limits)} of the tried mutants ran without their tests slower than "
                          f"{', '.join(f'{v:g}' for v in sorted(set(limits.values())))} s (--skip-slower): "
                          "its score is a lower bound")
+    for name in names:
+        lines += sample_scores(name)
     lines += ["", "Survivors not listed as equivalent:"]
     for name, key, status in survivors:
         lines.append(f"- {name}: `{key}` ({status})")
@@ -284,6 +324,10 @@ def main(argv: list[str] | None = None) -> int:
                              "first or again")
     parser.add_argument("--only", nargs="+", default=(), metavar="FILE",
                         help="mutate only these files of the module (e.g. gmt_mpc/sim/loop.py), when time is short")
+    parser.add_argument("--sample", type=int, metavar="N",
+                        help="run N of the untried mutants (of those matching --mutants, if given), drawn uniformly "
+                             "at random: a sampling plan when the whole does not fit (recorded in samples.json)")
+    parser.add_argument("--seed", type=int, default=0, help="the seed of --sample's draw (default 0)")
     parser.add_argument("--skip-slower", type=float, metavar="SECONDS",
                         help="skip each mutant's tests that took longer than this in the clean run: a cheaper "
                              "selection whose score is a lower bound (docs/testing.md, the sampling plan)")
@@ -295,11 +339,16 @@ def main(argv: list[str] | None = None) -> int:
                 shutil.rmtree(WORK / name / "mutants", ignore_errors=True)
                 (WORK / name / "only").unlink(missing_ok=True)
                 (WORK / name / SKIP_SLOWER).unlink(missing_ok=True)
+                (WORK / name / SAMPLES).unlink(missing_ok=True)
             same = equivalent()
             again = (sorted(k for k, st in results(name).items() if st in NOT_KILLED and k not in same)
                      if args.survivors else args.mutants)
             if args.survivors and not again:
                 continue
+            if args.sample:
+                again = draw(name, args.sample, args.seed, args.mutants)
+                if not again:
+                    continue
             print(f"{name}: running mutmut (log: {WORK / name / 'run.log'})", flush=True)
             code = run(name, args.max_children, again, tuple(args.only), args.skip_slower)
             if code:
