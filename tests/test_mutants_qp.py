@@ -243,6 +243,7 @@ def test_fallback_trusts_only_the_exact_solver_itself():
     (-3.0, 2.0, 0.5, False),  # feasible, complementary, not stationary
     # the stationarity tolerance is 1e-9 (1 + max|f| + max|H u|) = 6e-9 here
     (-3.0, 2.0, 1.0 + 4e-9, True), (-3.0, 2.0, 1.0 + 6.5e-9, False), (-3.0, 2.0, 1.0 + 8e-9, False),
+    (-1.0, 1.0, -1e-9 * 3.0, True),  # a multiplier of exactly -1e-9 (1 + 1 + 1) on a slack row counts as >= 0
     # |f| and |H u| below 1 count as they are: 1e-9 (1 + 0.5 + 0.25) = 1.75e-9 for u <= 1/4 active
     (-0.5, 0.25, 0.25 + 1.5e-9, True), (-0.5, 0.25, 0.25 + 2e-9, False),
 ])
@@ -316,6 +317,17 @@ def test_solve_last_answers_only_where_the_previous_set_holds():
     assert last is not None and last.u.tolist() == [1.0] and last.multipliers.tolist() == [1.0]
     assert solver.hits == 3
     assert solver.solve_last(np.array([0.5]), np.array([1.0])) is None  # inside: the bound's set fails
+
+
+def test_a_walk_of_two_steps_is_a_walk_not_the_robust_path():
+    # min 1/2 |u|^2 - c'u  s.t.  u1 <= 1, u2 <= 1 for x = (c1, c2, 1): from the free set to both bounds active
+    qp = ParametricQP(H=np.eye(2), A=np.eye(2), F_q=-np.eye(2, 3), B_q=np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 1.0]]))
+    solver = ExactSolver(qp)
+    assert solver.solve(np.array([0.5, 0.25, 1.0])).u.tolist() == [0.5, 0.25] and solver.hits == 1
+    res = solver.solve(np.array([2.0, 3.0, 1.0]))  # add u2's bound (the most violated), then u1's
+    assert res.u.tolist() == [1.0, 1.0] and res.active == (0, 1)
+    np.testing.assert_allclose(res.multipliers, [1.0, 2.0], rtol=1e-12)
+    assert (solver.walks, solver.shifts, solver.recalls, solver.robust) == (1, 0, 0, 0)
 
 
 def test_solve_last_reports_a_broken_row_of_its_tail():

@@ -13,6 +13,8 @@ Usage (from the repository root, with ``pip install -e '.[test,mutation]'``)::
     nice -n 19 python tools/mutation.py --survivors config  # only the survivors again, after adding tests
     nice -n 19 python tools/mutation.py --fresh sim --only gmt_mpc/sim/loop.py  # some files only (kept)
     nice -n 19 python tools/mutation.py sim --mutants 'gmt_mpc.sim.vehicle.*'  # some mutants first
+    nice -n 19 python tools/mutation.py qp --sample 150 --skip-slower 5  # a random 150 of the untried, cheaper
+    nice -n 19 python tools/mutation.py --refresh-stats --survivors qp  # after a change: statistics, survivors
     python tools/mutation.py --report                   # the table and the survivors, no run
     python tools/mutation.py --report --diffs guidance  # with each survivor's diff
 
@@ -324,6 +326,10 @@ def main(argv: list[str] | None = None) -> int:
                              "first or again")
     parser.add_argument("--only", nargs="+", default=(), metavar="FILE",
                         help="mutate only these files of the module (e.g. gmt_mpc/sim/loop.py), when time is short")
+    parser.add_argument("--refresh-stats", action="store_true",
+                        help="collect mutmut's test statistics again, keeping the verdicts: mutmut collects them once "
+                             "per work folder and later adds only new tests, so a function added or changed since is "
+                             "mapped to too few tests (its survivors may then be run again with --survivors)")
     parser.add_argument("--sample", type=int, metavar="N",
                         help="run N of the untried mutants (of those matching --mutants, if given), drawn uniformly "
                              "at random: a sampling plan when the whole does not fit (recorded in samples.json)")
@@ -340,6 +346,8 @@ def main(argv: list[str] | None = None) -> int:
                 (WORK / name / "only").unlink(missing_ok=True)
                 (WORK / name / SKIP_SLOWER).unlink(missing_ok=True)
                 (WORK / name / SAMPLES).unlink(missing_ok=True)
+            if args.refresh_stats:
+                (WORK / name / "mutants" / "mutmut-stats.json").unlink(missing_ok=True)
             same = equivalent()
             again = (sorted(k for k, st in results(name).items() if st in NOT_KILLED and k not in same)
                      if args.survivors else args.mutants)
