@@ -94,3 +94,17 @@ def test_divergence_by_tilt_and_by_non_finite_state():
     x = [0.0] * 12
     x[5] = float("nan")
     assert diverged(x, 0.0, 0.0, 0.0) == 1.0
+
+
+@pytest.mark.parametrize("engine", ["python", "compiled"])
+def test_the_acceleration_estimate_error_adds_to_the_feedforward(engine):
+    # eq. (52)-(53): a_x = (a_mt,x + da_x) + u_x, likewise y. At the first guidance step nothing else depends on
+    # da (the state, the errors, the integrals are those of the start), so a run with the paper's bias and one
+    # without it differ there in a_x, a_y by the bias (-0.5, -0.4) exactly
+    logs = {mode: simulate(config.load("paper-accel-error", ["duration_s=0.2", f"sensors.accel_error_mode={mode}"]),
+                           progress=False, engine=engine).vehicles for mode in ("bias", "none")}
+    for vehicle, log in logs["bias"].items():
+        plain = logs["none"][vehicle]
+        assert log.guidance_column("e_x")[0] == plain.guidance_column("e_x")[0]
+        assert log.guidance_column("a_x")[0] - plain.guidance_column("a_x")[0] == pytest.approx(-0.5, abs=1e-12)
+        assert log.guidance_column("a_y")[0] - plain.guidance_column("a_y")[0] == pytest.approx(-0.4, abs=1e-12)
