@@ -108,3 +108,17 @@ def test_the_acceleration_estimate_error_adds_to_the_feedforward(engine):
         assert log.guidance_column("e_x")[0] == plain.guidance_column("e_x")[0]
         assert log.guidance_column("a_x")[0] - plain.guidance_column("a_x")[0] == pytest.approx(-0.5, abs=1e-12)
         assert log.guidance_column("a_y")[0] - plain.guidance_column("a_y")[0] == pytest.approx(-0.4, abs=1e-12)
+
+
+def test_each_vehicle_kind_gets_its_guidance():
+    # the Python engines' vehicles: eq. (20) ("proposed"), eq. (29) ("fixed-altitude"), the NMPC ("nmpc-fov")
+    from gmt_mpc.nmpc.vehicle import NMPCVehicle
+    from gmt_mpc.sim.loop import make_vehicle, translational_mpc
+    from gmt_mpc.sim.vehicle import VehicleGuidance
+
+    scenario = config.load("paper-nominal", ['vehicles=["proposed", "fixed-altitude", "nmpc-fov"]'])
+    mpc = translational_mpc(scenario)
+    kinds = {kind: make_vehicle(scenario, kind, mpc) for kind in scenario.vehicles}
+    assert type(kinds["nmpc-fov"]) is NMPCVehicle
+    assert type(kinds["proposed"]) is VehicleGuidance and type(kinds["fixed-altitude"]) is VehicleGuidance
+    assert kinds["proposed"].adjust != kinds["fixed-altitude"].adjust
