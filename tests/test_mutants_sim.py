@@ -122,3 +122,33 @@ def test_each_vehicle_kind_gets_its_guidance():
     assert type(kinds["nmpc-fov"]) is NMPCVehicle
     assert type(kinds["proposed"]) is VehicleGuidance and type(kinds["fixed-altitude"]) is VehicleGuidance
     assert kinds["proposed"].adjust != kinds["fixed-altitude"].adjust
+
+
+def test_anti_windup_holds_the_integral_of_a_command_beyond_the_tilt_limit():
+    # As tests/test_sim.py's test at the limit, but with less lift: the z loop's move 1/3 of the floor's lift
+    # below the floor, so that g + a_z is 2/3 of it and the same x command asks for 1.5 times the tilt limit:
+    # that axis must not integrate (the anti-windup rule, docs/paper-notes.md)
+    from gmt_mpc import build
+    from gmt_mpc.qp import QPStatus
+    from gmt_mpc.sim.vehicle import VehicleGuidance
+
+    scenario = build.load("constrained")
+    mpc = build.translational_mpc(scenario)
+
+    def step(drop):
+        guid = VehicleGuidance(scenario, True, mpc)
+        guid.thrust_min = 0.0
+        guid.z_loop.first_move = lambda xz: (float(xz[4]) - drop, QPStatus.OPTIMAL, 0.0, 0.0)
+        x = np.zeros(12)
+        x[0], x[2] = 5.0, 3.0  # z = 5 m, x - x_mt = 3 m
+        a_x, _, a_z = guid.step(0.0, x, np.zeros(6), np.array([50.0, 0.0, 0.0]), np.zeros(3), np.zeros(3),
+                                np.zeros(3), np.zeros(len(GUIDANCE_COLUMNS)))
+        return guid, a_x, a_z
+
+    guid, a_x, a_z = step(0.0)
+    assert guid.ix == pytest.approx(guid.Ts * 3.0)  # at the limit: integrated
+    floor = guid.g + a_z
+    guid, a_x_low, a_z_low = step(floor / 3)
+    assert a_x_low == a_x and guid.g + a_z_low == pytest.approx(2 / 3 * floor, rel=1e-12)
+    assert abs(a_x_low) == pytest.approx(1.5 * guid.tan_theta * (guid.g + a_z_low), rel=1e-12)
+    assert guid.ix == 0.0  # beyond it: held
