@@ -248,24 +248,36 @@ def skipped_slower(name: str) -> dict[str, float | None]:
     return json.loads(path.read_text(encoding="utf-8")) if path.exists() else {}
 
 
-def verify(name: str, keys: list[str], skip_slower: float | None) -> dict[str, bool]:
+def verify(name: str, keys: list[str], skip_slower: float | None, files: list[str] | None = None) -> dict[str, bool]:
     """Run each named mutant against the module's current test files by hand (``MUTANT_UNDER_TEST``, the tests
-    fastest first, new ones first of all), and record a failure as a kill in mutmut's results (a quicker
-    ``--survivors`` after adding tests; not while mutmut runs in the folder). Returns ``{mutant: killed}``."""
+    fastest first, new ones first of all; or only the test ``files``), and record a failure as a kill in
+    mutmut's results (a quicker ``--survivors`` after adding tests; not while mutmut runs in the folder).
+    Returns ``{mutant: killed}``."""
     from mutmut.stats import status_by_exit_code
 
     folder = WORK / name / "mutants"
     env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1",
                GMT_MPC_HYPOTHESIS_PROFILE="mutation", PYTHONPATH=str(folder),
-               GMT_MPC_MUTATION_TESTS=",".join(Path(t).name for t in MODULES[name].tests if (ROOT / t).exists()),
+               GMT_MPC_MUTATION_TESTS=",".join(Path(t).name for t in files or MODULES[name].tests
+                                               if (ROOT / "tests" / Path(t).name).exists()),
                GMT_MPC_MUTATION_DURATIONS=str(folder / "mutmut-stats.json"))
     if skip_slower is not None:
         env["GMT_MPC_MUTATION_SKIP_SLOWER"] = str(skip_slower)
     cli = mutmut_config(MODULES[name])["pytest_add_cli_args"]
+
+    def tests(mutant: str) -> int:
+        return subprocess.run([sys.executable, "-P", "-m", "pytest", "-x", "-q", *cli, "tests"], cwd=ROOT,
+                              env=dict(env, MUTANT_UNDER_TEST=mutant), capture_output=True, check=False).returncode
+
+    # the work folder holds the code as mutmut last copied it: the current tests must pass on it unmutated,
+    # else a failure would be the code's age, not the mutant
+    if keys and tests("") != 0:
+        print(f"{name}: the current tests fail on the work folder's unmutated copy (older code): run mutmut on "
+              "the module first; nothing recorded", file=sys.stderr)
+        return {}
     out = {}
     for key in keys:
-        code = subprocess.run([sys.executable, "-P", "-m", "pytest", "-x", "-q", *cli, "tests"], cwd=ROOT,
-                              env=dict(env, MUTANT_UNDER_TEST=key), capture_output=True, check=False).returncode
+        code = tests(key)
         out[key] = status_by_exit_code[code] == "killed"
         if out[key]:
             for meta in folder.rglob("*.py.meta"):
@@ -359,9 +371,10 @@ def main(argv: list[str] | None = None) -> int:
                         help="collect mutmut's test statistics again, keeping the verdicts: mutmut collects them once "
                              "per work folder and later adds only new tests, so a function added or changed since is "
                              "mapped to too few tests (its survivors may then be run again with --survivors)")
-    parser.add_argument("--verify", action="store_true",
-                        help="run the survivors not listed as equivalent against the current tests by hand and record "
-                             "the kills (quicker than --survivors; not while mutmut runs on the module)")
+    parser.add_argument("--verify", nargs="*", metavar="TEST_FILE",
+                        help="run the survivors not listed as equivalent against the current tests (or only these "
+                             "test files) by hand and record the kills (quicker than --survivors; not while mutmut "
+                             "runs on the module)")
     parser.add_argument("--sample", type=int, metavar="N",
                         help="run N of the untried mutants (of those matching --mutants, if given), drawn uniformly "
                              "at random: a sampling plan when the whole does not fit (recorded in samples.json)")
@@ -385,10 +398,10 @@ def main(argv: list[str] | None = None) -> int:
                      if args.survivors else args.mutants)
             if args.survivors and not again:
                 continue
-            if args.verify:
+            if args.verify is not None:
                 verify(name, [k for k, st in sorted(results(name).items()) if st in NOT_KILLED and k not in same
                               and (not args.mutants or any(fnmatch.fnmatch(k, m) for m in args.mutants))],
-                       args.skip_slower)
+                       args.skip_slower, args.verify)
                 continue
             if args.sample:
                 again = draw(name, args.sample, args.seed, args.mutants)
