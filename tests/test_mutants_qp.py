@@ -300,7 +300,7 @@ def test_a_wrong_active_set_guess_is_finished_to_the_optimum(no_soft_phase, monk
     res = solver.solve(np.ones(1))
     np.testing.assert_allclose(res.u, [1.0, 0.5], atol=1e-12)
     np.testing.assert_allclose(res.multipliers, [0.5, 0.0, 0.0], atol=1e-12)
-    assert res.active == (0,)
+    assert res.active == (0,) and res.message == "nnls"  # the robust path's record names it
     assert (res.status, res.slack) == ((QPStatus.SOFTENED, broken) if broken else (QPStatus.OPTIMAL, 0.0))
 
 

@@ -17,6 +17,7 @@ Usage (from the repository root, with ``pip install -e '.[test,mutation]'``)::
     nice -n 19 python tools/mutation.py --refresh-stats --survivors qp  # after a change: statistics, survivors
     python tools/mutation.py --report                   # the table and the survivors, no run
     python tools/mutation.py --report --diffs guidance  # with each survivor's diff
+    python tools/mutation.py qp --verify tests/test_mutants_qp.py  # the open survivors against new tests, by hand
 
 The score is ``killed / (mutants tried - equivalent)``: a timeout counts as killed (the mutant made the tests
 hang), a mutant that no selected test reaches ("no tests") counts as survived, and the survivors read and
