@@ -10,6 +10,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.optimize import linprog
@@ -90,3 +91,81 @@ def test_a_solver_after_its_soft_phase_pickles_and_answers_alike():
     copy = pickle.loads(pickle.dumps(m))
     again = copy.solve_constrained([0.0, 0.1, 0.0], lower=5.0, u_min=-0.1, u_max=0.1)
     np.testing.assert_array_equal(again.u, m.solve_constrained([0.0, 0.1, 0.0], lower=5.0, u_min=-0.1, u_max=0.1).u)
+
+
+def test_the_robust_path_runs_blas_on_one_thread_and_restores_it(monkeypatch):
+    """On busy cores OpenBLAS's threads made a 2x2 triangular solve of the robust path take milliseconds:
+    the robust path and the soft phase run with BLAS on one thread, and the caller's setting comes back.
+    (Only the libraries that take two threads are watched: a BLAS built single-threaded, as another
+    test's solver may load, stays at one.)"""
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    import gmt_mpc as g
+    from gmt_mpc.qp import exact
+
+    def threads() -> dict[str, int]:
+        return {i["filepath"]: i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"}
+
+    seen: list[dict[str, int]] = []
+    lp = exact.least_violation
+
+    def spy(*args):
+        seen.append(threads())
+        return lp(*args)
+
+    monkeypatch.setattr(exact, "least_violation", spy)
+    m = g.LinearMPC(g.ErrorModel(0.1, "exact"), P=3, N=2, Q=[500.0, 500.0, 1000.0], R=1.0)
+    exact.ExactSolver.warm_up()  # every BLAS the robust path uses is loaded before the limit below
+    with threadpool_limits(limits=2, user_api="blas"):
+        before = threads()
+        assert m.solve_constrained([0.0, 0.0, 0.0], lower=5.0, u_min=-0.1, u_max=0.1).status == "softened"
+        after = threads()
+    two = {path for path, n in before.items() if n == 2}
+    assert two and after == before and len(seen) == 1 and all(seen[0][path] == 1 for path in two)
+
+
+def test_without_a_standard_output_the_soft_phase_still_answers():
+    """A process whose file descriptor 1 is closed (a daemon, `cmd >&-`): nothing to keep the banner from."""
+    code = ("import os, sys; os.close(1); import gmt_mpc as g; "
+            "m = g.LinearMPC(g.ErrorModel(0.1, 'exact'), P=3, N=2, Q=[500.0, 500.0, 1000.0], R=1.0); "
+            "sys.stderr.write(m.solve_constrained([0.0, 0.0, 0.0], lower=5.0, u_min=-0.1, u_max=0.1).status)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert (out.returncode, out.stderr) == (0, "softened")
+
+
+def test_threads_making_their_first_solvers_at_once_leave_the_standard_output_as_it_was():
+    """The banner is kept from file descriptor 1 once per process, under a lock: threads making HiGHS
+    instances at once never leave fd 1 on /dev/null."""
+    code = ("import threading; from gmt_mpc.qp.kernels import highs; "
+            "ts = [threading.Thread(target=lambda: [highs() for _ in range(20)]) for _ in range(4)]; "
+            "[t.start() for t in ts]; [t.join() for t in ts]; print('visible')")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout == "visible\n"
+
+
+@pytest.mark.parametrize(("e", "lower", "u_max"), [
+    ([-0.48314951464260525, 2.015832891923969, -1.0545548440464312], 2.300704067661183, 0.09932756822070517),
+    ([-0.02153785031632843, 1.5912831371471237, 0.6166483777194441], 2.6555461594479706, 0.04284428613391304),
+])
+def test_softened_instances_at_a_long_horizon_settle_at_the_least_violation(e, lower, u_max):
+    """A reviewer's draws at P = 30, N = 20 that came back "failed": the cutting-plane QP's primal active set
+    crept along steps of 1e-8 (rounding of an ill-conditioned KKT system with 20 rows working) to its
+    iteration limit. Now softened, the hard rows hold, and the violation is SciPy's least one."""
+    import gmt_mpc as g
+    from gmt_mpc.qp import ExactSolver
+
+    m = g.LinearMPC(g.ErrorModel(0.1, "exact"), P=30, N=20, Q=[500.0, 500.0, 1000.0], R=1.0)
+    layout, values = m.bounds(lower=lower, u_min=-u_max, u_max=u_max)
+    qp = m.qp(layout)
+    x = np.r_[e, values]
+    r = ExactSolver(qp).solve(x)
+    d = qp.instance(x)
+    hard = np.array(d.hard)
+    soft = np.array([i for i in range(d.A.shape[0]) if i not in set(d.hard) | set(r.dropped)])
+    n, ns = d.H.shape[0], soft.size
+    ref = linprog(np.r_[np.zeros(n), np.ones(ns)], A_ub=np.block([[d.A[soft], -np.eye(ns)],
+                                                                 [d.A[hard], np.zeros((hard.size, ns))]]),
+                  b_ub=np.r_[d.b[soft], d.b[hard]], bounds=[(None, None)] * n + [(0.0, None)] * ns, method="highs")
+    assert r.status == "softened" and ref.status == 0
+    assert np.all(d.A[hard] @ r.u <= d.b[hard] + 1e-12)
+    assert violation(d.A[soft], d.b[soft], r.u) == pytest.approx(ref.fun, rel=1e-9)
