@@ -13,8 +13,11 @@ Usage (from the repository root, with ``pip install -e '.[test,mutation]'``)::
     nice -n 19 python tools/mutation.py --survivors config  # only the survivors again, after adding tests
     nice -n 19 python tools/mutation.py --fresh sim --only gmt_mpc/sim/loop.py  # some files only (kept)
     nice -n 19 python tools/mutation.py sim --mutants 'gmt_mpc.sim.vehicle.*'  # some mutants first
+    nice -n 19 python tools/mutation.py qp --sample 150 --skip-slower 5  # a random 150 of the untried, cheaper
+    nice -n 19 python tools/mutation.py --refresh-stats --survivors qp  # after a change: statistics, survivors
     python tools/mutation.py --report                   # the table and the survivors, no run
     python tools/mutation.py --report --diffs guidance  # with each survivor's diff
+    python tools/mutation.py qp --verify tests/test_mutants_qp.py  # the open survivors against new tests, by hand
 
 The score is ``killed / (mutants tried - equivalent)``: a timeout counts as killed (the mutant made the tests
 hang), a mutant that no selected test reaches ("no tests") counts as survived, and the survivors read and
@@ -24,8 +27,10 @@ found equivalent (``tools/mutation_equivalent.toml``, each group with its reason
 from __future__ import annotations
 
 import argparse
+import fnmatch
 import json
 import os
+import random
 import shutil
 import subprocess
 import sys
@@ -35,11 +40,17 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import tomli_w
+from scipy.stats import binomtest
 
 ROOT = Path(__file__).resolve().parents[1]
 WORK = ROOT / ".mutation"
 #: The survivors read and found equivalent, grouped by reason (the score leaves them out).
 EQUIVALENT = ROOT / "tools" / "mutation_equivalent.toml"
+
+#: The mutants tried with the cheaper selection of tests (``--skip-slower``), in the module's work folder.
+SKIP_SLOWER = "skip_slower.json"
+#: The random draws of untried mutants (``--sample``), in the module's work folder.
+SAMPLES = "samples.json"
 
 #: Tests that are slow, start subprocesses (where mutmut's test-to-function map cannot see) or time
 #: things; no module's subset runs them.
@@ -65,6 +76,8 @@ class Module:
 
 _QP_TESTS = ("tests/test_qp.py", "tests/test_constraints.py", "tests/test_backends.py",
              "tests/test_qp_validation.py", "tests/test_exact_tolerance.py", "tests/test_nnls_ldp.py")
+_SIM_TESTS = ("tests/test_sim.py", "tests/test_camera_yaw.py", "tests/test_sim_guidance_law.py",
+              "tests/test_hardening.py", "tests/test_logs.py", "tests/test_mutants_sim.py")
 MODULES = {
     "guidance": Module(("gmt_mpc/guidance.py",), ("tests/test_guidance.py", "tests/test_guidance_contracts.py")),
     "control": Module(("gmt_mpc/control.py",),
@@ -73,9 +86,10 @@ MODULES = {
     "output": Module(("gmt_mpc/output.py",), ("tests/test_atomic_write.py", "tests/test_run_output.py")),
     "config": Module(("gmt_mpc/config/*",),
                      ("tests/test_config.py", "tests/test_config_boundaries.py", "tests/test_overrides.py")),
-    "sim": Module(("gmt_mpc/sim/*",),
-                  ("tests/test_sim.py", "tests/test_camera_yaw.py", "tests/test_sim_guidance_law.py",
-                   "tests/test_hardening.py", "tests/test_logs.py", "tests/test_mutants_sim.py")),
+    # the simulator in two work folders (a file added to a folder later would get no test statistics: mutmut
+    # collects them once per folder): the guidance and attitude periods and the logs, then the loops and engines
+    "sim": Module(tuple(f"gmt_mpc/sim/{f}.py" for f in ("vehicle", "inner", "camera", "record")), _SIM_TESTS),
+    "sim-loop": Module(tuple(f"gmt_mpc/sim/{f}.py" for f in ("loop", "compiled", "exogenous", "jit")), _SIM_TESTS),
     "mpc": Module(("gmt_mpc/mpc.py",),
                   ("tests/test_mpc.py", "tests/test_mpc_contracts.py", "tests/test_mutants_mpc.py", *_QP_TESTS)),
     # the solver and its checks; the adapters of the external backends are "qp-backends"
@@ -160,18 +174,120 @@ def results(name: str) -> dict[str, str]:
     return out
 
 
-def run(name: str, max_children: int, mutants: list[str] | None = None, only: tuple[str, ...] = ()) -> int:
+def run(name: str, max_children: int, mutants: list[str] | None = None, only: tuple[str, ...] = (),
+        skip_slower: float | None = None) -> int:
     """Run (or resume) mutmut on one module, or only on the named ``mutants`` or the files ``only``; its
-    output goes to ``.mutation/<name>/run.log``."""
+    output goes to ``.mutation/<name>/run.log``.
+
+    Each mutant's tests run fastest first (``tests/conftest.py``, from mutmut's statistics); ``skip_slower``
+    (seconds) skips those slower than that in the clean run, a cheaper selection whose kills are a lower bound
+    (each mutant so tried is listed in ``.mutation/<name>/skip_slower.json`` with the limit)."""
     folder = prepare(name, only)
     env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1",
                GMT_MPC_HYPOTHESIS_PROFILE="mutation",
-               GMT_MPC_MUTATION_TESTS=",".join(Path(t).name for t in MODULES[name].tests if (ROOT / t).exists()))
+               GMT_MPC_MUTATION_TESTS=",".join(Path(t).name for t in MODULES[name].tests if (ROOT / t).exists()),
+               GMT_MPC_MUTATION_DURATIONS=str(folder / "mutants" / "mutmut-stats.json"))
+    env.pop("GMT_MPC_MUTATION_SKIP_SLOWER", None)
+    before = set(tried(name))
+    if skip_slower is not None:
+        env["GMT_MPC_MUTATION_SKIP_SLOWER"] = str(skip_slower)
     with open(folder / "run.log", "a", encoding="utf-8") as log:
         proc = subprocess.run([sys.executable, "-m", "mutmut", "run", "--max-children", str(max_children),
                                *(mutants or [])],
                               cwd=folder, env=env, stdout=log, stderr=subprocess.STDOUT, check=False)
+    rerun = mutants if proc.returncode == 0 else ()  # named mutants tried again (all of them, if mutmut finished)
+    now = {k for k in tried(name) if k not in before or any(fnmatch.fnmatch(k, m) for m in rerun or ())}
+    limits = skipped_slower(name)
+    limits.update(dict.fromkeys(now, skip_slower))
+    limits = {k: v for k, v in limits.items() if v is not None}  # a mutant tried again with every test
+    if limits or (WORK / name / SKIP_SLOWER).exists():
+        (WORK / name / SKIP_SLOWER).write_text(json.dumps(limits, indent=1, sort_keys=True), encoding="utf-8")
     return proc.returncode
+
+
+def tried(name: str) -> list[str]:
+    """The mutants of a module that have a verdict (killed or not)."""
+    return [k for k, s in results(name).items() if s in KILLED | NOT_KILLED]
+
+
+def draw(name: str, size: int, seed: int, patterns: list[str] | None) -> list[str]:
+    """``size`` of a module's untried mutants (matching ``patterns``, if given), uniformly at random; the draw
+    is appended to ``.mutation/<name>/samples.json`` (with how many it was drawn from)."""
+    untried = sorted(k for k, s in results(name).items() if s not in KILLED | NOT_KILLED
+                     and (not patterns or any(fnmatch.fnmatch(k, p) for p in patterns)))
+    chosen = sorted(random.Random(seed).sample(untried, min(size, len(untried))))
+    path = WORK / name / SAMPLES
+    draws = json.loads(path.read_text(encoding="utf-8")) if path.exists() else []
+    draws.append({"seed": seed, "patterns": patterns or [], "drawn_from": len(untried), "mutants": chosen})
+    path.write_text(json.dumps(draws, indent=1), encoding="utf-8")
+    return chosen
+
+
+def sample_scores(name: str) -> list[str]:
+    """One line per recorded draw: its verdicts so far and the kill rate's 95 % Wilson interval, the estimate
+    for the mutants it was drawn from."""
+    path = WORK / name / SAMPLES
+    statuses, same = results(name), equivalent()
+    lines = []
+    for d in json.loads(path.read_text(encoding="utf-8")) if path.exists() else []:
+        tried = [k for k in d["mutants"] if statuses.get(k) in KILLED | NOT_KILLED and k not in same]
+        killed = sum(statuses[k] in KILLED for k in tried)
+        n = len(tried)
+        if not n:
+            continue
+        p = killed / n
+        ci = binomtest(killed, n).proportion_ci(0.95, method="wilson")
+        lines.append(f"{name}: sample (seed {d['seed']}{', ' + ' '.join(d['patterns']) if d['patterns'] else ''}) of "
+                     f"{len(d['mutants'])} of {d['drawn_from']} untried: {n} tried, {killed} killed ({p:.1%}; 95 % "
+                     f"interval {ci.low:.1%} - {ci.high:.1%})")
+    return lines
+
+
+def skipped_slower(name: str) -> dict[str, float | None]:
+    """The mutants of a module last tried with the cheaper selection (``--skip-slower``), with its limit."""
+    path = WORK / name / SKIP_SLOWER
+    return json.loads(path.read_text(encoding="utf-8")) if path.exists() else {}
+
+
+def verify(name: str, keys: list[str], skip_slower: float | None, files: list[str] | None = None) -> dict[str, bool]:
+    """Run each named mutant against the module's current test files by hand (``MUTANT_UNDER_TEST``, the tests
+    fastest first, new ones first of all; or only the test ``files``), and record a failure as a kill in
+    mutmut's results (a quicker ``--survivors`` after adding tests; not while mutmut runs in the folder).
+    Returns ``{mutant: killed}``."""
+    from mutmut.stats import status_by_exit_code
+
+    folder = WORK / name / "mutants"
+    env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1",
+               GMT_MPC_HYPOTHESIS_PROFILE="mutation", PYTHONPATH=str(folder),
+               GMT_MPC_MUTATION_TESTS=",".join(Path(t).name for t in files or MODULES[name].tests
+                                               if (ROOT / "tests" / Path(t).name).exists()),
+               GMT_MPC_MUTATION_DURATIONS=str(folder / "mutmut-stats.json"))
+    if skip_slower is not None:
+        env["GMT_MPC_MUTATION_SKIP_SLOWER"] = str(skip_slower)
+    cli = mutmut_config(MODULES[name])["pytest_add_cli_args"]
+
+    def tests(mutant: str) -> int:
+        return subprocess.run([sys.executable, "-P", "-m", "pytest", "-x", "-q", *cli, "tests"], cwd=ROOT,
+                              env=dict(env, MUTANT_UNDER_TEST=mutant), capture_output=True, check=False).returncode
+
+    # the work folder holds the code as mutmut last copied it: the current tests must pass on it unmutated,
+    # else a failure would be the code's age, not the mutant
+    if keys and tests("") != 0:
+        print(f"{name}: the current tests fail on the work folder's unmutated copy (older code): run mutmut on "
+              "the module first; nothing recorded", file=sys.stderr)
+        return {}
+    out = {}
+    for key in keys:
+        code = tests(key)
+        out[key] = status_by_exit_code[code] == "killed"
+        if out[key]:
+            for meta in folder.rglob("*.py.meta"):
+                data = json.loads(meta.read_text(encoding="utf-8"))
+                if key in data.get("exit_code_by_key", {}):
+                    data["exit_code_by_key"][key] = 1
+                    meta.write_text(json.dumps(data, indent=4), encoding="utf-8")
+        print(f"{name}: {key} {'killed' if out[key] else 'not killed'} (by hand)", flush=True)
+    return out
 
 
 def equivalent() -> dict[str, str]:
@@ -217,6 +333,14 @@ def report(names: list[str], diffs: bool) -> str:
     if total[1] > total[2]:
         lines.append(f"| **all** | | | {total[0]} | {total[1] - total[0]} | {total[2]} | | "
                      f"{total[0] / (total[1] - total[2]):.1%} | |")
+    for name in names:
+        limits = skipped_slower(name)
+        if limits:
+            lines.append(f"\n{name}: {len(limits)} of the tried mutants ran without their tests slower than "
+                         f"{', '.join(f'{v:g}' for v in sorted(set(limits.values())))} s (--skip-slower): "
+                         "its score is a lower bound")
+    for name in names:
+        lines += sample_scores(name)
     lines += ["", "Survivors not listed as equivalent:"]
     for name, key, status in survivors:
         lines.append(f"- {name}: `{key}` ({status})")
@@ -244,6 +368,21 @@ def main(argv: list[str] | None = None) -> int:
                              "first or again")
     parser.add_argument("--only", nargs="+", default=(), metavar="FILE",
                         help="mutate only these files of the module (e.g. gmt_mpc/sim/loop.py), when time is short")
+    parser.add_argument("--refresh-stats", action="store_true",
+                        help="collect mutmut's test statistics again, keeping the verdicts: mutmut collects them once "
+                             "per work folder and later adds only new tests, so a function added or changed since is "
+                             "mapped to too few tests (its survivors may then be run again with --survivors)")
+    parser.add_argument("--verify", nargs="*", metavar="TEST_FILE",
+                        help="run the survivors not listed as equivalent against the current tests (or only these "
+                             "test files) by hand and record the kills (quicker than --survivors; not while mutmut "
+                             "runs on the module)")
+    parser.add_argument("--sample", type=int, metavar="N",
+                        help="run N of the untried mutants (of those matching --mutants, if given), drawn uniformly "
+                             "at random: a sampling plan when the whole does not fit (recorded in samples.json)")
+    parser.add_argument("--seed", type=int, default=0, help="the seed of --sample's draw (default 0)")
+    parser.add_argument("--skip-slower", type=float, metavar="SECONDS",
+                        help="skip each mutant's tests that took longer than this in the clean run: a cheaper "
+                             "selection whose score is a lower bound (docs/testing.md, the sampling plan)")
     args = parser.parse_args(argv)
     names = args.modules or list(MODULES)
     if not args.report:
@@ -251,13 +390,26 @@ def main(argv: list[str] | None = None) -> int:
             if args.fresh:
                 shutil.rmtree(WORK / name / "mutants", ignore_errors=True)
                 (WORK / name / "only").unlink(missing_ok=True)
+                (WORK / name / SKIP_SLOWER).unlink(missing_ok=True)
+                (WORK / name / SAMPLES).unlink(missing_ok=True)
+            if args.refresh_stats:
+                (WORK / name / "mutants" / "mutmut-stats.json").unlink(missing_ok=True)
             same = equivalent()
             again = (sorted(k for k, st in results(name).items() if st in NOT_KILLED and k not in same)
                      if args.survivors else args.mutants)
             if args.survivors and not again:
                 continue
+            if args.verify is not None:
+                verify(name, [k for k, st in sorted(results(name).items()) if st in NOT_KILLED and k not in same
+                              and (not args.mutants or any(fnmatch.fnmatch(k, m) for m in args.mutants))],
+                       args.skip_slower, args.verify)
+                continue
+            if args.sample:
+                again = draw(name, args.sample, args.seed, args.mutants)
+                if not again:
+                    continue
             print(f"{name}: running mutmut (log: {WORK / name / 'run.log'})", flush=True)
-            code = run(name, args.max_children, again, tuple(args.only))
+            code = run(name, args.max_children, again, tuple(args.only), args.skip_slower)
             if code:
                 print(f"{name}: mutmut exited with {code}; see the log", file=sys.stderr)
     print(report(names, args.diffs))
