@@ -15,7 +15,7 @@ from gmt_mpc.errors import ParameterError
 from gmt_mpc.qp import ExactSolver
 from gmt_mpc.qp.exact import solve_qp
 from gmt_mpc.qp.policy import Fallback
-from gmt_mpc.qp.problem import QPData, QPStatus, validate
+from gmt_mpc.qp.problem import ParametricQP, QPData, QPStatus, validate
 from gmt_mpc.qp.registry import make_backend
 
 
@@ -242,10 +242,120 @@ def test_fallback_trusts_only_the_exact_solver_itself():
     (-3.0, 2.5, 0.5, False),  # stationary, but the row is broken
     (-3.0, 2.0, 0.5, False),  # feasible, complementary, not stationary
     # the stationarity tolerance is 1e-9 (1 + max|f| + max|H u|) = 6e-9 here
-    (-3.0, 2.0, 1.0 + 4e-9, True), (-3.0, 2.0, 1.0 + 8e-9, False),
+    (-3.0, 2.0, 1.0 + 4e-9, True), (-3.0, 2.0, 1.0 + 6.5e-9, False), (-3.0, 2.0, 1.0 + 8e-9, False),
+    (-1.0, 1.0, -1e-9 * 3.0, True),  # a multiplier of exactly -1e-9 (1 + 1 + 1) on a slack row counts as >= 0
+    # |f| and |H u| below 1 count as they are: 1e-9 (1 + 0.5 + 0.25) = 1.75e-9 for u <= 1/4 active
+    (-0.5, 0.25, 0.25 + 1.5e-9, True), (-0.5, 0.25, 0.25 + 2e-9, False),
 ])
 def test_kkt_holds_by_hand(f, u, lam, holds):
     from gmt_mpc.qp.kernels import kkt_holds
 
-    data = QPData(np.eye(1), np.array([f]), np.eye(1), np.array([2.0]), ())
+    b = 0.25 if f == -0.5 else 2.0
+    data = QPData(np.eye(1), np.array([f]), np.eye(1), np.array([b]), ())
     assert kkt_holds(data, np.array([0]), np.array([u]), np.array([lam])) is holds
+
+
+# -- the robust path's recovery, solve_last, the deadline's boundary (qp's fourth mutation run) ----------------
+def _hand_qp(f, A, b, hard=()):
+    """``min 1/2 |u|^2 + f'u  s.t.  A u <= b`` as a ParametricQP of the one parameter x = 1."""
+    f, b = np.asarray(f, dtype=float), np.asarray(b, dtype=float)
+    return ParametricQP(H=np.eye(f.size), A=np.asarray(A, dtype=float), F_q=f[:, None], B_q=b[:, None], hard=hard)
+
+
+@pytest.fixture
+def no_soft_phase(monkeypatch):
+    """The soft phase's LP refused: a QP whose kept rows can all hold must be answered without it."""
+    import gmt_mpc.qp.exact as exact_module
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("the soft phase ran, but the kept rows can hold")
+
+    monkeypatch.setattr(exact_module, "least_violation", refuse)
+
+
+@pytest.mark.parametrize(("f", "A", "b", "u", "lam"), [
+    ([-1.5, -0.5], np.eye(2), [1.0, 1.0], [1.0, 0.5], [0.5, 0.0]),  # u1 <= 1 active with lambda 1/2
+    ([-2.0, -3.0], [[1.0, 1.0]], [1.0], [0.0, 1.0], [2.0]),  # on u1 + u2 = 1: u - (2, 3) + lambda (1, 1) = 0
+    ([0.5, -0.5], [[1.0, 0.0], [-1.0, 0.0]], [1.0, 1.0], [-0.5, 0.5], [0.0, 0.0]),  # inside: the free optimum
+])
+def test_feasible_qps_take_no_soft_phase_by_hand(no_soft_phase, f, A, b, u, lam):
+    for method in ("nnls", "regions"):
+        res = ExactSolver(_hand_qp(f, A, b), method).solve(np.ones(1))
+        assert res.status == QPStatus.OPTIMAL and res.slack == 0.0
+        np.testing.assert_allclose(res.u, u, atol=1e-12)
+        np.testing.assert_allclose(res.multipliers, lam, atol=1e-12)
+
+
+@pytest.mark.parametrize("method", ["nnls", "regions"])
+@pytest.mark.parametrize("broken", [0.0, 0.25])
+def test_a_wrong_active_set_guess_is_finished_to_the_optimum(no_soft_phase, monkeypatch, method, broken):
+    # min 1/2 |u|^2 - 1.5 u1 - 0.5 u2  s.t.  u1 <= 1, u2 <= 1 (and a row with no input, 0 <= -broken): the
+    # optimum is (1, 1/2) with multipliers (1/2, 0). The guess "both rows active" puts u at (1, 1), where the
+    # rows hold but u2's multiplier is -1/2: the robust path must finish from there (a primal active set)
+    # rather than soften the QP, and report the active row of the optimum.
+    qp = _hand_qp([-1.5, -0.5], [[1.0, 0.0], [0.0, 1.0], [0.0, 0.0]], [1.0, 1.0, -broken])
+    solver = ExactSolver(qp, method)
+    monkeypatch.setattr(solver, "_active_set_nnls", lambda data: (0, 1))
+    monkeypatch.setattr(solver, "_last", None)  # the robust path first, also for the regions
+    res = solver.solve(np.ones(1))
+    np.testing.assert_allclose(res.u, [1.0, 0.5], atol=1e-12)
+    np.testing.assert_allclose(res.multipliers, [0.5, 0.0, 0.0], atol=1e-12)
+    assert res.active == (0,) and res.message == "nnls"  # the robust path's record names it
+    assert (res.status, res.slack) == ((QPStatus.SOFTENED, broken) if broken else (QPStatus.OPTIMAL, 0.0))
+
+
+def test_solve_last_answers_only_where_the_previous_set_holds():
+    # min 1/2 u^2 - c u  s.t.  u <= 1 for the parameter x = (c, 1): u = min(c, 1)
+    qp = ParametricQP(H=np.eye(1), A=np.eye(1), F_q=np.array([[-1.0, 0.0]]), B_q=np.array([[0.0, 1.0]]))
+    solver = ExactSolver(qp)
+    assert solver.solve(np.array([0.5, 1.0])).u.tolist() == [0.5] and solver.hits == 1  # the free set, as built
+    assert solver.solve(np.array([0.25, 1.0])).u.tolist() == [0.25] and solver.hits == 2
+    assert solver.solve_last(np.array([3.0, 1.0])) is None and solver.hits == 2  # the bound is active there
+    res = solver.solve(np.array([3.0, 1.0]))  # found (not a hit); its set is then the previous one
+    assert res.u.tolist() == [1.0] and res.active == (0,) and solver.hits == 2
+    last = solver.solve_last(np.array([2.0]), np.array([1.0]))  # x = [head, tail]
+    assert last is not None and last.u.tolist() == [1.0] and last.multipliers.tolist() == [1.0]
+    assert solver.hits == 3
+    assert solver.solve_last(np.array([0.5]), np.array([1.0])) is None  # inside: the bound's set fails
+
+
+def test_a_walk_of_two_steps_is_a_walk_not_the_robust_path():
+    # min 1/2 |u|^2 - c'u  s.t.  u1 <= 1, u2 <= 1 for x = (c1, c2, 1): from the free set to both bounds active
+    qp = ParametricQP(H=np.eye(2), A=np.eye(2), F_q=-np.eye(2, 3), B_q=np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 1.0]]))
+    solver = ExactSolver(qp)
+    assert solver.solve(np.array([0.5, 0.25, 1.0])).u.tolist() == [0.5, 0.25] and solver.hits == 1
+    res = solver.solve(np.array([2.0, 3.0, 1.0]))  # add u2's bound (the most violated), then u1's
+    assert res.u.tolist() == [1.0, 1.0] and res.active == (0, 1)
+    np.testing.assert_allclose(res.multipliers, [1.0, 2.0], rtol=1e-12)
+    assert (solver.walks, solver.shifts, solver.recalls, solver.robust) == (1, 0, 0, 0)
+
+
+def test_solve_last_reports_a_broken_row_of_its_tail():
+    # min 1/2 u^2 - c u  s.t.  u <= d, and 0 <= d - 1 (a row with no input) for x = [head, tail] = [c, d, 1]
+    qp = ParametricQP(H=np.eye(1), A=np.array([[1.0], [0.0]]), F_q=np.array([[-1.0, 0.0, 0.0]]),
+                      B_q=np.array([[0.0, 1.0, 0.0], [0.0, 1.0, -1.0]]))  # x = (c, d, 1): 0 <= d - 1
+    assert qp.dropped == (1,)
+    solver = ExactSolver(qp)
+    assert solver.solve(np.array([0.5, 0.75, 1.0])).status == QPStatus.SOFTENED  # the free set, d - 1 < 0
+    res = solver.solve_last(np.array([0.25]), np.array([0.5, 1.0]))
+    assert res is not None and res.u.tolist() == [0.25]
+    assert res.status == QPStatus.SOFTENED and res.slack == 0.5  # the row with no input, broken by 1 - d
+    fine = solver.solve_last(np.array([0.25]), np.array([1.5, 1.0]))
+    assert fine is not None and fine.status == QPStatus.OPTIMAL and fine.slack == 0.0
+
+
+def test_an_answer_exactly_at_the_deadline_is_not_late(monkeypatch):
+    mpc = g.LinearMPC(g.ErrorModel(0.1, "exact"), P=10, N=3, Q=[30, 10, 30], R=1.0)
+    qp = mpc.qp(mpc.bounds(lower=-2.0)[0])
+    exact = ExactSolver(qp)
+    x = np.array([-1.95, -2.0, 0.0, -2.0])
+    import gmt_mpc.qp.policy as policy_module
+
+    for took_ns, outcome in ((5000, QPStatus.OPTIMAL), (5001, QPStatus.LATE)):
+        clock = iter((0, took_ns))  # the backend's call takes took_ns on this clock
+        monkeypatch.setattr(policy_module.time, "perf_counter_ns", clock.__next__)
+        policy = Fallback(qp, make_backend("daqp", qp, None), exact, deadline_us=5.0)  # "longer than" 5 us
+        res, got, us = policy.solve(x)
+        monkeypatch.undo()
+        assert got == outcome and us == took_ns / 1e3
+        assert res.solver == ("daqp" if outcome == QPStatus.OPTIMAL else "exact")

@@ -17,7 +17,10 @@ THREE = ("proposed", "fixed-altitude", "nmpc-fov")
 VEHICLES_OVERRIDE = 'vehicles=["proposed", "fixed-altitude", "nmpc-fov"]'
 #: The columns of a row, per vehicle.
 FIELDS = ("fov_retention", "footprint_margin_min", "z_above_z0_mean", "saturated_fraction", "nlp_median_us",
-          "nlp_p99_us", "nlp_max_us", "nlp_deadline_misses", "nlp_failures")
+          "nlp_p99_us", "nlp_max_us", "nlp_deadline_misses", "nlp_failures", "nlp_recovered", "nlp_safe_inputs")
+
+#: The fallback chain's counts (late, failed, recovered, safe input), in the tables' order.
+CHAIN = ("nlp_deadline_misses", "nlp_failures", "nlp_recovered", "nlp_safe_inputs")
 
 
 def vehicle_row(v: dict[str, Any], steps: float) -> dict[str, Any]:
@@ -26,7 +29,8 @@ def vehicle_row(v: dict[str, Any], steps: float) -> dict[str, Any]:
     return {"fov_retention": v["fov_retention"], "footprint_margin_min": v["footprint_margin_min"],
             "z_above_z0_mean": v["z_above_z0_mean"], "saturated_fraction": v["saturated_steps"] / steps,
             "nlp_median_us": us["median"], "nlp_p99_us": us["p99"], "nlp_max_us": us["max"],
-            "nlp_deadline_misses": v["nlp_deadline_misses"], "nlp_failures": v["nlp_failures"]}
+            "nlp_deadline_misses": v["nlp_deadline_misses"], "nlp_failures": v["nlp_failures"],
+            "nlp_recovered": v["nlp_recovered"], "nlp_safe_inputs": v["nlp_safe_inputs"]}
 
 
 def run_one(label: dict[str, Any], source: str, overrides: Sequence[str]) -> dict[str, Any]:
@@ -53,14 +57,16 @@ def run_one(label: dict[str, Any], source: str, overrides: Sequence[str]) -> dic
 
 
 def jobs(scenarios: Sequence[str], stress_short: bool | None, seeds: Sequence[int],
-         overrides: Sequence[str] = ()) -> list[tuple[dict[str, Any], str, tuple[str, ...]]]:
+         overrides: Sequence[str] = (), ratios: Sequence[float] | None = None
+         ) -> list[tuple[dict[str, Any], str, tuple[str, ...]]]:
     """``(label, source, overrides)`` of each run: the bundled scenarios at their own seed, then the stress
-    grid (``stress_short``: the short grid, None: none) at each seed."""
+    grid (``stress_short``: the short grid, None: none; ``ratios``: these burst ratios, default all) at each
+    seed."""
     from ..bench import stress
 
     out = [({"set": "scenario", "case": name, "seed": None}, name, tuple(overrides)) for name in scenarios]
     if stress_short is not None:
-        for case in stress.cases(short=stress_short):
+        for case in stress.cases(short=stress_short, ratios=stress.RATIOS if ratios is None else ratios):
             for seed in seeds:
                 out.append(({"set": "stress", "case": case.label, "factor": case.factor, "level": case.level,
                              "ratio": case.ratio, "seed": seed}, stress.BASE,
@@ -87,14 +93,14 @@ def markdown(rows: Sequence[dict[str, Any]]) -> str:
         return "-" if x is None else format(x, fmt)
 
     lines = ["| run | vehicle | FOV retention | min footprint margin | mean z - z_0 (m) | saturated | "
-             "NLP median / p99 / max (ms) vs budget | late / failed |", "|---" * 8 + "|"]
+             "NLP median / p99 / max (ms) vs budget | late / failed / recovered / safe input |", "|---" * 8 + "|"]
     ok = [r for r in rows if not r.get("error")]
     for r in (r for r in ok if r["set"] == "scenario"):
         for name in THREE:
             g = {k: r[f"{name}.{k}"] for k in FIELDS}
             nlp = (" / ".join(f"{g[k] / 1e3:.3g}" for k in ("nlp_median_us", "nlp_p99_us", "nlp_max_us"))
                    + f" vs {r['budget_us'] / 1e3:g}" if g["nlp_median_us"] is not None else "-")
-            late = f"{g['nlp_deadline_misses']} / {g['nlp_failures']}" if name == "nmpc-fov" else "-"
+            late = " / ".join(str(g[k]) for k in CHAIN) if name == "nmpc-fov" else "-"
             lines.append(f"| {r['case']} | {name} | {cell(g['fov_retention'], '.4f')} | "
                          f"{cell(g['footprint_margin_min'], '.3f')} | {cell(g['z_above_z0_mean'], '.2f')} | "
                          f"{cell(100 * g['saturated_fraction'], '.2f')} % | {nlp} | {late} |")
@@ -109,8 +115,7 @@ def markdown(rows: Sequence[dict[str, Any]]) -> str:
 
             kept = sum(r[f"{name}.fov_retention"] == 1.0 for r in grid)
             worst = min(r[f"{name}.footprint_margin_min"] for r in grid)
-            late = (f"{sum(r[f'{name}.nlp_deadline_misses'] for r in grid)} / "
-                    f"{sum(r[f'{name}.nlp_failures'] for r in grid)}" if name == "nmpc-fov" else "-")
+            late = " / ".join(str(sum(r[f"{name}.{k}"] for r in grid)) for k in CHAIN) if name == "nmpc-fov" else "-"
             nlp = (f"{mean('nlp_median_us') / 1e3:.3g} / {mean('nlp_p99_us') / 1e3:.3g} / "
                    f"{max(r[f'{name}.nlp_max_us'] for r in grid) / 1e3:.3g} vs {grid[0]['budget_us'] / 1e3:g}"
                    if name == "nmpc-fov" else "-")
@@ -123,19 +128,67 @@ def markdown(rows: Sequence[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+def _kept(row: dict[str, Any], name: str) -> bool:
+    """The vehicle kept the target throughout the run (``fov_retention == 1``) and did not diverge."""
+    return row[f"{name}.fov_retention"] == 1.0 and row.get("diverged_vehicle") != name
+
+
+def seeds_table(rows: Sequence[dict[str, Any]], ideal: Sequence[dict[str, Any]] = ()) -> str:
+    """The stress grid over seeds: per vehicle the runs that kept the target throughout as ``k/n`` with the
+    95 % Wilson interval (:func:`gmt_mpc.intervals.wilson`), the mean retention and the divergences, pooled
+    and per factor level. ``ideal``: the rows of a run without a deadline, whose NMPC is the column
+    "converged"; only the (case, seed) pairs both hold are counted, so every column is on the same runs."""
+    from ..intervals import wilson
+
+    def key(r: dict[str, Any]) -> tuple[str, int]:
+        return str(r["case"]), int(r["seed"])
+
+    grid = {key(r): r for r in rows if r["set"] == "stress" and not r.get("error")}
+    conv = {key(r): r for r in ideal if r["set"] == "stress" and not r.get("error")}
+    pairs = sorted(set(grid) & set(conv)) if ideal else sorted(grid)
+    columns = [("proposed", "proposed", grid), ("fixed-altitude", "fixed-altitude", grid)]
+    if ideal:
+        columns.append(("NMPC converged (no deadline)", "nmpc-fov", conv))
+    columns.append(("NMPC real-time (100 ms deadline)", "nmpc-fov", grid))
+
+    def cell(sel: list[tuple[str, int]], name: str, src: dict[Any, dict[str, Any]]) -> str:
+        k = sum(_kept(src[c], name) for c in sel)
+        lo, hi = wilson(k, len(sel))
+        mean = sum(src[c][f"{name}.fov_retention"] for c in sel) / len(sel)
+        return f"{k}/{len(sel)} [{lo:.2f}, {hi:.2f}]; {mean:.3f}"
+
+    chosen = set(pairs)
+    levels = list(dict.fromkeys((r["factor"], r["level"]) for c, r in grid.items() if c in chosen))
+    seeds = sorted({c[1] for c in pairs})
+    lines = [f"Runs that kept the target throughout, k/n [95 % Wilson interval]; mean FOV retention; {len(pairs)} "
+             f"runs (seeds {', '.join(map(str, seeds))})", "",
+             "| factor level | " + " | ".join(c[0] for c in columns) + " |", "|---" * (len(columns) + 1) + "|"]
+    for factor, level in levels:
+        sel = [c for c in pairs if (grid[c]["factor"], grid[c]["level"]) == (factor, level)]
+        lines.append(f"| {factor} {level} | " + " | ".join(cell(sel, n, src) for _, n, src in columns) + " |")
+    lines.append("| **all** | " + " | ".join(f"**{cell(pairs, n, src)}**" for _, n, src in columns) + " |")
+    div = " | ".join(str(sum(src[c].get("diverged_vehicle") == n for c in pairs)) for _, n, src in columns)
+    lines.append(f"| diverged | {div} |")
+    return "\n".join(lines)
+
+
 def figure(rows: Sequence[dict[str, Any]], ideal: Sequence[dict[str, Any]] = ()) -> Any:
     """Left: the least footprint margin of each vehicle on each bundled scenario. Right: the stress grid's
     mean FOV retention against the burst ratio, per vehicle. ``ideal``: the rows of a run without a
-    deadline, whose NMPC is drawn beside (``nmpc-fov, no deadline``)."""
+    deadline, whose NMPC is drawn beside (``nmpc-fov, no deadline``); then only the stress runs both hold."""
     import numpy as np
     from matplotlib.figure import Figure
 
     ok = [r for r in rows if not r.get("error")]
+    if ideal:  # the stress runs both sets hold, as in seeds_table
+        sel = [r for r in ideal if not r.get("error")]
+        both = {(r["case"], r["seed"]) for r in sel if r["set"] == "stress"}
+        ok = [r for r in ok if r["set"] != "stress" or (r["case"], r["seed"]) in both]
+        both &= {(r["case"], r["seed"]) for r in ok}
+        sel = [r for r in sel if r["set"] != "stress" or (r["case"], r["seed"]) in both]
     series = [(name, name, ok) for name in THREE]
     if ideal:
-        sel = [r for r in ideal if not r.get("error")]
-        runs = sum(r["set"] == "stress" for r in sel)
-        series.append(("nmpc-fov", f"nmpc-fov, no deadline ({runs} stress runs)", sel))
+        series.append(("nmpc-fov", f"nmpc-fov, no deadline ({len(both)} stress runs)", sel))
     fig = Figure(figsize=(11, 3.8), layout="constrained")
     left, right = fig.subplots(1, 2)
     width = 0.8 / len(series)
