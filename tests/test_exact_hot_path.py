@@ -155,3 +155,20 @@ def test_under_euler_a_broken_dropped_row_is_softened_on_the_hot_path_too():
         assert got.slack == pytest.approx(0.05 + 1e-5 * k, rel=1e-9)
     solver = m.constrained(m.bounds(**bounds)[0]).backend
     assert solver.hits >= 2  # the last calls were answered by the previous set
+
+
+def test_numba_is_loaded_by_the_first_solve_or_by_a_loop_with_a_deadline():
+    """Numba (about 100 MiB) is loaded at a solver's first test, not when it is built: a process that
+    builds solvers and never solves online (the compiled engine's) does not pay for it. A loop with a
+    deadline loads it when it is built, so that its first timed call does not."""
+    import subprocess
+    import sys
+
+    code = ("import sys, gmt_mpc as g; "
+            "m = g.LinearMPC(g.ErrorModel(0.1, 'exact'), P=3, N=2, Q=[500.0, 500.0, 1000.0], R=1.0); "
+            "layout = m.bounds(lower=-2.0)[0]; m.constrained(layout); built = 'numba' in sys.modules; "
+            "m.constrained(layout, deadline_s=0.1); timed = 'numba' in sys.modules; "
+            "m2 = g.LinearMPC(g.ErrorModel(0.1, 'exact'), P=3, N=2, Q=[500.0, 500.0, 1000.0], R=1.0); "
+            "print(built, timed, m2.solve_constrained([0.1, 0.0, 0.0], lower=-2.0).status)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["False", "True", "optimal"]

@@ -201,7 +201,8 @@ class ExactSolver:
         off = nc + n + m
         lo, hi = (off if full_lo else -1), (off + n * full_lo if full_hi else -1)
         self._meta = np.array([nc, nc, nc + n, lo, hi], dtype=np.int64)  # see gmt_mpc.qp._regions
-        self._test, self._step = region_kernel()
+        self._test: _Kernel = self._first_test  # the compiled kernels, loaded at the first test
+        self._step: Callable[[np.ndarray, int, int, float], int] = self._first_step
         self._regions: dict[tuple[int, ...], _Region | None] = {}
         self._bytes = 0
         self._last: _Region | None = None
@@ -213,11 +214,25 @@ class ExactSolver:
             self._last = self._region(())
         self.build_s = time.perf_counter() - t0
 
+    def _first_test(self, *args: Any) -> bool:
+        """The region test of the first call: loads the compiled kernels (:func:`region_kernel`), which
+        then answer every later call. Numba costs about 100 MiB and 0.5 s, which a process that builds
+        solvers but never solves online (the compiled engine's, whose graph holds the explicit law) does
+        not pay; a loop with a deadline loads them when it is built (:meth:`warm_up`)."""
+        self._test, self._step = region_kernel()
+        return self._test(*args)
+
+    def _first_step(self, *args: Any) -> int:
+        """The walk step before any test (see :meth:`_first_test`)."""
+        self._test, self._step = region_kernel()
+        return self._step(*args)
+
     @staticmethod
     def warm_up() -> None:
-        """Import what the robust path and the soft phase use (SciPy and HiGHS, about 0.3-0.5 s the first
-        time) and make the process's first HiGHS instance, so that a timed first call does not pay for it
-        (the closed loop's deadline)."""
+        """Load what the region test, the robust path and the soft phase use (Numba's compiled kernels,
+        SciPy and HiGHS, about 1 s the first time) and make the process's first HiGHS instance, so that a
+        timed first call does not pay for it (the closed loop's deadline)."""
+        region_kernel()
         for module in ("scipy.linalg", "scipy.optimize"):
             importlib.import_module(module)
         highs()
