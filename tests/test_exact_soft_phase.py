@@ -169,3 +169,20 @@ def test_softened_instances_at_a_long_horizon_settle_at_the_least_violation(e, l
     assert r.status == "softened" and ref.status == 0
     assert np.all(d.A[hard] @ r.u <= d.b[hard] + 1e-12)
     assert violation(d.A[soft], d.b[soft], r.u) == pytest.approx(ref.fun, rel=1e-9)
+
+
+def test_warming_up_leaves_the_callers_blas_threads_as_they_were():
+    """warm_up looks the BLAS libraries up for the robust path's cap; it must not set the cap itself (a
+    threadpoolctl limit is applied when it is made, not when it is entered)."""
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    from gmt_mpc.qp import ExactSolver
+
+    def threads() -> dict[str, int]:
+        return {i["filepath"]: i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"}
+
+    ExactSolver.warm_up()  # the libraries loaded first
+    with threadpool_limits(limits=2, user_api="blas"):
+        before = threads()
+        ExactSolver.warm_up()
+        assert threads() == before and 2 in before.values()

@@ -50,7 +50,17 @@ from typing import Any
 import numpy as np
 
 from ..errors import ParameterError, ParameterTypeError, SolverError
-from .kernels import TOL, highs, kkt_holds, kkt_maps, least_violation, one_blas_thread, primal_active_set, rows_hold
+from .kernels import (
+    TOL,
+    blas_controller,
+    highs,
+    kkt_holds,
+    kkt_maps,
+    least_violation,
+    one_blas_thread,
+    primal_active_set,
+    rows_hold,
+)
 from .problem import ParametricQP, QPData, QPResult, QPStatus
 
 #: ``"regions"`` (the default: cached critical regions, then the robust path) or ``"nnls"`` (the robust
@@ -70,7 +80,7 @@ CACHE_BYTES = 64 * 2**20
 _F64 = np.dtype(np.float64)
 #: A region that holds at ``x``, with its ``y = maps @ x``.
 _Found = tuple["_Region", np.ndarray]
-#: The region test: ``(maps, x, meta, tol, y) -> holds`` (:func:`gmt_mpc.qp._regions.evaluate`).
+#: The region test: ``(maps, head, tail, meta, tol, y) -> holds`` (:func:`gmt_mpc.qp._regions.evaluate`).
 _Kernel = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float, np.ndarray], bool]
 #: The empty tail of a parameter passed whole (see :func:`gmt_mpc.qp._regions.evaluate`).
 _WHOLE = np.empty(0)
@@ -236,7 +246,7 @@ class ExactSolver:
         for module in ("scipy.linalg", "scipy.optimize"):
             importlib.import_module(module)
         highs()
-        one_blas_thread()
+        blas_controller()
 
     def explicit(self, max_regions: int) -> ExplicitQP | None:
         """Every critical region of the QP (explicit MPC, offline), built as the online solver builds them

@@ -39,13 +39,15 @@ def one_blas_thread() -> Any:
     """A context in which BLAS and LAPACK run on one thread (``threadpoolctl``), for the robust path and the
     soft phase: their matrices are at most a few hundred rows, where threads only cost, and on busy cores
     OpenBLAS's default threads made a 2x2 triangular solve take 8 ms instead of microseconds. Restored on
-    exit (about 30 us). The libraries are looked up once, after SciPy's own OpenBLAS is loaded. The limit
-    is process-wide: two threads in it at once may leave BLAS at one thread."""
-    return _blas().limit(limits=1, user_api="blas")
+    exit (about 30 us). The limit is set when this is called, so call it only in a ``with``. It is
+    process-wide: two threads in it at once may leave BLAS at one thread."""
+    return blas_controller().limit(limits=1, user_api="blas")
 
 
 @functools.cache
-def _blas() -> Any:
+def blas_controller() -> Any:
+    """The BLAS libraries (a ``threadpoolctl.ThreadpoolController``), looked up once per process after
+    SciPy's own OpenBLAS is loaded (a few ms)."""
     import scipy.linalg  # noqa: F401  (its OpenBLAS, loaded before the controller looks)
     from threadpoolctl import ThreadpoolController
 
