@@ -59,6 +59,29 @@ def _fresh_caches_in_mutation_statistics() -> None:
         exogenous._target_map.cache_clear()
 
 
+def mutation_preload() -> None:
+    """Load, once per process, what the exact solver's first solve loads and no mutant can change: Numba's
+    compiled region kernels (:func:`gmt_mpc.qp.exact.region_kernel`, cached and not mutated: mutmut leaves
+    decorated functions alone; about 0.4 s of CPU) and the modules of the robust path and the soft phase.
+    Under tools/mutation.py (``GMT_MPC_MUTATION_PRELOAD``) it runs when mutmut's fork server collects the
+    tests, so that each mutant's child process, forked from it, starts with them loaded instead of paying
+    for them again. Nothing mutated is called: HiGHS's first instance (``kernels._first_highs``, mutated)
+    is left to the child."""
+    import importlib
+
+    from gmt_mpc.qp.exact import region_kernel
+
+    region_kernel()
+    for module in ("scipy.linalg", "scipy.optimize", "highspy"):
+        importlib.import_module(module)
+
+
+def pytest_collection_finish(session: pytest.Session) -> None:
+    """Under tools/mutation.py, preload what every mutant's run would load again (:func:`mutation_preload`)."""
+    if os.environ.get("GMT_MPC_MUTATION_PRELOAD"):
+        mutation_preload()
+
+
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     """Under tools/mutation.py, in a mutant's run: its tests fastest first, and those slower than a limit skipped.
 

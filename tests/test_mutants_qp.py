@@ -359,3 +359,30 @@ def test_an_answer_exactly_at_the_deadline_is_not_late(monkeypatch):
         monkeypatch.undo()
         assert got == outcome and us == took_ns / 1e3
         assert res.solver == ("daqp" if outcome == QPStatus.OPTIMAL else "exact")
+
+
+# -- the soft phase's LP (qp's fifth mutation run) ------------------------------------------------------------
+def test_the_least_violation_lp_by_hand():
+    # soft u1 + u2 <= -1, hard u1 >= 0 (an input bound), u2 >= 0 and u1 - u2 <= 2 (a general row): the least
+    # violation max(0, u1 + u2 + 1) over the hard set is 1, at u = (0, 0) only
+    from gmt_mpc.qp.kernels import highs, least_violation
+
+    a_h, b_h = np.array([[-1.0, 0.0], [0.0, -1.0], [1.0, -1.0]]), np.array([0.0, 0.0, 2.0])
+    u = least_violation(np.array([[1.0, 1.0]]), np.array([-1.0]), a_h, b_h, 2, highs())
+    np.testing.assert_allclose(u, [0.0, 0.0], atol=1e-12)
+    # hard rows no input meets (u1 >= 0 and u1 <= -1): HiGHS reports the LP infeasible, the answer is None
+    a_h, b_h = np.array([[-1.0, 0.0], [1.0, 0.0]]), np.array([0.0, -1.0])
+    assert least_violation(np.array([[1.0, 1.0]]), np.array([-1.0]), a_h, b_h, 2, highs()) is None
+
+
+@pytest.mark.parametrize("method", ["nnls", "regions"])
+def test_a_failed_least_violation_lp_gives_a_failed_record_with_the_free_optimum(monkeypatch, method):
+    # min 1/2 u^2 - 2 u  s.t. (soft) u <= -1 and u >= 1: no u meets both, so the soft phase runs; when its LP
+    # fails, the answer is the unconstrained optimum u = 2, reported failed, its slack the worst row's 3
+    import gmt_mpc.qp.exact as exact_module
+
+    monkeypatch.setattr(exact_module, "least_violation", lambda *args: None)
+    res = ExactSolver(_hand_qp([-2.0], [[1.0], [-1.0]], [-1.0, -1.0]), method).solve(np.ones(1))
+    assert res.status == QPStatus.FAILED and res.message == "nnls"
+    np.testing.assert_allclose(res.u, [2.0], rtol=1e-12)
+    assert res.slack == pytest.approx(3.0, rel=1e-12)

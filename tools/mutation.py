@@ -186,7 +186,8 @@ def run(name: str, max_children: int, mutants: list[str] | None = None, only: tu
     env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1",
                GMT_MPC_HYPOTHESIS_PROFILE="mutation",
                GMT_MPC_MUTATION_TESTS=",".join(Path(t).name for t in MODULES[name].tests if (ROOT / t).exists()),
-               GMT_MPC_MUTATION_DURATIONS=str(folder / "mutants" / "mutmut-stats.json"))
+               GMT_MPC_MUTATION_DURATIONS=str(folder / "mutants" / "mutmut-stats.json"),
+               GMT_MPC_MUTATION_PRELOAD="1")  # the fork server loads Numba's kernels once (tests/conftest.py)
     env.pop("GMT_MPC_MUTATION_SKIP_SLOWER", None)
     before = set(tried(name))
     if skip_slower is not None:
@@ -261,7 +262,7 @@ def verify(name: str, keys: list[str], skip_slower: float | None, files: list[st
                GMT_MPC_HYPOTHESIS_PROFILE="mutation", PYTHONPATH=str(folder),
                GMT_MPC_MUTATION_TESTS=",".join(Path(t).name for t in files or MODULES[name].tests
                                                if (ROOT / "tests" / Path(t).name).exists()),
-               GMT_MPC_MUTATION_DURATIONS=str(folder / "mutmut-stats.json"))
+               GMT_MPC_MUTATION_DURATIONS=str(folder / "mutmut-stats.json"), GMT_MPC_MUTATION_PRELOAD="1")
     if skip_slower is not None:
         env["GMT_MPC_MUTATION_SKIP_SLOWER"] = str(skip_slower)
     cli = mutmut_config(MODULES[name])["pytest_add_cli_args"]

@@ -5,15 +5,20 @@ runs them: one process imports and collects the tests, and each mutant's tests (
 mutated function) run with ``pytest -x`` in a child forked from it. Each run records the child's CPU time and
 wall time, its verdict and the first test that failed, and compares the verdict with mutmut's.
 
-Two orders of the same tests: ``set`` (mutmut's: the order of a Python set) and ``fast`` (fastest first, by
-the clean run's durations, as ``tests/conftest.py`` orders them under ``tools/mutation.py``). With ``fast``,
-the first failure is the cheapest failing test, so the verdict of every cheaper selection "skip the tests
-slower than S" follows from the same run: killed exactly when that test's clean duration is at most S.
+Three ways of running the same tests: ``set`` (mutmut's order: that of a Python set), ``fast`` (fastest
+first, by the clean run's durations, as ``tests/conftest.py`` orders them under ``tools/mutation.py``) and
+``preload`` (fastest first in a child that starts with ``tests/conftest.py``'s ``mutation_preload`` done, as
+under ``tools/mutation.py``, where the fork server does it once: the child's cost is counted from after the
+preload). With ``fast``, the first failure is the cheapest failing test, so the verdict of every cheaper
+selection "skip the tests slower than S" follows from the same run: killed exactly when that test's clean
+duration is at most S. The ways are run one after the other for each mutant, so that their costs are
+compared under the same load.
 
 Usage (from the repository root, after ``tools/mutation.py`` has tried some of the module)::
 
     nice -n 19 python tools/mutation_timing.py sim --sample 60 --orders fast
     nice -n 19 python tools/mutation_timing.py sim --sample 20 --orders set fast --slowest
+    nice -n 19 python tools/mutation_timing.py qp --sample 60 --seed 3 --orders fast preload
 
 The results go to ``.mutation/<module>/timing.json`` (one entry per mutant and order, kept across runs).
 """
@@ -24,6 +29,8 @@ import argparse
 import json
 import os
 import random
+import resource
+import statistics
 import sys
 import time
 from pathlib import Path
@@ -32,11 +39,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import mutation  # tools/mutation.py: the module table and mutmut's configuration
 
 
-def sample(name: str, size: int, slowest: bool, seed: int) -> list[str]:
-    """Known results (killed or survived) of a module: ``size`` of them at random, or of the functions whose
-    estimated time (the clean durations of their selected tests) is largest if ``slowest``."""
+def sample(name: str, size: int, slowest: bool, seed: int, killed_only: bool = False) -> list[str]:
+    """Known results (killed or survived; only killed if ``killed_only``) of a module: ``size`` of them at
+    random, or of the functions whose estimated time (the clean durations of their selected tests) is largest
+    if ``slowest``."""
     stats = json.loads((mutation.WORK / name / "mutants" / "mutmut-stats.json").read_text(encoding="utf-8"))
-    known = sorted(k for k, s in mutation.results(name).items() if s in mutation.KILLED | mutation.NOT_KILLED)
+    verdicts = mutation.KILLED if killed_only else mutation.KILLED | mutation.NOT_KILLED
+    known = sorted(k for k, s in mutation.results(name).items() if s in verdicts)
     rng = random.Random(seed)
     rng.shuffle(known)
     if slowest:
@@ -67,28 +76,67 @@ class FirstFailure:
             self.path.write_text(report.nodeid, encoding="utf-8")  # type: ignore[attr-defined]
 
 
+def preload() -> None:
+    """``tests/conftest.py``'s ``mutation_preload`` (the conftest module pytest has loaded)."""
+    conftest = next(m for m in list(sys.modules.values()) if hasattr(m, "mutation_preload"))
+    conftest.mutation_preload()
+
+
+def summary(done: dict, mutants: list[str] | None = None) -> list[str]:
+    """The CPU time per mutant of each way (median, mean, max), killed and survived apart, over the mutants
+    run every way (or only ``mutants``), and each way's median ratio to ``fast`` on the same mutants."""
+    by: dict[str, dict[str, dict]] = {}
+    for entry in done.values():
+        if mutants is None or entry["mutant"] in mutants:
+            by.setdefault(entry["mutant"], {})[entry["order"]] = entry
+    orders = sorted({o for runs in by.values() for o in runs})
+    both = {m: runs for m, runs in by.items() if len(runs) == len(orders)}
+    lines = [f"{len(both)} mutants run in each of: {', '.join(orders)}"]
+    for verdict in ("killed", "survived"):
+        group = [runs for runs in both.values() if runs[orders[0]]["killed"] == (verdict == "killed")]
+        for order in orders if group else ():
+            cpu = [runs[order]["cpu_s"] for runs in group]
+            line = (f"  {verdict:8} {order:8} n={len(cpu):3}  CPU s: median {statistics.median(cpu):.2f}, "
+                    f"mean {statistics.mean(cpu):.2f}, max {max(cpu):.2f}")
+            if order != "fast" and "fast" in orders:
+                ratio = statistics.median(runs[order]["cpu_s"] / runs["fast"]["cpu_s"] for runs in group)
+                line += f"; median ratio to fast {ratio:.2f}"
+            lines.append(line)
+    same = sum(len({runs[o]["killed"] for o in orders}) == 1 for runs in both.values())
+    agree = sum(runs[orders[0]]["killed"] == (runs[orders[0]]["known"] in mutation.KILLED) for runs in both.values())
+    lines.append(f"  same verdict every way: {same} of {len(both)}; the same as mutmut's: {agree} of {len(both)}")
+    return lines
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the sampled mutants in each order and print the comparison."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("module", choices=list(mutation.MODULES))
     parser.add_argument("--sample", type=int, default=60, help="how many known mutants (default 60)")
     parser.add_argument("--slowest", action="store_true", help="the mutants of the slowest functions first")
-    parser.add_argument("--orders", nargs="+", choices=("set", "fast"), default=["fast"])
+    parser.add_argument("--killed-only", action="store_true",
+                        help="only mutants mutmut killed (which test kills each first; no survivor's full run)")
+    parser.add_argument("--orders", nargs="+", choices=("set", "fast", "preload"), default=["fast"])
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--summary", action="store_true", help="only print the summary of the runs so far")
     args = parser.parse_args(argv)
+    out_path = mutation.WORK / args.module / "timing.json"
+    done = json.loads(out_path.read_text(encoding="utf-8")) if out_path.exists() else {}
+    if args.summary:
+        print("\n".join(summary(done)))
+        return 0
 
     folder = mutation.WORK / args.module / "mutants"
     stats_path = folder / "mutmut-stats.json"
     stats = json.loads(stats_path.read_text(encoding="utf-8"))
     known = mutation.results(args.module)
-    chosen = sample(args.module, args.sample, args.slowest, args.seed)
-    out_path = mutation.WORK / args.module / "timing.json"
-    done = json.loads(out_path.read_text(encoding="utf-8")) if out_path.exists() else {}
+    chosen = sample(args.module, args.sample, args.slowest, args.seed, args.killed_only)
 
     cfg = mutation.mutmut_config(mutation.MODULES[args.module])
     os.environ.update(OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1",
                       GMT_MPC_HYPOTHESIS_PROFILE="mutation",
                       GMT_MPC_MUTATION_TESTS=",".join(Path(t).name for t in mutation.MODULES[args.module].tests))
+    os.environ.pop("GMT_MPC_MUTATION_PRELOAD", None)  # the "preload" order does it in the child
     os.chdir(folder)
     sys.path.insert(0, str(folder))
     import pytest
@@ -103,28 +151,44 @@ def main(argv: list[str] | None = None) -> int:
                 continue
             tests = tests_of(stats, mutant)
             failed = Path(f"/tmp/mutation_timing_{os.getpid()}.txt")
+            before = Path(f"/tmp/mutation_timing_{os.getpid()}.start")
             failed.unlink(missing_ok=True)
-            start = time.perf_counter()
             pid = os.fork()
             if pid == 0:
-                sys.stdout = sys.stderr = open(os.devnull, "w")  # noqa: SIM115
+                sys.stdout = open(os.devnull, "w")  # noqa: SIM115
+                if order == "preload":  # what the fork server has done under tools/mutation.py: not counted
+                    try:
+                        preload()
+                    except BaseException:  # never run the parent's loop in the child
+                        import traceback
+
+                        traceback.print_exc()
+                        os._exit(99)
+                sys.stderr = sys.stdout
+                usage = resource.getrusage(resource.RUSAGE_SELF)
+                before.write_text(json.dumps([usage.ru_utime + usage.ru_stime, time.perf_counter()]),
+                                  encoding="utf-8")
                 os.environ["MUTANT_UNDER_TEST"] = mutant
-                if order == "fast":  # what tests/conftest.py does under tools/mutation.py (pytest keeps this order)
+                if order != "set":  # what tests/conftest.py does under tools/mutation.py (pytest keeps this order)
                     tests.sort(key=lambda t: stats["duration_by_test"][t])
                 code = pytest.main(["--rootdir=.", "--tb=native", "-x", "-q", "-p", "no:randomly", *tests,
                                     *cfg["pytest_add_cli_args"]], plugins=[FirstFailure(failed)])
                 os._exit(int(code))
             _, status, usage = os.wait4(pid, 0)
+            end = time.perf_counter()
+            cpu0, start = json.loads(before.read_text(encoding="utf-8"))
+            before.unlink()
             code = os.waitstatus_to_exitcode(status)
             first = failed.read_text(encoding="utf-8") if failed.exists() else None
             failed.unlink(missing_ok=True)
             done[key] = {"mutant": mutant, "order": order, "known": known.get(mutant), "exit": code,
                          "killed": code != 0, "first_failure": first,
                          "first_failure_duration": stats["duration_by_test"].get(first) if first else None,
-                         "cpu_s": usage.ru_utime + usage.ru_stime, "wall_s": time.perf_counter() - start,
+                         "cpu_s": usage.ru_utime + usage.ru_stime - cpu0, "wall_s": end - start,
                          "tests": len(tests), "estimate_s": estimate(stats, mutant)}
             out_path.write_text(json.dumps(done, indent=1), encoding="utf-8")
             print(json.dumps(done[key]), flush=True)
+    print("\n".join(summary(done, chosen)))
     return 0
 
 
