@@ -8,6 +8,7 @@ bound (a warning) and the availability of the QP solver to the schema's own rule
 from __future__ import annotations
 
 import os
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -78,12 +79,40 @@ def z0_above_target_m(scenario: Scenario, warn: bool = False) -> float:
     return z0_offset(0.0, g.dz0_m, L_C, warn=warn, name="guidance.dz0_m")
 
 
-def check(scenario: Scenario) -> Scenario:
+#: The scenarios :func:`check` has passed in this process with ``reuse``, each keyed with its seed set to 0.
+_PASSED: set[str] = set()
+
+
+def check(scenario: Scenario, reuse: bool = False) -> Scenario:
     """Every rule: the schema's, the solver being usable here, Lemma 1 (a warning, unless the scenario's
     description mentions "Lemma 1": it says why it breaks it) and eq. (19) at k = 0.
 
-    Returns ``scenario`` so that calls chain; raises :class:`~gmt_mpc.errors.ConfigError` naming the key.
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario.
+    reuse : bool
+        Pass at once a scenario that differs from one already passed (with ``reuse``) in this process only by
+        its seed, a non-negative int: a sweep worker's runs, which would otherwise check the same rules on
+        every seed (1.7 ms a run, 8 % of a compiled paper run). The free-memory check is made every time;
+        the Lemma 1 warning is not repeated.
+
+    Returns
+    -------
+    Scenario
+        ``scenario``, so that calls chain; raises :class:`~gmt_mpc.errors.ConfigError` naming the key.
     """
+    key = repr(replace(scenario, seed=0)) if reuse and type(scenario.seed) is int and scenario.seed >= 0 else None
+    if key is not None and key in _PASSED:
+        memory.check(scenario)
+        return scenario
+    _check(scenario)
+    if key is not None:
+        _PASSED.add(key)
+    return scenario
+
+
+def _check(scenario: Scenario) -> None:
     scenario.validate()
     memory.check(scenario)
     try:
@@ -116,7 +145,6 @@ def check(scenario: Scenario) -> Scenario:
         raise ConfigError(f"initial.xi: z ({z}) breaks eq. (19) at k = 0: gamma(0) = e_z(0) + epsilon = "
                           f"{gamma0:.3g} m <= 0 with exact measurements; start higher or set "
                           "initial.allow_below_eq19 = true")
-    return scenario
 
 
 def as_scenario(value: Scenario | str | Path) -> Scenario:

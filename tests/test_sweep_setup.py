@@ -22,3 +22,57 @@ def test_an_edited_scenario_file_is_loaded_again(tmp_path):
     path.write_text('name = "s"\nduration_s = 5.0\n')
     os.utime(path, ns=(1, 1))  # a different stamp even within the file system's time resolution
     assert point_scenario(str(path), [], run).duration_s == 5.0
+
+
+# -- build.check(reuse=True): a sweep worker's runs check the scenario's rules once ----------------------
+import dataclasses  # noqa: E402
+
+import pytest  # noqa: E402
+
+from gmt_mpc import build, memory  # noqa: E402
+from gmt_mpc.errors import ConfigError  # noqa: E402
+
+
+@pytest.fixture
+def counted(monkeypatch):
+    """``build._check`` counted, with an empty record of passed scenarios."""
+    monkeypatch.setattr(build, "_PASSED", set())
+    calls = []
+    real = build._check
+    monkeypatch.setattr(build, "_check", lambda sc: (calls.append(sc.seed), real(sc)))
+    return calls
+
+
+def test_reuse_checks_the_rules_once_per_scenario_whatever_the_seed(counted):
+    sc = load("paper-nominal")
+    counted.clear()  # load's own check
+    for seed in (0, 1, 7, 1):
+        assert build.check(dataclasses.replace(sc, seed=seed), reuse=True).seed == seed
+    assert counted == [0]
+    build.check(dataclasses.replace(sc, seed=5))  # without reuse: every rule, every time
+    build.check(dataclasses.replace(sc, duration_s=3.0, seed=2), reuse=True)  # another scenario
+    assert counted == [0, 5, 2]
+
+
+def test_reuse_never_passes_a_bad_seed_or_a_changed_rule(counted):
+    sc = load("paper-nominal")
+    build.check(sc, reuse=True)
+    with pytest.raises(ConfigError, match=r"^seed \(-1\) must be >= 0$"):
+        build.check(dataclasses.replace(sc, seed=-1), reuse=True)
+    with pytest.raises(ConfigError, match=r"^seed \(1\.5\) must be int$"):
+        build.check(dataclasses.replace(sc, seed=1.5), reuse=True)
+    with pytest.raises(ConfigError, match=r"^duration_s \(-2\.0\) must be > 0"):
+        build.check(dataclasses.replace(sc, duration_s=-2.0, seed=3), reuse=True)
+    bad_start = dataclasses.replace(sc.initial, xi=(-5.0, 0.0, 0.5, 0.0, 0.5, 0.0))
+    with pytest.raises(ConfigError, match=r"^initial\.xi: z \(-5\.0\) breaks eq\. \(19\)"):
+        build.check(dataclasses.replace(sc, initial=bad_start, seed=3), reuse=True)
+
+
+def test_reuse_checks_the_free_memory_every_time(counted, monkeypatch):
+    sc = load("paper-nominal")
+    counted.clear()  # load's own check
+    build.check(sc, reuse=True)
+    monkeypatch.setattr(memory, "available", lambda: 1000)
+    with pytest.raises(ConfigError, match=r"more than the .* this machine has"):
+        build.check(dataclasses.replace(sc, seed=4), reuse=True)
+    assert counted == [0]

@@ -92,7 +92,7 @@ def simulate(scenario: Scenario | str | Path, progress: bool | None = None, engi
     scenario = as_scenario(scenario)
     with warnings.catch_warnings():  # load_scenario has warned already
         warnings.simplefilter("ignore", LemmaWarning)
-        check(scenario)
+        check(scenario, reuse=True)
     name = choose_engine(scenario, engine)
     exo = generate(scenario)
     names = list(scenario.vehicles)
