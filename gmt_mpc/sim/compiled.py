@@ -81,10 +81,15 @@ def _enumeration(loop: ConstrainedMPC) -> ca.Function:
 
     The regions are the exact solver's own (:meth:`ExactSolver.explicit <gmt_mpc.qp.exact.ExactSolver>`: the
     KKT maps of an active set, its checks scaled row by row, an active hard bound's value copied), one
-    per set of at most ``n`` kept rows. The region whose worst check is largest is taken (numpy's argmax:
-    the first); for a strictly convex QP it is the optimum when that check is >= -TOL, the exact solver's
-    own test. ``e_a`` is then clipped into its hard bounds, as the solver does. ``ok`` is 0 when the QP
-    needs the soft phase (no region holds, or a row with no input in it is broken) or has more than
+    per set of at most ``n`` kept rows. A region holds when each check ``c_r p`` is >= ``-TOL`` times the
+    size of its terms ``sum_j |c_rj p_j|``, and finite: the online test's rule
+    (:func:`gmt_mpc.qp._regions.evaluate`), so a region the graph takes is one the exact solver accepts at
+    any scale of ``p``. Of the regions that hold, the one whose worst check is largest is taken (numpy's
+    argmax: the first); for a strictly convex QP it is the optimum. The sizes of the terms are computed
+    only when the largest worst check is negative (a region's boundary, or no region holding): when it is
+    >= 0 its region holds by either rule, and it is the one taken. ``e_a`` is then clipped into its hard
+    bounds, as the solver does. ``ok`` is 0 when the QP needs the soft phase (no region holds, or a row
+    with no input in it is broken), when ``e_a`` is not finite, or when the QP has more than
     :data:`MAX_REGIONS` regions.
     """
     law = loop.exact.explicit(MAX_REGIONS)
@@ -92,24 +97,33 @@ def _enumeration(loop: ConstrainedMPC) -> ca.Function:
     if law is None or not law.u:
         return ca.Function("qp_python", [p], [ca.MX(np.nan), ca.MX(0.0)])
     nc, ncand = law.checks[0].shape[0], len(law.u)
-    u_first = ca.mtimes(ca.DM(np.array([u[0] for u in law.u])), p)  # each region's e_a(k)
-    if nc:
-        vals = ca.reshape(ca.mtimes(ca.DM(np.vstack(law.checks)), p), nc, ncand)
-        v = ca.SX.sym("v", nc)
-        worst = ca.transpose(ca.Function("worst", [v], [ca.mmin(v)]).map(ncand)(vals))
-    else:
-        worst = ca.MX.zeros(ncand)
+    first = ca.DM(np.array([u[0] for u in law.u]))  # each region's e_a(k) as a map of p
     w, u = ca.SX.sym("w", ncand), ca.SX.sym("u", ncand)
     best, pick = w[0], u[0]
     for c in range(1, ncand):  # numpy's argmax: the first largest
         better = w[c] > best
         best, pick = ca.if_else(better, w[c], best), ca.if_else(better, u[c], pick)
-    best, e_a = ca.Function("argmax", [w, u], [best, pick])(worst, u_first)
+    argmax = ca.Function("argmax", [w, u], [best, pick])
+    if nc:
+        checks = np.vstack(law.checks)
+        v, s = ca.SX.sym("v", nc), ca.SX.sym("s", nc)
+        worst = ca.Function("worst", [v], [ca.mmin(v)]).map(ncand)
+        holds = ca.mmin(ca.logic_and(v >= -TOL * s, v - v == 0))  # the online test's rule, finite checks
+        worst_held = ca.Function("worst_held", [v, s], [ca.if_else(holds, ca.mmin(v), -ca.inf)]).map(ncand)
+        vals = ca.reshape(ca.mtimes(ca.DM(checks), p), nc, ncand)
+        best, e_a = argmax(ca.transpose(worst(vals)), ca.mtimes(first, p))
+        q, c, b, e = ca.MX.sym("p", p.shape[0]), ca.MX.sym("vals", nc, ncand), ca.MX.sym("best"), ca.MX.sym("e_a")
+        terms = ca.reshape(ca.mtimes(ca.DM(np.abs(checks)), ca.fabs(q)), nc, ncand)  # sum_j |c_rj p_j|
+        strict = ca.Function("strict", [q, c, b, e], argmax(ca.transpose(worst_held(c, terms)), ca.mtimes(first, q)))
+        keep = ca.Function("keep", [q, c, b, e], [b, e])
+        best, e_a = ca.Function.conditional("relative", [keep], strict)(best < 0.0, p, vals, best, e_a)
+    else:
+        best, e_a = argmax(ca.MX.zeros(ncand), ca.mtimes(first, p))
     for vars_, maps, op in ((law.upper_vars, law.upper_map, ca.fmin), (law.lower_vars, law.lower_map, ca.fmax)):
         for var, row in zip(vars_.tolist(), np.atleast_2d(maps), strict=False):
             if var == 0:
                 e_a = op(e_a, ca.mtimes(ca.DM(row[None, :]), p))
-    ok = best >= -TOL
+    ok = ca.logic_and(best > -ca.inf, e_a - e_a == 0)
     if law.dropped_map.size:
         ok = ca.logic_and(ok, ca.mmax(ca.mtimes(ca.DM(law.dropped_map), p)) <= 0.0)
     return ca.Function("qp_regions", [p], [e_a, ok])
