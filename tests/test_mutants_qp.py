@@ -386,3 +386,37 @@ def test_a_failed_least_violation_lp_gives_a_failed_record_with_the_free_optimum
     assert res.status == QPStatus.FAILED and res.message == "nnls"
     np.testing.assert_allclose(res.u, [2.0], rtol=1e-12)
     assert res.slack == pytest.approx(3.0, rel=1e-12)
+
+
+def test_a_solver_that_ran_its_soft_phase_pickles_and_answers_the_same():
+    # the soft phase keeps a HiGHS instance (not picklable); a pickled solver (a sweep's worker) leaves it out
+    # and makes its own: min 1/2 u^2 - 2 u  s.t. (soft) u <= -1 and u >= 1: the least violation 2 at any u in
+    # [-1, 1], the least cost there u = 1
+    import pickle
+
+    solver = ExactSolver(_hand_qp([-2.0], [[1.0], [-1.0]], [-1.0, -1.0]))
+    first = solver.solve(np.ones(1))
+    assert first.status == QPStatus.SOFTENED
+    np.testing.assert_allclose(first.u, [1.0], rtol=1e-9)
+    copy = pickle.loads(pickle.dumps(solver))
+    again = copy.solve(np.ones(1))
+    assert again.status == first.status
+    np.testing.assert_array_equal(again.u, first.u)
+
+
+@pytest.mark.parametrize(("f", "b", "u", "lam", "holds"), [
+    # a row's feasibility tolerance is 1e-9 (1 + |b|): 3e-9 for b = 2 (u - 3 + lambda = 0 throughout)
+    (-3.0, 2.0, 2.0 + 2e-9, 1.0 - 2e-9, True), (-3.0, 2.0, 2.0 + 3.6e-9, 1.0 - 3.6e-9, False),
+    # ... and 1e-9 (1 + 0) exactly for b = 0 (a row at exactly its tolerance holds)
+    (-1e-9, 0.0, 1e-9, 0.0, True),
+    # complementarity |lambda g| <= 1e-9 scale (1 + max|b|), scale = 1 + max|f| + max|H u|: for b = 2,
+    # 1e-9 (1 + 3 + 2) 3 = 1.8e-8, so a slack of 2e-8 under a multiplier of about 1 breaks it
+    (-3.0, 2.0, 2.0 - 1e-8, 1.0 + 1e-8, True), (-3.0, 2.0, 2.0 - 2e-8, 1.0 + 2e-8, False),
+    # ... and max|b| below 1 counts as it is: 1e-9 (1 + 0.5 + 0.25) 1.25 = 2.19e-9 for b = 1/4
+    (-0.5, 0.25, 0.25 - 8e-9, 0.25 + 8e-9, True), (-0.5, 0.25, 0.25 - 1.1e-8, 0.25 + 1.1e-8, False),
+])
+def test_kkt_holds_feasibility_and_complementarity_at_their_tolerances(f, b, u, lam, holds):
+    from gmt_mpc.qp.kernels import kkt_holds
+
+    data = QPData(np.eye(1), np.array([f]), np.eye(1), np.array([b]), ())
+    assert kkt_holds(data, np.array([0]), np.array([u]), np.array([lam])) is holds
