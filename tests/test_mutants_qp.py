@@ -370,6 +370,11 @@ def test_the_least_violation_lp_by_hand():
     a_h, b_h = np.array([[-1.0, 0.0], [0.0, -1.0], [1.0, -1.0]]), np.array([0.0, 0.0, 2.0])
     u = least_violation(np.array([[1.0, 1.0]]), np.array([-1.0]), a_h, b_h, 2, highs())
     np.testing.assert_allclose(u, [0.0, 0.0], atol=1e-12)
+    # an input bound of any coefficient: 0.5 u1 <= 1 is u1 <= 2, -2 u2 <= 1 is u2 >= -1/2; the least violation
+    # of u1 + u2 <= -3 is then 1/2, at (0, -1/2) with u1 >= 0
+    a_h, b_h = np.array([[-1.0, 0.0], [0.5, 0.0], [0.0, -2.0]]), np.array([0.0, 1.0, 1.0])
+    u = least_violation(np.array([[1.0, 1.0]]), np.array([-3.0]), a_h, b_h, 2, highs())
+    np.testing.assert_allclose(u, [0.0, -0.5], atol=1e-12)
     # hard rows no input meets (u1 >= 0 and u1 <= -1): HiGHS reports the LP infeasible, the answer is None
     a_h, b_h = np.array([[-1.0, 0.0], [1.0, 0.0]]), np.array([0.0, -1.0])
     assert least_violation(np.array([[1.0, 1.0]]), np.array([-1.0]), a_h, b_h, 2, highs()) is None
@@ -420,3 +425,46 @@ def test_kkt_holds_feasibility_and_complementarity_at_their_tolerances(f, b, u, 
 
     data = QPData(np.eye(1), np.array([f]), np.eye(1), np.array([b]), ())
     assert kkt_holds(data, np.array([0]), np.array([u]), np.array([lam])) is holds
+
+
+def test_the_error_messages_of_a_bad_hessian_a_bad_shift_and_an_empty_hard_row():
+    with pytest.raises(ParameterError, match=r"^H must be symmetric positive definite \(eq\. 49: R > 0\)$"):
+        ExactSolver(ParametricQP(
+            H=np.diag([1.0, -1.0]), A=np.eye(2), F_q=np.zeros((2, 1)), B_q=np.ones((2, 1))))
+    with pytest.raises(ParameterError, match=r"^shift \(\(0, 2\)\) must hold row indices in -1\.\.1$"):
+        ParametricQP(H=np.eye(2), A=np.eye(2), F_q=np.zeros((2, 1)), B_q=np.ones((2, 1)), shift=(0, 2))
+    with pytest.raises(ParameterError, match=r"^hard rows \[1\] hold no input: a hard row must hold at least one "
+                                             r"\(a bound on the parameter alone is not a constraint on u\)$"):
+        ParametricQP(H=np.eye(1), A=np.array([[1.0], [0.0]]), F_q=np.zeros((1, 1)), B_q=np.ones((2, 1)), hard=(1,))
+
+
+def test_build_s_is_the_constructors_own_time():
+    qp = _hand_qp([-1.5, -0.5], np.eye(2), [1.0, 1.0])
+    before = time.perf_counter()
+    solver = ExactSolver(qp)
+    after = time.perf_counter()
+    assert 0.0 <= solver.build_s <= after - before
+
+
+def test_each_call_answered_by_the_shifted_set_is_counted_once():
+    # min 1/2 |u|^2 - c'u  s.t.  u1 <= 1 (row 0), u2 <= 1 (row 1), row 1 becoming row 0 at the next step; x = (c, 1)
+    qp = ParametricQP(H=np.eye(2), A=np.eye(2), F_q=np.array([[-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]]),
+                      B_q=np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 1.0]]), shift=(-1, 0))
+    solver = ExactSolver(qp)
+    for c, u, active in (((0.0, 2.0), (0.0, 1.0), (1,)), ((2.0, 0.0), (1.0, 0.0), (0,)), ((0.5, 0.5), (0.5, 0.5), ())):
+        res = solver.solve(np.array([*c, 1.0]))
+        np.testing.assert_allclose(res.u, u, atol=1e-12)
+        assert res.active == active
+    assert solver.shifts == 2  # {1} -> {0} -> {}: the second and third calls
+
+
+@pytest.mark.parametrize("method", ["nnls", "regions"])
+def test_a_small_parameter_scales_the_robust_paths_multipliers_too(method):
+    # the robust path solves at x multiplied up to unit size; u, the slack and the multipliers scale back by
+    # the same power of two: at x = 2^-10 the optimum (1, 1/2) 2^-10, multipliers (1/2, 0) 2^-10
+    qp = _hand_qp([-1.5, -0.5], np.eye(2), [1.0, 1.0])
+    solver = ExactSolver(qp, method)
+    solver._last = None  # the robust path, also for the regions
+    res = solver.solve(np.array([2.0**-10]))
+    np.testing.assert_allclose(res.u, [2.0**-10, 2.0**-11], rtol=1e-12)
+    np.testing.assert_allclose(res.multipliers, [2.0**-11, 0.0], rtol=1e-12, atol=1e-15)
