@@ -468,3 +468,12 @@ def test_a_small_parameter_scales_the_robust_paths_multipliers_too(method):
     res = solver.solve(np.array([2.0**-10]))
     np.testing.assert_allclose(res.u, [2.0**-10, 2.0**-11], rtol=1e-12)
     np.testing.assert_allclose(res.multipliers, [2.0**-11, 0.0], rtol=1e-12, atol=1e-15)
+
+
+@pytest.mark.parametrize("method", ["nnls", "regions"])
+def test_contradictory_hard_bounds_give_a_failed_record(method):
+    # hard u <= -1 and u >= 1, no soft row: no input meets them, the LP of the soft phase has no solution, and
+    # the record is failed, its input clipped into the bounds as given (the lower one last: u = 1)
+    res = ExactSolver(_hand_qp([0.0], [[1.0], [-1.0]], [-1.0, -1.0], hard=(0, 1)), method).solve(np.ones(1))
+    assert res.status == QPStatus.FAILED
+    np.testing.assert_array_equal(res.u, [1.0])

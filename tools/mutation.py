@@ -126,9 +126,11 @@ def mutmut_config(module: Module, only: tuple[str, ...] = ()) -> dict:
         # (Collecting imports the test modules: none of the selected ones builds a solver or a run at import.)
         "process_isolation": "forkserver",
         "forkserver_warmup": "collect",
-        # a mutant whose tests take (their usual CPU time + 2 s) x 6 is killed as a timeout (mutmut's default
-        # allows x 30, which on the shared machine spends most of the run on a few hanging mutants)
-        "timeout_multiplier": 3.0,
+        # a mutant whose tests take (their clean time + 2 s) x 16 of CPU, or x 8 of wall time (the fork server's
+        # limit), is killed as a timeout. mutmut's default allows x 30 (most of a run on a few hanging mutants);
+        # x 3 of wall time (round four) stopped survivors at nice 19 on the loaded machine: of the 4 timeouts
+        # among 50 survivors retried with every test in round five, 2 were survivors (_cuts 4 and 46)
+        "timeout_multiplier": 8.0,
         "timeout_constant": 2.0,
     }
 

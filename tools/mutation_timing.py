@@ -5,20 +5,23 @@ runs them: one process imports and collects the tests, and each mutant's tests (
 mutated function) run with ``pytest -x`` in a child forked from it. Each run records the child's CPU time and
 wall time, its verdict and the first test that failed, and compares the verdict with mutmut's.
 
-Three ways of running the same tests: ``set`` (mutmut's order: that of a Python set), ``fast`` (fastest
-first, by the clean run's durations, as ``tests/conftest.py`` orders them under ``tools/mutation.py``) and
+Four ways of running the same tests: ``set`` (mutmut's order: that of a Python set), ``fast`` (fastest
+first, by the clean run's durations, as ``tests/conftest.py`` orders them under ``tools/mutation.py``),
 ``preload`` (fastest first in a child that starts with ``tests/conftest.py``'s ``mutation_preload`` done, as
 under ``tools/mutation.py``, where the fork server does it once: the child's cost is counted from after the
-preload). With ``fast``, the first failure is the cheapest failing test, so the verdict of every cheaper
-selection "skip the tests slower than S" follows from the same run: killed exactly when that test's clean
-duration is at most S. The ways are run one after the other for each mutant, so that their costs are
-compared under the same load.
+preload), and ``skip`` (``preload`` without the tests slower than ``--skip-slower`` in the clean run, as
+``tools/mutation.py --skip-slower``). With ``fast``, the first failure is the cheapest failing test, so the
+verdict of every cheaper selection "skip the tests slower than S" follows from the same run: killed exactly
+when that test's clean duration is at most S. The ways are run one after the other for each mutant, so that
+their costs are compared under the same load.
 
 Usage (from the repository root, after ``tools/mutation.py`` has tried some of the module)::
 
     nice -n 19 python tools/mutation_timing.py sim --sample 60 --orders fast
     nice -n 19 python tools/mutation_timing.py sim --sample 20 --orders set fast --slowest
-    nice -n 19 python tools/mutation_timing.py qp --sample 60 --seed 3 --orders fast preload
+    nice -n 19 python tools/mutation_timing.py qp --sample 60 --seed 3 --orders fast preload skip
+    nice -n 19 python tools/mutation_timing.py qp --again --orders skip  # the same mutants, another way
+    python tools/mutation_timing.py qp --summary       # the costs of the runs so far, each way
 
 The results go to ``.mutation/<module>/timing.json`` (one entry per mutant and order, kept across runs).
 """
@@ -116,9 +119,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--slowest", action="store_true", help="the mutants of the slowest functions first")
     parser.add_argument("--killed-only", action="store_true",
                         help="only mutants mutmut killed (which test kills each first; no survivor's full run)")
-    parser.add_argument("--orders", nargs="+", choices=("set", "fast", "preload"), default=["fast"])
+    parser.add_argument("--orders", nargs="+", choices=("set", "fast", "preload", "skip"), default=["fast"])
+    parser.add_argument("--skip-slower", type=float, default=0.5, metavar="SECONDS",
+                        help="the \"skip\" way: as \"preload\", without the tests slower than this (default 0.5)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--summary", action="store_true", help="only print the summary of the runs so far")
+    parser.add_argument("--again", action="store_true",
+                        help="the mutants already run (timing.json), in the ways not yet run: the same mutants")
     args = parser.parse_args(argv)
     out_path = mutation.WORK / args.module / "timing.json"
     done = json.loads(out_path.read_text(encoding="utf-8")) if out_path.exists() else {}
@@ -130,7 +137,8 @@ def main(argv: list[str] | None = None) -> int:
     stats_path = folder / "mutmut-stats.json"
     stats = json.loads(stats_path.read_text(encoding="utf-8"))
     known = mutation.results(args.module)
-    chosen = sample(args.module, args.sample, args.slowest, args.seed, args.killed_only)
+    chosen = (sorted({e["mutant"] for e in done.values()}) if args.again
+              else sample(args.module, args.sample, args.slowest, args.seed, args.killed_only))
 
     cfg = mutation.mutmut_config(mutation.MODULES[args.module])
     os.environ.update(OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1",
@@ -156,7 +164,7 @@ def main(argv: list[str] | None = None) -> int:
             pid = os.fork()
             if pid == 0:
                 sys.stdout = open(os.devnull, "w")  # noqa: SIM115
-                if order == "preload":  # what the fork server has done under tools/mutation.py: not counted
+                if order in ("preload", "skip"):  # what the fork server has done under tools/mutation.py: not counted
                     try:
                         preload()
                     except BaseException:  # never run the parent's loop in the child
@@ -171,6 +179,8 @@ def main(argv: list[str] | None = None) -> int:
                 os.environ["MUTANT_UNDER_TEST"] = mutant
                 if order != "set":  # what tests/conftest.py does under tools/mutation.py (pytest keeps this order)
                     tests.sort(key=lambda t: stats["duration_by_test"][t])
+                if order == "skip":  # tools/mutation.py --skip-slower
+                    tests = [t for t in tests if stats["duration_by_test"][t] <= args.skip_slower]
                 code = pytest.main(["--rootdir=.", "--tb=native", "-x", "-q", "-p", "no:randomly", *tests,
                                     *cfg["pytest_add_cli_args"]], plugins=[FirstFailure(failed)])
                 os._exit(int(code))
@@ -185,7 +195,8 @@ def main(argv: list[str] | None = None) -> int:
                          "killed": code != 0, "first_failure": first,
                          "first_failure_duration": stats["duration_by_test"].get(first) if first else None,
                          "cpu_s": usage.ru_utime + usage.ru_stime - cpu0, "wall_s": end - start,
-                         "tests": len(tests), "estimate_s": estimate(stats, mutant)}
+                         "tests": len(tests), "estimate_s": estimate(stats, mutant),
+                         "skip_slower": args.skip_slower if order == "skip" else None}
             out_path.write_text(json.dumps(done, indent=1), encoding="utf-8")
             print(json.dumps(done[key]), flush=True)
     print("\n".join(summary(done, chosen)))
