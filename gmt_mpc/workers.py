@@ -12,6 +12,7 @@ when its parent is gone, even after ``kill -9``.
 
 from __future__ import annotations
 
+import functools
 import multiprocessing
 import os
 import signal
@@ -40,6 +41,19 @@ def one_thread() -> None:
 
     os.environ.update(dict.fromkeys(THREAD_VARIABLES, "1"))
     threadpool_limits(1)
+
+
+@functools.cache
+def _one_thread_once() -> None:
+    """:func:`one_thread`, once per process."""
+    one_thread()
+
+
+def _capped(fn: Callable[..., Any], *args: Any) -> Any:
+    """``fn(*args)`` in a Dask worker, with OpenMP and BLAS capped at one thread in its process first (a Dask
+    worker's threads, like local workers, share the cores)."""
+    _one_thread_once()
+    return fn(*args)
 
 
 @dataclass(frozen=True)
@@ -136,7 +150,12 @@ class LocalWorkers:
 
 
 class DaskWorkers:
-    """A dask.distributed cluster, connected on creation (a bad address fails before anything is written)."""
+    """A dask.distributed cluster, connected on creation (a bad address fails before anything is written).
+
+    Each item runs with OpenMP and BLAS capped at one thread in its worker process. A worker may run items on
+    several threads: the compiled engine's runs then take turns in each process (``Engine.lock``), so a
+    worker of one thread per core (``dask worker --nthreads 1 --nworkers N``) uses the cores best.
+    """
 
     def __init__(self, address: str) -> None:
         try:
@@ -152,7 +171,7 @@ class DaskWorkers:
         """As :meth:`LocalWorkers.run`; Dask retries an item whose worker died, then reports it Lost."""
         from distributed import as_completed
 
-        futures = {self.client.submit(fn, *args, item, pure=False): item for item in items}
+        futures = {self.client.submit(_capped, fn, *args, item, pure=False): item for item in items}
         try:
             for fut in as_completed(futures):
                 try:

@@ -49,6 +49,26 @@ def test_dask_local_cluster_gives_the_same_rows(serial):
     pd.testing.assert_frame_equal(comparable(res.rows), comparable(serial.rows))
 
 
+def test_dask_worker_threads_give_the_same_rows_with_blas_capped(serial):
+    """A worker of two threads (Dask's default is one per core): the compiled engine's runs take turns, and
+    each item runs with BLAS capped at one thread."""
+    distributed = pytest.importorskip("distributed")
+    from gmt_mpc.workers import DaskWorkers
+
+    two = dict.fromkeys(("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"), "2")  # not Dask's 1
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=True, host="127.0.0.1",
+                                  dashboard_address=None, env=two) as cluster:
+        res = sweep("paper-nominal", GRID, seeds=2, dask=cluster.scheduler_address, overrides=FIXED, progress=False)
+        workers = DaskWorkers(cluster.scheduler_address)
+        try:
+            threads = [n for _, n in workers.run(lambda item: max(
+                i["num_threads"] for i in __import__("threadpoolctl").threadpool_info()), (), [0, 1])]
+        finally:
+            workers.close()
+    pd.testing.assert_frame_equal(comparable(res.rows), comparable(serial.rows))
+    assert threads == [1, 1]
+
+
 def test_interrupted_sweep_keeps_rows_and_resumes(serial, tmp_path, monkeypatch):
     out = tmp_path / "sw"
     calls = []

@@ -27,8 +27,9 @@ scenario's graph once (:func:`graph_key`) and reuses it for every seed.
 
 from __future__ import annotations
 
+import threading
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -253,6 +254,9 @@ class Engine:
     compile_s: float  #: time spent compiling for this engine (0 when the binary was cached)
     build_s: float  #: time to build the graph and generate its code
     _calls: tuple[_Call, _Call] | None = None
+    #: Held for a whole run: the buffers of :meth:`calls` and the exact solvers of ``guid`` are the engine's,
+    #: so runs on several threads of a process (a Dask worker's) take turns.
+    lock: threading.Lock = field(default_factory=threading.Lock, repr=False, compare=False)
 
     def calls(self) -> tuple[_Call, _Call]:
         """The single-period and chunk Functions bound to their buffers (once per engine)."""
@@ -384,7 +388,13 @@ def run(eng: Engine, exo: Any, x0: np.ndarray, logs: RunLogs, qp_calls: list[lis
         bar: Any = None) -> None:
     """Fill the logs period by period (in chunks); stops at a divergence. ``outcome`` and ``logs`` are kept
     current, so an interruption (Ctrl-C) leaves them saying how far the run got. ``logs`` must allow
-    :data:`CHUNK` periods of slack."""
+    :data:`CHUNK` periods of slack. Holds ``eng.lock`` throughout (one run at a time per engine)."""
+    with eng.lock:
+        _run(eng, exo, x0, logs, qp_calls, outcome, bar)
+
+
+def _run(eng: Engine, exo: Any, x0: np.ndarray, logs: RunLogs, qp_calls: list[list[np.ndarray]], outcome: Outcome,
+         bar: Any) -> None:
     lay = eng.layout
     n, nv = lay.n, lay.nv
     n_g = exo.uav_error.shape[0]
