@@ -95,14 +95,17 @@ def check(scenario: Scenario, reuse: bool = False) -> Scenario:
         Pass at once a scenario that differs from one already passed (with ``reuse``) in this process only by
         its seed, a non-negative int: a sweep worker's runs, which would otherwise check the same rules on
         every seed (1.7 ms a run, 8 % of a compiled paper run). The free-memory check is made every time;
-        the Lemma 1 warning is not repeated.
+        the Lemma 1 warning is not repeated. Only a :class:`Scenario` itself (not a subclass) is reused, and
+        what the rules read outside it (the QP backends registered, the NMPC plugins) is taken as fixed for
+        the life of the process.
 
     Returns
     -------
     Scenario
         ``scenario``, so that calls chain; raises :class:`~gmt_mpc.errors.ConfigError` naming the key.
     """
-    key = repr(replace(scenario, seed=0)) if reuse and type(scenario.seed) is int and scenario.seed >= 0 else None
+    plain = reuse and type(scenario) is Scenario and type(scenario.seed) is int and scenario.seed >= 0
+    key = repr(replace(scenario, seed=0)) if plain else None
     if key is not None and key in _PASSED:
         memory.check(scenario)
         return scenario

@@ -68,6 +68,44 @@ def test_reuse_never_passes_a_bad_seed_or_a_changed_rule(counted):
         build.check(dataclasses.replace(sc, initial=bad_start, seed=3), reuse=True)
 
 
+def test_reuse_never_passes_a_scenario_that_failed(counted):
+    bad = dataclasses.replace(load("paper-nominal"), duration_s=-1.0)
+    for seed in (0, 1):
+        with pytest.raises(ConfigError, match=r"^duration_s \(-1\.0\) must be > 0"):
+            build.check(dataclasses.replace(bad, seed=seed), reuse=True)
+
+
+@pytest.mark.parametrize(("section", "change", "message"), [
+    ("translational", {"N": 99}, r"^translational\.N \(99\) must be <= translational\.P"),
+    ("rotational", {"R": -1.0}, r"^rotational\.R \(-1\.0\) must be > 0"),
+    ("rates", {"plant_substeps": 0}, r"^rates\.plant_substeps \(0\) must be >= 1"),
+    ("nmpc", {"solver": "nosuch"}, r"nmpc\.solver"),
+    (None, {"vehicles": ("nosuch",)}, r"^vehicles"),
+    (None, {"name": "a b"}, r"^name \('a b'\)"),
+    (None, {"seed": True}, r"^seed \(True\) must be int$"),
+])
+def test_reuse_checks_every_section_again_after_a_change(counted, section, change, message):
+    """After a pass, a breaking change anywhere (each section, the vehicles, the name, a bool seed) is caught."""
+    sc = load("paper-nominal")
+    build.check(dataclasses.replace(sc, seed=1), reuse=True)
+    changed = (dataclasses.replace(sc, **{section: dataclasses.replace(getattr(sc, section), **change)})
+               if section else dataclasses.replace(sc, **change))
+    with pytest.raises(ConfigError, match=message):
+        build.check(changed, reuse=True)
+
+
+def test_reuse_is_only_for_the_scenario_class_itself(counted):
+    @dataclasses.dataclass(frozen=True)
+    class Mine(type(load("paper-nominal"))):
+        pass
+
+    sc = Mine(**{f.name: getattr(load("paper-nominal"), f.name) for f in dataclasses.fields(Mine)})
+    counted.clear()
+    for seed in (0, 1):
+        build.check(dataclasses.replace(sc, seed=seed), reuse=True)
+    assert counted == [0, 1]
+
+
 def test_reuse_checks_the_free_memory_every_time(counted, monkeypatch):
     sc = load("paper-nominal")
     counted.clear()  # load's own check
