@@ -7,7 +7,7 @@ from gmt_mpc import cli, config
 from gmt_mpc.errors import GmtMpcError
 from gmt_mpc.metrics import summarise
 from gmt_mpc.sim import compiled
-from gmt_mpc.sim.loop import simulate
+from gmt_mpc.sim.loop import log_stride, simulate
 from gmt_mpc.sim.record import GUIDANCE_COLUMNS, ChunkedNpy, RunLogs
 
 QP_US = GUIDANCE_COLUMNS.index("qp_us")  # a wall time: it differs from run to run
@@ -93,6 +93,18 @@ def test_log_rate_must_divide_the_control_rate():
     sc = config.load("paper-nominal", ["duration_s=1"])
     with pytest.raises(GmtMpcError, match="log_rate_hz"):
         simulate(sc, progress=False, log_rate_hz=30.0)
+
+
+@pytest.mark.parametrize("rate", [1e-17, 0.2])
+def test_log_rate_must_keep_a_row_after_the_first(rate, capsys):
+    """duration 3 s: the slowest rate is 1/3 Hz (a row at 0 and at 3 s); slower ones are refused, not an
+    overflow (1e-17 Hz is 100 Hz divided by a whole number in floating point)."""
+    assert cli.main(["run", "--set", "duration_s=3", "--log-rate", str(rate), "--stream", "--no-plots",
+                     "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == (f"gmt-mpc: error: --log-rate ({rate}) must be at least 1 / duration_s (0.333333 Hz): a slower "
+                   "rate keeps no row after the first")
+    assert log_stride(config.load("paper-nominal", ["duration_s=3"]), 1 / 3) == 300
 
 
 def test_cli_log_rate_and_stream(tmp_path, capsys):
