@@ -83,7 +83,7 @@ def z0_above_target_m(scenario: Scenario, warn: bool = False) -> float:
 _PASSED: set[str] = set()
 
 
-def check(scenario: Scenario, reuse: bool = False) -> Scenario:
+def check(scenario: Scenario, reuse: bool = False, logs: memory.Logs | None = memory.FULL) -> Scenario:
     """Every rule: the schema's, the solver being usable here, Lemma 1 (a warning, unless the scenario's
     description mentions "Lemma 1": it says why it breaks it) and eq. (19) at k = 0.
 
@@ -98,6 +98,9 @@ def check(scenario: Scenario, reuse: bool = False) -> Scenario:
         the Lemma 1 warning is not repeated. Only a :class:`Scenario` itself (not a subclass) is reused, and
         what the rules read outside it (the QP backends registered, the NMPC plugins) is taken as fixed for
         the life of the process.
+    logs : memory.Logs, optional
+        How the run keeps its logs, for the memory check (default: every row in memory); None checks what
+        every run needs, whatever its log options (:func:`load`: the run's own check comes later).
 
     Returns
     -------
@@ -107,17 +110,17 @@ def check(scenario: Scenario, reuse: bool = False) -> Scenario:
     plain = reuse and type(scenario) is Scenario and type(scenario.seed) is int and scenario.seed >= 0
     key = repr(replace(scenario, seed=0)) if plain else None
     if key is not None and key in _PASSED:
-        memory.check(scenario)
+        memory.check(scenario, logs)
         return scenario
-    _check(scenario)
+    _check(scenario, logs)
     if key is not None:
         _PASSED.add(key)
     return scenario
 
 
-def _check(scenario: Scenario) -> None:
+def _check(scenario: Scenario, logs: memory.Logs | None) -> None:
     scenario.validate()
-    memory.check(scenario)
+    memory.check(scenario, logs)
     try:
         check_solver(scenario.translational.qp_solver)
     except GmtMpcError as exc:
@@ -164,11 +167,12 @@ def as_scenario(value: Scenario | str | Path) -> Scenario:
 
 def load(source: str | Path = "paper-nominal", overrides: tuple[str, ...] | list[str] = (),
          **changes: Any) -> Scenario:
-    """:func:`gmt_mpc.config.load`, then :func:`check`: a scenario ready to simulate.
+    """:func:`gmt_mpc.config.load`, then :func:`check` (the logs' memory left to the run, which knows how it
+    keeps them): a scenario ready to simulate.
 
     Parameters
     ----------
     source, overrides, **changes
         As :func:`gmt_mpc.config.load`.
     """
-    return check(config.load(source, overrides, **changes))
+    return check(config.load(source, overrides, **changes), logs=None)

@@ -139,6 +139,7 @@ def _load(args: argparse.Namespace) -> config.Scenario:
 
 
 def _run(args: argparse.Namespace) -> int:
+    from . import memory
     from .memory import output_bytes
     from .output import check_space, run_folder, write_run
     from .sim.loop import choose_engine, log_stride, simulate
@@ -152,6 +153,7 @@ def _run(args: argparse.Namespace) -> int:
         raise ParameterError(f"log_rate_hz ({args.log_rate}) must be a multiple of rates.guidance_hz "
                              f"({scenario.rates.guidance_hz}) that divides rates.control_hz: one of {rates} Hz "
                              "(any rate with --stream)")
+    memory.check(scenario, memory.Logs(stride, args.stream))  # the logs as this run keeps them, before the folder
     with run_folder(args.out, scenario, args.force) as held:  # claimed and checked before simulating
         folder = held.path
         if held.note and not args.quiet:

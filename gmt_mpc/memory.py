@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 import os
+from dataclasses import dataclass
 from pathlib import Path
 
 from ._validate import horizon_steps
@@ -46,10 +47,23 @@ def _steps(scenario: Scenario) -> tuple[float, float]:
     return n_c, n_c / scenario.rates.steps_per_guidance
 
 
-def estimate(scenario: Scenario) -> dict[str, tuple[float, str]]:
+@dataclass(frozen=True)
+class Logs:
+    """How a run keeps its logs (:func:`~gmt_mpc.sim.loop.simulate`'s ``log_rate_hz`` and ``stream``)."""
+
+    stride: int = 1  #: control steps per kept row of the control-rate log
+    streamed: bool = False  #: the full-rate logs go to files; no guidance row stays in memory
+
+
+#: Every row of the logs in memory (a run's default).
+FULL = Logs()
+
+
+def estimate(scenario: Scenario, logs: Logs | None = FULL) -> dict[str, tuple[float, str]]:
     """Bytes each part of a run needs: ``{key: (bytes, what)}``, ``key`` the scenario key that sets it.
 
-    The scenario must be valid (``scenario.validate()``).
+    ``logs`` says how the run keeps its logs (default: every row in memory); None leaves the logs out (what
+    every run needs, whatever its log options). The scenario must be valid (``scenario.validate()``).
     """
     nv = len(scenario.vehicles)
     n_c, n_g = _steps(scenario)
@@ -59,8 +73,12 @@ def estimate(scenario: Scenario) -> dict[str, tuple[float, str]]:
                            ("rotational", scenario.rotational, 1.0 / rates.control_hz)):
         rows = 3.0 * float(horizon_steps(f"{name}.P", loop.P, Ts))  # rows * rows: inf, not OverflowError
         out[f"{name}.P"] = (MPC_OVERHEAD * 8.0 * rows * rows, "the MPC's prediction weights (eq. 49)")
-    logs = 2.0 * 8.0 * (n_c * (nv * CONTROL_FLOATS + EXOGENOUS_FLOATS) + n_g * nv * GUIDANCE_FLOATS)
-    out["duration_s"] = (logs, f"the logs of {n_c:.3g} control steps at rates.control_hz ({rates.control_hz:g})")
+    if logs is not None:
+        kept_c, kept_g = n_c / logs.stride, 0.0 if logs.streamed else n_g
+        size = 2.0 * 8.0 * (kept_c * (nv * CONTROL_FLOATS + EXOGENOUS_FLOATS) + kept_g * nv * GUIDANCE_FLOATS)
+        how = "" if logs.stride == 1 else f", every {logs.stride}th kept,"
+        out["duration_s"] = (size, f"the logs of {n_c:.3g} control steps at rates.control_hz ({rates.control_hz:g})"
+                                   f"{how}")
     n = rates.steps_per_guidance
     graph = n * (GRAPH_BYTES_PER_CONTROL_STEP + rates.plant_substeps * GRAPH_BYTES_PER_PLANT_STEP)
     key = "rates.plant_substeps" if rates.plant_substeps > 1 else "rates.control_hz"
@@ -101,12 +119,13 @@ def about(nbytes: float) -> str:
     return f"about {nbytes:.0f} B"
 
 
-def check(scenario: Scenario) -> None:
+def check(scenario: Scenario, logs: Logs | None = FULL) -> None:
     """Refuse (ConfigError) a scenario whose run needs more memory than this machine has.
 
-    The message names the key of the largest part, its value, the part's estimate and the total.
+    The message names the key of the largest part, its value, the part's estimate and the total. ``logs``
+    as :func:`estimate`.
     """
-    parts = estimate(scenario)
+    parts = estimate(scenario, logs)
     total = sum(b for b, _ in parts.values())
     have = available()
     if not total <= have:
@@ -114,5 +133,6 @@ def check(scenario: Scenario) -> None:
         value = scenario
         for attr in key.split("."):
             value = getattr(value, attr)
+        hint = "; --stream with --log-rate keeps the logs' rows on disk" if key == "duration_s" else ""
         raise ConfigError(f"{key} ({value!r}): {what} need {about(nbytes)} of memory (the whole run "
-                          f"{about(total)}), more than the {about(have)[6:]} this machine has")
+                          f"{about(total)}), more than the {about(have)[6:]} this machine has{hint}")

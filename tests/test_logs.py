@@ -1,5 +1,7 @@
 """Logs kept at a lower rate and streamed to disk in chunks: the same numbers as the full-rate run."""
 
+import json
+
 import numpy as np
 import pytest
 
@@ -113,5 +115,12 @@ def test_cli_log_rate_and_stream(tmp_path, capsys):
                      "--out", str(out)]) == 0
     assert np.load(out / "timeseries.npz")["proposed.control"].shape[0] == 60
     assert np.load(out / "control.proposed.npy").shape[0] == 300
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["control_log_hz"] == 20.0  # what the control-rate figures are over, said in the summary
+    assert summary["notes"][-1] == ("the control-rate figures are over every 5th control step (20 Hz, --log-rate), "
+                                    "not every step; the full-rate series is in control.<vehicle>.npy")
+    assert cli.main(["run", "--set", "duration_s=3", "--no-plots", "--quiet", "--out", str(tmp_path / "f")]) == 0
+    full = json.loads((tmp_path / "f" / "summary.json").read_text())
+    assert full["control_log_hz"] == 100.0 and not any("control-rate figures" in n for n in full["notes"])
     assert cli.main(["run", "--set", "duration_s=3", "--log-rate", "4", "--quiet", "--out", str(tmp_path / "b")]) == 2
     assert capsys.readouterr().err.strip().splitlines()[-1].startswith("gmt-mpc: error: --log-rate (4.0) must be")

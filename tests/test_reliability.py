@@ -21,6 +21,7 @@ import pytest
 import gmt_mpc
 from gmt_mpc import cli, config, memory, output, stops
 from gmt_mpc import sweeps as sweep_mod
+from gmt_mpc.build import load
 from gmt_mpc.errors import ConfigError, GmtMpcError, OutputError, ParameterError, ParameterTypeError
 from gmt_mpc.metrics import summarise
 from gmt_mpc.sim.loop import simulate
@@ -549,7 +550,7 @@ def test_a_scenario_name_cannot_become_a_path(capsys, tmp_path, monkeypatch, nam
 
 @pytest.mark.parametrize(("override", "key"), [
     ("duration_s=1e6", "duration_s"), ("duration_s=1e308", "duration_s"), ("rotational.P=100000", "rotational.P"),
-    ("translational.P=1000000", "translational.P"), ("rates.control_hz=1e7", "duration_s"),
+    ("translational.P=1000000", "translational.P"), ("rates.control_hz=1e7", "rates.control_hz"),
     ("rates.plant_substeps=1000000", "rates.plant_substeps"), ('translational.P="1e300s"', "translational.P"),
 ])
 def test_sizes_that_cannot_fit_are_refused_before_allocating(capsys, monkeypatch, override, key):
@@ -558,6 +559,22 @@ def test_sizes_that_cannot_fit_are_refused_before_allocating(capsys, monkeypatch
     line = one_line(err)
     assert code == 2 and line.startswith(f"gmt-mpc: error: {key} (") and "of memory" in line, line
     assert "more than the 16 GB this machine has" in line
+
+
+def test_a_long_run_that_streams_its_logs_is_not_refused(monkeypatch, capsys):
+    """300,000 s: every row in memory needs ~44 GB, refused with the way out; streamed at 1 Hz it fits. The
+    scenario itself loads (its logs are the run's to check, which knows how it keeps them)."""
+    monkeypatch.setattr(memory, "available", lambda: 16e9)
+    sc = load("paper-nominal", ["duration_s=300000"])  # no refusal at load
+    with pytest.raises(ConfigError, match=r"^duration_s \(300000\.0\): the logs of 3e\+07 control steps .* more than "
+                                          r"the 16 GB this machine has; --stream with --log-rate keeps the logs' rows "
+                                          r"on disk$"):
+        memory.check(sc)
+    memory.check(sc, memory.Logs(stride=100, streamed=True))
+    kept = memory.estimate(sc, memory.Logs(stride=100, streamed=True))["duration_s"][0]
+    assert kept == pytest.approx(memory.estimate(sc)["duration_s"][0] / 100, rel=0.5)  # the guidance rows go too
+    code, _, err = run_cli(capsys, "run", "--set", "duration_s=300000", "--no-plots", "--quiet")
+    assert code == 2 and "--stream with --log-rate" in one_line(err)
 
 
 def test_memory_estimates_bound_what_is_allocated():

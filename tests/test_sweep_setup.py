@@ -39,7 +39,7 @@ def counted(monkeypatch):
     monkeypatch.setattr(build, "_PASSED", set())
     calls = []
     real = build._check
-    monkeypatch.setattr(build, "_check", lambda sc: (calls.append(sc.seed), real(sc)))
+    monkeypatch.setattr(build, "_check", lambda sc, logs: (calls.append(sc.seed), real(sc, logs)))
     return calls
 
 

@@ -27,6 +27,7 @@ import casadi as ca
 import numpy as np
 
 from .. import _validate as v_
+from .. import memory
 from ..build import as_scenario, check, translational_mpc
 from ..choices import ENGINES
 from ..config import Scenario
@@ -92,7 +93,9 @@ def simulate(scenario: Scenario | str | Path, progress: bool | None = None, engi
     scenario = as_scenario(scenario)
     with warnings.catch_warnings():  # load_scenario has warned already
         warnings.simplefilter("ignore", LemmaWarning)
-        check(scenario, reuse=True)
+        check(scenario, reuse=True, logs=None)
+    stride = log_stride(scenario, log_rate_hz)
+    memory.check(scenario, memory.Logs(stride, stream is not None))  # the logs as this run keeps them
     name = choose_engine(scenario, engine)
     exo = generate(scenario)
     names = list(scenario.vehicles)
@@ -100,10 +103,14 @@ def simulate(scenario: Scenario | str | Path, progress: bool | None = None, engi
     n_g = exo.uav_error.shape[0]
     n = scenario.rates.steps_per_guidance
     h = 1.0 / scenario.rates.control_hz  # exo.t[k] is k * h
-    logs = RunLogs(names, n, n_c, n_g, log_stride(scenario, log_rate_hz), None if stream is None else Path(stream),
+    logs = RunLogs(names, n, n_c, n_g, stride, None if stream is None else Path(stream),
                    slack=compiled.CHUNK if name == "compiled" else 1)
     x0 = np.array([*scenario.initial.xi, *scenario.initial.eta], dtype=float)
     result = SimResult(scenario, exo, {}, 0, 0.0, engine=name, log_stride=logs.stride)
+    if logs.stride > 1:
+        result.notes.append(f"the control-rate figures are over every {logs.stride}th control step "
+                            f"({scenario.rates.control_hz / logs.stride:g} Hz, --log-rate), not every step"
+                            + ("; the full-rate series is in control.<vehicle>.npy" if stream is not None else ""))
     qp_calls: list[list[np.ndarray]] = [[] for _ in names]
     outcome = compiled.Outcome()
     if name == "compiled":
