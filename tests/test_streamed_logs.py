@@ -107,3 +107,42 @@ def test_cli_streams_at_a_rate_the_csv_alone_could_not_use(tmp_path):
     assert npz["proposed.control"].shape[0] == 12 and "proposed.guidance" not in npz.files
     assert len(pd.read_csv(out / "timeseries.csv")) == 30
     np.testing.assert_array_equal(np.load(out / "control.proposed.npy")[::25], npz["proposed.control"])
+
+
+class _Snapshots:
+    """A file that keeps a copy of what is on disk after each write: where an interruption could stop it."""
+
+    def __init__(self, f, path):
+        self._f, self._path, self.copies = f, path, []
+
+    def write(self, data):
+        n = self._f.write(data)
+        self._f.flush()
+        self.copies.append(self._path.read_bytes())
+        return n
+
+    def __getattr__(self, name):
+        return getattr(self._f, name)
+
+
+def test_a_chunked_log_is_a_valid_prefix_after_every_single_write(tmp_path):
+    """Interrupted after any write (data or header), the file loads, and holds only whole chunks already
+    written: the rows go first, the header that counts them after."""
+    import io
+
+    from gmt_mpc.sim.record import ChunkedNpy
+
+    path = tmp_path / "log.npy"
+    log = ChunkedNpy(path, 3)
+    log._f = spy = _Snapshots(log._f, path)
+    rows = np.arange(3 * 10, dtype=float).reshape(10, 3)
+    done = [0]
+    for a, b in ((0, 4), (4, 5), (5, 10)):
+        log.append(rows[a:b])
+        done.append(b)
+    log.close()
+    assert len(spy.copies) == 6  # a data write and a header write per chunk
+    for copy in spy.copies:
+        got = np.load(io.BytesIO(copy))
+        assert got.shape[0] in done and np.array_equal(got, rows[:got.shape[0]])
+    assert np.array_equal(np.load(path), rows)
