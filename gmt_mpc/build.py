@@ -114,6 +114,8 @@ def check(scenario: Scenario, reuse: bool = False, logs: memory.Logs | None = me
         return scenario
     _check(scenario, logs)
     if key is not None:
+        if len(_PASSED) >= 1024:  # a long-lived process with many scenarios: forget, do not grow
+            _PASSED.clear()
         _PASSED.add(key)
     return scenario
 

@@ -330,6 +330,7 @@ def write_run(result: SimResult, folder: Path, plots: bool = True) -> dict[str, 
         notes.append("interrupted while writing the results; files lists what was written")
     with deferred_signals():  # the summary is written whatever arrives now
         summary = summarise(result)
+        summary["interrupted"] = summary["interrupted"] or interrupted  # the run's files are partial either way
         summary["notes"] += notes
         summary["files"] = [*written, *(p.name for p in result.streamed.values())]
         try:

@@ -216,7 +216,7 @@ def test_ctrl_c_while_the_figures_are_written_keeps_the_summary(capsys, tmp_path
     assert code == cli.EXIT_INTERRUPTED
     assert "while writing the results; summary.json" in one_line(err) and "nothing written" not in err
     s = json.loads((out / "summary.json").read_text())
-    assert s["complete"] and s["files"][-1] == "fig04_trajectories_3d.png"
+    assert s["complete"] and s["interrupted"] and s["files"][-1] == "fig04_trajectories_3d.png"
     assert sorted(os.listdir(out)) == sorted([*s["files"], "summary.json"])
 
 
