@@ -2,8 +2,8 @@
 
 Every error gmt-mpc raises on purpose derives from :class:`GmtMpcError`, so a caller (and the CLI) can
 catch one type. Bad values are also :class:`ValueError`, bad types also :class:`TypeError`, so code that
-expects the built-in types keeps working. The one warning class, :class:`LemmaWarning`, is here too.
-Messages name the library's parameters (``overrides``, ``resume=True``); the CLI names its flags.
+expects the built-in types keeps working. The warning classes (:class:`LemmaWarning`, :class:`CompileWarning`)
+are here too. Messages name the library's parameters (``overrides``, ``resume=True``); the CLI names its flags.
 """
 
 from __future__ import annotations
@@ -59,3 +59,8 @@ class OutputError(GmtMpcError):
 
 class LemmaWarning(UserWarning):
     """A choice breaks a sufficient condition of the paper (Lemma 1's bound on z_0)."""
+
+
+class CompileWarning(UserWarning):
+    """A graph runs uncompiled (CasADi's virtual machine: the same results, slower) although compiling was not
+    turned off: no such compiler, a failed compile, an unusable binary cache or a binary that does not load."""
