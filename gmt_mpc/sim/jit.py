@@ -9,7 +9,9 @@ unchanged one is loaded without compiling.
 moved into place before the library itself; a library is loaded only when its bytes match its record, and is
 compiled again (atomically replaced) when they do not or when there is no record, so a truncated, empty or
 foreign file is rebuilt instead of being loaded (a truncated library crashes the process with SIGBUS).
-The compiler runs in its own process group, killed whole on any exception (an interrupt included).
+The compiler runs in its own process group, killed whole on any exception (an interrupt included). Not
+guarded against: a library changed in place between its check and its load (every writer here replaces files
+atomically), a record rewritten to match a bad library.
 
 :func:`compiled` falls back to the Function itself (CasADi's virtual machine: the same results, slower) when
 there is no compiler; unless compiling was turned off (``GMT_MPC_CC=none``) it says why, once per process and
