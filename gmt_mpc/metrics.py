@@ -159,6 +159,7 @@ def summarise(result: SimResult) -> dict[str, Any]:
         "realtime_factor": simulated / result.sim_wall_s if result.sim_wall_s > 0 else None,
         "engine": result.engine,
         "python_qp_steps": result.python_qp_steps,
+        "compiled_c": result.compiled_c,
         "control_log_hz": sc.rates.control_hz / result.log_stride,
         "qp_solver": sc.translational.qp_solver,
         "qp_solver_version": backend_version(sc.translational.qp_solver),

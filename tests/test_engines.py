@@ -25,7 +25,7 @@ from tests.conftest import LOW_START
 
 TOL = 1e-9
 #: Fields that say how a run was computed, not what it computed.
-HOW = (*WALL_TIME_FIELDS, "engine", "python_qp_steps", "qp_solve_us")
+HOW = (*WALL_TIME_FIELDS, "engine", "python_qp_steps", "compiled_c", "qp_solve_us")
 QP_US = GUIDANCE_COLUMNS.index("qp_us")
 
 
@@ -204,3 +204,19 @@ def test_cli_engine_flag(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and err[-1].startswith("gmt-mpc: error: --engine ('compiled') needs")
     assert not (tmp_path / "bad").exists()
+
+
+def test_the_summary_says_whether_the_graph_ran_as_compiled_c(monkeypatch):
+    """``compiled_c``: False when the graph runs uncompiled (the suite's GMT_MPC_CC=none) and for the Python
+    engine; True when the engine holds a compiled library."""
+    import dataclasses
+    from pathlib import Path
+
+    from gmt_mpc.sim import compiled
+
+    sc = config.load("paper-nominal", ["duration_s=1"])
+    assert summarise(simulate(sc, progress=False, engine="compiled"))["compiled_c"] is False
+    assert summarise(simulate(sc, progress=False, engine="python"))["compiled_c"] is False
+    real = compiled.engine(sc)
+    monkeypatch.setattr(compiled, "engine", lambda s: dataclasses.replace(real, binary=Path("gmt_period_x.so")))
+    assert summarise(simulate(sc, progress=False, engine="compiled"))["compiled_c"] is True

@@ -116,6 +116,7 @@ def simulate(scenario: Scenario | str | Path, progress: bool | None = None, engi
     if name == "compiled":
         eng = compiled.engine(scenario)
         widths = [k.z_loop.qp.B_q.shape[1] for k in eng.guid]
+        result.compiled_c = eng.binary is not None
     else:
         mpc = translational_mpc(scenario)
         guid = [make_vehicle(scenario, v, mpc) for v in names]

@@ -162,6 +162,8 @@ class SimResult:
     streamed: dict[str, Path] = field(default_factory=dict)
     #: loop-steps whose QP the compiled graph could not settle, solved in Python (0 for other engines)
     python_qp_steps: int = 0
+    #: the compiled engine's graph ran as compiled C (False: uncompiled, or a Python engine)
+    compiled_c: bool = False
 
     @property
     def t(self) -> np.ndarray:
