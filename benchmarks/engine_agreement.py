@@ -41,11 +41,14 @@ def compare(sc: config.Scenario) -> str:
         ca, cb = np.asarray(a.vehicles[v].control), np.asarray(b.vehicles[v].control)
         n = min(len(ca), len(cb))
         diff = np.abs(ca[:n] - cb[:n])
+        nan_mismatch = int(np.sum(np.isnan(ca[:n]) != np.isnan(cb[:n])))
         gamma = abs(sa[v]["gamma_min"] - sb[v]["gamma_min"]) / max(abs(sb[v]["gamma_min"]), 1e-300)
         kept = "same" if (sa[v]["lost_steps"] == 0) == (sb[v]["lost_steps"] == 0) else "DIFFERENT"
         parts.append(f"{v}: max|d| state {np.nanmax(diff[:, :12]):.1e}, any column {np.nanmax(diff):.1e}, "
-                     f"gamma_min rel {gamma:.1e}, lost {sa[v]['lost_steps']}/{sb[v]['lost_steps']}, never-lost {kept}")
-    return f"{sc.name} seed {sc.seed}: " + "; ".join(parts)
+                     f"gamma_min rel {gamma:.1e}, lost {sa[v]['lost_steps']}/{sb[v]['lost_steps']}, never-lost {kept}"
+                     + (f", NaN in one engine only: {nan_mismatch}" if nan_mismatch else ""))
+    steps = "" if a.steps == b.steps else f" STEPS DIFFER: {a.steps} compiled, {b.steps} python;"
+    return f"{sc.name} seed {sc.seed}:{steps} " + "; ".join(parts)
 
 
 def main() -> None:

@@ -133,6 +133,7 @@ def check(scenario: Scenario, logs: Logs | None = FULL) -> None:
         value = scenario
         for attr in key.split("."):
             value = getattr(value, attr)
-        hint = "; --stream with --log-rate keeps the logs' rows on disk" if key == "duration_s" else ""
+        thinned = logs is not None and logs.streamed and logs.stride > 1
+        hint = "; --stream with --log-rate keeps the logs' rows on disk" if key == "duration_s" and not thinned else ""
         raise ConfigError(f"{key} ({value!r}): {what} need {about(nbytes)} of memory (the whole run "
                           f"{about(total)}), more than the {about(have)[6:]} this machine has{hint}")

@@ -27,3 +27,35 @@ def test_runs_on_threads_are_the_runs_made_one_after_another():
         for x, y in zip(a, b, strict=True):
             assert np.array_equal(x, y, equal_nan=True), f"seed {seed} differs on a thread"
     assert not np.array_equal(alone[0][0], alone[1][0])  # the seeds differ: a mix-up would show
+
+
+def test_threads_asking_for_a_cold_engine_at_once_build_it_once(monkeypatch):
+    """Four threads start a run on an engine not built yet: one builds it, the others wait for it, and every
+    run is the run made alone."""
+    import threading
+
+    from gmt_mpc.sim import compiled
+
+    sc = config.load("paper-nominal", duration_s=3.0)
+    alone = [np.asarray(simulate(replace(sc, seed=s), progress=False, engine="compiled").vehicles["proposed"].control)
+             for s in range(4)]
+    monkeypatch.setattr(compiled, "_ENGINES", {})
+    builds, real = [], compiled._build
+    start = threading.Barrier(4)
+
+    def slow_build(scenario):
+        builds.append(scenario.seed)
+        return real(scenario)
+
+    monkeypatch.setattr(compiled, "_build", slow_build)
+
+    def run(seed: int) -> np.ndarray:
+        start.wait()
+        return np.asarray(simulate(replace(sc, seed=seed), progress=False, engine="compiled").vehicles["proposed"]
+                          .control)
+
+    with ThreadPoolExecutor(4) as pool:
+        threaded = list(pool.map(run, range(4)))
+    assert len(builds) == 1
+    for a, b in zip(alone, threaded, strict=True):
+        assert np.array_equal(a, b, equal_nan=True)

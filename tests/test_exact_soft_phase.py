@@ -186,3 +186,26 @@ def test_warming_up_leaves_the_callers_blas_threads_as_they_were():
         before = threads()
         ExactSolver.warm_up()
         assert threads() == before and 2 in before.values()
+
+
+def test_ctrl_c_during_numbas_first_import_leaves_the_kernel_usable(tmp_path):
+    """SIGINT lands while the region kernel's first import (Numba) runs: it is delivered after the import,
+    and the kernel loads on the next call (cut short, the import left Numba half-imported: AttributeError)."""
+    import subprocess
+    import sys
+
+    script = tmp_path / "cut.py"
+    script.write_text(
+        "import os, signal, threading\n"
+        "from gmt_mpc.qp import exact\n"
+        "threading.Timer(0.05, os.kill, (os.getpid(), signal.SIGINT)).start()\n"
+        "try:\n"
+        "    exact.region_kernel()\n"
+        "    print('finished before the signal')\n"
+        "except KeyboardInterrupt:\n"
+        "    print('interrupted')\n"
+        "exact.region_kernel()\n"
+        "print('usable')\n")
+    out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.splitlines()[-1] == "usable"

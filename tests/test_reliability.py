@@ -575,6 +575,9 @@ def test_a_long_run_that_streams_its_logs_is_not_refused(monkeypatch, capsys):
     assert kept == pytest.approx(memory.estimate(sc)["duration_s"][0] / 100, rel=0.5)  # the guidance rows go too
     code, _, err = run_cli(capsys, "run", "--set", "duration_s=300000", "--no-plots", "--quiet")
     assert code == 2 and "--stream with --log-rate" in one_line(err)
+    huge = load("paper-nominal", ["duration_s=1e15"])  # too long even streamed at 1 Hz: no advice to do so
+    with pytest.raises(ConfigError, match=r"this machine has$"):
+        memory.check(huge, memory.Logs(stride=100, streamed=True))
 
 
 def test_memory_estimates_bound_what_is_allocated():

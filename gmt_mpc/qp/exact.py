@@ -50,6 +50,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ParameterError, ParameterTypeError, SolverError
+from ..stops import deferred_signals
 from .kernels import (
     TOL,
     blas_controller,
@@ -98,12 +99,14 @@ def _size(x: np.ndarray) -> float:
 def region_kernel() -> tuple[_Kernel, Callable[[np.ndarray, int, int, float], int]]:
     """The compiled region test and walk step (:func:`gmt_mpc.qp._regions.evaluate`, ``walk_step``),
     loaded and run once on a tiny region so that no timed call pays for Numba's import, compilation or
-    cache load."""
-    from ._regions import evaluate, walk_step
+    cache load. Ctrl-C (SIGTERM, SIGHUP) is held until the import is done: cut short, it would leave Numba
+    half-imported for the rest of the process."""
+    with deferred_signals():
+        from ._regions import evaluate, walk_step
 
-    y = np.empty(2)
-    evaluate(np.eye(2), np.ones(2), _WHOLE, np.array([1, 1, 2, -1, -1]), TOL, y)
-    walk_step(y, 1, 2, -TOL)
+        y = np.empty(2)
+        evaluate(np.eye(2), np.ones(2), _WHOLE, np.array([1, 1, 2, -1, -1]), TOL, y)
+        walk_step(y, 1, 2, -TOL)
     return evaluate, walk_step
 
 

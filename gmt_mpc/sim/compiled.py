@@ -276,11 +276,18 @@ def graph_key(scenario: Scenario) -> str:
     return repr(plain)
 
 
+#: Held while an engine is built: threads asking for the same engine at once build it once, and no two
+#: graphs are built or compiled at the same time.
+_BUILDING = threading.Lock()
+
+
 def engine(scenario: Scenario) -> Engine:
     """The compiled engine of a scenario, built (and compiled) once per process and graph."""
     key = graph_key(scenario)
     if key not in _ENGINES:
-        _ENGINES[key] = _build(scenario)
+        with _BUILDING:
+            if key not in _ENGINES:  # another thread may have built it while this one waited
+                _ENGINES[key] = _build(scenario)
     return _ENGINES[key]
 
 
