@@ -83,7 +83,7 @@ def z0_above_target_m(scenario: Scenario, warn: bool = False) -> float:
 _PASSED: set[str] = set()
 
 
-def check(scenario: Scenario, reuse: bool = False) -> Scenario:
+def check(scenario: Scenario, reuse: bool = False, logs: memory.Logs | None = memory.FULL) -> Scenario:
     """Every rule: the schema's, the solver being usable here, Lemma 1 (a warning, unless the scenario's
     description mentions "Lemma 1": it says why it breaks it) and eq. (19) at k = 0.
 
@@ -95,26 +95,34 @@ def check(scenario: Scenario, reuse: bool = False) -> Scenario:
         Pass at once a scenario that differs from one already passed (with ``reuse``) in this process only by
         its seed, a non-negative int: a sweep worker's runs, which would otherwise check the same rules on
         every seed (1.7 ms a run, 8 % of a compiled paper run). The free-memory check is made every time;
-        the Lemma 1 warning is not repeated.
+        the Lemma 1 warning is not repeated. Only a :class:`Scenario` itself (not a subclass) is reused, and
+        what the rules read outside it (the QP backends registered, the NMPC plugins) is taken as fixed for
+        the life of the process.
+    logs : memory.Logs, optional
+        How the run keeps its logs, for the memory check (default: every row in memory); None checks what
+        every run needs, whatever its log options (:func:`load`: the run's own check comes later).
 
     Returns
     -------
     Scenario
         ``scenario``, so that calls chain; raises :class:`~gmt_mpc.errors.ConfigError` naming the key.
     """
-    key = repr(replace(scenario, seed=0)) if reuse and type(scenario.seed) is int and scenario.seed >= 0 else None
+    plain = reuse and type(scenario) is Scenario and type(scenario.seed) is int and scenario.seed >= 0
+    key = repr(replace(scenario, seed=0)) if plain else None
     if key is not None and key in _PASSED:
-        memory.check(scenario)
+        memory.check(scenario, logs)
         return scenario
-    _check(scenario)
+    _check(scenario, logs)
     if key is not None:
+        if len(_PASSED) >= 1024:  # a long-lived process with many scenarios: forget, do not grow
+            _PASSED.clear()
         _PASSED.add(key)
     return scenario
 
 
-def _check(scenario: Scenario) -> None:
+def _check(scenario: Scenario, logs: memory.Logs | None) -> None:
     scenario.validate()
-    memory.check(scenario)
+    memory.check(scenario, logs)
     try:
         check_solver(scenario.translational.qp_solver)
     except GmtMpcError as exc:
@@ -161,11 +169,12 @@ def as_scenario(value: Scenario | str | Path) -> Scenario:
 
 def load(source: str | Path = "paper-nominal", overrides: tuple[str, ...] | list[str] = (),
          **changes: Any) -> Scenario:
-    """:func:`gmt_mpc.config.load`, then :func:`check`: a scenario ready to simulate.
+    """:func:`gmt_mpc.config.load`, then :func:`check` (the logs' memory left to the run, which knows how it
+    keeps them): a scenario ready to simulate.
 
     Parameters
     ----------
     source, overrides, **changes
         As :func:`gmt_mpc.config.load`.
     """
-    return check(config.load(source, overrides, **changes))
+    return check(config.load(source, overrides, **changes), logs=None)
