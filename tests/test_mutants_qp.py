@@ -477,3 +477,44 @@ def test_contradictory_hard_bounds_give_a_failed_record(method):
     res = ExactSolver(_hand_qp([0.0], [[1.0], [-1.0]], [-1.0, -1.0], hard=(0, 1)), method).solve(np.ones(1))
     assert res.status == QPStatus.FAILED
     np.testing.assert_array_equal(res.u, [1.0])
+
+
+def test_validation_refuses_a_negative_multiplier_that_cancels_the_gradient():
+    # min 1/2 u^2 + u  s.t.  u <= 0: the optimum is u = -1 inside; "u = 0 with lambda = -1" is stationary
+    # (0 + 1 - 1 = 0), feasible and complementary, and wrong: the dual residual 1 / (1 + 1) rejects it
+    data = QPData(np.eye(1), np.ones(1), np.eye(1), np.zeros(1), ())
+    res = g.qp.QPResult(u=np.zeros(1), status=QPStatus.OPTIMAL, slack=0.0, active=(0,),
+                        multipliers=np.array([-1.0]), solver="test")
+    out = validate(res, data)
+    assert out.validated is False and out.kkt_residual == pytest.approx(0.5, rel=1e-12)
+
+
+def test_validation_of_an_unusable_u_fills_in_nothing():
+    data = QPData(np.eye(2), np.ones(2), np.eye(2), np.zeros(2), ())
+    for u in (np.array([0.0, np.nan]), np.zeros(3)):  # a NaN; the wrong length (finite)
+        res = g.qp.QPResult(u=u, status=QPStatus.OPTIMAL, slack=0.0, active=(), multipliers=None, solver="test")
+        out = validate(res, data)
+        assert out.validated is False and out.max_violation is None and out.kkt_residual is None
+
+
+@pytest.mark.parametrize(("over", "ok"), [(0.9, True), (1.2, False)])
+def test_validation_of_rows_below_unit_size_is_relative_to_1_plus_max_b(over, ok):
+    # min 1/2 u^2 - 2 u  s.t.  u <= 1/2: u = 1/2, lambda = 3/2; u moved up by over * 1e-6 (1 + 1/2), lambda
+    # with it (stationary): within the tolerance 1e-6 (1 + max|b|) = 1.5e-6 when over < 1
+    data = QPData(np.eye(1), np.array([-2.0]), np.eye(1), np.array([0.5]), ())
+    u = 0.5 + over * 1.5e-6
+    res = g.qp.QPResult(u=np.array([u]), status=QPStatus.OPTIMAL, slack=0.0, active=(0,),
+                        multipliers=np.array([2.0 - u]), solver="test")
+    assert validate(res, data).validated is ok
+
+
+def test_solve_u_counts_each_answer_of_the_previous_set_once():
+    # min 1/2 u^2 - c u  s.t.  u <= 1, x = (c, 1): after a solve at c = 2 (u <= 1 active), c = 3 and 4 are
+    # answered by the same set
+    qp = ParametricQP(H=np.eye(1), A=np.eye(1), F_q=np.array([[-1.0, 0.0]]), B_q=np.array([[0.0, 1.0]]))
+    solver = ExactSolver(qp)
+    solver.solve(np.array([2.0, 1.0]))
+    hits = solver.hits
+    for c in (3.0, 4.0):
+        np.testing.assert_allclose(solver.solve_u(np.array([c, 1.0])), [1.0], rtol=1e-12)
+    assert solver.hits == hits + 2
