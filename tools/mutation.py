@@ -128,8 +128,8 @@ def mutmut_config(module: Module, only: tuple[str, ...] = ()) -> dict:
         "forkserver_warmup": "collect",
         # a mutant whose tests take (their clean time + 2 s) x 16 of CPU, or x 8 of wall time (the fork server's
         # limit), is killed as a timeout. mutmut's default allows x 30 (most of a run on a few hanging mutants);
-        # x 3 of wall time (round four) stopped survivors at nice 19 on the loaded machine: of the 4 timeouts
-        # among 50 survivors retried with every test in round five, 2 were survivors (_cuts 4 and 46)
+        # x 3 of wall time (round four) stopped survivors at nice 19 on the loaded machine: of qp's 28 timeouts
+        # under it, run again under x 8 in round five, 10 survived
         "timeout_multiplier": 8.0,
         "timeout_constant": 2.0,
     }
