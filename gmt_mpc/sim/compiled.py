@@ -90,7 +90,7 @@ def _enumeration(loop: ConstrainedMPC) -> ca.Function:
     only when the largest worst check is negative (a region's boundary, or no region holding): when it is
     >= 0 its region holds by either rule, and it is the one taken. ``e_a`` is then clipped into its hard
     bounds, as the solver does. ``ok`` is 0 when the QP needs the soft phase (no region holds, or a row
-    with no input in it is broken), when ``e_a`` is not finite, or when the QP has more than
+    with no input in it is broken), when ``p`` or ``e_a`` is not finite, or when the QP has more than
     :data:`MAX_REGIONS` regions.
     """
     law = loop.exact.explicit(MAX_REGIONS)
@@ -124,7 +124,7 @@ def _enumeration(loop: ConstrainedMPC) -> ca.Function:
         for var, row in zip(vars_.tolist(), np.atleast_2d(maps), strict=False):
             if var == 0:
                 e_a = op(e_a, ca.mtimes(ca.DM(row[None, :]), p))
-    ok = ca.logic_and(best > -ca.inf, e_a - e_a == 0)
+    ok = ca.logic_and(ca.logic_and(best > -ca.inf, e_a - e_a == 0), ca.mmin(ca.fabs(p) < ca.inf))  # finite p too
     if law.dropped_map.size:
         ok = ca.logic_and(ok, ca.mmax(ca.mtimes(ca.DM(law.dropped_map), p)) <= 0.0)
     return ca.Function("qp_regions", [p], [e_a, ok])
