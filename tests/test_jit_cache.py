@@ -226,3 +226,25 @@ def test_an_interrupted_compile_kills_the_compilers_process_group(cache, tmp_pat
             for pid in map(int, pids.read_text().split()):
                 if _alive(pid):
                     os.kill(pid, 9)
+
+
+@needs_cc
+def test_an_interrupted_cache_write_never_leaves_a_library_without_its_record(cache, monkeypatch):
+    """Stopped between the two moves into the cache: the record is there without its library (compiled again
+    next time), never a library without its record (the order a concurrent reader relies on)."""
+    real, moves = os.replace, []
+
+    def stop_at_the_second(src, dst):
+        moves.append(Path(dst).suffix)
+        if len(moves) == 2:
+            raise KeyboardInterrupt
+        real(src, dst)
+
+    monkeypatch.setattr(jit.os, "replace", stop_at_the_second)
+    with pytest.raises(KeyboardInterrupt):
+        jit.compiled(_tiny(2.0))
+    monkeypatch.setattr(jit.os, "replace", real)
+    libraries = list(cache.glob("*.so"))
+    assert moves == [".json", ".so"] and libraries == []
+    (fn,), path, secs = jit.compiled(_tiny(2.0))
+    assert secs > 0 and _as_recorded(path) and _value(fn) == [2.0, 4.0]
