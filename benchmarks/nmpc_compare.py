@@ -3,11 +3,14 @@
     python benchmarks/nmpc_compare.py [--grid short|full|none] [--seeds 1] [--ratios 0.6,1,1.3] [--workers 2]
                                       [--out runs/nmpc-compare]
                                       [--set nmpc.solver="sqpmethod:qpoases"] [--ideal runs/x/rows.csv]
+                                      [--resume]
     python benchmarks/nmpc_compare.py --from-rows runs/rt/rows.csv --ideal runs/ideal/rows.csv --out runs/both
 
 Writes ``rows.csv``, ``table.md`` and ``compare.png`` into ``--out`` and prints the table (gmt_mpc.nmpc.compare).
 ``--ideal``: the rows of a run without a deadline (``--set nmpc.deadline_fraction=1000``), whose NMPC the
-figure draws beside; ``--from-rows``: reuse a run's rows instead of running.
+figure draws beside; ``--from-rows``: reuse a run's rows instead of running. ``--resume``: finish a stopped
+run: the rows already in ``--out``'s rows.csv (same runs, same ``--set`` options, else a one-line error,
+exit 2) are kept and only the missing runs are run (gmt_mpc.nmpc.compare.resume).
 """
 
 from __future__ import annotations
@@ -35,6 +38,8 @@ def main() -> int:
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     ap.add_argument("--ideal", type=Path, help="rows.csv of a run without a deadline, drawn beside")
     ap.add_argument("--from-rows", type=Path, help="rows.csv of an earlier run: table and figure only")
+    ap.add_argument("--resume", action="store_true",
+                    help="keep the finished rows of --out's rows.csv (same runs and --set options) and run the rest")
     args = ap.parse_args()
     if args.seeds < 1 or args.workers < 1:
         ap.error(f"--seeds ({args.seeds}) and --workers ({args.workers}) must be >= 1")
@@ -49,6 +54,13 @@ def main() -> int:
             ap.error(f"--ratios ({args.ratios!r}) must be comma-separated numbers")
         job_list = compare.jobs(list(bundled()), grid, range(args.seeds), args.set, ratios)
         rows = []
+        if args.resume and (args.out / "rows.csv").exists():
+            try:
+                rows, job_list = compare.resume(job_list, compare.read_rows(args.out / "rows.csv"))
+            except ValueError as exc:
+                print(f"nmpc_compare.py: error: --resume: {exc}", file=sys.stderr)
+                return 2
+            print(f"--resume: {len(rows)} runs kept, {len(job_list)} to run", file=sys.stderr)
         for row in tqdm(compare.run(job_list, args.workers), total=len(job_list), desc="runs", file=sys.stderr,
                         disable=None):
             rows.append(row)  # rows.csv holds every finished run, so a stopped run keeps them

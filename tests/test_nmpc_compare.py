@@ -1,5 +1,11 @@
 """The comparison's table over seeds (gmt_mpc.nmpc.compare.seeds_table): k/n, Wilson intervals, same runs."""
 
+import importlib.util
+import sys
+from pathlib import Path
+
+import pandas as pd
+import pytest
 from scipy.stats import binomtest
 
 from gmt_mpc.nmpc import compare
@@ -26,3 +32,82 @@ def test_counts_kept_runs_on_the_runs_both_sets_hold_with_wilson_intervals():
     assert all_row.split("|")[2].strip("* ").endswith("; 0.967")  # proposed: (1 + 1 + 0.9) / 3
     assert "3 runs (seeds 0, 1)" in text
     assert "| diverged | 0 | 0 | 0 | 1 |" in text
+
+
+def full_row(label, retention=1.0):
+    """A finished run's row as compare.run_one writes it (the numbers are placeholders for the table)."""
+    r = {**label, "error": None, "diverged_at_s": None, "diverged_vehicle": None, "budget_us": 1e5, "solver": "x"}
+    for name in compare.THREE:
+        r.update({f"{name}.{k}": 0 for k in compare.FIELDS})
+        r.update({f"{name}.fov_retention": retention, f"{name}.footprint_margin_min": 0.5,
+                  f"{name}.nlp_median_us": 1.0, f"{name}.nlp_p99_us": 2.0, f"{name}.nlp_max_us": 3.0})
+    return r
+
+
+SETTINGS = ["nmpc.max_iter=200"]
+
+
+def test_resume_keeps_finished_rows_and_leaves_the_missing_and_errored_runs():
+    job_list = compare.jobs(["paper-nominal", "terrain"], True, range(2), SETTINGS, [1.0])
+    labels = [j[0] for j in job_list]
+    old = [full_row(labels[0]), {**labels[1], "error": "RuntimeError: x"}, full_row(labels[3])]
+    old[2]["seed"] = float(old[2]["seed"])  # as a CSV gives it back
+    kept, todo = compare.resume(job_list, old)
+    assert kept == [old[0], old[2]]
+    assert [j[0] for j in todo] == [labels[1], labels[2], *labels[4:]]
+    assert len(todo) == len(job_list) - 2
+
+
+def test_resume_refuses_other_settings_and_other_runs():
+    job_list = compare.jobs(["paper-nominal"], None, range(1), SETTINGS)
+    other = compare.jobs(["paper-nominal"], None, range(1), ["nmpc.max_iter=100"])
+    with pytest.raises(ValueError, match=r"max_iter=100.*same --set"):
+        compare.resume(job_list, [full_row(other[0][0])])
+    with pytest.raises(ValueError, match=r"'terrain'.*same --grid"):
+        compare.resume(job_list, [full_row({**job_list[0][0], "case": "terrain"})])
+    without = full_row(job_list[0][0])
+    del without["settings"]  # a row written before the settings column
+    with pytest.raises(ValueError, match=r"settings of 'paper-nominal' seed None in rows\.csv = None"):
+        compare.resume(job_list, [without])
+
+
+def _script():
+    spec = importlib.util.spec_from_file_location("nmpc_compare_script",
+                                                  Path(__file__).parents[1] / "benchmarks" / "nmpc_compare.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_script_resumes_running_only_the_missing_runs(tmp_path, monkeypatch, capsys):
+    ran = []
+
+    def fake_run_one(label, source, overrides):
+        ran.append((label["case"], label["seed"]))
+        return full_row(label, retention=0.5)
+
+    monkeypatch.setattr(compare, "run_one", fake_run_one)
+    script = _script()
+    monkeypatch.setattr(script, "bundled", lambda: ["paper-nominal", "terrain"])
+    args = ["nmpc_compare.py", "--grid", "short", "--ratios", "1", "--seeds", "2", "--workers", "1",
+            "--out", str(tmp_path), "--resume", *(f"--set={s}" for s in SETTINGS)]
+    job_list = compare.jobs(["paper-nominal", "terrain"], True, range(2), SETTINGS, [1.0])
+    old = [full_row(job_list[0][0]), full_row(job_list[2][0])]  # two finished runs of a stopped comparison
+    pd.DataFrame(old).to_csv(tmp_path / "rows.csv", index=False)
+    monkeypatch.setattr(sys, "argv", args)
+    assert script.main() == 0
+    expected = [(j[0]["case"], j[0]["seed"]) for k, j in enumerate(job_list) if k not in (0, 2)]
+    assert ran == expected
+    rows = compare.read_rows(tmp_path / "rows.csv")
+    assert len(rows) == len(job_list)
+    by_key = {compare._run_key(r): r["nmpc-fov.fov_retention"] for r in rows}
+    assert by_key[compare._run_key(job_list[0][0])] == 1.0  # kept, not rerun
+    assert by_key[compare._run_key(job_list[1][0])] == 0.5  # run now
+    # the same --out with another setting: a one-line error, exit 2, nothing run, the rows untouched
+    ran.clear()
+    monkeypatch.setattr(sys, "argv", [*args[:-1], "--set=nmpc.max_iter=100"])
+    capsys.readouterr()
+    assert script.main() == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "nmpc.max_iter=100" in err and "--resume" in err
+    assert ran == [] and len(compare.read_rows(tmp_path / "rows.csv")) == len(job_list)

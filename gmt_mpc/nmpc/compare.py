@@ -8,6 +8,7 @@ guidance period). ``benchmarks/nmpc_compare.py`` runs it and writes the table an
 
 from __future__ import annotations
 
+import json
 import warnings
 from collections.abc import Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
@@ -64,14 +65,49 @@ def jobs(scenarios: Sequence[str], stress_short: bool | None, seeds: Sequence[in
     seed."""
     from ..bench import stress
 
-    out = [({"set": "scenario", "case": name, "seed": None}, name, tuple(overrides)) for name in scenarios]
+    settings = json.dumps(list(overrides))
+    out = [({"set": "scenario", "case": name, "seed": None, "settings": settings}, name, tuple(overrides))
+           for name in scenarios]
     if stress_short is not None:
         for case in stress.cases(short=stress_short, ratios=stress.RATIOS if ratios is None else ratios):
             for seed in seeds:
                 out.append(({"set": "stress", "case": case.label, "factor": case.factor, "level": case.level,
-                             "ratio": case.ratio, "seed": seed}, stress.BASE,
+                             "ratio": case.ratio, "seed": seed, "settings": settings}, stress.BASE,
                             (*case.overrides, f"seed={seed}", *overrides)))
     return out
+
+
+def _run_key(label: dict[str, Any]) -> tuple[str, str, int | None]:
+    """A run's identity: (set, case, seed); a seed read back from a CSV as 1.0 is 1."""
+    seed = label.get("seed")
+    return str(label["set"]), str(label["case"]), None if seed is None else int(seed)
+
+
+def resume(job_list: Sequence[tuple[dict[str, Any], str, tuple[str, ...]]], old: Sequence[dict[str, Any]]
+           ) -> tuple[list[dict[str, Any]], list[tuple[dict[str, Any], str, tuple[str, ...]]]]:
+    """Resume a stopped comparison: the rows of ``old`` (an earlier ``rows.csv``) that finished without an
+    error are kept, and only the jobs of ``job_list`` that they do not hold are left to run (an errored row is
+    run again). Returns ``(kept rows, jobs to run)``.
+
+    Raises
+    ------
+    ValueError
+        When a kept row was run with other settings (its ``settings``, the ``--set`` overrides, differs from
+        the jobs'), has no ``settings`` column, or is not one of ``job_list``'s runs (another grid, seed or
+        ratio): old and new rows are never mixed silently.
+    """
+    wanted = {_run_key(label): label["settings"] for label, _, _ in job_list}
+    kept = [r for r in old if not r.get("error")]
+    for r in kept:
+        key = _run_key(r)
+        if key not in wanted:
+            raise ValueError(f"rows.csv holds run {key[1]!r} seed {key[2]} that this job list does not: "
+                             "resume with the same --grid, --seeds and --ratios")
+        if r.get("settings") != wanted[key]:
+            raise ValueError(f"settings of {key[1]!r} seed {key[2]} in rows.csv = {r.get('settings')!r}, this run "
+                             f"= {wanted[key]!r}: resume with the same --set options")
+    done = {_run_key(r) for r in kept}
+    return kept, [j for j in job_list if _run_key(j[0]) not in done]
 
 
 def run(job_list: Sequence[tuple[dict[str, Any], str, tuple[str, ...]]], workers: int = 1
