@@ -3,9 +3,10 @@
     pip install -e '.[peer]'
     python benchmarks/nmpc_peer.py [--horizon 2s] [--steps 80] [--tol 1e-8] [--solvers ipopt,sqp-rti:qpoases,...]
 
-A solver name may end in ``+jit`` (the NLP's functions as cached C code, ``nmpc.jit``) and ``+tuned`` (IPOPT
-options :data:`TUNED`); do-mpc runs twice, with its defaults and with the same :data:`TUNED` options
-(``do-mpc+tuned``), so that a ratio is not an option do-mpc could have had too.
+A solver name may end in ``+jit`` (the NLP's functions as cached C code, ``nmpc.jit``), ``+tuned`` (IPOPT
+options :data:`TUNED`), ``+mehrotra`` and ``+mumps0`` (:data:`IPOPT_SUFFIXES`); do-mpc runs twice, with its
+defaults and with the same :data:`TUNED` options (``do-mpc+tuned``), so that a ratio is not an option do-mpc
+could have had too.
 
 The OCP (gmt_mpc/nmpc/ocp.py) is written a second time as a do-mpc model: a discrete-time model with
 states ``r, v, i`` (relative position, velocity, error integrals) as decision variables (do-mpc's multiple
@@ -127,10 +128,18 @@ def dompc_controller(ocp: FovOCP, sc: object, tol: float, ipopt: dict | None = N
 TUNED = {"nlp_scaling_method": "none", "mu_strategy": "adaptive"}
 
 
+#: IPOPT option sets by suffix (``ipopt+mehrotra``, ...): :data:`TUNED`; Mehrotra's predictor-corrector, which
+#: IPOPT recommends for LPs and convex QPs (it sets ``mu_oracle = "probing"``, the adaptive barrier update and an
+#: affine corrector itself, and switches the line search off); MUMPS without its scaling and permutation.
+IPOPT_SUFFIXES = {"tuned": TUNED, "mehrotra": {"mehrotra_algorithm": "yes"},
+                  "mumps0": {"mumps_scaling": 0, "mumps_permuting_scaling": 0}}
+
+
 def variant(name: str) -> dict:
     """The settings of a solver name with the benchmark's suffixes: ``+jit`` (cached C code of the NLP's
-    functions, ``nmpc.jit``), ``+tuned`` (:data:`TUNED`, IPOPT only)."""
-    return {"ipopt": dict(TUNED)} if "+tuned" in name else {}
+    functions, ``nmpc.jit``) and those of :data:`IPOPT_SUFFIXES` (IPOPT only), merged in order."""
+    opts = {k: v for suffix in name.split("+")[1:] for k, v in IPOPT_SUFFIXES.get(suffix, {}).items()}
+    return {"ipopt": opts} if opts else {}
 
 
 def target_accel(t: float) -> np.ndarray:
@@ -145,9 +154,14 @@ def main() -> None:
     ap.add_argument("--horizon", default="2s")
     ap.add_argument("--steps", type=int, default=80)
     ap.add_argument("--tol", type=float, default=1e-8)
-    ap.add_argument("--solvers", default="ipopt+jit,ipopt+jit+tuned,sqpmethod:qpoases,sqpmethod:piqp,"
+    ap.add_argument("--solvers", default="ipopt+jit,ipopt+jit+tuned,ipopt+jit+tuned+mumps0,sqpmethod:qpoases,"
+                                         "sqpmethod:piqp,"
                                          "sqp-rti:qpoases,sqp-rti:daqp,sqp-rti:osqp,sqp-rti:piqp")
     ap.add_argument("--no-peer", action="store_true", help="skip do-mpc")
+    ap.add_argument("--peers", default="do-mpc,do-mpc+tuned,do-mpc+tuned+mumps0",
+                    help="do-mpc runs, with the IPOPT options of their suffixes (IPOPT_SUFFIXES)")
+    ap.add_argument("--tight-tol", type=float, default=1e-10,
+                    help="tolerance of the accuracy reference u* (IPOPT, unscaled; not timed)")
     args = ap.parse_args()
     print("load before:", subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip())
     with warnings.catch_warnings():
@@ -158,8 +172,11 @@ def main() -> None:
     names = ["ipopt", *(n for n in args.solvers.split(",") if n != "ipopt")]
     ours = {name: NMPCSolver(ocp, name.split("+")[0], variant(name), math.inf, 200, args.tol, jit="+jit" in name,
                              fallback=()) for name in names}
-    peers = {} if args.no_peer else {"do-mpc": dompc_controller(ocp, sc, args.tol),
-                                     "do-mpc+tuned": dompc_controller(ocp, sc, args.tol, TUNED)}
+    # the accuracy reference u*: IPOPT on the unscaled problem, far tighter than --tol, no acceptable-level stop
+    tight = NMPCSolver(ocp, "ipopt", {"ipopt": {"nlp_scaling_method": "none", "acceptable_tol": args.tight_tol}},
+                       math.inf, 500, args.tight_tol, fallback=())
+    peers = {} if args.no_peer else {name: dompc_controller(ocp, sc, args.tol, variant(name).get("ipopt"))
+                                     for name in args.peers.split(",")}
     h_pref = 0.9
     state = np.array([0.6, -0.4, 1.3, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])  # r, v, i
     rows = [*ours, *peers]
@@ -168,6 +185,8 @@ def main() -> None:
     fails = dict.fromkeys(rows, 0)
     to_ref: dict[str, list[float]] = {name: [] for name in rows}
     to_peer: dict[str, list[float]] = {name: [] for name in rows}
+    to_tight: dict[str, list[float]] = {name: [] for name in rows}
+    tight_fails = 0
     active = thrust = 0
     for k in range(args.steps):
         a_mt = target_accel(k * ocp.Ts)
@@ -175,6 +194,8 @@ def main() -> None:
         p = np.concatenate([state, a_mt, [psi, h_pref]])
         moves = {name: s.step(p) for name, s in ours.items()}
         ref = moves["ipopt"]
+        star = tight.step(p)
+        tight_fails += star.outcome != Outcome.OK
         u_peer, peer_ok = None, False
         for pname, peer in peers.items():
             peer.current = np.array([*a_mt, psi, h_pref])  # type: ignore[attr-defined]
@@ -188,6 +209,8 @@ def main() -> None:
             u = inputs_of(w_peer)
             if ok and ref.outcome == Outcome.OK:
                 to_ref[pname].append(float(np.max(np.abs(u - ref.u))))
+            if ok and star.outcome == Outcome.OK:
+                to_tight[pname].append(float(np.max(np.abs(u - star.u))))
             if pname == "do-mpc":
                 u_peer, peer_ok = u, ok
             elif ok and peer_ok:
@@ -198,6 +221,8 @@ def main() -> None:
             fails[name] += m.outcome != Outcome.OK
             if m.outcome == Outcome.OK and ref.outcome == Outcome.OK:
                 to_ref[name].append(float(np.max(np.abs(m.u - ref.u))))
+            if m.outcome == Outcome.OK and star.outcome == Outcome.OK:
+                to_tight[name].append(float(np.max(np.abs(m.u - star.u))))
             if peer_ok and m.outcome == Outcome.OK:
                 to_peer[name].append(float(np.max(np.abs(m.u - u_peer))))
         _, margin, e_a = ocp.predict(ours["ipopt"].last_x, p)
@@ -210,12 +235,13 @@ def main() -> None:
         state = np.concatenate([r + Ts * v + Ts**2 / 2 * e_a, v + Ts * e_a,
                                 i + Ts * (r - off) + Ts**2 / 2 * v + Ts**3 / 6 * e_a])
     print(f"horizon {ocp.P} steps ({ocp.P * ocp.Ts:g} s), {args.steps} states, tolerance {args.tol:g}; the footprint "
-          f"constraint binds on {active} of them, the thrust limit on {thrust}")
-    med = {name: float(np.median(times[name])) if times[name] else math.nan for name in ("do-mpc", "do-mpc+tuned")}
+          f"constraint binds on {active} of them, the thrust limit on {thrust}; u* (IPOPT, unscaled, tolerance "
+          f"{args.tight_tol:g}) failed on {tight_fails}")
+    med = {name: float(np.median(times[name])) for name in peers}
     print("| solver | median us | p95 us | p99 us | iterations median / max | failures | "
-          "abs(u - u_ipopt) max / median (states) | abs(u - u_do-mpc) max / median | do-mpc median / this | "
-          "do-mpc+tuned median / this |")
-    print("|---" * 10 + "|")
+          "abs(u - u_ipopt) max / median (states) | abs(u - u_do-mpc) max / median | abs(u - u*) max / median | "
+          + "".join(f"{name} median / this | " for name in peers).rstrip())
+    print("|---" * (9 + len(peers)) + "|")
     for name in rows:
         ts = np.array(times[name])
 
@@ -225,7 +251,8 @@ def main() -> None:
         print(f"| {name} | {np.median(ts):.0f} | {np.percentile(ts, 95):.0f} | {np.percentile(ts, 99):.0f} | "
               f"{np.median(iters[name]):.0f} / {max(iters[name])} | {fails[name]} | "
               f"{worst(to_ref[name]) if name != 'ipopt' else '(reference)'} | {worst(to_peer.get(name, []))} | "
-              f"{med['do-mpc'] / float(np.median(ts)):.1f} | {med['do-mpc+tuned'] / float(np.median(ts)):.1f} |")
+              f"{worst(to_tight[name])} | "
+              + "".join(f"{med[peer] / float(np.median(ts)):.1f} | " for peer in peers).rstrip())
     print("load after:", subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip())
 
 
