@@ -66,7 +66,7 @@ def main() -> int:
             rows.append(row)  # rows.csv holds every finished run, so a stopped run keeps them
             atomic_write(args.out / "rows.csv", lambda tmp: pd.DataFrame(rows).to_csv(tmp, index=False))
     ideal = compare.read_rows(args.ideal) if args.ideal else ()
-    text = compare.markdown(rows) + "\n\n" + compare.seeds_table(rows, ideal)
+    text = compare.markdown(rows, ideal) + "\n\n" + compare.seeds_table(rows, ideal)
     write_text(args.out / "table.md", text + "\n")
     fig = compare.figure(rows, ideal)
     atomic_write(args.out / "compare.png", lambda tmp: fig.savefig(tmp, dpi=110))

@@ -111,3 +111,25 @@ def test_the_script_resumes_running_only_the_missing_runs(tmp_path, monkeypatch,
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and "nmpc.max_iter=100" in err and "--resume" in err
     assert ran == [] and len(compare.read_rows(tmp_path / "rows.csv")) == len(job_list)
+
+
+def test_markdown_has_the_converged_nmpc_as_a_fourth_vehicle_on_the_runs_both_sets_hold():
+    def stress(case, seed, retention, margin):
+        r = full_row({"set": "stress", "case": case, "seed": seed, "factor": "hills", "level": "2 m / 20 m"},
+                     retention)
+        r["nmpc-fov.footprint_margin_min"] = margin
+        return r
+
+    rt = [stress("a", 0, 1.0, 0.3), stress("b", 0, 0.8, -2.0), stress("c", 0, 1.0, 0.1)]  # "c": no converged run
+    conv = [stress("a", 0, 0.9, -0.5), stress("b", 0, 1.0, 0.2)]
+    conv[1]["nmpc-fov.nlp_recovered"] = 7
+    text = compare.markdown(rt, conv)
+    assert "Stress grid, 2 runs (seeds 0)" in text
+    lines = {line.split("|")[1].strip(): line for line in text.splitlines() if line.startswith("| ")}
+    lo, hi = (f"{x:.2f}" for x in binomtest(1, 2).proportion_ci(method="wilson"))
+    conv_line = lines["nmpc-fov converged (no deadline)"].split("|")
+    assert conv_line[2].strip() == f"1/2 [{lo}, {hi}]" and conv_line[3].strip() == "0.9500"
+    assert conv_line[4].strip() == "-0.500" and conv_line[-2].strip() == "0 / 0 / 7 / 0"
+    rt_line = lines["nmpc-fov real-time"].split("|")
+    assert rt_line[2].strip() == f"1/2 [{lo}, {hi}]" and rt_line[4].strip() == "-2.000"
+    assert lines["proposed"].split("|")[2].strip().startswith("1/2")  # full_row: every vehicle like the NMPC

@@ -122,43 +122,74 @@ def run(job_list: Sequence[tuple[dict[str, Any], str, tuple[str, ...]]], workers
         yield from pool.map(run_one, *zip(*job_list, strict=True))
 
 
-def markdown(rows: Sequence[dict[str, Any]]) -> str:
-    """One line per bundled scenario and vehicle; the stress grid as means over its runs, per vehicle."""
+def _series(rows: Sequence[dict[str, Any]], ideal: Sequence[dict[str, Any]]
+            ) -> list[tuple[str, str, dict[tuple[str, str, int | None], dict[str, Any]]]]:
+    """``(label, vehicle, rows by run key)`` of each column: the three vehicles of ``rows`` and, with
+    ``ideal``, the converged NMPC of ``ideal`` before the real-time one."""
+    def by_key(src: Sequence[dict[str, Any]]) -> dict[tuple[str, str, int | None], dict[str, Any]]:
+        return {_run_key(r): r for r in src if not r.get("error")}
+
+    grid = by_key(rows)
+    out = [(name, name, grid) for name in THREE[:2]]
+    if ideal:
+        out.append(("nmpc-fov converged (no deadline)", "nmpc-fov", by_key(ideal)))
+    out.append(("nmpc-fov real-time" if ideal else "nmpc-fov", "nmpc-fov", grid))
+    return out
+
+
+def markdown(rows: Sequence[dict[str, Any]], ideal: Sequence[dict[str, Any]] = ()) -> str:
+    """One line per bundled scenario and vehicle; then the stress grid per vehicle: the runs that kept the
+    target throughout as k/n with the 95 % Wilson interval (:func:`gmt_mpc.intervals.wilson`), the mean FOV
+    retention, the worst least footprint margin, the mean altitude and saturation, the NLP times (mean of the
+    runs' medians and p99s, the largest) against the budget and the fallback chain's counts (sums).
+    ``ideal``: the rows of a run without a deadline, whose NMPC is a fourth vehicle (``converged``); then
+    only the runs both sets hold are counted, in every column."""
+    import numpy as np
+
+    from ..intervals import wilson
 
     def cell(x: Any, fmt: str) -> str:
         return "-" if x is None else format(x, fmt)
 
-    lines = ["| run | vehicle | FOV retention | min footprint margin | mean z - z_0 (m) | saturated | "
-             "NLP median / p99 / max (ms) vs budget | late / failed / recovered / safe input |", "|---" * 8 + "|"]
-    ok = [r for r in rows if not r.get("error")]
-    for r in (r for r in ok if r["set"] == "scenario"):
-        for name in THREE:
+    series = _series(rows, ideal)
+    keys = sorted(set.intersection(*(set(src) for _, _, src in series)), key=str)
+    head = ("| vehicle | FOV retention | min footprint margin | mean z - z_0 (m) | saturated | "
+            "NLP median / p99 / max (ms) vs budget | late / failed / recovered / safe input |")
+    lines = ["| run " + head, "|---" * 8 + "|"]
+    for key in (k for k in keys if k[0] == "scenario"):
+        for label, name, src in series:
+            r = src[key]
             g = {k: r[f"{name}.{k}"] for k in FIELDS}
             nlp = (" / ".join(f"{g[k] / 1e3:.3g}" for k in ("nlp_median_us", "nlp_p99_us", "nlp_max_us"))
                    + f" vs {r['budget_us'] / 1e3:g}" if g["nlp_median_us"] is not None else "-")
             late = " / ".join(str(g[k]) for k in CHAIN) if name == "nmpc-fov" else "-"
-            lines.append(f"| {r['case']} | {name} | {cell(g['fov_retention'], '.4f')} | "
+            lines.append(f"| {key[1]} | {label} | {cell(g['fov_retention'], '.4f')} | "
                          f"{cell(g['footprint_margin_min'], '.3f')} | {cell(g['z_above_z0_mean'], '.2f')} | "
                          f"{cell(100 * g['saturated_fraction'], '.2f')} % | {nlp} | {late} |")
-    grid = [r for r in ok if r["set"] == "stress"]
+    grid = [k for k in keys if k[0] == "stress"]
     if grid:
-        import numpy as np
+        lines += ["", f"Stress grid, {len(grid)} runs (seeds {', '.join(map(str, sorted({k[2] for k in grid})))})", "",
+                  "| vehicle | kept throughout, k/n [95 % Wilson] | mean FOV retention | worst min footprint margin | "
+                  "mean z - z_0 (m) | saturated (mean) | NLP median / p99 (mean) / max (ms) vs budget | "
+                  "late / failed / recovered / safe input |", "|---" * 8 + "|"]
+        for label, name, src in series:
+            sel = [src[k] for k in grid]
 
-        for name in THREE:
-            def mean(key: str, name: str = name) -> float:
-                vals = [r[f"{name}.{key}"] for r in grid if r[f"{name}.{key}"] is not None]
+            def mean(key: str, sel: list[dict[str, Any]] = sel, name: str = name) -> float:
+                vals = [r[f"{name}.{key}"] for r in sel if r[f"{name}.{key}"] is not None]
                 return float(np.mean(vals)) if vals else float("nan")
 
-            kept = sum(r[f"{name}.fov_retention"] == 1.0 for r in grid)
-            worst = min(r[f"{name}.footprint_margin_min"] for r in grid)
-            late = " / ".join(str(sum(r[f"{name}.{k}"] for r in grid)) for k in CHAIN) if name == "nmpc-fov" else "-"
+            k = sum(_kept(r, name) for r in sel)
+            lo, hi = wilson(k, len(sel))
+            worst = min(r[f"{name}.footprint_margin_min"] for r in sel)
+            late = " / ".join(str(sum(r[f"{name}.{c}"] for r in sel)) for c in CHAIN) if name == "nmpc-fov" else "-"
             nlp = (f"{mean('nlp_median_us') / 1e3:.3g} / {mean('nlp_p99_us') / 1e3:.3g} / "
-                   f"{max(r[f'{name}.nlp_max_us'] for r in grid) / 1e3:.3g} vs {grid[0]['budget_us'] / 1e3:g}"
+                   f"{max(r[f'{name}.nlp_max_us'] for r in sel) / 1e3:.3g} vs {sel[0]['budget_us'] / 1e3:g}"
                    if name == "nmpc-fov" else "-")
-            lines.append(f"| stress grid ({len(grid)} runs; {kept} kept the target throughout) | {name} | "
-                         f"{mean('fov_retention'):.4f} (mean) | {worst:.3f} (worst) | {mean('z_above_z0_mean'):.2f} |"
-                         f" {100 * mean('saturated_fraction'):.2f} % (mean) | {nlp} | {late} |")
-    failed = [r for r in rows if r.get("error")]
+            lines.append(f"| {label} | {k}/{len(sel)} [{lo:.2f}, {hi:.2f}] | {mean('fov_retention'):.4f} | "
+                         f"{worst:.3f} | {mean('z_above_z0_mean'):.2f} | {100 * mean('saturated_fraction'):.2f} % | "
+                         f"{nlp} | {late} |")
+    failed = [r for src in (rows, ideal) for r in src if r.get("error")]
     if failed:
         lines.append(f"\n{len(failed)} runs failed: " + "; ".join(f"{r['case']}: {r['error']}" for r in failed))
     return "\n".join(lines)
