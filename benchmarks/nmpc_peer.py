@@ -18,15 +18,18 @@ do-mpc soft nonlinear constraints (a slack per stage and row, linear penalty ``p
 ``rho``), also on the next state; the tilt and thrust limits as hard nonlinear constraints, ``w_z >= f_min``
 as a bound. Ours shares one slack between the two sides of each axis and adds ``1e-4 s^2 / 2``:
 the two agree whenever the footprint has room (``h tan(fov/2) > margin``), as on every state here. do-mpc
-solves with IPOPT (MUMPS) at the same tolerance as ours.
+solves with IPOPT (MUMPS), given the same ``--tol`` as ours. The same number is not the same test: IPOPT
+bounds its scaled, multiplier-normalised optimality error, ``sqpmethod`` the unscaled primal and dual
+infeasibility (docs/nmpc.md, round five); so each answer is also compared with ``u*``, the first input of
+IPOPT on the unscaled problem at ``--tight-tol`` (not timed): that distance is the common measure.
 
 The states are a closed loop of the prediction model itself, driven by the reference (IPOPT, fully
 converged: ``max_iter`` 200); every solver, and do-mpc, is asked at the same states, each warm-started from
 its own previous answer: the vehicle starts low and off-centre under a target that accelerates in bursts, so
 that the camera constraint and the thrust limit bind for part of the run. Printed, per solver: solve time
 per step (median, p95, p99), iterations (median, max), failures, the first-input difference (max and median
-over the states) from the reference and from do-mpc where both succeeded, the same-run ratio of do-mpc's
-median to this solver's; and the load (``uptime``) before and after.
+over the states) from the reference, from do-mpc and from ``u*`` where both succeeded, the same-run ratio of
+each do-mpc run's median to this solver's; and the load (``uptime``) before and after.
 """
 
 from __future__ import annotations
