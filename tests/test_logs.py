@@ -1,5 +1,7 @@
 """Logs kept at a lower rate and streamed to disk in chunks: the same numbers as the full-rate run."""
 
+import json
+
 import numpy as np
 import pytest
 
@@ -7,7 +9,7 @@ from gmt_mpc import cli, config
 from gmt_mpc.errors import GmtMpcError
 from gmt_mpc.metrics import summarise
 from gmt_mpc.sim import compiled
-from gmt_mpc.sim.loop import simulate
+from gmt_mpc.sim.loop import log_stride, simulate
 from gmt_mpc.sim.record import GUIDANCE_COLUMNS, ChunkedNpy, RunLogs
 
 QP_US = GUIDANCE_COLUMNS.index("qp_us")  # a wall time: it differs from run to run
@@ -95,11 +97,30 @@ def test_log_rate_must_divide_the_control_rate():
         simulate(sc, progress=False, log_rate_hz=30.0)
 
 
+@pytest.mark.parametrize("rate", [1e-17, 0.2])
+def test_log_rate_must_keep_a_row_after_the_first(rate, capsys):
+    """duration 3 s: the slowest rate is 1/3 Hz (a row at 0 and at 3 s); slower ones are refused, not an
+    overflow (1e-17 Hz is 100 Hz divided by a whole number in floating point)."""
+    assert cli.main(["run", "--set", "duration_s=3", "--log-rate", str(rate), "--stream", "--no-plots",
+                     "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == (f"gmt-mpc: error: --log-rate ({rate}) must be at least 1 / duration_s (0.333333 Hz): a slower "
+                   "rate keeps no row after the first")
+    assert log_stride(config.load("paper-nominal", ["duration_s=3"]), 1 / 3) == 300
+
+
 def test_cli_log_rate_and_stream(tmp_path, capsys):
     out = tmp_path / "run"
     assert cli.main(["run", "--set", "duration_s=3", "--log-rate", "20", "--stream", "--no-plots", "--quiet",
                      "--out", str(out)]) == 0
     assert np.load(out / "timeseries.npz")["proposed.control"].shape[0] == 60
     assert np.load(out / "control.proposed.npy").shape[0] == 300
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["control_log_hz"] == 20.0  # what the control-rate figures are over, said in the summary
+    assert summary["notes"][-1] == ("the control-rate figures are over every 5th control step (20 Hz, --log-rate), "
+                                    "not every step; the full-rate series is in control.<vehicle>.npy")
+    assert cli.main(["run", "--set", "duration_s=3", "--no-plots", "--quiet", "--out", str(tmp_path / "f")]) == 0
+    full = json.loads((tmp_path / "f" / "summary.json").read_text())
+    assert full["control_log_hz"] == 100.0 and not any("control-rate figures" in n for n in full["notes"])
     assert cli.main(["run", "--set", "duration_s=3", "--log-rate", "4", "--quiet", "--out", str(tmp_path / "b")]) == 2
     assert capsys.readouterr().err.strip().splitlines()[-1].startswith("gmt-mpc: error: --log-rate (4.0) must be")
