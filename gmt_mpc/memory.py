@@ -76,7 +76,7 @@ def estimate(scenario: Scenario, logs: Logs | None = FULL) -> dict[str, tuple[fl
     if logs is not None:
         kept_c, kept_g = n_c / logs.stride, 0.0 if logs.streamed else n_g
         size = 2.0 * 8.0 * (kept_c * (nv * CONTROL_FLOATS + EXOGENOUS_FLOATS) + kept_g * nv * GUIDANCE_FLOATS)
-        how = "" if logs.stride == 1 else f", every {logs.stride}th kept,"
+        how = "" if logs.stride == 1 else f", 1 in {logs.stride} kept,"
         out["duration_s"] = (size, f"the logs of {n_c:.3g} control steps at rates.control_hz ({rates.control_hz:g})"
                                    f"{how}")
     n = rates.steps_per_guidance

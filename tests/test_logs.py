@@ -117,7 +117,7 @@ def test_cli_log_rate_and_stream(tmp_path, capsys):
     assert np.load(out / "control.proposed.npy").shape[0] == 300
     summary = json.loads((out / "summary.json").read_text())
     assert summary["control_log_hz"] == 20.0  # what the control-rate figures are over, said in the summary
-    assert summary["notes"][-1] == ("the control-rate figures are over every 5th control step (20 Hz, --log-rate), "
+    assert summary["notes"][-1] == ("the control-rate figures are over 1 in 5 control steps (20 Hz, --log-rate), "
                                     "not every step; the full-rate series is in control.<vehicle>.npy")
     assert cli.main(["run", "--set", "duration_s=3", "--no-plots", "--quiet", "--out", str(tmp_path / "f")]) == 0
     full = json.loads((tmp_path / "f" / "summary.json").read_text())

@@ -108,7 +108,7 @@ def simulate(scenario: Scenario | str | Path, progress: bool | None = None, engi
     x0 = np.array([*scenario.initial.xi, *scenario.initial.eta], dtype=float)
     result = SimResult(scenario, exo, {}, 0, 0.0, engine=name, log_stride=logs.stride)
     if logs.stride > 1:
-        result.notes.append(f"the control-rate figures are over every {logs.stride}th control step "
+        result.notes.append(f"the control-rate figures are over 1 in {logs.stride} control steps "
                             f"({scenario.rates.control_hz / logs.stride:g} Hz, --log-rate), not every step"
                             + ("; the full-rate series is in control.<vehicle>.npy" if stream is not None else ""))
     qp_calls: list[list[np.ndarray]] = [[] for _ in names]
