@@ -267,3 +267,23 @@ def test_jit_gives_the_same_answer_and_is_compiled_once(tmp_path, monkeypatch):
     nsolver.NMPCSolver(problem, "ipopt", {}, math.inf, 50, 1e-10, jit=True)  # the same problem again
     assert sorted((tmp_path / "nmpc").glob("*.so")) == libs and libs[0].stat().st_mtime_ns == stamp
     assert not list((tmp_path / "nmpc").glob("*.c"))
+
+
+def test_the_footprint_margin_covers_the_worst_error_at_any_yaw():
+    """Errors in a world-axes box (Table 3: Delta_x 0.2 m, Delta_y 0.3 m), seen in the camera's yawed axes:
+    the lateral margin is at least the worst |cos psi| Delta_x + |sin psi| Delta_y over psi (by brute force,
+    every corner of the box rotated), plus Delta_z tan(fov/2) (hand values)."""
+    from gmt_mpc.guidance import ErrorBounds
+    from gmt_mpc.nmpc.ocp import footprint_margins
+
+    bounds = ErrorBounds((0.10, 0.15, 0.10), (0.10, 0.15, 0.10))
+    mx, my = footprint_margins(bounds, (0.5, 0.25), extra=0.01)
+    worst = 0.0
+    for psi in np.linspace(0.0, 2 * np.pi, 3601):
+        c, s = np.cos(psi), np.sin(psi)
+        for dx in (-0.2, 0.2):
+            for dy in (-0.3, 0.3):
+                worst = max(worst, abs(c * dx + s * dy), abs(-s * dx + c * dy))
+    assert worst == pytest.approx(np.hypot(0.2, 0.3), abs=1e-6)
+    assert mx >= worst + 0.2 * 0.5 + 0.01 - 1e-12 and my >= worst + 0.2 * 0.25 + 0.01 - 1e-12
+    assert mx == pytest.approx(np.hypot(0.2, 0.3) + 0.1 + 0.01) and my == pytest.approx(np.hypot(0.2, 0.3) + 0.06)

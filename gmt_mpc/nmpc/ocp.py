@@ -128,9 +128,13 @@ def footprint_margins(bounds: ErrorBounds, tan_half: tuple[float, float], extra:
     The measured lateral offset is off by at most ``Delta_x = d_x^uav + d_x^mt`` (likewise y) and the
     measured height by at most ``Delta_z = d_z^uav + d_z^mt``, so ``|x_b| + Delta_x <= (h - Delta_z) tan``
     keeps the true target inside: ``margin_x = Delta_x + Delta_z tan(fov_x / 2)`` (+ ``extra``). The
-    camera yaws with the body: with the yaw, x and y mix, so both use ``Delta_xy = max(Delta_x, Delta_y)``.
+    camera yaws with the body, and the errors are a box in world axes: in the camera's axes at yaw psi the
+    worst lateral error is ``|cos psi| Delta_x + |sin psi| Delta_y``, at most ``hypot(Delta_x, Delta_y)``,
+    which both rows use (``max(Delta_x, Delta_y)``, used before round five's review, fell short by up to
+    0.06 m at 30-60 degrees with Table 3's bounds).
     """
-    d_xy, d_z = bounds.delta_xy, bounds.delta_z
+    d_xy = math.hypot(bounds.uav[0] + bounds.mt[0], bounds.uav[1] + bounds.mt[1])
+    d_z = bounds.delta_z
     return d_xy + d_z * tan_half[0] + extra, d_xy + d_z * tan_half[1] + extra
 
 
