@@ -71,6 +71,19 @@ def test_resume_refuses_other_settings_and_other_runs():
         compare.resume(job_list, [without])
 
 
+def test_resume_refuses_the_short_grids_rows_under_the_full_grid():
+    """The two grids share case labels (a reviewer's finding: 60 s rows were kept as 150 s runs)."""
+    short = compare.jobs([], True, range(1), SETTINGS, [1.0])
+    full = compare.jobs([], False, range(1), SETTINGS, [1.0])
+    shared = {compare._run_key(j[0]) for j in short} & {compare._run_key(j[0]) for j in full}
+    assert shared  # the same (set, case, seed) in both
+    label = next(j[0] for j in short if compare._run_key(j[0]) in shared)
+    with pytest.raises(ValueError, match=r"in this job list = .*same --grid, --seeds and --ratios$"):
+        compare.resume(full, [full_row(label)])
+    kept, _ = compare.resume(short, [full_row(label)])  # under its own grid it is kept
+    assert kept == [full_row(label)]
+
+
 def _script():
     spec = importlib.util.spec_from_file_location("nmpc_compare_script",
                                                   Path(__file__).parents[1] / "benchmarks" / "nmpc_compare.py")

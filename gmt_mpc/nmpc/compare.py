@@ -74,6 +74,8 @@ def jobs(scenarios: Sequence[str], stress_short: bool | None, seeds: Sequence[in
                 out.append(({"set": "stress", "case": case.label, "factor": case.factor, "level": case.level,
                              "ratio": case.ratio, "seed": seed, "settings": settings}, stress.BASE,
                             (*case.overrides, f"seed={seed}", *overrides)))
+    for label, source, run_overrides in out:  # the whole run, so that resume never keeps another grid's
+        label["job"] = json.dumps([source, *run_overrides])
     return out
 
 
@@ -94,9 +96,11 @@ def resume(job_list: Sequence[tuple[dict[str, Any], str, tuple[str, ...]]], old:
     ValueError
         When a kept row was run with other settings (its ``settings``, the ``--set`` overrides, differs from
         the jobs'), has no ``settings`` column, or is not one of ``job_list``'s runs (another grid, seed or
-        ratio): old and new rows are never mixed silently.
+        ratio; its ``job``, the run's whole scenario and overrides, must be the job's: the short and full
+        grids share labels but not durations): old and new rows are never mixed silently.
     """
     wanted = {_run_key(label): label["settings"] for label, _, _ in job_list}
+    jobs_of = {_run_key(label): label["job"] for label, _, _ in job_list}
     kept = [r for r in old if not r.get("error")]
     for r in kept:
         key = _run_key(r)
@@ -106,6 +110,9 @@ def resume(job_list: Sequence[tuple[dict[str, Any], str, tuple[str, ...]]], old:
         if r.get("settings") != wanted[key]:
             raise ValueError(f"settings of {key[1]!r} seed {key[2]} in rows.csv = {r.get('settings')!r}, this run "
                              f"= {wanted[key]!r}: resume with the same --set options")
+        if r.get("job") != jobs_of[key]:
+            raise ValueError(f"run {key[1]!r} seed {key[2]} in rows.csv = {r.get('job')!r}, in this job list = "
+                             f"{jobs_of[key]!r}: resume with the same --grid, --seeds and --ratios")
     done = {_run_key(r) for r in kept}
     return kept, [j for j in job_list if _run_key(j[0]) not in done]
 
