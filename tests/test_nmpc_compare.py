@@ -84,6 +84,26 @@ def test_resume_refuses_the_short_grids_rows_under_the_full_grid():
     assert kept == [full_row(label)]
 
 
+@pytest.mark.parametrize(("damage", "message"), [
+    (lambda r: r.pop("set"), r"^rows\.csv has no set column"),
+    (lambda r: r.update(seed="x"), r"seed 'x', not a whole number$"),
+    (lambda r: r.update({"nmpc-fov.fov_retention": None}), r"nmpc-fov\.fov_retention = None, not a number"),
+    (lambda r: r.update({"proposed.fov_retention": "abc"}), r"proposed\.fov_retention = 'abc', not a number"),
+])
+def test_resume_refuses_a_cut_or_edited_row_in_one_line(damage, message):
+    job_list = compare.jobs([], True, range(1), SETTINGS, [1.0])
+    bad = full_row(job_list[0][0])
+    damage(bad)
+    with pytest.raises(ValueError, match=message):
+        compare.resume(job_list, [full_row(job_list[1][0]), bad])
+
+
+def test_resume_refuses_a_duplicated_row():
+    job_list = compare.jobs([], True, range(1), SETTINGS, [1.0])
+    with pytest.raises(ValueError, match=r"twice: remove one$"):
+        compare.resume(job_list, [full_row(job_list[0][0]), full_row(job_list[0][0])])
+
+
 def _script():
     spec = importlib.util.spec_from_file_location("nmpc_compare_script",
                                                   Path(__file__).parents[1] / "benchmarks" / "nmpc_compare.py")

@@ -85,6 +85,17 @@ def _run_key(label: dict[str, Any]) -> tuple[str, str, int | None]:
     return str(label["set"]), str(label["case"]), None if seed is None else int(seed)
 
 
+def _stored_key(r: dict[str, Any], i: int) -> tuple[str, str, int | None]:
+    """:func:`_run_key` of a row read back from a rows.csv, or a ValueError naming what is wrong with it."""
+    missing = [c for c in ("set", "case", "seed") if c not in r]
+    if missing:
+        raise ValueError(f"rows.csv has no {', '.join(missing)} column: it is not a rows.csv of nmpc_compare.py")
+    try:
+        return _run_key(r)
+    except (TypeError, ValueError):
+        raise ValueError(f"rows.csv's finished row {i + 1} has seed {r.get('seed')!r}, not a whole number") from None
+
+
 def resume(job_list: Sequence[tuple[dict[str, Any], str, tuple[str, ...]]], old: Sequence[dict[str, Any]]
            ) -> tuple[list[dict[str, Any]], list[tuple[dict[str, Any], str, tuple[str, ...]]]]:
     """Resume a stopped comparison: the rows of ``old`` (an earlier ``rows.csv``) that finished without an
@@ -102,8 +113,17 @@ def resume(job_list: Sequence[tuple[dict[str, Any], str, tuple[str, ...]]], old:
     wanted = {_run_key(label): label["settings"] for label, _, _ in job_list}
     jobs_of = {_run_key(label): label["job"] for label, _, _ in job_list}
     kept = [r for r in old if not r.get("error")]
-    for r in kept:
-        key = _run_key(r)
+    seen: set[tuple[str, str, int | None]] = set()
+    for i, r in enumerate(kept):
+        key = _stored_key(r, i)
+        if key in seen:
+            raise ValueError(f"rows.csv holds run {key[1]!r} seed {key[2]} twice: remove one")
+        seen.add(key)
+        for name in THREE:
+            value = r.get(f"{name}.fov_retention")
+            if not isinstance(value, int | float) or value != value:
+                raise ValueError(f"rows.csv's row of {key[1]!r} seed {key[2]} has {name}.fov_retention = {value!r}, "
+                                 "not a number (a cut or edited row): remove it, and it runs again")
         if key not in wanted:
             raise ValueError(f"rows.csv holds run {key[1]!r} seed {key[2]} that this job list does not: "
                              "resume with the same --grid, --seeds and --ratios")
