@@ -110,8 +110,7 @@ def resume(job_list: Sequence[tuple[dict[str, Any], str, tuple[str, ...]]], old:
         ratio; its ``job``, the run's whole scenario and overrides, must be the job's: the short and full
         grids share labels but not durations): old and new rows are never mixed silently.
     """
-    wanted = {_run_key(label): label["settings"] for label, _, _ in job_list}
-    jobs_of = {_run_key(label): label["job"] for label, _, _ in job_list}
+    wanted = {_run_key(label): label for label, _, _ in job_list}
     kept = [r for r in old if not r.get("error")]
     seen: set[tuple[str, str, int | None]] = set()
     for i, r in enumerate(kept):
@@ -127,14 +126,13 @@ def resume(job_list: Sequence[tuple[dict[str, Any], str, tuple[str, ...]]], old:
         if key not in wanted:
             raise ValueError(f"rows.csv holds run {key[1]!r} seed {key[2]} that this job list does not: "
                              "resume with the same --grid, --seeds and --ratios")
-        if r.get("settings") != wanted[key]:
+        if r.get("settings") != wanted[key]["settings"]:
             raise ValueError(f"settings of {key[1]!r} seed {key[2]} in rows.csv = {r.get('settings')!r}, this run "
-                             f"= {wanted[key]!r}: resume with the same --set options")
-        if r.get("job") != jobs_of[key]:
+                             f"= {wanted[key]['settings']!r}: resume with the same --set options")
+        if r.get("job") != wanted[key]["job"]:
             raise ValueError(f"run {key[1]!r} seed {key[2]} in rows.csv = {r.get('job')!r}, in this job list = "
-                             f"{jobs_of[key]!r}: resume with the same --grid, --seeds and --ratios")
-    done = {_run_key(r) for r in kept}
-    return kept, [j for j in job_list if _run_key(j[0]) not in done]
+                             f"{wanted[key]['job']!r}: resume with the same --grid, --seeds and --ratios")
+    return kept, [j for j in job_list if _run_key(j[0]) not in seen]
 
 
 def run(job_list: Sequence[tuple[dict[str, Any], str, tuple[str, ...]]], workers: int = 1
