@@ -4,9 +4,11 @@ phase and the clip into the hard bounds when only some inputs have bounds (a par
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from gmt_mpc.errors import ParameterError
 from gmt_mpc.qp import ExactSolver
 from gmt_mpc.qp.problem import ParametricQP
 
@@ -28,8 +30,8 @@ def test_the_soft_phase_with_a_bound_on_one_input_only():
 @given(st.integers(0, 2**32 - 1))
 def test_answers_meet_a_partial_box_exactly(seed):
     """Hard bounds on some inputs only (u1 <= ub, u3 >= lb; u2 free) and a general soft row: every optimal
-    answer is inside the bounds exactly (not to rounding), and is the optimum (the nnls method's, which
-    clips the same way, to 1e-9; scipy-free: both are exact methods with their own active sets)."""
+    answer is inside the bounds exactly (not to rounding), and is the nnls method's (a second method, its
+    own active set) to 1e-9."""
     rng = np.random.default_rng(seed)
     m = rng.normal(size=(3, 3))
     H = m @ m.T + 0.5 * np.eye(3)
@@ -44,3 +46,66 @@ def test_answers_meet_a_partial_box_exactly(seed):
         ub, lb = 0.3 * x[0], -0.2 * x[0]
         assert a.u[0] <= ub and a.u[2] >= lb  # exactly
         np.testing.assert_allclose(a.u, b.u, atol=1e-9 * (1.0 + np.abs(b.u).max()))
+
+
+def test_an_unknown_method_is_named_in_the_error():
+    qp = ParametricQP(H=np.eye(1), A=np.array([[1.0]]), F_q=np.array([[1.0]]), B_q=np.array([[1.0]]))
+    with pytest.raises(ParameterError, match=r"^method \('simplex'\) must be 'regions' or 'nnls'$"):
+        ExactSolver(qp, "simplex")
+
+
+@pytest.mark.parametrize(("H", "ok"), [
+    # ExactSolver's own check (a ParametricQP takes any H): H = H' to 1e-12 relative and 1e-12 max(1, max|H|)
+    ([[2.0, 1.0 + 1e-13], [1.0, 2.0]], True), ([[2.0, 1.0 + 1e-8], [1.0, 2.0]], False),
+    ([[0.5, 0.9e-12], [0.0, 0.5]], True), ([[0.5, 1.7e-12], [0.0, 0.5]], False),
+    ([[1e6, 0.5e-6], [0.0, 1e6]], True), ([[1e6, 1e-5], [0.0, 1e6]], False),
+])
+def test_the_solvers_symmetry_check_at_its_tolerances(H, ok):
+    """|H - H'| <= 1e-12 max(1, max|H|) + 1e-12 |H'| entry by entry (numpy's allclose), on both sides: at
+    max|H| = 0.5 the absolute part is 1e-12 (not 2e-12), at 1e6 it is 1e-6; the relative part 1e-12."""
+    qp = ParametricQP(H=np.array(H), A=np.array([[1.0, 0.0]]), F_q=np.array([[1.0], [0.0]]), B_q=np.array([[1.0]]))
+    if ok:
+        assert ExactSolver(qp).solve(np.array([1.0])).status == "optimal"
+    else:
+        with pytest.raises(ParameterError, match=r"^H must be symmetric \(eq\. 49's Hessian G'QG \+ R\)$"):
+            ExactSolver(qp)
+
+
+@pytest.mark.parametrize("method", ["regions", "nnls"])
+def test_the_record_names_the_dropped_rows_and_scales_its_slack_with_the_parameter(method):
+    """A row with no input (0 u <= x) is dropped and named in every record. The QP is linear in its
+    parameter, so at x = 1e-3 (scaled inside the robust path) every figure is 1e-3 times that at x = 1:
+    min 1/2 u^2 - 2 x u s.t. u <= x gives u = x (multiplier x); at x < 0 the dropped row breaks by -x
+    (softened, slack -x) and u = 2 x. The hand soft QP at x = 1e-3 and 1e3 likewise (u = (x, 2x), slack 2x)."""
+    qp = ParametricQP(H=np.eye(1), A=np.array([[1.0], [0.0]]), F_q=np.array([[-2.0]]), B_q=np.array([[1.0], [1.0]]))
+    for x in (1.0, 1e-3):
+        ok, broken = ExactSolver(qp, method).solve(np.array([x])), ExactSolver(qp, method).solve(np.array([-x]))
+        assert ok.dropped == broken.dropped == (1,)
+        assert ok.status == "optimal" and ok.slack == 0.0
+        np.testing.assert_allclose([ok.u[0], ok.multipliers[0]], [x, x], rtol=1e-12)
+        assert broken.status == "softened"
+        np.testing.assert_allclose([broken.u[0], broken.slack], [-2.0 * x, x], rtol=1e-12)
+    soft = ParametricQP(H=np.eye(2), A=np.array([[1.0, 0.0], [-1.0, -1.0], [0.0, 1.0]]), F_q=np.zeros((2, 1)),
+                        B_q=np.array([[1.0], [-5.0], [2.0]]), hard=(0,))
+    for x in (1e-3, 1e3):
+        r = ExactSolver(soft, method).solve(np.array([x]))
+        assert r.status == "softened" and r.dropped == ()
+        np.testing.assert_allclose(r.u, [x, 2.0 * x], rtol=1e-9)
+        assert abs(r.slack - 2.0 * x) <= 1e-9 * x
+
+
+def test_the_counters_over_a_hand_sequence():
+    """min 1/2 u^2 - x1 u s.t. -1 <= u <= x2 (x2 = 1): three regions (free, upper, lower), no shift map.
+    The first call finds the free region (the solver starts from the empty set), then the previous set
+    answers again (a hit) or a walk to a neighbour does; lower -> upper is one walk of two steps. By hand:
+    hits 1, 2, 2, 3, 3, 3, 3 and walks 0, 0, 1, 1, 2, 3, 4, never the robust path."""
+    qp = ParametricQP(H=np.eye(1), A=np.array([[1.0], [-1.0]]), F_q=np.array([[-1.0, 0.0]]),
+                      B_q=np.array([[0.0, 1.0], [0.0, 1.0]]))
+    solver = ExactSolver(qp)
+    seen = []
+    for x1, u in ((0.5, 0.5), (0.6, 0.6), (2.0, 1.0), (3.0, 1.0), (0.2, 0.2), (-2.0, -1.0), (2.0, 1.0)):
+        r = solver.solve(np.array([x1, 1.0]))
+        assert r.status == "optimal" and r.u[0] == pytest.approx(u, abs=1e-15)
+        seen.append((solver.hits, solver.walks))
+    assert seen == [(1, 0), (2, 0), (2, 1), (3, 1), (3, 2), (3, 3), (3, 4)]
+    assert (solver.shifts, solver.recalls, solver.robust) == (0, 0, 0)

@@ -88,8 +88,12 @@ MODULES = {
                      ("tests/test_config.py", "tests/test_config_boundaries.py", "tests/test_overrides.py")),
     # the simulator in two work folders (a file added to a folder later would get no test statistics: mutmut
     # collects them once per folder): the guidance and attitude periods and the logs, then the loops and engines
-    "sim": Module(tuple(f"gmt_mpc/sim/{f}.py" for f in ("vehicle", "inner", "camera", "record")), _SIM_TESTS),
-    "sim-loop": Module(tuple(f"gmt_mpc/sim/{f}.py" for f in ("loop", "compiled", "exogenous", "jit")), _SIM_TESTS),
+    "sim": Module(tuple(f"gmt_mpc/sim/{f}.py" for f in ("vehicle", "inner", "camera", "record")),
+                  (*_SIM_TESTS, "tests/test_streamed_logs.py", "tests/test_csv_stream.py", "tests/test_engines.py")),
+    "sim-loop": Module(tuple(f"gmt_mpc/sim/{f}.py" for f in ("loop", "compiled", "exogenous", "jit")),
+                       (*_SIM_TESTS, *(f"tests/test_{f}.py" for f in (
+                           "streamed_logs", "csv_stream", "engines", "compiled_alone", "compiled_regions",
+                           "compiled_threads", "exogenous_blocks", "exogenous_shared", "jit_cache")))),
     "mpc": Module(("gmt_mpc/mpc.py",),
                   ("tests/test_mpc.py", "tests/test_mpc_contracts.py", "tests/test_mutants_mpc.py", *_QP_TESTS)),
     # the solver and its checks; the adapters of the external backends are "qp-backends"
