@@ -109,3 +109,24 @@ def test_the_counters_over_a_hand_sequence():
         seen.append((solver.hits, solver.walks))
     assert seen == [(1, 0), (2, 0), (2, 1), (3, 1), (3, 2), (3, 3), (3, 4)]
     assert (solver.shifts, solver.recalls, solver.robust) == (0, 0, 0)
+
+
+def test_the_region_cache_is_emptied_past_its_limit(monkeypatch):
+    """The cache of built regions holds at most CACHE_BYTES of maps (then it starts again): with the limit
+    set to three regions' bytes, walking through a QP's many regions never keeps more than four, and the
+    answers stay the nnls method's."""
+    from gmt_mpc.qp import exact
+
+    rng = np.random.default_rng(5)
+    A = np.vstack([np.eye(2), -np.eye(2), rng.normal(size=(4, 2))])
+    qp = ParametricQP(H=np.array([[2.0, 0.5], [0.5, 1.0]]), A=A, F_q=rng.normal(size=(2, 2)),
+                      B_q=np.c_[np.zeros(8), np.ones(8)])
+    solver, nnls = ExactSolver(qp), ExactSolver(qp, "nnls")
+    one = solver._region(()).maps.nbytes
+    monkeypatch.setattr(exact, "CACHE_BYTES", 3 * one)
+    sizes = []
+    for x1 in rng.normal(scale=3.0, size=60):
+        x = np.array([x1, 1.0])
+        np.testing.assert_allclose(solver.solve(x).u, nnls.solve(x).u, atol=1e-9)
+        sizes.append(len(solver._regions))
+    assert max(sizes) <= 4 and len(set(sizes)) > 1
