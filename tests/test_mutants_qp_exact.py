@@ -130,3 +130,53 @@ def test_the_region_cache_is_emptied_past_its_limit(monkeypatch):
         np.testing.assert_allclose(solver.solve(x).u, nnls.solve(x).u, atol=1e-9)
         sizes.append(len(solver._regions))
     assert max(sizes) <= 4 and len(set(sizes)) > 1
+
+
+# -- ParametricQP's checks (qp/problem.py): each error exactly, each tolerance on both sides ------------------
+
+def _qp(**kw):
+    args = {"H": np.eye(2), "A": np.array([[1.0, 0.0], [0.0, 1.0]]), "F_q": np.ones((2, 1)), "B_q": np.ones((2, 1))}
+    return ParametricQP(**{**args, **kw})
+
+
+@pytest.mark.parametrize(("kw", "message"), [
+    ({"H": [["a", "b"], ["c", "d"]]}, r"^H must be an array of real numbers$"),
+    ({"H": np.ones(2)}, r"^H and A must be matrices \(got 1 and 2 dimensions\)$"),
+    ({"A": np.ones(2)}, r"^H and A must be matrices \(got 2 and 1 dimensions\)$"),
+    ({"H": np.ones((2, 3)), "A": np.ones((2, 3))},
+     r"^H has shape \(2, 3\), must be \(2, 2\) for H \(2, 3\), A \(2, 3\), F_q \(2, 1\)$"),
+    ({"F_q": np.ones(2)}, r"^F_q has shape \(2,\), must be "),
+    ({"hard": (2,)}, r"^hard \(\(2,\)\) must hold row indices in 0\.\.1$"),
+    ({"shift": (0,)}, r"^shift must give one row in -1\.\.1 for each of the 2 rows$"),
+])
+def test_bad_qp_data_are_each_named_exactly(kw, message):
+    with pytest.raises(ParameterError, match=message):
+        _qp(**kw)
+
+
+def test_a_qp_without_rows_is_the_unconstrained_one():
+    """m = 0 (A of shape (0, n)): nothing to drop or bound; the answer is -H^-1 f by hand."""
+    qp = ParametricQP(H=np.diag([2.0, 4.0]), A=np.zeros((0, 2)), F_q=np.array([[-2.0], [4.0]]), B_q=np.zeros((0, 1)))
+    assert qp.dropped == () and qp.bounds == ()
+    np.testing.assert_allclose(ExactSolver(qp).solve(np.array([1.0])).u, [1.0, -1.0], rtol=1e-15)
+
+
+@pytest.mark.parametrize(("big", "small", "dropped"), [
+    # a row is "no input" when its largest entry is <= 1e-12 max(1, max|A|), on both sides, at max|A| = 1 and 1e6
+    (1.0, 0.5e-12, True), (1.0, 1.5e-12, False), (1e6, 0.5e-6, True), (1e6, 2e-6, False),
+])
+def test_the_zero_row_tolerance_is_relative_to_the_largest_entry(big, small, dropped):
+    qp = _qp(A=np.array([[big, 0.0], [small, 0.0]]))
+    assert qp.dropped == ((1,) if dropped else ())
+
+
+def test_integer_data_are_float_arrays_and_answer_as_floats_everywhere():
+    """Lists of ints become float64 arrays (the compiled kernels and DAQP take float64): the hand QP of
+    test_mutants_qp.py, min u1^2 + u2^2 - 2 u1 - 5 u2 s.t. u1 + u2 <= 1, u = (-1/4, 5/4), by the exact
+    solver and DAQP."""
+    from gmt_mpc.qp.registry import available, make_backend
+
+    qp = ParametricQP(H=[[2, 0], [0, 2]], A=[[1, 1]], F_q=[[-2], [-5]], B_q=[[1]])
+    assert {qp.H.dtype, qp.A.dtype, qp.F_q.dtype, qp.B_q.dtype} == {np.dtype(float)}
+    for name in ["exact", *(["daqp"] if "daqp" in available() else [])]:
+        np.testing.assert_allclose(make_backend(name, qp).solve(np.array([1.0])).u, [-0.25, 1.25], rtol=1e-9)
