@@ -217,3 +217,17 @@ def test_after_a_full_step_the_point_is_stationary_whatever_the_rounding():
     np.testing.assert_array_equal(u, np.linalg.solve(H, -f))  # the one step, from u = 0
     again = np.linalg.solve(H, -(H @ u + f))
     assert np.max(np.abs(again)) > 100.0 * TOL * (1.0 + np.max(np.abs(u)))  # what the step test would see
+
+
+def test_a_row_at_a_small_angle_to_a_short_step_blocks():
+    """The blocking test is relative to |a_i| |p| (the cosine of the angle, against TOL): a short step
+    p = (1e-3, 0) meets the row 1e-4 u1 + u2 <= 5e-8 at a cosine of 1e-4, which is far above TOL, so the row
+    stops it; the optimum lies on the row (its multiplier, by hand, (1e-7 - 5e-8) / |a|^2), and the answer
+    meets it to rounding, not only to TOL."""
+    a = np.array([1e-4, 1.0])
+    u, lam, ok = primal_active_set(np.eye(2), np.array([-1e-3, 0.0]), a[None, :], np.array([5e-8]), np.zeros(2))
+    assert ok
+    assert a @ u <= 5e-8 + 1e-20
+    t = (1e-7 - 5e-8) / (a @ a)
+    np.testing.assert_allclose(u, np.array([1e-3, 0.0]) - t * a, rtol=1e-9, atol=1e-20)
+    np.testing.assert_allclose(lam, [t], rtol=1e-9)
