@@ -76,7 +76,7 @@ def test_the_record_names_the_dropped_rows_and_scales_its_slack_with_the_paramet
     """A row with no input (0 u <= x) is dropped and named in every record. The QP is linear in its
     parameter, so at x = 1e-3 (scaled inside the robust path) every figure is 1e-3 times that at x = 1:
     min 1/2 u^2 - 2 x u s.t. u <= x gives u = x (multiplier x); at x < 0 the dropped row breaks by -x
-    (softened, slack -x) and u = 2 x. The hand soft QP at x = 1e-3 and 1e3 likewise (u = (x, 2x), slack 2x)."""
+    (softened, slack -x) and u = 2 x. The hand soft QP at x = 1e-12, 1e-3 and 1e3 likewise (u = (x, 2x), slack 2x)."""
     qp = ParametricQP(H=np.eye(1), A=np.array([[1.0], [0.0]]), F_q=np.array([[-2.0]]), B_q=np.array([[1.0], [1.0]]))
     for x in (1.0, 1e-3):
         ok, broken = ExactSolver(qp, method).solve(np.array([x])), ExactSolver(qp, method).solve(np.array([-x]))
@@ -87,7 +87,7 @@ def test_the_record_names_the_dropped_rows_and_scales_its_slack_with_the_paramet
         np.testing.assert_allclose([broken.u[0], broken.slack], [-2.0 * x, x], rtol=1e-12)
     soft = ParametricQP(H=np.eye(2), A=np.array([[1.0, 0.0], [-1.0, -1.0], [0.0, 1.0]]), F_q=np.zeros((2, 1)),
                         B_q=np.array([[1.0], [-5.0], [2.0]]), hard=(0,))
-    for x in (1e-3, 1e3):
+    for x in (1e-12, 1e-3, 1e3):  # at 1e-12 every row is far below TOL: unscaled, all would seem to hold
         r = ExactSolver(soft, method).solve(np.array([x]))
         assert r.status == "softened" and r.dropped == ()
         np.testing.assert_allclose(r.u, [x, 2.0 * x], rtol=1e-9)
