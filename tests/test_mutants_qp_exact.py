@@ -24,6 +24,8 @@ def test_the_soft_phase_with_a_bound_on_one_input_only():
         assert r.status == "softened"
         np.testing.assert_allclose(r.u, [1.0, 2.0], atol=1e-9)
         assert r.u[0] <= 1.0 and abs(r.slack - 2.0) <= 1e-9
+        # the hard row's multiplier from the last cutting-plane QP, the soft rows' 0 (documented)
+        assert np.all(np.isfinite(r.multipliers)) and r.multipliers[0] >= 0.0 and r.multipliers[1:].tolist() == [0, 0]
 
 
 @settings(max_examples=40, deadline=None)
