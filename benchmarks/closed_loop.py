@@ -27,17 +27,25 @@ from gmt_mpc.sim import compiled, jit  # noqa: E402
 from gmt_mpc.sim.loop import simulate  # noqa: E402
 
 
-def _walls(sc: config.Scenario, engine: str, repeat: int) -> tuple[np.ndarray, np.ndarray]:
+def _walls(sc: config.Scenario, engine: str, repeat: int, threads: tuple[str | None, ...] = (None,)
+           ) -> list[tuple[np.ndarray, np.ndarray]]:
     """Wall time of ``repeat`` whole simulate() calls, each with its own seed (as a sweep's runs), and of their
-    loops alone."""
-    total, loop = [], []
+    loops alone; per entry of ``threads`` (``$GMT_MPC_THREADS``, None: unset), alternated seed by seed."""
+    total: list[list[float]] = [[] for _ in threads]
+    loop: list[list[float]] = [[] for _ in threads]
     for seed in range(1, repeat + 1):
         run = replace(sc, seed=sc.seed + seed)
-        t0 = time.perf_counter()
-        res = simulate(run, progress=False, engine=engine)
-        total.append(time.perf_counter() - t0)
-        loop.append(res.sim_wall_s)
-    return np.array(total), np.array(loop)
+        for i, n in enumerate(threads):
+            if n is None:
+                os.environ.pop("GMT_MPC_THREADS", None)
+            else:
+                os.environ["GMT_MPC_THREADS"] = n
+            t0 = time.perf_counter()
+            res = simulate(run, progress=False, engine=engine)
+            total[i].append(time.perf_counter() - t0)
+            loop[i].append(res.sim_wall_s)
+    os.environ.pop("GMT_MPC_THREADS", None)
+    return [(np.array(t), np.array(lp)) for t, lp in zip(total, loop, strict=True)]
 
 
 def main() -> None:
@@ -54,16 +62,20 @@ def main() -> None:
     first = time.perf_counter() - t0
     simulate(sc, progress=False, engine="python")  # warm-up (imports, first allocations)
     simulate(sc, progress=False, engine="compiled")
-    fast, fast_loop = _walls(sc, "compiled", args.repeat)
-    slow, slow_loop = _walls(sc, "python", args.python_repeat)
+    (fast, fast_loop), (one, one_loop) = _walls(sc, "compiled", args.repeat, (None, "1"))
+    (slow, slow_loop), = _walls(sc, "python", args.python_repeat)
     d, nveh = sc.duration_s, len(sc.vehicles)
-    print(f"{sc.name}: {d:.0f} s simulated, {nveh} vehicles; compiled x{args.repeat}, python x{args.python_repeat}")
-    for name, tot, lp in (("compiled", fast, fast_loop), ("python", slow, slow_loop)):
+    print(f"{sc.name}: {d:.0f} s simulated, {nveh} vehicles; compiled x{args.repeat} (on up to "
+          f"{min(compiled.threads(), nveh)} threads, and on 1), python x{args.python_repeat}")
+    for name, tot, lp in (("compiled", fast, fast_loop), ("compiled, 1 thread", one, one_loop),
+                          ("python", slow, slow_loop)):
         med = float(np.median(tot))
-        print(f"{name:9s} whole run median {med * 1e3:8.1f} ms (max {tot.max() * 1e3:.1f}), loop alone "
+        print(f"{name:18s} whole run median {med * 1e3:8.1f} ms (max {tot.max() * 1e3:.1f}), loop alone "
               f"{np.median(lp) * 1e3:.1f} ms: real-time factor {d / med:,.0f} ({nveh * d / med:,.0f} vehicle-s/s)")
+    print(f"threads' speed-up, same run: {np.median(one) / np.median(fast):.2f}x")
     ratio = float(np.median(slow) / np.median(fast))
-    print(f"speed-up of compiled over python, same run: {ratio:.1f}x")
+    print(f"speed-up of compiled over python, same run: {ratio:.1f}x "
+          f"(on 1 thread: {np.median(slow) / np.median(one):.1f}x)")
     print("load average (1, 5, 15 min) at the end: {:.2f} {:.2f} {:.2f} on {} cores".format(*os.getloadavg(),
                                                                                       os.cpu_count()))
     if eng.binary is None:

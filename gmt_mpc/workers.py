@@ -29,14 +29,15 @@ from .stops import SIGNALS
 
 #: Seconds between a worker's checks that its parent is still there.
 ORPHAN_POLL_S = 0.5
-#: The thread-count variables of OpenMP and the BLAS libraries, set to 1 in every worker.
-THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+#: The thread-count variables of OpenMP, the BLAS libraries and the compiled engine's vehicles
+#: (:func:`gmt_mpc.sim.compiled.threads`), set to 1 in every worker.
+THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "GMT_MPC_THREADS")
 
 
 def one_thread() -> None:
-    """Cap OpenMP and BLAS at one thread in this process: the libraries loaded already (``threadpoolctl``) and
-    those loaded later (the variables). Workers share the cores; threads inside each would fight over them
-    (the NNLS path lost 30x to it on busy cores)."""
+    """Cap OpenMP, BLAS and the compiled engine at one thread in this process: the libraries loaded already
+    (``threadpoolctl``), those loaded later and the compiled runs (the variables). Workers share the cores;
+    threads inside each would fight over them (the NNLS path lost 30x to it on busy cores)."""
     from threadpoolctl import threadpool_limits
 
     os.environ.update(dict.fromkeys(THREAD_VARIABLES, "1"))

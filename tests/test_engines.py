@@ -78,6 +78,15 @@ def test_engines_agree_where_the_qps_bind_and_python_settles_the_infeasible_ones
     assert summarise(a)["python_qp_steps"] == a.python_qp_steps > 0
 
 
+def test_engines_agree_when_only_the_second_vehicle_needs_python():
+    """The vehicles in the other order: only the second (proposed) has QPs the graph hands to Python, so a
+    chunk must stop at the second vehicle's alert as at the first's (each vehicle has its own period)."""
+    a, b = both("constrained", "duration_s=120", 'vehicles=["fixed-altitude", "proposed"]')
+    s = summarise(a)["vehicles"]
+    assert s["fixed-altitude"]["qp_softened"] == 0 < s["proposed"]["qp_softened"] == a.python_qp_steps
+    assert_same_run(a, b)
+
+
 def test_compiled_engine_reproduces_the_stored_reference_run():
     stored = np.load(reference.PATH)
     sc = config.load("paper-nominal", list(reference.OVERRIDES))
@@ -171,7 +180,7 @@ def test_compiled_binary_cache_is_keyed_by_the_graph(tmp_path, monkeypatch):
     f = ca.external("gmt_period", str(path_b))
     assert float(f([1.0, 2.0])[1]) == 6.0
     # the real graph: its source changes with a parameter of the graph, not with the seed
-    key = [jit.c_source(*compiled.graph(sc)[:2])
+    key = [jit.c_source(*compiled.graph(sc)[0])
            for sc in (config.load("paper-nominal", ["seed=4"]), config.load("paper-nominal", ["seed=5"]),
                       config.load("paper-nominal", ["guidance.epsilon_m=2.5"]))]
     assert key[0] == key[1] != key[2]

@@ -76,7 +76,7 @@ def test_an_interrupted_run_leaves_valid_streamed_files(engine, tmp_path, monkey
     sc = config.load("paper-nominal", ["duration_s=200"])
     full = simulate(sc, progress=False, engine=engine)
     if engine == "compiled":
-        _interrupt_at(monkeypatch, compiled._Call, "__call__", 40)
+        _interrupt_at(monkeypatch, compiled._Call, "__call__", 10)  # a chunk of one vehicle: 10 of 2 x 16
     else:
         from gmt_mpc.sim import loop
 

@@ -201,9 +201,10 @@ def _uncompiled(functions: tuple[ca.Function, ...], key: str,
     return list(functions), None, 0.0
 
 
-def compiled(*functions: ca.Function) -> tuple[list[ca.Function], Path | None, float]:
+def compiled(*functions: ca.Function, extra: str = "") -> tuple[list[ca.Function], Path | None, float]:
     """``functions`` from their compiled library (built now or found in the cache), or themselves when there
-    is no compiler: ``(functions, library or None, seconds spent compiling)``.
+    is no compiler: ``(functions, library or None, seconds spent compiling)``. ``extra`` is C code compiled
+    into the same library, after CasADi's (it may call the functions by name).
 
     Every fallback but ``GMT_MPC_CC=none`` warns (:class:`~gmt_mpc.errors.CompileWarning`, once per process
     and reason): no such compiler, a failed compile, an unusable cache directory, a library that does not load.
@@ -217,7 +218,7 @@ def compiled(*functions: ca.Function) -> tuple[list[ca.Function], Path | None, f
             "no C compiler (cc, gcc or clang) on the path"
         return _uncompiled(functions, what, what)
     try:
-        path, secs = compile_source(c_source(*functions), cc)
+        path, secs = compile_source(c_source(*functions) + extra, cc)
     except SimulationError as exc:
         return _uncompiled(functions, f"compile {cc}", str(exc))
     except OSError as exc:

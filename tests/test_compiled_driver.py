@@ -1,0 +1,108 @@
+"""The compiled library's chunk driver (``<period>_drive``, run with ctypes) and the vehicles' threads.
+
+The driver replaces CasADi's mapaccum in the compiled library: it must give the run the mapaccum gives in
+CasADi's virtual machine, also when it stops at a period that raises the alert (a QP Python solves), and
+the vehicles' chunks on threads must give the run made on one thread, bit for bit.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+import pytest
+
+from gmt_mpc import cli, config
+from gmt_mpc.sim import compiled, jit
+from gmt_mpc.sim.loop import simulate
+from gmt_mpc.sim.record import GUIDANCE_COLUMNS
+
+QP_US = GUIDANCE_COLUMNS.index("qp_us")
+
+
+def _run(sc: config.Scenario, monkeypatch: pytest.MonkeyPatch, cc: bool, threads: int):
+    """``sc`` on the compiled engine, with the library (``cc``) or in CasADi's virtual machine."""
+    if cc:
+        monkeypatch.delenv("GMT_MPC_CC", raising=False)
+    else:
+        monkeypatch.setenv("GMT_MPC_CC", "none")
+    monkeypatch.setenv("GMT_MPC_THREADS", str(threads))
+    monkeypatch.setattr(compiled, "_ENGINES", {})  # built again, compiled or not
+    res = simulate(sc, progress=False, engine="compiled")
+    assert res.compiled_c is cc
+    return res
+
+
+def _same(a, b) -> None:
+    assert (a.steps, a.python_qp_steps, a.diverged_at_s) == (b.steps, b.python_qp_steps, b.diverged_at_s)
+    for v in a.vehicles:
+        assert np.array_equal(a.vehicles[v].control, b.vehicles[v].control, equal_nan=True), v
+        assert np.array_equal(np.delete(a.vehicles[v].guidance, QP_US, 1), np.delete(b.vehicles[v].guidance, QP_US, 1),
+                              equal_nan=True), v
+        assert np.array_equal(a.qp_calls[v], b.qp_calls[v]), v
+
+
+@pytest.mark.parametrize("name, duration", [("paper-nominal", 20.0), ("constrained", 120.0)])
+def test_the_driver_on_threads_gives_the_virtual_machines_run(name, duration, monkeypatch):
+    """``constrained`` has QPs only Python settles: the driver stops at them mid-chunk, and the run goes on
+    from there, as after the virtual machine's whole chunk."""
+    monkeypatch.delenv("GMT_MPC_CC", raising=False)
+    if jit.compiler() is None:
+        pytest.skip("no C compiler")
+    sc = config.load(name, [f"duration_s={duration}"])
+    vm = _run(sc, monkeypatch, cc=False, threads=1)
+    one = _run(sc, monkeypatch, cc=True, threads=1)
+    two = _run(sc, monkeypatch, cc=True, threads=2)
+    _same(one, two)
+    if name == "constrained":
+        assert vm.python_qp_steps > 0  # the driver did stop at an alert
+    assert (vm.steps, vm.python_qp_steps) == (one.steps, one.python_qp_steps)
+    for v in vm.vehicles:  # the C compiler's arithmetic against CasADi's: the same operations
+        np.testing.assert_allclose(one.vehicles[v].control, vm.vehicles[v].control, rtol=1e-12, atol=1e-12)
+
+
+def test_an_interruption_waits_for_the_other_vehicles_chunk():
+    """Ctrl-C in the first vehicle's chunk: the second vehicle's, on another thread, is finished before the
+    interruption goes on (nothing still writes into the logs that are then saved)."""
+    done = threading.Event()
+
+    def first() -> None:
+        raise KeyboardInterrupt
+
+    def second() -> None:
+        time.sleep(0.2)
+        done.set()
+
+    with ThreadPoolExecutor(1) as pool, pytest.raises(KeyboardInterrupt):
+        compiled._together([first, second], pool)  # type: ignore[list-item]
+    assert done.is_set()
+
+
+def test_an_error_on_a_vehicles_thread_is_raised():
+    def fine() -> None:
+        pass
+
+    def broken() -> None:
+        raise RuntimeError("vehicle 1")
+
+    with ThreadPoolExecutor(1) as pool, pytest.raises(RuntimeError, match="vehicle 1"):
+        compiled._together([fine, broken], pool)  # type: ignore[list-item]
+
+
+@pytest.mark.parametrize("value", ["0", "two", "-1", "1.5"])
+def test_a_bad_thread_count_is_a_one_line_error(value, monkeypatch, capsys, tmp_path):
+    monkeypatch.setenv("GMT_MPC_THREADS", value)
+    assert cli.main(["run", "--set", "duration_s=1", "--no-plots", "--quiet", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and f"GMT_MPC_THREADS ({value!r}) must be a whole number >= 1" in err
+
+
+def test_thread_count_default_and_cap(monkeypatch):
+    import os
+
+    monkeypatch.delenv("GMT_MPC_THREADS", raising=False)
+    assert compiled.threads() == len(os.sched_getaffinity(0))
+    monkeypatch.setenv("GMT_MPC_THREADS", "3")
+    assert compiled.threads() == 3
