@@ -10,6 +10,7 @@ from __future__ import annotations
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -106,3 +107,26 @@ def test_thread_count_default_and_cap(monkeypatch):
     assert compiled.threads() == len(os.sched_getaffinity(0))
     monkeypatch.setenv("GMT_MPC_THREADS", "3")
     assert compiled.threads() == 3
+
+
+def test_a_forked_child_gets_threads_of_its_own(monkeypatch):
+    """A process forked after a run (a worker of the user's own pool) must not wait on its parent's threads,
+    which it does not have."""
+    import multiprocessing
+
+    monkeypatch.setenv("GMT_MPC_THREADS", "2")
+    # two vehicles' periods (never called here) and a library: a pool is made only for a library
+    eng = compiled.Engine([None, None], [], compiled.PeriodLayout(1, 1, 1), [], Path("library"), 0.0, 0.0)
+    parent = eng.pool()
+    assert parent is not None and eng.pool() is parent
+
+    def child(q):
+        pool = eng.pool()
+        q.put((pool is not parent, pool.submit(lambda: 41 + 1).result(timeout=10)))
+
+    ctx = multiprocessing.get_context("fork")
+    q = ctx.Queue()
+    p = ctx.Process(target=child, args=(q,))
+    p.start()
+    p.join(30)
+    assert q.get(timeout=5) == (True, 42)

@@ -281,7 +281,7 @@ class Engine:
     #: Held for a whole run: the buffers of :meth:`calls` and the exact solvers of ``guid`` are the engine's,
     #: so runs on several threads of a process (a Dask worker's) take turns.
     lock: threading.Lock = field(default_factory=threading.Lock, repr=False, compare=False)
-    _pool: ThreadPoolExecutor | None = field(default=None, repr=False, compare=False)
+    _pool: tuple[tuple[int, int], ThreadPoolExecutor] | None = field(default=None, repr=False, compare=False)
 
     def calls(self) -> list[tuple[_Call, _Call]]:
         """Each vehicle's single-period and chunk Functions bound to their buffers (once per engine)."""
@@ -294,9 +294,9 @@ class Engine:
         want = min(threads(), len(self.periods))
         if want <= 1 or self.binary is None:  # CasADi's virtual machine holds the GIL: no use for threads
             return None
-        if self._pool is None or self._pool._max_workers != want - 1:
-            self._pool = ThreadPoolExecutor(want - 1, thread_name_prefix="gmt-vehicle")
-        return self._pool
+        if self._pool is None or self._pool[0] != (want, os.getpid()):  # a forked child has no threads
+            self._pool = (want, os.getpid()), ThreadPoolExecutor(want - 1, thread_name_prefix="gmt-vehicle")
+        return self._pool[1]
 
 
 def threads() -> int:
