@@ -157,3 +157,53 @@ def test_a_backend_without_its_own_call_times_its_whole_solve():
     assert answer[-1] == "recorded" and len(seen) == 1
     np.testing.assert_array_equal(seen[0][1], qp.F_q @ x)
     np.testing.assert_array_equal(seen[0][2], qp.B_q[list(qp.kept)] @ x)
+
+
+@pytest.mark.parametrize(("factor", "status"), [(0.9, "optimal"), (1.1, "failed")])
+def test_a_backends_answer_breaking_a_row_beyond_the_validation_tolerance_is_failed(factor, status):
+    """ExternalBackend.solve's rule: "solved" with a kept row above VALIDATION_TOL (1 + |b|) is no solution,
+    on both sides of it, at |b| = 100 (so that the relative part decides). A backend stub answers u."""
+    from gmt_mpc.qp.base import ExternalBackend
+    from gmt_mpc.qp.problem import VALIDATION_TOL, ParametricQP
+
+    over = factor * VALIDATION_TOL * 101.0
+
+    class Stub(ExternalBackend):
+        def _solve(self, x, f, b):
+            return np.array([b[0] + over]), np.zeros(1), True, 1, "stub"
+
+    qp = ParametricQP(H=np.eye(1), A=np.array([[1.0]]), F_q=np.array([[-1.0]]), B_q=np.array([[1.0]]))
+    res = Stub(qp).solve(np.array([100.0]))
+    assert res.status == status and res.slack == pytest.approx(over, rel=1e-9)
+
+
+def test_solve_u_is_the_solves_input():
+    mpc = g.LinearMPC(g.ErrorModel(0.1), P=3, N=2, Q=[500.0, 500.0, 1000.0], R=1.0)
+    layout, values = mpc.bounds(lower=-2.0, u_min=-0.1, u_max=0.1)
+    qp = mpc.qp(layout)
+    x = np.r_[[0.3, -1.0, 0.0], values]
+    for name in [n for n in ("daqp", "qpsolvers:quadprog") if n in available()]:
+        u = make_backend(name, qp).solve_u(x)
+        assert u.dtype == np.float64
+        np.testing.assert_allclose(u, make_backend(name, qp).solve(x).u, rtol=0.0, atol=1e-12)
+
+
+@pytest.mark.skipif("qpsolvers:osqp" not in available(), reason="OSQP through qpsolvers not installed")
+def test_qpsolvers_warm_starts_keep_the_callers_settings_and_start_from_nothing_first():
+    """Warm-started through qpsolvers (OSQP): the caller's tolerances still apply to every call (at 1e-10
+    the answers are the exact solver's to 1e-7; OSQP's default 1e-3 misses that, the premise, checked), and
+    the first call has no previous answer to start from."""
+    mpc = g.LinearMPC(g.ErrorModel(0.1), P=3, N=2, Q=[500.0, 500.0, 1000.0], R=1.0)
+    layout, values = mpc.bounds(lower=-2.0, u_min=-0.1, u_max=0.1)
+    qp = mpc.qp(layout)
+    tight = {"eps_abs": 1e-10, "eps_rel": 1e-10, "polishing": True}
+    warm = make_backend("qpsolvers:osqp", qp, {"warm_start": True, **tight})
+    loose = make_backend("qpsolvers:osqp", qp, {"warm_start": True})
+    exact = make_backend("exact", qp)
+    misses = 0.0
+    for e in ([0.3, -1.0, 0.0], [0.2, -0.5, 0.1], [-0.4, 0.3, 0.0], [0.05, 0.02, -0.3]):
+        x = np.r_[e, values]
+        ref = exact.solve(x).u
+        np.testing.assert_allclose(warm.solve(x).u, ref, atol=1e-7)
+        misses = max(misses, float(np.max(np.abs(loose.solve(x).u - ref))))
+    assert misses > 1e-7
