@@ -27,24 +27,31 @@ from gmt_mpc.sim import compiled, jit  # noqa: E402
 from gmt_mpc.sim.loop import simulate  # noqa: E402
 
 
+def _threads(value: str | None) -> None:
+    """Set ``$GMT_MPC_THREADS`` (None: unset)."""
+    if value is None:
+        os.environ.pop("GMT_MPC_THREADS", None)
+    else:
+        os.environ["GMT_MPC_THREADS"] = value
+
+
 def _walls(sc: config.Scenario, engine: str, repeat: int, threads: tuple[str | None, ...] = (None,)
            ) -> list[tuple[np.ndarray, np.ndarray]]:
     """Wall time of ``repeat`` whole simulate() calls, each with its own seed (as a sweep's runs), and of their
-    loops alone; per entry of ``threads`` (``$GMT_MPC_THREADS``, None: unset), alternated seed by seed."""
+    loops alone; per entry of ``threads`` (``$GMT_MPC_THREADS``, None: as the caller set it), alternated seed
+    by seed."""
+    own = os.environ.get("GMT_MPC_THREADS")
     total: list[list[float]] = [[] for _ in threads]
     loop: list[list[float]] = [[] for _ in threads]
     for seed in range(1, repeat + 1):
         run = replace(sc, seed=sc.seed + seed)
         for i, n in enumerate(threads):
-            if n is None:
-                os.environ.pop("GMT_MPC_THREADS", None)
-            else:
-                os.environ["GMT_MPC_THREADS"] = n
+            _threads(own if n is None else n)
             t0 = time.perf_counter()
             res = simulate(run, progress=False, engine=engine)
             total[i].append(time.perf_counter() - t0)
             loop[i].append(res.sim_wall_s)
-    os.environ.pop("GMT_MPC_THREADS", None)
+    _threads(own)
     return [(np.array(t), np.array(lp)) for t, lp in zip(total, loop, strict=True)]
 
 

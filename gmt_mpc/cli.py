@@ -325,6 +325,10 @@ def _main(argv: Sequence[str] | None) -> int:
 
             sys.stdout.write(table() + "\n" if args.command == "solvers" else dumps())
             return EXIT_OK
+        if args.command in ("run", "sweep"):  # a bad $GMT_MPC_THREADS stops a sweep before its first run
+            from .sim.compiled import threads
+
+            threads()
         if args.command == "sweep":
             return _sweep(args)
         if args.command == "poles":

@@ -15,13 +15,13 @@ is needed) or the QP has too many regions to enumerate, the graph raises a flag;
 loop's QP with the exact solver (:class:`~gmt_mpc.mpc.ConstrainedMPC`) and evaluates the period again with
 that command given (``override``). Those steps are counted (:attr:`SimResult.python_qp_steps`).
 
-**Periods in chunks.** :data:`CHUNK` periods of each vehicle run in one call: in the compiled library a
-driver of our own (:func:`_driver_source`: in place, no copies, it stops at the first period that raised a
-flag), without one CasADi's ``mapaccum``. The run keeps every vehicle's periods before the first flag of any
-(an unresolved QP, or a divergence); that period is then evaluated alone; after a QP solved in Python the
-periods go one by one until :data:`ALONE` in a row needed none (such QPs come in runs, and each would
-otherwise throw a chunk away). With the library, the vehicles' chunks run on threads at once
-(:func:`threads`, ``$GMT_MPC_THREADS``; sweep workers use one): the same run, bit for bit.
+**Periods in chunks.** :data:`CHUNK` periods of each vehicle run in one call: with a compiled library, a
+driver of our own compiled into it (:func:`_driver_source`: in place, no copies, it stops at the first
+period that raised a flag); without one, CasADi's ``mapaccum``. The run keeps every vehicle's periods
+before the first flag of any (an unresolved QP, or a divergence); that period is then evaluated alone;
+after a QP solved in Python the periods go one by one until :data:`ALONE` in a row needed none (such QPs
+come in runs, and each would otherwise throw a chunk away). With the library, the vehicles' chunks run on
+threads at once (:func:`threads`, ``$GMT_MPC_THREADS``; sweep workers use one): the same run, bit for bit.
 
 **Compilation.** :mod:`gmt_mpc.sim.jit`: with a C compiler the graph is generated as C, compiled once and
 cached on disk under a hash of the generated source, so a change to the graph gives a new binary and a
@@ -35,7 +35,7 @@ import ctypes
 import os
 import threading
 import time
-from concurrent.futures import ThreadPoolExecutor, wait
+from concurrent.futures import Future, ThreadPoolExecutor, wait
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -305,7 +305,7 @@ def threads() -> int:
     asked = os.environ.get(THREADS_VARIABLE, "").strip()
     if not asked:
         return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
-    if not asked.isdigit() or int(asked) < 1:
+    if not (asked.isascii() and asked.isdigit()) or int(asked) < 1:
         raise ParameterError(f"{THREADS_VARIABLE} ({asked!r}) must be a whole number >= 1")
     return int(asked)
 
@@ -392,8 +392,9 @@ CASADI_SYMBOL_EXPORT int {name}_drive(const casadi_real** arg, casadi_real** res
 class _Call:
     """A Function bound once to numpy buffers; inputs may be re-pointed.
 
-    Through CasADi's FunctionBuffer, or, for the chunk of a compiled engine, through ``gmt_drive``
-    (:func:`_driver_source`) called with ctypes on the same buffers: the shapes are ``fn``'s either way.
+    Through CasADi's FunctionBuffer, or, for the chunk of a compiled engine, through the library's
+    ``<period>_drive`` (:func:`_driver_source`) called with ctypes on the same buffers: the shapes are
+    ``fn``'s either way.
     """
 
     def __init__(self, fn: ca.Function, binary: Path | None = None) -> None:
@@ -405,10 +406,7 @@ class _Call:
             self._ret = self._buf.ret
         else:
             self._drive_on(binary, fn.name().removesuffix("_chunk"))
-        for i, a in enumerate(self.args):
-            self.point(i, a)
-        for i, a in enumerate(self.res):
-            self.point_res(i, a)
+        self.release()
 
     def _drive_on(self, binary: Path, period: str) -> None:
         lib = ctypes.CDLL(str(binary))
@@ -437,12 +435,19 @@ class _Call:
         self._set_arg, self._set_res, self._eval, self._ret = set_arg, set_res, run, lambda: code[0]
 
     def point(self, i: int, a: np.ndarray) -> None:
-        """Read input ``i`` from ``a`` (C-contiguous, the input's size) from now on."""
-        self._set_arg(i, _memory(a))
+        """Read input ``i`` from ``a`` (C-contiguous, at least the input's size) from now on."""
+        self._set_arg(i, _memory(a, self.args[i].size))
 
     def point_res(self, i: int, a: np.ndarray) -> None:
-        """Write output ``i`` into ``a`` (C-contiguous, the output's size) from now on."""
-        self._set_res(i, _memory(a))
+        """Write output ``i`` into ``a`` (C-contiguous, at least the output's size) from now on."""
+        self._set_res(i, _memory(a, self.res[i].size))
+
+    def release(self) -> None:
+        """Point every input and output back at the call's own arrays (what they pointed at may be freed)."""
+        for i, a in enumerate(self.args):
+            self.point(i, a)
+        for i, a in enumerate(self.res):
+            self.point_res(i, a)
 
     def __call__(self) -> None:
         self._eval()
@@ -450,10 +455,12 @@ class _Call:
             raise SimulationError(f"the compiled period failed to evaluate (CasADi code {self._ret()})")
 
 
-def _memory(a: np.ndarray) -> memoryview:
-    """``a``'s own memory (never a copy: the Function keeps only the pointer)."""
-    if not a.flags["C_CONTIGUOUS"]:
-        raise SimulationError("internal error: a buffer of the compiled period is not C-contiguous")
+def _memory(a: np.ndarray, size: int) -> memoryview:
+    """``a``'s own memory (never a copy: the Function keeps only the pointer), of at least ``size`` numbers
+    (the compiled driver, unlike CasADi's buffers, would write past a shorter one)."""
+    if not a.flags["C_CONTIGUOUS"] or a.dtype != np.float64 or a.size < size:
+        raise SimulationError(f"internal error: a buffer of the compiled period is not C-contiguous float64 of "
+                              f"at least {size} numbers ({a.dtype}, {a.size}, contiguous: {a.flags['C_CONTIGUOUS']})")
     return memoryview(a.reshape(-1))
 
 
@@ -513,7 +520,11 @@ def run(eng: Engine, exo: Any, x0: np.ndarray, logs: RunLogs, qp_calls: list[lis
     :data:`CHUNK` periods of slack. Holds ``eng.lock`` throughout (one run at a time per engine); with a
     compiled library the vehicles' chunks run on threads at once (:func:`threads`)."""
     with eng.lock:
-        _run(eng, exo, x0, logs, qp_calls, outcome, bar)
+        try:
+            _run(eng, exo, x0, logs, qp_calls, outcome, bar)
+        finally:  # the engine outlives the run: it must not keep the run's logs and inputs alive
+            for call in (c for pair in eng.calls() for c in pair):
+                call.release()
 
 
 def _together(calls: list[_Call], pool: ThreadPoolExecutor | None) -> None:
@@ -524,9 +535,11 @@ def _together(calls: list[_Call], pool: ThreadPoolExecutor | None) -> None:
         for call in calls:
             call()
         return
-    futures = [pool.submit(call) for call in calls[1:]]
+    futures: list[Future[None]] = []
     interrupted: BaseException | None = None
     try:
+        for call in calls[1:]:
+            futures.append(pool.submit(call))
         calls[0]()
     except BaseException as exc:  # re-raised below, once the other threads are done
         interrupted = exc

@@ -34,6 +34,7 @@ from ..config import Scenario
 from ..errors import LemmaWarning, ParameterError, SimulationError
 from ..models.quadrotor import PHI, PSI, THETA, X, Y, Z
 from ..mpc import LinearMPC
+from ..stops import deferred_signals
 from . import compiled
 from .exogenous import Exogenous, generate
 from .inner import FILTER_ORDER, ReferencePeriod, initial_state, period_function
@@ -97,6 +98,8 @@ def simulate(scenario: Scenario | str | Path, progress: bool | None = None, engi
     stride = log_stride(scenario, log_rate_hz)
     memory.check(scenario, memory.Logs(stride, stream is not None))  # the logs as this run keeps them
     name = choose_engine(scenario, engine)
+    compiled.threads()  # a bad $GMT_MPC_THREADS is an error for every engine, before anything is built
+    eng = compiled.engine(scenario) if name == "compiled" else None  # before any file: Ctrl-C here loses nothing
     exo = generate(scenario)
     names = list(scenario.vehicles)
     n_c = exo.n_c
@@ -113,8 +116,7 @@ def simulate(scenario: Scenario | str | Path, progress: bool | None = None, engi
                             + ("; the full-rate series is in control.<vehicle>.npy" if stream is not None else ""))
     qp_calls: list[list[np.ndarray]] = [[] for _ in names]
     outcome = compiled.Outcome()
-    if name == "compiled":
-        eng = compiled.engine(scenario)
+    if eng is not None:
         widths = [k.z_loop.qp.B_q.shape[1] for k in eng.guid]
         result.compiled_c = eng.binary is not None
     else:
@@ -124,7 +126,7 @@ def simulate(scenario: Scenario | str | Path, progress: bool | None = None, engi
     bar = _progress_bar(n_g, progress)
     t_start = time.perf_counter()
     try:
-        if name == "compiled":
+        if eng is not None:
             compiled.run(eng, exo, x0, logs, qp_calls, outcome, bar)
         else:
             _run_python(scenario, guid, name, exo, x0, logs, outcome, bar)
@@ -137,7 +139,14 @@ def simulate(scenario: Scenario | str | Path, progress: bool | None = None, engi
         if bar is not None:
             bar.close()
         logs.done(outcome.periods)
-        result.vehicles, result.streamed = logs.close()
+        try:
+            with deferred_signals():  # the last window and the files' ends are written whole
+                result.vehicles, result.streamed = logs.close()
+        except KeyboardInterrupt:  # held until the logs were closed: they are complete up to where the run got
+            if not result.interrupted:
+                result.interrupted = True
+                result.notes.append(f"interrupted at t = {min(outcome.periods * n, n_c) * h:.2f} s, as the logs "
+                                    f"were closed; logs kept up to there")
     if name != "compiled":
         qp_calls = [k.qp_calls for k in guid]
     done = min(outcome.periods * n, n_c)

@@ -19,6 +19,7 @@ from ..config import Scenario
 from ..errors import ParameterError
 from ..models.quadrotor import STATE_NAMES
 from ..qp.problem import QPStatus
+from ..stops import deferred_signals
 from .exogenous import Exogenous
 
 #: Rows of the per-control-step log: state, commanded voltages (before clipping to [0, 1]), saturation
@@ -314,9 +315,14 @@ class RunLogs:
         self.final = periods
 
     def _flush(self) -> None:
-        """Move the final periods out of the window (to the files and the kept rows)."""
+        """Move the final periods out of the window (to the files and the kept rows), whole: a signal (Ctrl-C)
+        is held until it is done, so no vehicle's file gets a window the others lack and none gets one twice."""
         if not self.windowed or self.final == self.base:
             return
+        with deferred_signals():
+            self._move()
+
+    def _move(self) -> None:
         k0, k1 = self.base * self.n, min(self.final * self.n, self.n_c)
         rows = self.c[:, : k1 - k0]
         first = -(-k0 // self.stride) * self.stride  # the first kept step at or after k0
