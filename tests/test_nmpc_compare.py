@@ -166,3 +166,18 @@ def test_markdown_has_the_converged_nmpc_as_a_fourth_vehicle_on_the_runs_both_se
     rt_line = lines["nmpc-fov real-time"].split("|")
     assert rt_line[2].strip() == f"1/2 [{lo}, {hi}]" and rt_line[4].strip() == "-2.000"
     assert lines["proposed"].split("|")[2].strip().startswith("1/2")  # full_row: every vehicle like the NMPC
+
+
+def test_the_script_with_no_stress_grid_gives_the_scenario_table_and_no_intervals(tmp_path, monkeypatch, capsys):
+    """``--grid none`` (a reviewer's finding: ``wilson(0, 0)`` had raised at the table): the bundled scenarios'
+    table, a one-line note instead of the table over seeds, exit 0."""
+    monkeypatch.setattr(compare, "run_one", lambda label, source, overrides: full_row(label))
+    script = _script()
+    monkeypatch.setattr(script, "bundled", lambda: ["paper-nominal", "terrain"])
+    monkeypatch.setattr(sys, "argv", ["nmpc_compare.py", "--grid", "none", "--workers", "1", "--out", str(tmp_path)])
+    assert script.main() == 0
+    text = (tmp_path / "table.md").read_text()
+    assert "| paper-nominal | proposed |" in text and "| terrain | nmpc-fov |" in text
+    assert "Stress grid" not in text and "Wilson" not in text and "[" not in text
+    assert text.strip().splitlines()[-1].startswith("No stress-grid runs")
+    assert (tmp_path / "compare.png").stat().st_size > 0

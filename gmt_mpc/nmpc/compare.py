@@ -229,7 +229,8 @@ def seeds_table(rows: Sequence[dict[str, Any]], ideal: Sequence[dict[str, Any]] 
     """The stress grid over seeds: per vehicle the runs that kept the target throughout as ``k/n`` with the
     95 % Wilson interval (:func:`gmt_mpc.intervals.wilson`), the mean retention and the divergences, pooled
     and per factor level. ``ideal``: the rows of a run without a deadline, whose NMPC is the column
-    "converged"; only the (case, seed) pairs both hold are counted, so every column is on the same runs."""
+    "converged"; only the (case, seed) pairs both hold are counted, so every column is on the same runs.
+    With no such run (``--grid none``) a one-line note instead of the table: a k/n of 0/0 has no interval."""
     from ..intervals import wilson
 
     def key(r: dict[str, Any]) -> tuple[str, int]:
@@ -249,6 +250,8 @@ def seeds_table(rows: Sequence[dict[str, Any]], ideal: Sequence[dict[str, Any]] 
         mean = sum(src[c][f"{name}.fov_retention"] for c in sel) / len(sel)
         return f"{k}/{len(sel)} [{lo:.2f}, {hi:.2f}]; {mean:.3f}"
 
+    if not pairs:  # e.g. --grid none: no runs to count, so no intervals (wilson needs n >= 1)
+        return "No stress-grid runs (--grid none, or no finished run both sets hold): no table over seeds."
     chosen = set(pairs)
     levels = list(dict.fromkeys((r["factor"], r["level"]) for c, r in grid.items() if c in chosen))
     seeds = sorted({c[1] for c in pairs})
