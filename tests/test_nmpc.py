@@ -189,6 +189,15 @@ def test_the_vehicle_keeps_the_target_on_a_short_run():
     assert v["fov_retention"] == 1.0 and v["nlp_failures"] == 0 and v["footprint_margin_min"] > 0
 
 
+def test_the_longest_horizon_is_accepted():
+    """The bound is inclusive: 100 steps (10 s at 10 Hz) loads, with plan_max_age checked against it."""
+    from gmt_mpc.config import load
+    from gmt_mpc.config.schema import MAX_HORIZON_STEPS
+
+    assert load("paper-nominal", ['nmpc.horizon="10s"']).nmpc.horizon == "10s"
+    assert load("paper-nominal", [f"nmpc.horizon={MAX_HORIZON_STEPS}", "nmpc.plan_max_age=99"]).nmpc.horizon == 100
+
+
 def test_the_ocp_follows_the_scenario():
     sc = short("nmpc.horizon=\"1.5s\"", "quadrotor.attitude_limits=[0.3, 0.2, 3.14]", "translational.tilt_fraction=0.5")
     problem = build_ocp(sc)
@@ -200,6 +209,9 @@ def test_the_ocp_follows_the_scenario():
 @pytest.mark.parametrize(("setting", "words"), [
     ("nmpc.horizon=0", ["nmpc.horizon", ">= 1"]),
     ('nmpc.horizon="0.25s"', ["nmpc.horizon", "whole number"]),
+    ("nmpc.horizon=101", ["nmpc.horizon (101, 101 steps) must be at most 100 steps"]),
+    ('nmpc.horizon="1e9s"', ["nmpc.horizon ('1e9s', 10000000000 steps) must be at most 100 steps"]),
+    ('nmpc.horizon="10.1s"', ["nmpc.horizon ('10.1s', 101 steps)"]),
     ('nmpc.solver="snopt"', ["nmpc.solver", "'snopt'", "sqpmethod:<qp>"]),
     ('nmpc.solver="sqpmethod:exact"', ["'exact'", "no CasADi conic plugin"]),
     ('nmpc.solver="sqpmethod:cplex"', ["'cplex'", "conic plugin"]),

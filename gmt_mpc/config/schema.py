@@ -191,6 +191,13 @@ class Initial:
     allow_below_eq19: bool = False
 
 
+#: The longest NMPC horizon, in guidance steps (docs/nmpc.md, "Horizon"): at 100 steps one real-time step
+#: already takes about a 10 Hz guidance period (120 ms measured on a loaded core) and the OCP takes 3 s to
+#: build; the build grows as P^2.5 (the condensed problem is dense), so 100,000 steps ran for minutes and
+#: "1e9s" ran out of memory.
+MAX_HORIZON_STEPS = 100
+
+
 @dataclass(frozen=True)
 class NMPC:
     """The ``nmpc-fov`` vehicle's nonlinear MPC (gmt_mpc/nmpc, docs/nmpc.md): eq. (6) with thrust and tilt
@@ -232,6 +239,9 @@ class NMPC:
             age = horizon_steps(f"{w}.plan_max_age", self.plan_max_age, Ts)
         except ParameterError as exc:
             raise ConfigError(str(exc)) from None
+        rule(P <= MAX_HORIZON_STEPS, f"{w}.horizon ({self.horizon!r}, {P} steps) must be at most "
+             f"{MAX_HORIZON_STEPS} steps of 1/rates.guidance_hz: the OCP's build grows as P^2.5 (3 s and 140 MB "
+             "at 100 steps, 18 s at 200), and at 100 one real-time step takes about a 10 Hz period (docs/nmpc.md)")
         rule(age < P, f"{w}.plan_max_age ({self.plan_max_age!r}, {age} steps) must be shorter than {w}.horizon "
              f"({self.horizon!r}, {P} steps): the plan has no input beyond it")
         one_of(f"{w}.safe_input", self.safe_input, SAFE_INPUTS)
