@@ -217,6 +217,8 @@ def test_the_ocp_follows_the_scenario():
     ('nmpc.solver="sqpmethod:cplex"', ["'cplex'", "conic plugin"]),
     ("nmpc.R=0", ["nmpc.R", "> 0"]),
     ('nmpc.solver="sqpmethod:hpipm"', ["'sqpmethod:hpipm'", "cannot use 'hpipm'", "stage structure"]),
+    ('nmpc.solver="fatrop"', ["nmpc.solver ('fatrop') cannot solve this OCP", "no stages", "did not converge"]),
+    ('nmpc.fallback=["fatrop"]', ["nmpc.fallback ('fatrop') cannot solve this OCP"]),
     ('nmpc.settings={nonsense=1}', ["could not be built", "nonsense"]),
     ('nmpc.solver="sqp-rti"', ["nmpc.solver", "'sqp-rti'", "sqp-rti:<qp>"]),
     ('nmpc.solver="sqp-rti:exact"', ["'exact'", "no CasADi conic plugin"]),
@@ -299,3 +301,30 @@ def test_the_footprint_margin_covers_the_worst_error_at_any_yaw():
     assert worst == pytest.approx(np.hypot(0.2, 0.3), abs=1e-6)
     assert mx >= worst + 0.2 * 0.5 + 0.01 - 1e-12 and my >= worst + 0.2 * 0.25 + 0.01 - 1e-12
     assert mx == pytest.approx(np.hypot(0.2, 0.3) + 0.1 + 0.01) and my == pytest.approx(np.hypot(0.2, 0.3) + 0.06)
+
+
+def test_fatrop_is_refused_for_the_reason_given():
+    """The evidence behind ``solver.REFUSED["fatrop"]`` (a reviewer's finding: it passed a probe and failed on
+    the real OCP): structure detection needs the dynamics as equality constraints, which the condensed OCP
+    does not have; as one dense stage, fatrop does not converge at a state where the footprint binds, where
+    IPOPT does. If a later fatrop converges here, this test fails: lift the refusal then."""
+    import casadi as ca
+
+    problem = FovOCP(TS, 20, Q, QZ, R, (TAN, TAN), (MARGIN, MARGIN), LIMITS, G, 1e4)
+    quiet = {"print_time": False, "fatrop": {"print_level": 0, "tol": 1e-8, "max_iter": 300}}
+    try:
+        fatrop = ca.nlpsol("f", "fatrop", problem.nlp, {**quiet, "structure_detection": "none"})
+    except RuntimeError:
+        pytest.skip("CasADi's fatrop plugin does not load here")
+    with pytest.raises(RuntimeError, match="requires the 'equality' option"):
+        ca.nlpsol("f", "fatrop", problem.nlp, {**quiet, "structure_detection": "auto"})
+    p = params((0.6, 0.3, 1.2), (0.3, -0.2, 0.0), a_mt=(0.5, 0.3, 0.0), psi=0.4, h_pref=0.8)
+    x0 = problem.guess(np.tile(problem.hover, (problem.P, 1)))
+    args = {"x0": x0, "p": p, "lbx": problem.lbx, "ubx": problem.ubx, "ubg": problem.ubg}
+    ipopt = nsolver.NMPCSolver(problem, "ipopt", TIGHT["ipopt"], math.inf, 200, 1e-10)
+    res = ipopt.solver(**args)
+    assert ipopt.solver.stats()["success"]
+    assert float(np.max(np.array(res["x"])[3 * problem.P:])) > 0.1  # the footprint binds: slack used
+    with nsolver.silent_stdout():
+        fatrop(**args)
+    assert not fatrop.stats()["success"]

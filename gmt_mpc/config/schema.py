@@ -208,7 +208,7 @@ class NMPC:
     """
 
     horizon: int | str = "2s"  #: steps, or seconds as "2s" (prediction = control horizon)
-    #: "ipopt", "fatrop", "sqpmethod:<qp>" or "sqp-rti:<qp>" (the real-time iteration; <qp>: a CasADi conic
+    #: "ipopt", "sqpmethod:<qp>" or "sqp-rti:<qp>" (the real-time iteration; <qp>: a CasADi conic
     #: plugin or a QP backend name that has one)
     solver: str = "sqp-rti:qpoases"
     settings: dict[str, float | int | str | bool] = field(default_factory=dict)  #: the solver's own options

@@ -10,7 +10,7 @@ Names (``nmpc.solver``):
   QP backends applies to the SQP too;
 * ``"sqp-rti:<qp>"``: the real-time iteration (acados' ``SQP_RTI``): one SQP step per guidance
   step from the shifted previous plan, its QP solved by the conic plugin ``<qp>`` (:class:`RealTimeIteration`);
-* ``"fatrop"``: offered only where its plugin loads and solves a probe (:func:`check`).
+* ``"fatrop"``: a known name, refused for this OCP with the reason (:data:`REFUSED`).
 
 On every guidance step the solver starts from the shifted previous solution (primal, and the multipliers
 for the SQPs), rotated to the current yaw (the plan is in the yaw frame, :mod:`.ocp`). The fallback chain
@@ -60,6 +60,15 @@ UNSUITABLE: dict[tuple[str, str], str] = {
 }
 
 
+#: NLP solvers refused for this OCP, with the reason (docs/nmpc.md, "Solvers"; tests/test_nmpc.py shows both).
+REFUSED: dict[str, str] = {
+    "fatrop": ("the OCP is condensed (no state variables), so fatrop's structure_detection='auto' finds no "
+               "stages (it needs the dynamics as equality constraints), and as one dense stage it did not "
+               "converge where the footprint binds (3 of 3 such states in 1000 iterations, the exact penalty's "
+               "multipliers reaching nmpc.slack_penalty); use 'ipopt' or 'sqpmethod:<qp>'"),
+}
+
+
 def qp_plugin(name: str, key: str = "nmpc.solver") -> str:
     """The CasADi conic plugin behind a QP name (a plugin name or a :mod:`gmt_mpc.qp` backend name); ``key``
     names the setting in the errors."""
@@ -82,8 +91,10 @@ def parse(solver: str, key: str = "nmpc.solver") -> tuple[str, str | None]:
     is none."""
     nlp, _, qp = solver.partition(":")
     if nlp not in NLP_SOLVERS or (nlp in WITH_QP) != bool(qp):
-        raise UnknownNameError(f"{key} ({solver!r}) must be 'ipopt', 'fatrop', 'sqpmethod:<qp>' or "
+        raise UnknownNameError(f"{key} ({solver!r}) must be 'ipopt', 'sqpmethod:<qp>' or "
                                f"'sqp-rti:<qp>' with <qp> a CasADi conic plugin ({', '.join(casadi_backend.PLUGINS)})")
+    if nlp in REFUSED:
+        raise UnknownNameError(f"{key} ({solver!r}) cannot solve this OCP: {REFUSED[nlp]}")
     plugin = qp_plugin(qp, key) if qp else None
     if plugin is not None and (nlp, plugin) in UNSUITABLE:
         raise UnknownNameError(f"{key} ({solver!r}) cannot use {plugin!r}: {UNSUITABLE[nlp, plugin]}")
@@ -104,11 +115,11 @@ def check(solver: str, key: str = "nmpc.solver") -> None:
 
 @functools.cache
 def nlp_installed() -> tuple[str, ...]:
-    """The NLP plugins (other than sqpmethod) that load and solve a tiny bounded NLP here."""
+    """The NLP plugins (other than sqpmethod and :data:`REFUSED`) that load and solve a tiny bounded NLP here."""
     x = ca.SX.sym("x", 2)
     out = []
     with silent_stdout():
-        for name in ("ipopt", "fatrop"):
+        for name in (n for n in NLP_SOLVERS if n not in WITH_QP and n not in REFUSED):
             try:
                 opts = _base_options(name, None, 50, 1e-8)
                 s = ca.nlpsol("probe", name, {"x": x, "f": ca.sumsqr(x - 1), "g": x[0] + x[1]}, opts)
@@ -124,9 +135,6 @@ def _base_options(nlp: str, qp: str | None, max_iter: int, tol: float) -> dict[s
     """Quiet options with the iteration cap and tolerance (the solver's own names)."""
     if nlp == "ipopt":
         return {"print_time": False, "ipopt": {"print_level": 0, "sb": "yes", "max_iter": max_iter, "tol": tol}}
-    if nlp == "fatrop":
-        return {"print_time": False, "structure_detection": "none", "fatrop": {"print_level": 0,
-                                                                              "max_iter": max_iter, "tol": tol}}
     assert qp is not None
     return {"print_time": False, "print_iteration": False, "print_header": False, "print_status": False,
             "max_iter": max_iter, "tol_pr": tol, "tol_du": tol, "qpsol": qp,
