@@ -195,6 +195,49 @@ class Move:
     step_norm: float = math.nan
 
 
+class Deadline(ca.Callback):
+    """The step's deadline, shared by every solver of a chain: ``t_end`` (``time.perf_counter()`` seconds).
+
+    As CasADi's ``iteration_callback`` (an :func:`casadi.nlpsol` option of every NLP plugin; CasADi 3.8's
+    ``sqpmethod`` has no time limit of its own) it stops IPOPT and ``sqpmethod`` at the first iteration that
+    ends after ``t_end`` (a nonzero return is CasADi's ``User_Requested_Stop``, a failed solve): a late
+    solve overruns by at most one iteration. The real-time iteration's one QP is not cut
+    (:meth:`RealTimeIteration.solve_qp` only skips its retry once ``t_end`` has passed). Its inputs, nlpsol's
+    outputs, are declared empty (CasADi then passes none), so a call costs about 10-20 us.
+    """
+
+    def __init__(self) -> None:
+        ca.Callback.__init__(self)
+        self.t_end = math.inf
+        self.construct("nmpc_deadline", {})
+
+    def passed(self) -> bool:
+        return time.perf_counter() > self.t_end
+
+    def get_n_in(self) -> int:
+        return int(ca.nlpsol_n_out())
+
+    def get_n_out(self) -> int:
+        return 1
+
+    def get_name_in(self, i: int) -> str:
+        return str(ca.nlpsol_out(i))
+
+    def get_name_out(self, i: int) -> str:
+        return "stop"
+
+    def get_sparsity_in(self, i: int) -> ca.Sparsity:
+        return ca.Sparsity(0, 0)
+
+    def has_eval_buffer(self) -> bool:
+        return True
+
+    def eval_buffer(self, arg: Sequence[Any], res: Sequence[Any]) -> int:
+        """Writes 1 (stop) once the deadline has passed (the buffer form: no matrices built per call)."""
+        memoryview(res[0]).cast("d")[0] = float(self.passed())
+        return 0
+
+
 class RealTimeIteration:
     """One SQP step per call (acados' ``SQP_RTI``), with :func:`casadi.nlpsol`'s call signature.
 
@@ -216,9 +259,13 @@ class RealTimeIteration:
         A CasADi conic plugin.
     settings : mapping
         The plugin's own options, merged over the quiet defaults.
+    deadline : Deadline, optional
+        Once it has passed, a failed QP is not retried.
     """
 
-    def __init__(self, ocp: FovOCP, plugin: str, settings: Mapping[str, Any]) -> None:
+    def __init__(self, ocp: FovOCP, plugin: str, settings: Mapping[str, Any], deadline: Deadline | None = None
+                 ) -> None:
+        self.deadline = deadline
         self.qp_data, self.P, self.f_max = ocp.qp_data, ocp.P, ocp.limits.f_max
         self._sparsity = {"h": ocp.qp_data.sparsity_out("h"), "a": ocp.qp_data.sparsity_out("a")}
         self._plugin, self._opts = plugin, _merge(_qp_options(plugin), settings)
@@ -244,8 +291,8 @@ class RealTimeIteration:
         new solver, from a cold start (docs/nmpc.md, "The fallback chain").
         """
         res, ok = self._solve(qp)
-        if ok:
-            return res, True, False
+        if ok or (self.deadline is not None and self.deadline.passed()):
+            return res, ok, False
         self.conic = self._fresh()
         res, ok = self._solve(qp)
         return res, ok, True
@@ -299,8 +346,10 @@ class NMPCSolver:
         self.ocp, self.name, self.deadline_s = ocp, solver, deadline_s
         if parse(solver)[0] == "sqp-rti" and jit:
             raise SolverError(f"nmpc.jit (true) applies to the NLP solvers, not to nmpc.solver ({solver!r})")
+        #: the step's deadline, which cuts every solver of the chain (:class:`Deadline`)
+        self.deadline = Deadline()
         #: ``(callable with nlpsol's signature, takes multipliers)`` of the solver, then of each fallback
-        self.chain = [_build(ocp, name, settings if k == 0 else {}, deadline_s, max_iter, tol,
+        self.chain = [_build(ocp, name, settings if k == 0 else {}, self.deadline, max_iter, tol,
                              jit and parse(name)[0] != "sqp-rti", "nmpc.fallback" if k else "nmpc.solver")
                       for k, name in enumerate([solver, *fallback])]
         self.solver = self.chain[0][0]
@@ -315,7 +364,7 @@ class NMPCSolver:
         self.lam_g = np.zeros(ROWS * P)
         self.last_x = ocp.guess(self.plan)  #: the last accepted solution (thrust vectors then slacks)
 
-    def _attempts(self, p: np.ndarray, t0: float) -> tuple[dict[str, Any] | None, dict[str, Any], int, bool]:
+    def _attempts(self, p: np.ndarray) -> tuple[dict[str, Any] | None, dict[str, Any], int, bool]:
         """The chain from the shifted plan: ``(result, its stats, iterations, recovered)``; ``result`` None if
         none solved (a fallback is not started once the deadline has passed)."""
         ocp = self.ocp
@@ -323,7 +372,7 @@ class NMPCSolver:
         args: dict[str, Any] = {"x0": x0, "p": p, "lbx": ocp.lbx, "ubx": ocp.ubx, "ubg": ocp.ubg}
         iterations = -1
         for k, (solver, dual) in enumerate(self.chain):
-            if k and time.perf_counter() - t0 > self.deadline_s:
+            if k and self.deadline.passed():
                 break
             try:
                 with np.errstate(all="ignore"):
@@ -344,9 +393,10 @@ class NMPCSolver:
             self.plan = _rotated(self.plan, self.psi - psi)
             self.psi = psi
         t0 = time.perf_counter()
-        res, stats, iterations, recovered = self._attempts(p, t0)
+        self.deadline.t_end = t0 + self.deadline_s
+        res, stats, iterations, recovered = self._attempts(p)
         us = (time.perf_counter() - t0) * 1e6
-        if us > self.deadline_s * 1e6:  # late whatever it returned (IPOPT stops itself at the deadline)
+        if us > self.deadline_s * 1e6:  # late whatever it returned (an NLP solver is cut at the deadline)
             outcome = Outcome.LATE
         elif res is None:
             outcome = Outcome.FAILED
@@ -373,7 +423,7 @@ class NMPCSolver:
         return Move(u, outcome, us, iterations, float(stats.get("step_norm", math.nan)))
 
 
-def _build(ocp: FovOCP, solver: str, settings: Mapping[str, Any], deadline_s: float, max_iter: int, tol: float,
+def _build(ocp: FovOCP, solver: str, settings: Mapping[str, Any], deadline: Deadline, max_iter: int, tol: float,
            jit: bool, key: str) -> tuple[Any, bool]:
     """One solver of the chain by name: ``(callable with nlpsol's signature, whether it takes multipliers)``;
     a one-line :class:`SolverError` naming ``key`` if it cannot be built."""
@@ -383,25 +433,23 @@ def _build(ocp: FovOCP, solver: str, settings: Mapping[str, Any], deadline_s: fl
         with silent_stdout():
             if nlp == "sqp-rti":
                 assert qp is not None
-                return RealTimeIteration(ocp, qp, settings), True
-            opts = _options(ocp, nlp, qp, settings, deadline_s, max_iter, tol)
-            out = ca.nlpsol("nmpc", nlp, ocp.nlp, opts)
-            return (ca.nlpsol("nmpc", nlp, compiled(out), opts) if jit else out), nlp in WITH_QP
+                return RealTimeIteration(ocp, qp, settings, deadline), True
+            opts = _options(ocp, nlp, qp, settings, max_iter, tol)
+            source = compiled(ca.nlpsol("nmpc", nlp, ocp.nlp, opts)) if jit else ocp.nlp
+            return ca.nlpsol("nmpc", nlp, source, {**opts, "iteration_callback": deadline}), nlp in WITH_QP
     except (RuntimeError, OSError, subprocess.CalledProcessError) as exc:  # e.g. hpipm wants stage structure
         found = re.findall(r"\.cpp:\d+: (.+)", str(exc))  # CasADi's innermost message last
         why = found[-1] if found else (str(exc).strip().splitlines() or [type(exc).__name__])[0]
         raise SolverError(f"{key} ({solver!r}) could not be built with these settings: {why}") from None
 
 
-def _options(ocp: FovOCP, nlp: str, qp: str | None, settings: Mapping[str, Any], deadline_s: float, max_iter: int,
+def _options(ocp: FovOCP, nlp: str, qp: str | None, settings: Mapping[str, Any], max_iter: int,
              tol: float) -> dict[str, Any]:
-    """The nlpsol options of a name: quiet defaults, :attr:`FovOCP.hess_lag` for the SQP, IPOPT stopped at
-    the deadline, then ``settings``."""
+    """The nlpsol options of a name: quiet defaults, :attr:`FovOCP.hess_lag` for the SQP, then ``settings``
+    (the deadline is :class:`Deadline`'s, added by :func:`_build`)."""
     opts = _base_options(nlp, qp, max_iter, tol)
     if nlp == "sqpmethod":
         opts["hess_lag"] = ocp.hess_lag
-    if nlp == "ipopt" and math.isfinite(deadline_s):
-        opts["ipopt"]["max_wall_time"] = max(deadline_s, 1e-6)  # no point in going on past it
     return _merge(opts, settings)
 
 
