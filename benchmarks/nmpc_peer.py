@@ -29,7 +29,9 @@ its own previous answer: the vehicle starts low and off-centre under a target th
 that the camera constraint and the thrust limit bind for part of the run. Printed, per solver: solve time
 per step (median, p95, p99), iterations (median, max), failures, the first-input difference (max and median
 over the states) from the reference, from do-mpc and from ``u*`` where both succeeded, the same-run ratio of
-each do-mpc run's median to this solver's; and the load (``uptime``) before and after.
+each do-mpc run's median to this solver's, twice: ``make_step`` (what a do-mpc user calls, with its ~5 ms
+of Python: the goal's measure, the time a controller step costs) and its IPOPT call alone (CasADi's
+``t_wall_total`` of do-mpc's nlpsol, the floor any do-mpc user pays); and the load (``uptime``) before and after.
 """
 
 from __future__ import annotations
@@ -184,6 +186,7 @@ def main() -> None:
     state = np.array([0.6, -0.4, 1.3, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])  # r, v, i
     rows = [*ours, *peers]
     times: dict[str, list[float]] = {name: [] for name in rows}
+    nlp_times: dict[str, list[float]] = {name: [] for name in peers}  #: do-mpc's IPOPT call alone
     iters: dict[str, list[int]] = {name: [] for name in rows}
     fails = dict.fromkeys(rows, 0)
     to_ref: dict[str, list[float]] = {name: [] for name in rows}
@@ -206,6 +209,7 @@ def main() -> None:
             w_peer = np.array(peer.make_step(state.reshape(-1, 1))).ravel()  # type: ignore[attr-defined]
             times[pname].append((time.perf_counter() - t0) * 1e6)
             stats = peer.solver_stats  # type: ignore[attr-defined]
+            nlp_times[pname].append(float(stats["t_wall_total"]) * 1e6)
             ok = bool(stats["success"])
             iters[pname].append(int(stats["iter_count"]))
             fails[pname] += not ok
@@ -241,10 +245,15 @@ def main() -> None:
           f"constraint binds on {active} of them, the thrust limit on {thrust}; u* (IPOPT, unscaled, tolerance "
           f"{args.tight_tol:g}) failed on {tight_fails}")
     med = {name: float(np.median(times[name])) for name in peers}
+    med_nlp = {name: float(np.median(nlp_times[name])) for name in peers}
+    for name in peers:
+        print(f"{name}: make_step median {med[name]:.0f} us, of which its IPOPT call (t_wall_total) "
+              f"{med_nlp[name]:.0f} us: {med[name] - med_nlp[name]:.0f} us of do-mpc's Python per step")
     print("| solver | median us | p95 us | p99 us | iterations median / max | failures | "
           "abs(u - u_ipopt) max / median (states) | abs(u - u_do-mpc) max / median | abs(u - u*) max / median | "
-          + "".join(f"{name} median / this | " for name in peers).rstrip())
-    print("|---" * (9 + len(peers)) + "|")
+          + "".join(f"{name} make_step / this | " for name in peers)
+          + "".join(f"{name} IPOPT call / this | " for name in peers).rstrip())
+    print("|---" * (9 + 2 * len(peers)) + "|")
     for name in rows:
         ts = np.array(times[name])
 
@@ -255,7 +264,8 @@ def main() -> None:
               f"{np.median(iters[name]):.0f} / {max(iters[name])} | {fails[name]} | "
               f"{worst(to_ref[name]) if name != 'ipopt' else '(reference)'} | {worst(to_peer.get(name, []))} | "
               f"{worst(to_tight[name])} | "
-              + "".join(f"{med[peer] / float(np.median(ts)):.1f} | " for peer in peers).rstrip())
+              + "".join(f"{med[peer] / float(np.median(ts)):.1f} | " for peer in peers)
+              + "".join(f"{med_nlp[peer] / float(np.median(ts)):.1f} | " for peer in peers).rstrip())
     print("load after:", subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip())
 
 
