@@ -30,8 +30,9 @@ that the camera constraint and the thrust limit bind for part of the run. Printe
 per step (median, p95, p99), iterations (median, max), failures, the first-input difference (max and median
 over the states) from the reference, from do-mpc and from ``u*`` where both succeeded, the same-run ratio of
 each do-mpc run's median to this solver's, twice: ``make_step`` (what a do-mpc user calls, with its ~5 ms
-of Python: the goal's measure, the time a controller step costs) and its IPOPT call alone (CasADi's
-``t_wall_total`` of do-mpc's nlpsol, the floor any do-mpc user pays); and the load (``uptime``) before and after.
+of Python: the goal's measure, the time a controller step costs) and its IPOPT call alone (do-mpc's nlpsol
+call, timed by :class:`TimedCall` around it: the floor any do-mpc user pays); and the load (``uptime``) before
+and after.
 """
 
 from __future__ import annotations
@@ -124,7 +125,24 @@ def dompc_controller(ocp: FovOCP, sc: object, tol: float, ipopt: dict | None = N
     mpc.setup()
     mpc.u0 = np.array(ocp.hover).reshape(3, 1)
     mpc.set_initial_guess()
+    mpc.S = TimedCall(mpc.S)
     return mpc
+
+
+class TimedCall:
+    """do-mpc's nlpsol, with the wall time of its last call (``last_us``): the IPOPT call inside ``make_step``."""
+
+    def __init__(self, solver: object) -> None:
+        self.solver, self.last_us = solver, math.nan
+
+    def __call__(self, **kwargs: object) -> object:
+        t0 = time.perf_counter()
+        out = self.solver(**kwargs)  # type: ignore[operator]
+        self.last_us = (time.perf_counter() - t0) * 1e6
+        return out
+
+    def __getattr__(self, name: str) -> object:  # stats() and the rest, as the solver's
+        return getattr(self.solver, name)
 
 
 #: IPOPT options tried for speed (``<name>+tuned``), given to do-mpc's IPOPT too (``do-mpc+tuned``): no
@@ -209,7 +227,7 @@ def main() -> None:
             w_peer = np.array(peer.make_step(state.reshape(-1, 1))).ravel()  # type: ignore[attr-defined]
             times[pname].append((time.perf_counter() - t0) * 1e6)
             stats = peer.solver_stats  # type: ignore[attr-defined]
-            nlp_times[pname].append(float(stats["t_wall_total"]) * 1e6)
+            nlp_times[pname].append(peer.S.last_us)  # type: ignore[attr-defined]
             ok = bool(stats["success"])
             iters[pname].append(int(stats["iter_count"]))
             fails[pname] += not ok
@@ -247,7 +265,7 @@ def main() -> None:
     med = {name: float(np.median(times[name])) for name in peers}
     med_nlp = {name: float(np.median(nlp_times[name])) for name in peers}
     for name in peers:
-        print(f"{name}: make_step median {med[name]:.0f} us, of which its IPOPT call (t_wall_total) "
+        print(f"{name}: make_step median {med[name]:.0f} us, of which its IPOPT call "
               f"{med_nlp[name]:.0f} us: {med[name] - med_nlp[name]:.0f} us of do-mpc's Python per step")
     print("| solver | median us | p95 us | p99 us | iterations median / max | failures | "
           "abs(u - u_ipopt) max / median (states) | abs(u - u_do-mpc) max / median | abs(u - u*) max / median | "
