@@ -183,6 +183,8 @@ def main() -> None:
     ap.add_argument("--no-peer", action="store_true", help="skip do-mpc")
     ap.add_argument("--peers", default="do-mpc,do-mpc+tuned,do-mpc+tuned+mumps0",
                     help="do-mpc runs, with the IPOPT options of their suffixes (IPOPT_SUFFIXES)")
+    ap.add_argument("--h-pref", type=float, default=0.9,
+                    help="the preferred height above the target, m: lower makes the footprint bind on more states")
     ap.add_argument("--tight-tol", type=float, default=1e-10,
                     help="tolerance of the accuracy reference u* (IPOPT, unscaled; not timed)")
     args = ap.parse_args()
@@ -200,7 +202,7 @@ def main() -> None:
                        math.inf, 500, args.tight_tol, fallback=())
     peers = {} if args.no_peer else {name: dompc_controller(ocp, sc, args.tol, variant(name).get("ipopt"))
                                      for name in args.peers.split(",")}
-    h_pref = 0.9
+    h_pref = args.h_pref
     state = np.array([0.6, -0.4, 1.3, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])  # r, v, i
     rows = [*ours, *peers]
     times: dict[str, list[float]] = {name: [] for name in rows}
