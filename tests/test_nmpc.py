@@ -191,11 +191,15 @@ def test_the_vehicle_keeps_the_target_on_a_short_run():
 
 def test_the_longest_horizon_is_accepted():
     """The bound is inclusive: 100 steps (10 s at 10 Hz) loads, with plan_max_age checked against it."""
-    from gmt_mpc.config import load
+    from gmt_mpc.config import ConfigError, load
     from gmt_mpc.config.schema import MAX_HORIZON_STEPS
 
     assert load("paper-nominal", ['nmpc.horizon="10s"']).nmpc.horizon == "10s"
     assert load("paper-nominal", [f"nmpc.horizon={MAX_HORIZON_STEPS}", "nmpc.plan_max_age=99"]).nmpc.horizon == 100
+    # the bound is the NMPC's: a run without it at 100 Hz keeps the default 2 s (200 steps) it never builds
+    assert load("paper-nominal", ['vehicles=["proposed"]', "rates.guidance_hz=100.0"]).rates.guidance_hz == 100.0
+    with pytest.raises(ConfigError, match=r"^nmpc.horizon \('2s', 200 steps\) must be at most 100 steps"):
+        load("paper-nominal", ['vehicles=["nmpc-fov"]', "rates.guidance_hz=100.0"])
 
 
 def test_the_ocp_follows_the_scenario():

@@ -233,13 +233,15 @@ class NMPC:
     #: the input when the plan is too old: "linear-mpc" (eq. 51's first move, clipped to the input box) or "hover"
     safe_input: str = "linear-mpc"
 
-    def validate(self, w: str, Ts: float) -> None:
+    def validate(self, w: str, Ts: float, flies: bool = True) -> None:
+        """The table's rules at guidance period ``Ts``; the horizon's bound only if an ``nmpc-fov`` vehicle
+        ``flies`` (the default 2 s is 200 steps at 100 Hz, which a run of the paper's vehicles never builds)."""
         try:
             P = horizon_steps(f"{w}.horizon", self.horizon, Ts)
             age = horizon_steps(f"{w}.plan_max_age", self.plan_max_age, Ts)
         except ParameterError as exc:
             raise ConfigError(str(exc)) from None
-        rule(P <= MAX_HORIZON_STEPS, f"{w}.horizon ({self.horizon!r}, {P} steps) must be at most "
+        rule(not flies or P <= MAX_HORIZON_STEPS, f"{w}.horizon ({self.horizon!r}, {P} steps) must be at most "
              f"{MAX_HORIZON_STEPS} steps of 1/rates.guidance_hz: the OCP's build grows as P^2.5 (3 s and 140 MB "
              "at 100 steps, 18 s at 200), and at 100 one real-time step takes about a 10 Hz period (docs/nmpc.md)")
         rule(age < P, f"{w}.plan_max_age ({self.plan_max_age!r}, {age} steps) must be shorter than {w}.horizon "
@@ -307,7 +309,7 @@ class Scenario:
         self.rates.validate("rates")
         self.translational.validate("translational", 1.0 / self.rates.guidance_hz)
         self.rotational.validate("rotational", 1.0 / self.rates.control_hz)
-        self.nmpc.validate("nmpc", 1.0 / self.rates.guidance_hz)
+        self.nmpc.validate("nmpc", 1.0 / self.rates.guidance_hz, "nmpc-fov" in self.vehicles)
         for name in ("guidance", "sensors", "camera", "target", "terrain", "disturbance"):
             getattr(self, name).validate(name)
         return self
