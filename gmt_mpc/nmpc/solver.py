@@ -324,7 +324,8 @@ class NMPCSolver:
         The solver's own options, merged over the quiet defaults (``{"ipopt": {"mu_init": 1e-3}}``; for
         ``sqp-rti`` the conic plugin's). Not given to the fallback solvers.
     deadline_s : float
-        A step whose solves take longer is not applied (the shifted previous plan is).
+        A step whose solves take longer is not applied (the shifted previous plan is); IPOPT and sqpmethod
+        are cut at it (:class:`Deadline`). Read at each step, so it may be changed between steps.
     max_iter : int
         (``sqp-rti``: one iteration by definition; ignored.)
     tol : float
