@@ -29,7 +29,10 @@ its own previous answer: the vehicle starts low and off-centre under a target th
 that the camera constraint and the thrust limit bind for part of the run. Printed, per solver: solve time
 per step (median, p95, p99), iterations (median, max), failures, the first-input difference (max and median
 over the states) from the reference, from do-mpc and from ``u*`` where both succeeded, the same-run ratio of
-each do-mpc run's median to this solver's; and the load (``uptime``) before and after.
+each do-mpc run's median to this solver's, twice: ``make_step`` (what a do-mpc user calls, with its ~5 ms
+of Python: the goal's measure, the time a controller step costs) and its IPOPT call alone (do-mpc's nlpsol
+call, timed by :class:`TimedCall` around it: the floor any do-mpc user pays); and the load (``uptime``) before
+and after.
 """
 
 from __future__ import annotations
@@ -122,7 +125,24 @@ def dompc_controller(ocp: FovOCP, sc: object, tol: float, ipopt: dict | None = N
     mpc.setup()
     mpc.u0 = np.array(ocp.hover).reshape(3, 1)
     mpc.set_initial_guess()
+    mpc.S = TimedCall(mpc.S)
     return mpc
+
+
+class TimedCall:
+    """do-mpc's nlpsol, with the wall time of its last call (``last_us``): the IPOPT call inside ``make_step``."""
+
+    def __init__(self, solver: object) -> None:
+        self.solver, self.last_us = solver, math.nan
+
+    def __call__(self, **kwargs: object) -> object:
+        t0 = time.perf_counter()
+        out = self.solver(**kwargs)  # type: ignore[operator]
+        self.last_us = (time.perf_counter() - t0) * 1e6
+        return out
+
+    def __getattr__(self, name: str) -> object:  # stats() and the rest, as the solver's
+        return getattr(self.solver, name)
 
 
 #: IPOPT options tried for speed (``<name>+tuned``), given to do-mpc's IPOPT too (``do-mpc+tuned``): no
@@ -163,6 +183,8 @@ def main() -> None:
     ap.add_argument("--no-peer", action="store_true", help="skip do-mpc")
     ap.add_argument("--peers", default="do-mpc,do-mpc+tuned,do-mpc+tuned+mumps0",
                     help="do-mpc runs, with the IPOPT options of their suffixes (IPOPT_SUFFIXES)")
+    ap.add_argument("--h-pref", type=float, default=0.9,
+                    help="the preferred height above the target, m: lower makes the footprint bind on more states")
     ap.add_argument("--tight-tol", type=float, default=1e-10,
                     help="tolerance of the accuracy reference u* (IPOPT, unscaled; not timed)")
     args = ap.parse_args()
@@ -180,10 +202,11 @@ def main() -> None:
                        math.inf, 500, args.tight_tol, fallback=())
     peers = {} if args.no_peer else {name: dompc_controller(ocp, sc, args.tol, variant(name).get("ipopt"))
                                      for name in args.peers.split(",")}
-    h_pref = 0.9
+    h_pref = args.h_pref
     state = np.array([0.6, -0.4, 1.3, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])  # r, v, i
     rows = [*ours, *peers]
     times: dict[str, list[float]] = {name: [] for name in rows}
+    nlp_times: dict[str, list[float]] = {name: [] for name in peers}  #: do-mpc's IPOPT call alone
     iters: dict[str, list[int]] = {name: [] for name in rows}
     fails = dict.fromkeys(rows, 0)
     to_ref: dict[str, list[float]] = {name: [] for name in rows}
@@ -206,6 +229,7 @@ def main() -> None:
             w_peer = np.array(peer.make_step(state.reshape(-1, 1))).ravel()  # type: ignore[attr-defined]
             times[pname].append((time.perf_counter() - t0) * 1e6)
             stats = peer.solver_stats  # type: ignore[attr-defined]
+            nlp_times[pname].append(peer.S.last_us)  # type: ignore[attr-defined]
             ok = bool(stats["success"])
             iters[pname].append(int(stats["iter_count"]))
             fails[pname] += not ok
@@ -241,10 +265,15 @@ def main() -> None:
           f"constraint binds on {active} of them, the thrust limit on {thrust}; u* (IPOPT, unscaled, tolerance "
           f"{args.tight_tol:g}) failed on {tight_fails}")
     med = {name: float(np.median(times[name])) for name in peers}
+    med_nlp = {name: float(np.median(nlp_times[name])) for name in peers}
+    for name in peers:
+        print(f"{name}: make_step median {med[name]:.0f} us, of which its IPOPT call "
+              f"{med_nlp[name]:.0f} us: {med[name] - med_nlp[name]:.0f} us of do-mpc's Python per step")
     print("| solver | median us | p95 us | p99 us | iterations median / max | failures | "
           "abs(u - u_ipopt) max / median (states) | abs(u - u_do-mpc) max / median | abs(u - u*) max / median | "
-          + "".join(f"{name} median / this | " for name in peers).rstrip())
-    print("|---" * (9 + len(peers)) + "|")
+          + "".join(f"{name} make_step / this | " for name in peers)
+          + "".join(f"{name} IPOPT call / this | " for name in peers).rstrip())
+    print("|---" * (9 + 2 * len(peers)) + "|")
     for name in rows:
         ts = np.array(times[name])
 
@@ -255,7 +284,8 @@ def main() -> None:
               f"{np.median(iters[name]):.0f} / {max(iters[name])} | {fails[name]} | "
               f"{worst(to_ref[name]) if name != 'ipopt' else '(reference)'} | {worst(to_peer.get(name, []))} | "
               f"{worst(to_tight[name])} | "
-              + "".join(f"{med[peer] / float(np.median(ts)):.1f} | " for peer in peers).rstrip())
+              + "".join(f"{med[peer] / float(np.median(ts)):.1f} | " for peer in peers)
+              + "".join(f"{med_nlp[peer] / float(np.median(ts)):.1f} | " for peer in peers).rstrip())
     print("load after:", subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip())
 
 
