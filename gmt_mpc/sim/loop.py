@@ -7,8 +7,9 @@ desired accelerations (eq. 52); the inner loop then runs one guidance period. Th
 target, disturbance and sensor sequences. Three engines run the same definitions
 (:func:`~gmt_mpc.sim.vehicle.guidance_law`, :func:`~gmt_mpc.sim.inner.period_function`):
 
-* ``"compiled"``: a whole guidance period of every vehicle is one compiled CasADi Function
-  (:mod:`gmt_mpc.sim.compiled`); the exact QP solver only.
+* ``"compiled"``: a whole guidance period of a vehicle is one compiled CasADi Function, each vehicle its
+  own, run in chunks (on threads at once with a compiled library: :mod:`gmt_mpc.sim.compiled`); the exact
+  QP solver only.
 * ``"python"``: guidance in Python (any QP backend of the registry, timed per call), the inner loop one
   compiled CasADi call per period for all vehicles.
 * ``"stepwise"``: as ``"python"``, with the inner loop evaluated step by step from Python
