@@ -176,12 +176,8 @@ class PeriodLayout:
         """The state: plant, inner loop, guidance."""
         return 12 + self.ns + self.ng
 
-    @property
-    def aux(self) -> int:
-        """``[alert, diverged, unresolved[3], called[3], param[3, PARAM]]``."""
-        return 1 + 1 + 6 + 3 * PARAM
-
-    #: Start of ``diverged``, ``unresolved``, ``called`` and ``param`` in the aux vector.
+    #: Start of ``diverged``, ``unresolved[3]``, ``called[3]`` and ``param[3, PARAM]`` in the aux vector
+    #: (``aux[0]`` is the alert: a divergence or an unresolved QP).
     DIVERGED, UNRESOLVED, CALLED, PARAMS = 1, 2, 5, 8
 
 
