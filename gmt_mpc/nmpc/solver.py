@@ -10,7 +10,7 @@ Names (``nmpc.solver``):
   QP backends applies to the SQP too;
 * ``"sqp-rti:<qp>"``: the real-time iteration (acados' ``SQP_RTI``): one SQP step per guidance
   step from the shifted previous plan, its QP solved by the conic plugin ``<qp>`` (:class:`RealTimeIteration`);
-* ``"fatrop"``: offered only where its plugin loads and solves a probe (:func:`check`).
+* ``"fatrop"``: a known name, refused for this OCP with the reason (:data:`REFUSED`).
 
 On every guidance step the solver starts from the shifted previous solution (primal, and the multipliers
 for the SQPs), rotated to the current yaw (the plan is in the yaw frame, :mod:`.ocp`). The fallback chain
@@ -60,6 +60,15 @@ UNSUITABLE: dict[tuple[str, str], str] = {
 }
 
 
+#: NLP solvers refused for this OCP, with the reason (docs/nmpc.md, "Solvers"; tests/test_nmpc.py shows both).
+REFUSED: dict[str, str] = {
+    "fatrop": ("the OCP is condensed (no state variables), so fatrop's structure_detection='auto' finds no "
+               "stages (it needs the dynamics as equality constraints), and as one dense stage it did not "
+               "converge where the footprint binds (3 of 3 such states in 1000 iterations, the exact penalty's "
+               "multipliers reaching nmpc.slack_penalty); use 'ipopt' or 'sqpmethod:<qp>'"),
+}
+
+
 def qp_plugin(name: str, key: str = "nmpc.solver") -> str:
     """The CasADi conic plugin behind a QP name (a plugin name or a :mod:`gmt_mpc.qp` backend name); ``key``
     names the setting in the errors."""
@@ -82,8 +91,10 @@ def parse(solver: str, key: str = "nmpc.solver") -> tuple[str, str | None]:
     is none."""
     nlp, _, qp = solver.partition(":")
     if nlp not in NLP_SOLVERS or (nlp in WITH_QP) != bool(qp):
-        raise UnknownNameError(f"{key} ({solver!r}) must be 'ipopt', 'fatrop', 'sqpmethod:<qp>' or "
+        raise UnknownNameError(f"{key} ({solver!r}) must be 'ipopt', 'sqpmethod:<qp>' or "
                                f"'sqp-rti:<qp>' with <qp> a CasADi conic plugin ({', '.join(casadi_backend.PLUGINS)})")
+    if nlp in REFUSED:
+        raise UnknownNameError(f"{key} ({solver!r}) cannot solve this OCP: {REFUSED[nlp]}")
     plugin = qp_plugin(qp, key) if qp else None
     if plugin is not None and (nlp, plugin) in UNSUITABLE:
         raise UnknownNameError(f"{key} ({solver!r}) cannot use {plugin!r}: {UNSUITABLE[nlp, plugin]}")
@@ -104,11 +115,11 @@ def check(solver: str, key: str = "nmpc.solver") -> None:
 
 @functools.cache
 def nlp_installed() -> tuple[str, ...]:
-    """The NLP plugins (other than sqpmethod) that load and solve a tiny bounded NLP here."""
+    """The NLP plugins (other than sqpmethod and :data:`REFUSED`) that load and solve a tiny bounded NLP here."""
     x = ca.SX.sym("x", 2)
     out = []
     with silent_stdout():
-        for name in ("ipopt", "fatrop"):
+        for name in (n for n in NLP_SOLVERS if n not in WITH_QP and n not in REFUSED):
             try:
                 opts = _base_options(name, None, 50, 1e-8)
                 s = ca.nlpsol("probe", name, {"x": x, "f": ca.sumsqr(x - 1), "g": x[0] + x[1]}, opts)
@@ -124,9 +135,6 @@ def _base_options(nlp: str, qp: str | None, max_iter: int, tol: float) -> dict[s
     """Quiet options with the iteration cap and tolerance (the solver's own names)."""
     if nlp == "ipopt":
         return {"print_time": False, "ipopt": {"print_level": 0, "sb": "yes", "max_iter": max_iter, "tol": tol}}
-    if nlp == "fatrop":
-        return {"print_time": False, "structure_detection": "none", "fatrop": {"print_level": 0,
-                                                                              "max_iter": max_iter, "tol": tol}}
     assert qp is not None
     return {"print_time": False, "print_iteration": False, "print_header": False, "print_status": False,
             "max_iter": max_iter, "tol_pr": tol, "tol_du": tol, "qpsol": qp,
@@ -187,6 +195,49 @@ class Move:
     step_norm: float = math.nan
 
 
+class Deadline(ca.Callback):
+    """The step's deadline, shared by every solver of a chain: ``t_end`` (``time.perf_counter()`` seconds).
+
+    As CasADi's ``iteration_callback`` (an :func:`casadi.nlpsol` option of every NLP plugin; CasADi 3.8's
+    ``sqpmethod`` has no time limit of its own) it stops IPOPT and ``sqpmethod`` at the first iteration that
+    ends after ``t_end`` (a nonzero return is CasADi's ``User_Requested_Stop``, a failed solve): a late
+    solve overruns by at most one iteration. The real-time iteration's one QP is not cut
+    (:meth:`RealTimeIteration.solve_qp` only skips its retry once ``t_end`` has passed). Its inputs, nlpsol's
+    outputs, are declared empty (CasADi then passes none), so a call costs about 10-20 us.
+    """
+
+    def __init__(self) -> None:
+        ca.Callback.__init__(self)
+        self.t_end = math.inf
+        self.construct("nmpc_deadline", {})
+
+    def passed(self) -> bool:
+        return time.perf_counter() > self.t_end
+
+    def get_n_in(self) -> int:
+        return int(ca.nlpsol_n_out())
+
+    def get_n_out(self) -> int:
+        return 1
+
+    def get_name_in(self, i: int) -> str:
+        return str(ca.nlpsol_out(i))
+
+    def get_name_out(self, i: int) -> str:
+        return "stop"
+
+    def get_sparsity_in(self, i: int) -> ca.Sparsity:
+        return ca.Sparsity(0, 0)
+
+    def has_eval_buffer(self) -> bool:
+        return True
+
+    def eval_buffer(self, arg: Sequence[Any], res: Sequence[Any]) -> int:
+        """Writes 1 (stop) once the deadline has passed (the buffer form: no matrices built per call)."""
+        memoryview(res[0]).cast("d")[0] = float(self.passed())
+        return 0
+
+
 class RealTimeIteration:
     """One SQP step per call (acados' ``SQP_RTI``), with :func:`casadi.nlpsol`'s call signature.
 
@@ -208,9 +259,13 @@ class RealTimeIteration:
         A CasADi conic plugin.
     settings : mapping
         The plugin's own options, merged over the quiet defaults.
+    deadline : Deadline, optional
+        Once it has passed, a failed QP is not retried.
     """
 
-    def __init__(self, ocp: FovOCP, plugin: str, settings: Mapping[str, Any]) -> None:
+    def __init__(self, ocp: FovOCP, plugin: str, settings: Mapping[str, Any], deadline: Deadline | None = None
+                 ) -> None:
+        self.deadline = deadline
         self.qp_data, self.P, self.f_max = ocp.qp_data, ocp.P, ocp.limits.f_max
         self._sparsity = {"h": ocp.qp_data.sparsity_out("h"), "a": ocp.qp_data.sparsity_out("a")}
         self._plugin, self._opts = plugin, _merge(_qp_options(plugin), settings)
@@ -236,8 +291,8 @@ class RealTimeIteration:
         new solver, from a cold start (docs/nmpc.md, "The fallback chain").
         """
         res, ok = self._solve(qp)
-        if ok:
-            return res, True, False
+        if ok or (self.deadline is not None and self.deadline.passed()):
+            return res, ok, False
         self.conic = self._fresh()
         res, ok = self._solve(qp)
         return res, ok, True
@@ -269,7 +324,8 @@ class NMPCSolver:
         The solver's own options, merged over the quiet defaults (``{"ipopt": {"mu_init": 1e-3}}``; for
         ``sqp-rti`` the conic plugin's). Not given to the fallback solvers.
     deadline_s : float
-        A step whose solves take longer is not applied (the shifted previous plan is).
+        A step whose solves take longer is not applied (the shifted previous plan is); IPOPT and sqpmethod
+        are cut at it (:class:`Deadline`). Read at each step, so it may be changed between steps.
     max_iter : int
         (``sqp-rti``: one iteration by definition; ignored.)
     tol : float
@@ -291,8 +347,10 @@ class NMPCSolver:
         self.ocp, self.name, self.deadline_s = ocp, solver, deadline_s
         if parse(solver)[0] == "sqp-rti" and jit:
             raise SolverError(f"nmpc.jit (true) applies to the NLP solvers, not to nmpc.solver ({solver!r})")
+        #: the step's deadline, which cuts every solver of the chain (:class:`Deadline`)
+        self.deadline = Deadline()
         #: ``(callable with nlpsol's signature, takes multipliers)`` of the solver, then of each fallback
-        self.chain = [_build(ocp, name, settings if k == 0 else {}, deadline_s, max_iter, tol,
+        self.chain = [_build(ocp, name, settings if k == 0 else {}, self.deadline, max_iter, tol,
                              jit and parse(name)[0] != "sqp-rti", "nmpc.fallback" if k else "nmpc.solver")
                       for k, name in enumerate([solver, *fallback])]
         self.solver = self.chain[0][0]
@@ -307,7 +365,7 @@ class NMPCSolver:
         self.lam_g = np.zeros(ROWS * P)
         self.last_x = ocp.guess(self.plan)  #: the last accepted solution (thrust vectors then slacks)
 
-    def _attempts(self, p: np.ndarray, t0: float) -> tuple[dict[str, Any] | None, dict[str, Any], int, bool]:
+    def _attempts(self, p: np.ndarray) -> tuple[dict[str, Any] | None, dict[str, Any], int, bool]:
         """The chain from the shifted plan: ``(result, its stats, iterations, recovered)``; ``result`` None if
         none solved (a fallback is not started once the deadline has passed)."""
         ocp = self.ocp
@@ -315,7 +373,7 @@ class NMPCSolver:
         args: dict[str, Any] = {"x0": x0, "p": p, "lbx": ocp.lbx, "ubx": ocp.ubx, "ubg": ocp.ubg}
         iterations = -1
         for k, (solver, dual) in enumerate(self.chain):
-            if k and time.perf_counter() - t0 > self.deadline_s:
+            if k and self.deadline.passed():
                 break
             try:
                 with np.errstate(all="ignore"):
@@ -336,9 +394,10 @@ class NMPCSolver:
             self.plan = _rotated(self.plan, self.psi - psi)
             self.psi = psi
         t0 = time.perf_counter()
-        res, stats, iterations, recovered = self._attempts(p, t0)
+        self.deadline.t_end = t0 + self.deadline_s
+        res, stats, iterations, recovered = self._attempts(p)
         us = (time.perf_counter() - t0) * 1e6
-        if us > self.deadline_s * 1e6:  # late whatever it returned (IPOPT stops itself at the deadline)
+        if us > self.deadline_s * 1e6:  # late whatever it returned (an NLP solver is cut at the deadline)
             outcome = Outcome.LATE
         elif res is None:
             outcome = Outcome.FAILED
@@ -365,7 +424,7 @@ class NMPCSolver:
         return Move(u, outcome, us, iterations, float(stats.get("step_norm", math.nan)))
 
 
-def _build(ocp: FovOCP, solver: str, settings: Mapping[str, Any], deadline_s: float, max_iter: int, tol: float,
+def _build(ocp: FovOCP, solver: str, settings: Mapping[str, Any], deadline: Deadline, max_iter: int, tol: float,
            jit: bool, key: str) -> tuple[Any, bool]:
     """One solver of the chain by name: ``(callable with nlpsol's signature, whether it takes multipliers)``;
     a one-line :class:`SolverError` naming ``key`` if it cannot be built."""
@@ -375,25 +434,23 @@ def _build(ocp: FovOCP, solver: str, settings: Mapping[str, Any], deadline_s: fl
         with silent_stdout():
             if nlp == "sqp-rti":
                 assert qp is not None
-                return RealTimeIteration(ocp, qp, settings), True
-            opts = _options(ocp, nlp, qp, settings, deadline_s, max_iter, tol)
-            out = ca.nlpsol("nmpc", nlp, ocp.nlp, opts)
-            return (ca.nlpsol("nmpc", nlp, compiled(out), opts) if jit else out), nlp in WITH_QP
+                return RealTimeIteration(ocp, qp, settings, deadline), True
+            opts = _options(ocp, nlp, qp, settings, max_iter, tol)
+            source = compiled(ca.nlpsol("nmpc", nlp, ocp.nlp, opts)) if jit else ocp.nlp
+            return ca.nlpsol("nmpc", nlp, source, {**opts, "iteration_callback": deadline}), nlp in WITH_QP
     except (RuntimeError, OSError, subprocess.CalledProcessError) as exc:  # e.g. hpipm wants stage structure
         found = re.findall(r"\.cpp:\d+: (.+)", str(exc))  # CasADi's innermost message last
         why = found[-1] if found else (str(exc).strip().splitlines() or [type(exc).__name__])[0]
         raise SolverError(f"{key} ({solver!r}) could not be built with these settings: {why}") from None
 
 
-def _options(ocp: FovOCP, nlp: str, qp: str | None, settings: Mapping[str, Any], deadline_s: float, max_iter: int,
+def _options(ocp: FovOCP, nlp: str, qp: str | None, settings: Mapping[str, Any], max_iter: int,
              tol: float) -> dict[str, Any]:
-    """The nlpsol options of a name: quiet defaults, :attr:`FovOCP.hess_lag` for the SQP, IPOPT stopped at
-    the deadline, then ``settings``."""
+    """The nlpsol options of a name: quiet defaults, :attr:`FovOCP.hess_lag` for the SQP, then ``settings``
+    (the deadline is :class:`Deadline`'s, added by :func:`_build`)."""
     opts = _base_options(nlp, qp, max_iter, tol)
     if nlp == "sqpmethod":
         opts["hess_lag"] = ocp.hess_lag
-    if nlp == "ipopt" and math.isfinite(deadline_s):
-        opts["ipopt"]["max_wall_time"] = max(deadline_s, 1e-6)  # no point in going on past it
     return _merge(opts, settings)
 
 
