@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 import gmt_mpc as g
+from gmt_mpc.qp.problem import QPStatus
 from gmt_mpc.qp.registry import available, known, make_backend
 
 
@@ -207,3 +208,188 @@ def test_qpsolvers_warm_starts_keep_the_callers_settings_and_start_from_nothing_
         np.testing.assert_allclose(warm.solve(x).u, ref, atol=1e-7)
         misses = max(misses, float(np.max(np.abs(loose.solve(x).u - ref))))
     assert misses > 1e-7
+
+
+# -- round six, part two: the third sample's survivors ---------------------------------------------------
+
+def _mixed_box_qp():
+    """min 1/2 |u|^2 - 5 u1 + 0.5 u2 with -3 <= u1 <= 1 and u2 <= 1 (u2 has no lower bound): by hand the
+    optimum is (1, -0.5), the upper row of u1 active with multiplier 5 - 1 = 4, no general rows."""
+    from gmt_mpc.qp.problem import ParametricQP
+
+    A = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0]])
+    return ParametricQP(H=np.eye(2), A=A, F_q=np.array([[-5.0], [0.5]]), B_q=np.array([[1.0], [3.0], [1.0]]))
+
+
+@pytest.mark.parametrize("name", [n for n in ("daqp", "osqp", "qpsolvers:quadprog", "qpsolvers:clarabel",
+                                              "casadi:qpoases") if n in available()])
+def test_an_input_without_a_lower_bound_is_unbounded_below_and_only_bounds_give_multipliers(name):
+    settings = {"eps_abs": 1e-10, "eps_rel": 1e-10, "polishing": True} if name == "osqp" else None
+    res = make_backend(name, _mixed_box_qp(), settings).solve(np.array([1.0]))
+    assert res.status == QPStatus.OPTIMAL
+    np.testing.assert_allclose(res.u, [1.0, -0.5], atol=1e-6)
+    np.testing.assert_allclose(res.multipliers, [4.0, 0.0, 0.0], atol=1e-6)
+
+
+def test_osqp_crossed_bounds_are_a_failure_with_nan_inputs():
+    """x = -1: u1 <= -1 and u1 >= 3 (rows 1, 2 of the mixed-box QP): no input meets them."""
+    res = make_backend("osqp", _mixed_box_qp()).solve(np.array([-1.0]))
+    assert res.status != QPStatus.OPTIMAL and "crossed bounds" in res.message
+    assert res.u.dtype == float and np.isnan(res.u).all()
+
+
+@pytest.mark.parametrize("name", [n for n in ("osqp", "daqp", "casadi:qpoases", "qpsolvers:quadprog")
+                                  if n in available()])
+def test_a_qp_without_rows_is_solved_at_minus_h_inverse_f(name):
+    from gmt_mpc.qp.problem import ParametricQP
+
+    H = np.array([[2.0, 0.5], [0.5, 1.0]])
+    qp = ParametricQP(H=H, A=np.zeros((0, 2)), F_q=np.array([[1.0], [-2.0]]), B_q=np.zeros((0, 1)))
+    backend = make_backend(name, qp, {"eps_abs": 1e-10, "eps_rel": 1e-10} if name == "osqp" else None)
+    for x in (1.0, -3.0):
+        np.testing.assert_allclose(backend.solve(np.array([x])).u, -np.linalg.solve(H, [x, -2.0 * x]),
+                                   atol=1e-5)
+
+
+@pytest.mark.parametrize("name", [n for n in ("osqp", "daqp", "casadi:qpoases") if n in available()])
+def test_the_backends_report_their_iteration_counts(name):
+    res = make_backend(name, _mixed_box_qp()).solve(np.array([1.0]))
+    assert isinstance(res.iterations, int) and res.iterations >= 0
+
+
+def test_osqp_solves_an_infeasible_problem_without_raising_or_warning():
+    """u1 <= -1 (a general row) and u1 >= 0 (a bound row): primal infeasible, a failed answer."""
+    import warnings
+
+    from gmt_mpc.qp.problem import ParametricQP
+
+    qp = ParametricQP(H=np.eye(2), A=np.array([[1.0, 1.0], [-1.0, 0.0], [0.0, -1.0]]), F_q=np.zeros((2, 1)),
+                      B_q=np.array([[-1.0], [0.0], [0.0]]))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        res = make_backend("osqp", qp).solve(np.array([1.0]))
+    assert res.status != QPStatus.OPTIMAL
+    backend = make_backend("osqp", qp)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        backend.own_call(np.array([1.0]))()
+
+
+def test_daqp_warm_solves_follow_the_bounds_of_each_parameter():
+    """The mixed-box QP at x = 1 then x = 0.5 (u1 <= 0.5, u2 <= 0.5, -1.5 <= u1): (0.5, -0.25) by hand."""
+    backend = make_backend("daqp", _mixed_box_qp(), {"warm_start": True})
+    np.testing.assert_allclose(backend.solve(np.array([1.0])).u, [1.0, -0.5], atol=1e-9)
+    np.testing.assert_allclose(backend.solve(np.array([0.5])).u, [0.5, -0.25], atol=1e-9)
+    np.testing.assert_allclose(backend.solve(np.array([0.2])).u, [0.2, -0.1], atol=1e-9)
+
+
+def test_daqps_one_shot_arguments_are_the_workspaces_problem():
+    daqp = pytest.importorskip("daqp")
+    backend = make_backend("daqp", _mixed_box_qp())
+    for x in (1.0, 0.5):
+        u, *_ = daqp.solve(*backend.arguments(np.array([x])))
+        np.testing.assert_allclose(u, backend.solve(np.array([x])).u, atol=1e-9)
+
+
+def test_a_qpsolvers_answer_not_found_is_failed_even_with_an_x(monkeypatch):
+    import qpsolvers
+
+    backend = make_backend("qpsolvers:quadprog", _mixed_box_qp())
+    sol = qpsolvers.Solution(backend.problem_at(np.array([1.0])))
+    sol.found, sol.x, sol.z_box = False, np.array([1.0, -0.5]), np.array([4.0, 0.0])
+    sol.extras = {"iter": 7, "other": 3}
+    monkeypatch.setattr(backend, "_call", lambda problem: sol)
+    res = backend.solve(np.array([1.0]))
+    assert res.status != QPStatus.OPTIMAL and res.message == "not found" and res.multipliers is None
+    assert res.iterations == 7
+
+
+def test_qpsolvers_warm_solves_start_from_the_previous_answer(monkeypatch):
+    import qpsolvers
+
+    calls = []
+    solve = qpsolvers.solve_problem
+
+    def spy(problem, **kw):
+        calls.append(kw.get("initvals"))
+        return solve(problem, **kw)
+
+    monkeypatch.setattr(qpsolvers, "solve_problem", spy)
+    backend = make_backend("qpsolvers:quadprog", _mixed_box_qp(), {"warm_start": True})
+    first = backend.solve(np.array([1.0])).u
+    backend.solve(np.array([0.5]))
+    assert calls[0] is None
+    np.testing.assert_allclose(calls[1], first)
+
+
+# -- the registry's messages and custom backends -----------------------------------------------------------
+
+def test_an_unknown_name_gets_the_nearest_name_and_the_list_of_available_ones():
+    from gmt_mpc.qp.registry import check
+
+    with pytest.raises(g.errors.UnknownNameError) as err:
+        check("daqpp")
+    message = str(err.value)
+    assert "(did you mean 'daqp'?)" in message and message.endswith("available: " + ", ".join(available()))
+    with pytest.raises(g.errors.UnknownNameError) as err:
+        check("zzzzzzzzzz")
+    assert "did you mean" not in str(err.value)
+
+
+def test_a_known_solver_not_installed_says_how_to_install_it(monkeypatch):
+    from gmt_mpc.qp import casadi_backend, registry
+
+    monkeypatch.setattr(casadi_backend, "installed", lambda: ())
+    with pytest.raises(g.errors.BackendUnavailableError) as err:
+        registry.check("casadi:qpoases")
+    assert str(err.value) == ("solver 'casadi:qpoases' is known but not installed: "
+                              + casadi_backend.missing("qpoases"))
+    assert str(err.value).endswith(": its CasADi plugin does not load here (it ships with CasADi's own builds; "
+                                   "pip's casadi wheel may lack it)")
+    monkeypatch.setattr(registry, "_module", lambda family: None)
+    with pytest.raises(g.errors.BackendUnavailableError) as err:
+        registry.check("osqp")
+    assert str(err.value) == f"solver 'osqp' is not installed: {registry.EXTRA}"
+
+
+def test_a_custom_backend_is_built_from_the_qp_and_its_errors_are_one_line(monkeypatch):
+    from gmt_mpc.qp import registry
+
+    monkeypatch.setattr(registry, "_CUSTOM", {})
+    qp = _mixed_box_qp()
+    seen = []
+
+    def factory(qp_, settings):
+        seen.append((qp_, settings))
+        return make_backend("exact", qp_, settings)
+
+    registry.register("mine", factory)
+    assert "mine" in available()
+    backend = make_backend("mine", qp)
+    assert seen[0][0] is qp and backend.solve(np.array([1.0])).status == QPStatus.OPTIMAL
+
+    def bad(message):
+        def factory(qp_, settings):
+            raise ValueError(message)
+        return factory
+
+    registry.register("bad", bad("first line\nsecond line"))
+    with pytest.raises(g.errors.SolverError) as err:
+        make_backend("bad", qp, {"a": 1})
+    assert str(err.value) == "solver 'bad' could not be set up (settings {'a': 1}): ValueError: first line"
+    registry.register("empty", bad(""))
+    with pytest.raises(g.errors.SolverError) as err:
+        make_backend("empty", qp)
+    assert str(err.value) == "solver 'empty' could not be set up (settings {}): ValueError: "
+
+
+def test_casadi_solves_after_the_first_print_nothing_either(capfd):
+    """The first solve is silenced by the adapter; the later ones are quiet by the plugin's own options."""
+    if "casadi:qpoases" not in available():
+        pytest.skip("qpOASES plugin not available")
+    backend = make_backend("casadi:qpoases", _mixed_box_qp(), {"warm_start": True})
+    backend.solve(np.array([1.0]))
+    capfd.readouterr()
+    for x in (0.5, 0.2):
+        backend.solve(np.array([x]))
+    assert capfd.readouterr() == ("", "")

@@ -152,3 +152,21 @@ def test_anti_windup_holds_the_integral_of_a_command_beyond_the_tilt_limit():
     assert a_x_low == a_x and guid.g + a_z_low == pytest.approx(2 / 3 * floor, rel=1e-12)
     assert abs(a_x_low) == pytest.approx(1.5 * guid.tan_theta * (guid.g + a_z_low), rel=1e-12)
     assert guid.ix == 0.0  # beyond it: held
+
+
+@pytest.mark.parametrize("limits", [(2.6, 0.3), (0.3, 2.6), (3.0, 3.1)])
+def test_tilt_limits_beyond_1_5_rad_are_clipped_to_1_5_for_the_lateral_bounds(limits):
+    """The configuration allows any tilt limit > 0; the lateral acceleration bound
+    ``tilt_fraction * g * tan(min(limit, 1.5))`` is positive and finite for any of them (tan of a limit
+    past pi/2 would be negative): by hand from tan(1.5) and tan(0.3)."""
+    import math
+
+    from gmt_mpc import build
+    from gmt_mpc.sim.vehicle import VehicleGuidance
+
+    phi, theta = limits
+    scenario = build.load("constrained", [f"quadrotor.attitude_limits=[{phi}, {theta}, 3.14]"])
+    guid = VehicleGuidance(scenario, True, build.translational_mpc(scenario))
+    frac, grav = scenario.translational.tilt_fraction, scenario.quadrotor.g
+    assert guid.a_y_max == pytest.approx(frac * grav * math.tan(min(phi, 1.5)), rel=1e-12) and guid.a_y_max > 0
+    assert guid.a_x_max == pytest.approx(frac * grav * math.tan(min(theta, 1.5)), rel=1e-12) and guid.a_x_max > 0
