@@ -156,6 +156,7 @@ def test_a_backend_without_its_own_call_times_its_whole_solve():
     x = np.r_[[0.3, -1.0, 0.0], values]
     answer = Recording(qp).own_call(x)()
     assert answer[-1] == "recorded" and len(seen) == 1
+    np.testing.assert_array_equal(seen[0][0], x)
     np.testing.assert_array_equal(seen[0][1], qp.F_q @ x)
     np.testing.assert_array_equal(seen[0][2], qp.B_q[list(qp.kept)] @ x)
 
