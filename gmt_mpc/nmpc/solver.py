@@ -37,6 +37,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from .. import stops
 from ..errors import BackendUnavailableError, SolverError, UnknownNameError
 from ..qp import casadi_backend
 from ..qp.base import silent_stdout
@@ -204,12 +205,24 @@ class Deadline(ca.Callback):
     solve overruns by at most one iteration. The real-time iteration's one QP is not cut
     (:meth:`RealTimeIteration.solve_qp` only skips its retry once ``t_end`` has passed). Its inputs, nlpsol's
     outputs, are declared empty (CasADi then passes none), so a call costs about 10-20 us.
+
+    A signal's handler runs at the next Python code, which during a solve is this callback, and CasADi
+    swallows the KeyboardInterrupt it raises: raised in :meth:`eval_buffer`, it is caught there
+    (:attr:`stopped`) and the solve stopped; raised in SWIG's code around it, IPOPT returns
+    ``NonIpopt_Exception_Thrown`` and ``sqpmethod`` raises a RuntimeError naming it (:func:`interrupted`).
+    :meth:`NMPCSolver._attempts` raises KeyboardInterrupt again in each case.
     """
 
     def __init__(self) -> None:
         ca.Callback.__init__(self)
         self.t_end = math.inf
+        self.stopped = False  #: a stop signal's KeyboardInterrupt was caught in the callback since the last take
         self.construct("nmpc_deadline", {})
+
+    def take_stop(self) -> bool:
+        """Whether a stop signal arrived in the callback since the last call (and forget it)."""
+        stopped, self.stopped = self.stopped, False
+        return stopped
 
     def passed(self) -> bool:
         return time.perf_counter() > self.t_end
@@ -233,8 +246,13 @@ class Deadline(ca.Callback):
         return True
 
     def eval_buffer(self, arg: Sequence[Any], res: Sequence[Any]) -> int:
-        """Writes 1 (stop) once the deadline has passed (the buffer form: no matrices built per call)."""
-        memoryview(res[0]).cast("d")[0] = float(self.passed())
+        """Writes 1 (stop) once the deadline has passed or a stop signal arrived (the buffer form: no
+        matrices built per call)."""
+        try:
+            memoryview(res[0]).cast("d")[0] = float(self.passed())
+        except KeyboardInterrupt:  # Ctrl-C or SIGTERM (gmt_mpc.stops): stop the solve, then the run
+            self.stopped = True
+            memoryview(res[0]).cast("d")[0] = 1.0
         return 0
 
 
@@ -379,8 +397,12 @@ class NMPCSolver:
                 with np.errstate(all="ignore"):
                     res = solver(**(dict(args, lam_x0=self.lam_x, lam_g0=self.lam_g) if dual else args))
                 stats = solver.stats()
-            except RuntimeError:  # CasADi raises on NaN in the problem's functions, e.g. from a NaN parameter
+            except RuntimeError as exc:  # CasADi raises on NaN in the problem's functions (a NaN parameter)...
+                if self.deadline.take_stop() or interrupted(exc):  # ...and on a stop signal: stop the run
+                    raise KeyboardInterrupt from exc
                 continue
+            if self.deadline.take_stop() or interrupted(stats):
+                raise KeyboardInterrupt
             iterations = max(iterations, 0) + int(stats.get("iter_count", 0))
             if stats.get("success", False):
                 return res, stats, iterations, k > 0 or bool(stats.get("retried", False))
@@ -422,6 +444,16 @@ class NMPCSolver:
         self.plan = np.vstack([self.plan[1:], self.plan[-1:]])  # the shifted plan: next step's start
         self.slack = np.vstack([self.slack[1:], self.slack[-1:]])
         return Move(u, outcome, us, iterations, float(stats.get("step_norm", math.nan)))
+
+
+def interrupted(failure: RuntimeError | Mapping[str, Any]) -> bool:
+    """Whether a solve's exception or stats are CasADi's report of a stop signal (Ctrl-C, SIGTERM) whose
+    KeyboardInterrupt was raised around the :class:`Deadline` callback: a RuntimeError naming it (or raised
+    after a stop, :func:`gmt_mpc.stops.stopped_by_signal`), or IPOPT's ``NonIpopt_Exception_Thrown``, which
+    only an exception raised in that callback (the one Python code of a solve) gives here."""
+    if isinstance(failure, RuntimeError):
+        return "KeyboardInterrupt" in str(failure) or stops.stopped_by_signal(failure)
+    return failure.get("return_status") == "NonIpopt_Exception_Thrown"
 
 
 def _build(ocp: FovOCP, solver: str, settings: Mapping[str, Any], deadline: Deadline, max_iter: int, tol: float,

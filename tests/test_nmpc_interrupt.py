@@ -1,0 +1,77 @@
+"""Ctrl-C and SIGTERM during an NLP solve stop the run (a reviewer's finding: IPOPT swallowed the
+KeyboardInterrupt its iteration callback raised, returning ``NonIpopt_Exception_Thrown``, and sqpmethod's
+RuntimeError naming it was taken for a failed solve and the fallback tried): the signal is raised for real
+inside the solve, from the deadline callback, and the step raises KeyboardInterrupt; the CLI exits 130 with
+the partial results."""
+
+import json
+import math
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from gmt_mpc import stops
+from gmt_mpc.nmpc import solver as nsolver
+from gmt_mpc.nmpc.ocp import FovOCP, InputLimits
+
+TAN = math.tan(math.radians(30))
+#: a far, constrained start (as tests/test_nmpc_deadline.py): several iterations, so the callback is called
+FAR = np.array([0.9, -0.5, 1.0, 0.0, 0.5, -0.3, 0.0, 0.0, 0.0, -1.0, 0.5, 0.0, -0.3, 0.5])
+
+
+@pytest.fixture(scope="module")
+def problem():
+    return FovOCP(0.1, 10, (30.0, 10.0, 30.0), (30.0, 10.0, 0.0), 1.0, (TAN, TAN), (0.415, 0.415),
+                  InputLimits(3.9, 15.7, 0.4, 0.4), 9.81, 1e4)
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+@pytest.mark.parametrize("name", ["ipopt", "sqpmethod:qrqp"])
+def test_a_stop_signal_during_a_solve_stops_the_step(problem, monkeypatch, name, sig):
+    """The signal arrives at the solver's second iteration callback; neither the step's outcome nor the
+    fallback (IPOPT, tried after a failed solve) is reached. SIGTERM is a stop under stopping_on_signals."""
+    s = nsolver.NMPCSolver(problem, name, {}, math.inf, 200, 1e-10, fallback=["ipopt"] if name != "ipopt" else ())
+    calls = []
+
+    def passed():
+        calls.append(1)
+        if len(calls) == 2:
+            signal.raise_signal(sig)
+        return False
+
+    monkeypatch.setattr(nsolver.Deadline, "passed", lambda self: passed())
+    with stops.stopping_on_signals(), pytest.raises(KeyboardInterrupt):
+        s.step(FAR)
+    assert len(calls) == 2  # stopped at the callback that raised: no further iteration, no fallback
+    assert s.age == 0  # the step did not count itself failed (nothing after the solve ran)
+
+
+def test_ctrl_c_during_an_ipopt_solve_stops_the_cli_run(tmp_path):
+    """Long IPOPT solves (tolerance 1e-12, no deadline): Ctrl-C lands in one; exit 130, summary interrupted."""
+    out = tmp_path / "run"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "gmt_mpc.cli", "run", "constrained", "--no-plots", "--quiet", "--out", str(out),
+         "--set", "duration_s=60", "--set", 'nmpc.solver="ipopt"', "--set", 'vehicles=["nmpc-fov"]',
+         "--set", "nmpc.horizon=60", "--set", "nmpc.deadline_fraction=1000", "--set", "nmpc.max_iter=3000",
+         "--set", "nmpc.tolerance=1e-12"], stderr=subprocess.PIPE, text=True)
+    for _ in range(200):  # the loop has started once its first step's solve runs: the time series exists
+        time.sleep(0.05)
+        if proc.poll() is not None or any(out.glob("*timeseries*")):
+            break
+    time.sleep(0.5)
+    assert proc.poll() is None, "the run ended before the interrupt"
+    proc.send_signal(signal.SIGINT)
+    try:
+        _, err = proc.communicate(timeout=10)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.communicate()
+        pytest.fail("the run went on after Ctrl-C")
+    assert proc.returncode == 130, err
+    assert "interrupted" in err and "Traceback" not in err
+    s = json.loads((out / "summary.json").read_text())
+    assert s["interrupted"] is True and s["complete"] is False
