@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import Any
 
 import pandas as pd
 from tqdm import tqdm
@@ -25,6 +26,21 @@ from tqdm import tqdm
 from gmt_mpc.config import bundled
 from gmt_mpc.nmpc import compare
 from gmt_mpc.output import atomic_write, write_text
+
+
+def _error(flag: str, exc: Exception) -> int:
+    """Print the one-line error of ``flag`` and return the exit code 2."""
+    print(f"nmpc_compare.py: error: {flag}: {exc}", file=sys.stderr)
+    return 2
+
+
+def _read(path: Path, flag: str) -> list[dict[str, Any]] | None:
+    """The checked rows of ``path`` (gmt_mpc.nmpc.compare.read_rows), or None after a one-line error."""
+    try:
+        return compare.read_rows(path)
+    except ValueError as exc:
+        _error(flag, exc)
+        return None
 
 
 def main() -> int:
@@ -46,7 +62,9 @@ def main() -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     grid = {"short": True, "full": False, "none": None}[args.grid]
     if args.from_rows:
-        rows = compare.read_rows(args.from_rows)
+        rows = _read(args.from_rows, "--from-rows")
+        if rows is None:
+            return 2
     else:
         try:
             ratios = None if args.ratios is None else [float(r) for r in args.ratios.split(",")]
@@ -58,14 +76,15 @@ def main() -> int:
             try:
                 rows, job_list = compare.resume(job_list, compare.read_rows(args.out / "rows.csv"))
             except ValueError as exc:
-                print(f"nmpc_compare.py: error: --resume: {exc}", file=sys.stderr)
-                return 2
+                return _error("--resume", exc)
             print(f"--resume: {len(rows)} runs kept, {len(job_list)} to run", file=sys.stderr)
         for row in tqdm(compare.run(job_list, args.workers), total=len(job_list), desc="runs", file=sys.stderr,
                         disable=None):
             rows.append(row)  # rows.csv holds every finished run, so a stopped run keeps them
             atomic_write(args.out / "rows.csv", lambda tmp: pd.DataFrame(rows).to_csv(tmp, index=False))
-    ideal = compare.read_rows(args.ideal) if args.ideal else ()
+    ideal = _read(args.ideal, "--ideal") if args.ideal else ()
+    if ideal is None:
+        return 2
     text = compare.markdown(rows, ideal) + "\n\n" + compare.seeds_table(rows, ideal)
     write_text(args.out / "table.md", text + "\n")
     fig = compare.figure(rows, ideal)

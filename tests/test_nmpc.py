@@ -194,8 +194,11 @@ def test_the_longest_horizon_is_accepted():
     from gmt_mpc.config import ConfigError, load
     from gmt_mpc.config.schema import MAX_HORIZON_STEPS
 
-    assert load("paper-nominal", ['nmpc.horizon="10s"']).nmpc.horizon == "10s"
-    assert load("paper-nominal", [f"nmpc.horizon={MAX_HORIZON_STEPS}", "nmpc.plan_max_age=99"]).nmpc.horizon == 100
+    assert load("paper-nominal", ['vehicles=["nmpc-fov"]', 'nmpc.horizon="10s"']).nmpc.horizon == "10s"
+    assert load("paper-nominal", ['vehicles=["nmpc-fov"]', f"nmpc.horizon={MAX_HORIZON_STEPS}",
+                 "nmpc.plan_max_age=99"]).nmpc.horizon == 100
+    with pytest.raises(ConfigError, match=r"^nmpc.horizon \(101, 101 steps\) must be at most 100 steps"):
+        load("paper-nominal", ['vehicles=["nmpc-fov"]', f"nmpc.horizon={MAX_HORIZON_STEPS + 1}"])
     # the bound is the NMPC's: a run without it at 100 Hz keeps the default 2 s (200 steps) it never builds
     assert load("paper-nominal", ['vehicles=["proposed"]', "rates.guidance_hz=100.0"]).rates.guidance_hz == 100.0
     with pytest.raises(ConfigError, match=r"^nmpc.horizon \('2s', 200 steps\) must be at most 100 steps"):

@@ -181,3 +181,49 @@ def test_the_script_with_no_stress_grid_gives_the_scenario_table_and_no_interval
     assert "Stress grid" not in text and "Wilson" not in text and "[" not in text
     assert text.strip().splitlines()[-1].startswith("No stress-grid runs")
     assert (tmp_path / "compare.png").stat().st_size > 0
+
+
+def _bad_rows(tmp_path, kind):
+    """A rows.csv that is not one nmpc_compare.py wrote whole (a reviewer's cases), and the message's start."""
+    path = tmp_path / "in" / "rows.csv"
+    path.parent.mkdir()
+    job_list = compare.jobs(["paper-nominal"], None, range(1), SETTINGS)
+    good = pd.DataFrame([full_row(job_list[0][0])])
+    if kind == "directory":
+        path.mkdir()
+    elif kind == "empty":
+        path.write_text("")
+    elif kind == "columns":
+        path.write_text("a,b\n1,2\n")
+    elif kind == "binary":
+        path.write_bytes(bytes(range(256)) * 4)
+    elif kind == "cut":  # the last line cut in the middle, as a killed writer leaves it
+        text = good.to_csv(index=False)
+        path.write_text(text[: len(text) - 40])
+    return path, {"missing": "is missing", "directory": "is a directory", "empty": "is empty",
+                  "columns": "rows.csv has no set, case, seed", "binary": "", "cut": "not a number"}[kind]
+
+
+@pytest.mark.parametrize("kind", ["missing", "directory", "empty", "columns", "binary", "cut"])
+@pytest.mark.parametrize("flag", ["--from-rows", "--ideal", "--resume"])
+def test_the_script_refuses_a_bad_rows_file_in_one_line(tmp_path, monkeypatch, capsys, flag, kind):
+    """Exit 2, one line naming the flag and the file, nothing run, no traceback."""
+    path, message = _bad_rows(tmp_path, kind)
+    monkeypatch.setattr(compare, "run_one", lambda *a: pytest.fail("a run was started"))
+    script = _script()
+    monkeypatch.setattr(script, "bundled", lambda: [])
+    good = tmp_path / "good.csv"
+    pd.DataFrame([full_row(compare.jobs(["paper-nominal"], None, range(1), SETTINGS)[0][0])]).to_csv(good, index=False)
+    if flag == "--resume":
+        if kind == "missing":
+            return  # no rows.csv: nothing to resume, a fresh run (tested above)
+        argv = ["--grid", "none", "--out", str(path.parent), "--resume", *(f"--set={s}" for s in SETTINGS)]
+    else:
+        argv = ["--from-rows", str(good), "--ideal", str(path)] if flag == "--ideal" else ["--from-rows", str(path)]
+        argv += ["--out", str(tmp_path / "out")]
+    monkeypatch.setattr(sys, "argv", ["nmpc_compare.py", *argv])
+    capsys.readouterr()
+    assert script.main() == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and err.startswith(f"nmpc_compare.py: error: {flag}: {path}")
+    assert message in err

@@ -9,6 +9,7 @@ guidance period). ``benchmarks/nmpc_compare.py`` runs it and writes the table an
 from __future__ import annotations
 
 import json
+import os
 import warnings
 from collections.abc import Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
@@ -19,6 +20,11 @@ VEHICLES_OVERRIDE = 'vehicles=["proposed", "fixed-altitude", "nmpc-fov"]'
 #: The columns of a row, per vehicle.
 FIELDS = ("fov_retention", "footprint_margin_min", "z_above_z0_mean", "saturated_fraction", "nlp_median_us",
           "nlp_p99_us", "nlp_max_us", "nlp_deadline_misses", "nlp_failures", "nlp_recovered", "nlp_safe_inputs")
+
+#: The fields every vehicle's finished row holds as numbers (:func:`check_rows`), and the NMPC's NLP times.
+NUMBERS = ("fov_retention", "footprint_margin_min", "z_above_z0_mean", "saturated_fraction",
+           "nlp_deadline_misses", "nlp_failures", "nlp_recovered", "nlp_safe_inputs")
+NLP_TIMES = ("nlp_median_us", "nlp_p99_us", "nlp_max_us")
 
 #: The fallback chain's counts (late, failed, recovered, safe input), in the tables' order.
 CHAIN = ("nlp_deadline_misses", "nlp_failures", "nlp_recovered", "nlp_safe_inputs")
@@ -105,24 +111,17 @@ def resume(job_list: Sequence[tuple[dict[str, Any], str, tuple[str, ...]]], old:
     Raises
     ------
     ValueError
-        When a kept row was run with other settings (its ``settings``, the ``--set`` overrides, differs from
-        the jobs'), has no ``settings`` column, or is not one of ``job_list``'s runs (another grid, seed or
-        ratio; its ``job``, the run's whole scenario and overrides, must be the job's: the short and full
-        grids share labels but not durations): old and new rows are never mixed silently.
+        When the rows fail :func:`check_rows`, or a kept row was run with other settings (its ``settings``,
+        the ``--set`` overrides, differs from the jobs'), has no ``settings`` column, or is not one of
+        ``job_list``'s runs (another grid, seed or ratio; its ``job``, the run's whole scenario and overrides,
+        must be the job's: the short and full grids share labels but not durations): old and new rows are
+        never mixed silently.
     """
     wanted = {_run_key(label): label for label, _, _ in job_list}
     kept = [r for r in old if not r.get("error")]
-    seen: set[tuple[str, str, int | None]] = set()
+    seen = check_rows(old)
     for i, r in enumerate(kept):
         key = _stored_key(r, i)
-        if key in seen:
-            raise ValueError(f"rows.csv holds run {key[1]!r} seed {key[2]} twice: remove one")
-        seen.add(key)
-        for name in THREE:
-            value = r.get(f"{name}.fov_retention")
-            if not isinstance(value, int | float) or value != value:
-                raise ValueError(f"rows.csv's row of {key[1]!r} seed {key[2]} has {name}.fov_retention = {value!r}, "
-                                 "not a number (a cut or edited row): remove it, and it runs again")
         if key not in wanted:
             raise ValueError(f"rows.csv holds run {key[1]!r} seed {key[2]} that this job list does not: "
                              "resume with the same --grid, --seeds and --ratios")
@@ -309,8 +308,52 @@ def figure(rows: Sequence[dict[str, Any]], ideal: Sequence[dict[str, Any]] = ())
 
 
 def read_rows(path: Any) -> list[dict[str, Any]]:
-    """The rows of a ``rows.csv`` written by ``benchmarks/nmpc_compare.py`` (empty cells as None)."""
+    """The rows of a ``rows.csv`` written by ``benchmarks/nmpc_compare.py`` (empty cells as None), checked by
+    :func:`check_rows`; a one-line ValueError naming ``path`` if it is not a file, empty, not a CSV or not
+    such a file."""
     import pandas as pd
 
-    frame = pd.read_csv(path)
-    return frame.astype(object).where(frame.notna(), None).to_dict("records")
+    if not os.path.isfile(path):
+        raise ValueError(f"{path} is {'a directory' if os.path.isdir(path) else 'missing'}, not a rows.csv file")
+    try:
+        frame = pd.read_csv(path)
+    except pd.errors.EmptyDataError:
+        raise ValueError(f"{path} is empty, not a rows.csv of nmpc_compare.py") from None
+    except (pd.errors.ParserError, UnicodeDecodeError) as exc:
+        why = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise ValueError(f"{path} is not a CSV file ({why})") from None
+    rows = frame.astype(object).where(frame.notna(), None).to_dict("records")
+    try:
+        check_rows(rows, list(frame.columns))
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}") from None
+    return rows
+
+
+def check_rows(rows: Sequence[dict[str, Any]], columns: Sequence[str] | None = None
+               ) -> set[tuple[str, str, int | None]]:
+    """The run keys of the finished rows (no ``error``) of a rows.csv read back, or a one-line ValueError: a
+    column the tables need is missing (of ``columns``, default the rows' keys), a run is there twice, or a
+    finished row is cut or edited (a cell the tables read is not a number: :data:`NUMBERS`)."""
+    have = set(columns) if columns is not None else {c for r in rows for c in r}
+    stress = any(r.get("set") == "stress" for r in rows)
+    need = ["set", "case", "seed", "error", "budget_us", *(f"{n}.{f}" for n in THREE for f in FIELDS),
+            *(("factor", "level", "ratio") if stress else ())]
+    if have or rows:
+        missing = [c for c in need if c not in have]
+        if missing:
+            raise ValueError(f"rows.csv has no {', '.join(missing[:4])}{'...' if len(missing) > 4 else ''} "
+                             "column: it is not a rows.csv of nmpc_compare.py")
+    seen: set[tuple[str, str, int | None]] = set()
+    for i, r in enumerate(r for r in rows if not r.get("error")):
+        key = _stored_key(r, i)
+        if key in seen:
+            raise ValueError(f"rows.csv holds run {key[1]!r} seed {key[2]} twice: remove one")
+        seen.add(key)
+        for name in THREE:
+            for field in NUMBERS + (NLP_TIMES if name == "nmpc-fov" else ()):
+                value = r.get(f"{name}.{field}")
+                if not isinstance(value, int | float) or value != value:
+                    raise ValueError(f"rows.csv's row of {key[1]!r} seed {key[2]} has {name}.{field} = {value!r}, "
+                                     "not a number (a cut or edited row): remove it (--resume runs it again)")
+    return seen
