@@ -46,6 +46,7 @@ import warnings
 import numpy as np
 
 from gmt_mpc import build
+from gmt_mpc.errors import GmtMpcError
 from gmt_mpc.nmpc import Outcome
 from gmt_mpc.nmpc.ocp import FovOCP, inputs_of
 from gmt_mpc.nmpc.solver import NMPCSolver
@@ -188,11 +189,19 @@ def main() -> None:
     ap.add_argument("--tight-tol", type=float, default=1e-10,
                     help="tolerance of the accuracy reference u* (IPOPT, unscaled; not timed)")
     args = ap.parse_args()
+    for flag, value in (("--h-pref", args.h_pref), ("--tol", args.tol), ("--tight-tol", args.tight_tol)):
+        if not (math.isfinite(value) and value > 0):
+            ap.error(f"{flag} ({value}) must be a finite number > 0")
+    if args.steps < 1:
+        ap.error(f"--steps ({args.steps}) must be >= 1")
     print("load before:", subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip())
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         horizon = f'"{args.horizon}"' if args.horizon.endswith("s") else args.horizon
-        sc = build.load("paper-nominal", ['vehicles=["nmpc-fov"]', f"nmpc.horizon={horizon}"])
+        try:
+            sc = build.load("paper-nominal", ['vehicles=["nmpc-fov"]', f"nmpc.horizon={horizon}"])
+        except GmtMpcError as exc:
+            ap.error(f"--horizon ({args.horizon!r}): {exc}")
     ocp = build_ocp(sc)
     names = ["ipopt", *(n for n in args.solvers.split(",") if n != "ipopt")]
     ours = {name: NMPCSolver(ocp, name.split("+")[0], variant(name), math.inf, 200, args.tol, jit="+jit" in name,

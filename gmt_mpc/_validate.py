@@ -98,5 +98,7 @@ def horizon_steps(name: str, value: object, Ts: float) -> int:
         steps = seconds / Ts
         if not math.isfinite(steps) or abs(steps - round(steps)) > 1e-9 * max(1.0, abs(steps)):
             raise ParameterError(f"{name} ({value!r}) must be a whole number of sampling periods Ts ({Ts} s)")
-        return integer(name, round(steps), minimum=1)
+        if round(steps) < 1:  # the value as written and in steps (integer() would show only the steps)
+            raise ParameterError(f"{name} ({value!r}, {round(steps)} steps) must be at least 1 step ({Ts} s)")
+        return round(steps)
     return integer(name, value, minimum=1)

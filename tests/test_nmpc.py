@@ -11,6 +11,7 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from gmt_mpc import build, cli, schema
+from gmt_mpc.errors import UnknownNameError
 from gmt_mpc.metrics import summarise
 from gmt_mpc.models.error_dynamics import ErrorModel
 from gmt_mpc.mpc import LinearMPC
@@ -256,6 +257,38 @@ def test_a_missing_plugin_gives_a_one_line_error(capsys, monkeypatch):
                      'nmpc.solver="sqpmethod:casadi:osqp"'])
     err = capsys.readouterr().err.strip()
     assert code != 0 and len(err.splitlines()) == 1 and "'osqp'" in err and "does not load here" in err
+    assert ": the QP 'osqp': its CasADi plugin does not load here" in err  # not "plugin 'osqp' its CasADi plugin"
+
+
+@pytest.mark.parametrize("name", ["ipopt:", "sqpmethod:", "sqp-rti:"])
+def test_a_colon_with_no_qp_is_refused(name):
+    with pytest.raises(UnknownNameError, match=rf"^nmpc.solver \('{name}'\) must be 'ipopt', 'sqpmethod:<qp>'"):
+        nsolver.parse(name)
+
+
+def test_a_horizon_under_one_step_shows_the_value_as_written_and_in_steps():
+    from gmt_mpc.config import ConfigError, load
+
+    with pytest.raises(ConfigError, match=r"^nmpc.horizon \('0.0s', 0 steps\) must be at least 1 step \(0.1 s\)$"):
+        load("paper-nominal", ['vehicles=["nmpc-fov"]', 'nmpc.horizon="0.0s"'])
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["--horizon", "101"], r"--horizon \('101'\): nmpc.horizon \(101, 101 steps\) must be at most 100 steps"),
+    (["--h-pref", "nan"], r"--h-pref \(nan\) must be a finite number > 0"),
+])
+def test_nmpc_peer_refuses_bad_arguments_in_one_line(args, message):
+    import re
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).parents[1] / "benchmarks" / "nmpc_peer.py"
+    proc = subprocess.run([sys.executable, str(script), *args, "--no-peer", "--steps", "1"], capture_output=True,
+                          text=True, timeout=120)
+    err = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert re.search(message, err[-1]) and err[-1].startswith("nmpc_peer.py: error: ")
 
 
 def test_registry_names_map_to_conic_plugins():

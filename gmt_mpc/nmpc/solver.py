@@ -90,8 +90,8 @@ def qp_plugin(name: str, key: str = "nmpc.solver") -> str:
 def parse(solver: str, key: str = "nmpc.solver") -> tuple[str, str | None]:
     """``(nlp_solver, qp_plugin or None)`` of a name; a one-line :class:`UnknownNameError` naming ``key`` if it
     is none."""
-    nlp, _, qp = solver.partition(":")
-    if nlp not in NLP_SOLVERS or (nlp in WITH_QP) != bool(qp):
+    nlp, colon, qp = solver.partition(":")
+    if nlp not in NLP_SOLVERS or (nlp in WITH_QP) != bool(qp) or (colon and not qp):  # 'ipopt:' too
         raise UnknownNameError(f"{key} ({solver!r}) must be 'ipopt', 'sqpmethod:<qp>' or "
                                f"'sqp-rti:<qp>' with <qp> a CasADi conic plugin ({', '.join(casadi_backend.PLUGINS)})")
     if nlp in REFUSED:
@@ -107,8 +107,7 @@ def check(solver: str, key: str = "nmpc.solver") -> None:
     here."""
     nlp, qp = parse(solver, key)
     if qp is not None and qp not in casadi_backend.installed():
-        raise BackendUnavailableError(f"{key} ({solver!r}): the CasADi conic plugin {qp!r} "
-                                      f"{casadi_backend.missing(qp)}")
+        raise BackendUnavailableError(f"{key} ({solver!r}): the QP {qp!r}: {casadi_backend.missing(qp)}")
     if nlp not in WITH_QP and nlp not in nlp_installed():
         raise BackendUnavailableError(f"{key} ({solver!r}): CasADi's {nlp!r} plugin does not load or "
                                       "solve a probe NLP here")
