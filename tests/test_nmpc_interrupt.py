@@ -51,27 +51,32 @@ def test_a_stop_signal_during_a_solve_stops_the_step(problem, monkeypatch, name,
 
 
 def test_ctrl_c_during_an_ipopt_solve_stops_the_cli_run(tmp_path):
-    """Long IPOPT solves (tolerance 1e-12, no deadline): Ctrl-C lands in one; exit 130, summary interrupted."""
-    out = tmp_path / "run"
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "gmt_mpc.cli", "run", "constrained", "--no-plots", "--quiet", "--out", str(out),
-         "--set", "duration_s=60", "--set", 'nmpc.solver="ipopt"', "--set", 'vehicles=["nmpc-fov"]',
-         "--set", "nmpc.horizon=60", "--set", "nmpc.deadline_fraction=1000", "--set", "nmpc.max_iter=3000",
-         "--set", "nmpc.tolerance=1e-12"], stderr=subprocess.PIPE, text=True)
-    for _ in range(200):  # the loop has started once its first step's solve runs: the time series exists
-        time.sleep(0.05)
-        if proc.poll() is not None or any(out.glob("*timeseries*")):
+    """Long IPOPT solves (tolerance 1e-12, no deadline; the review's command): Ctrl-C lands in one and the run
+    stops within seconds, exit 130, summary interrupted. Unfixed, the run went on (the test's timeout). A
+    Ctrl-C that lands before the first step finished (a loaded machine) ends with nothing written; then it is
+    tried again, later."""
+    for attempt, delay in enumerate((6.0, 12.0, 24.0)):
+        out = tmp_path / f"run{attempt}"
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "gmt_mpc.cli", "run", "constrained", "--no-plots", "--quiet", "--out", str(out),
+             "--set", "duration_s=60", "--set", 'nmpc.solver="ipopt"', "--set", 'vehicles=["proposed","nmpc-fov"]',
+             "--set", "nmpc.horizon=60", "--set", "nmpc.deadline_fraction=1000", "--set", "nmpc.max_iter=3000",
+             "--set", "nmpc.tolerance=1e-12"], stderr=subprocess.PIPE, text=True)
+        time.sleep(delay)
+        assert proc.poll() is None, "the run ended before the interrupt"
+        proc.send_signal(signal.SIGINT)
+        try:
+            _, err = proc.communicate(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.communicate()
+            pytest.fail("the run went on after Ctrl-C")
+        assert proc.returncode == 130, err
+        assert "interrupted" in err and "Traceback" not in err
+        if (out / "summary.json").exists():
             break
-    time.sleep(0.5)
-    assert proc.poll() is None, "the run ended before the interrupt"
-    proc.send_signal(signal.SIGINT)
-    try:
-        _, err = proc.communicate(timeout=10)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.communicate()
-        pytest.fail("the run went on after Ctrl-C")
-    assert proc.returncode == 130, err
-    assert "interrupted" in err and "Traceback" not in err
+        assert "before any result was computed" in err
+    else:
+        pytest.fail("every interrupt landed before the first step finished")
     s = json.loads((out / "summary.json").read_text())
-    assert s["interrupted"] is True and s["complete"] is False
+    assert s["interrupted"] is True and s["complete"] is False and 0 < s["simulated_s"] < 60
