@@ -75,3 +75,17 @@ def test_a_signal_while_the_engine_is_built_writes_nothing(tmp_path, monkeypatch
     assert cli.main([*RUN, "--out", str(out)]) == 130
     assert "nothing written" in capsys.readouterr().err
     assert not out.exists() or not any(out.iterdir())
+
+
+def test_a_signal_before_the_first_period_is_done_gives_an_empty_partial_result(tmp_path, capsys):
+    """Stopped at its first chunk: no period done, the summary says so (it had been an IndexError from the
+    target's rows at no step), exit 130."""
+    with pytest.MonkeyPatch.context() as mp:
+        _signal_on(mp, compiled._Call, "__call__", 1)
+        out = tmp_path / "part"
+        assert cli.main([*RUN, "--out", str(out)]) == 130
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["interrupted"] is True
+    assert any("interrupted at t = 0.00 s" in note for note in summary["notes"])
+    assert summary["vehicles"]["proposed"]["fov_retention"] is None  # no step to count
+    assert "Error" not in capsys.readouterr().err

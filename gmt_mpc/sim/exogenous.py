@@ -77,6 +77,8 @@ class Exogenous:
         """The true target state at the control steps ``steps`` (sorted), block by block."""
         steps = np.asarray(steps, dtype=int)
         out = np.empty((steps.size, 6))
+        if not steps.size:  # a run stopped before its first period
+            return out
         blocks = steps // BLOCK_STEPS
         edges = [0, *(np.flatnonzero(np.diff(blocks)) + 1).tolist(), steps.size]  # runs of one block
         for a, b in itertools.pairwise(edges):
