@@ -320,24 +320,21 @@ class RunLogs:
         if not self.windowed or self.final == self.base:
             return
         with deferred_signals():
-            self._move()
-
-    def _move(self) -> None:
-        k0, k1 = self.base * self.n, min(self.final * self.n, self.n_c)
-        rows = self.c[:, : k1 - k0]
-        first = -(-k0 // self.stride) * self.stride  # the first kept step at or after k0
-        self.kept_c[:, first // self.stride:-(-k1 // self.stride)] = rows[:, first - k0::self.stride]
-        m = self.final - self.base
-        if not self.files:
-            self.kept_g[:, self.base:self.final] = self.g[:, :m]
-        for i, v in enumerate(self.names):
-            if self.files:
-                self.files[f"control.{v}"].append(rows[i])
-                self.files[f"guidance.{v}"].append(self.g[i, :m])
-        rest = self.window - m
-        self.c[:, : rest * self.n] = self.c[:, m * self.n:].copy()
-        self.g[:, :rest] = self.g[:, m:].copy()
-        self.base = self.final
+            k0, k1 = self.base * self.n, min(self.final * self.n, self.n_c)
+            rows = self.c[:, : k1 - k0]
+            first = -(-k0 // self.stride) * self.stride  # the first kept step at or after k0
+            self.kept_c[:, first // self.stride:-(-k1 // self.stride)] = rows[:, first - k0::self.stride]
+            m = self.final - self.base
+            if not self.files:
+                self.kept_g[:, self.base:self.final] = self.g[:, :m]
+            for i, v in enumerate(self.names):
+                if self.files:
+                    self.files[f"control.{v}"].append(rows[i])
+                    self.files[f"guidance.{v}"].append(self.g[i, :m])
+            rest = self.window - m
+            self.c[:, : rest * self.n] = self.c[:, m * self.n:].copy()
+            self.g[:, :rest] = self.g[:, m:].copy()
+            self.base = self.final
 
     def close(self) -> tuple[dict[str, VehicleLog], dict[str, Path]]:
         """The logs of the final periods, by vehicle, and the streamed files (finished)."""
