@@ -19,6 +19,11 @@ Usage (from the repository root, with ``pip install -e '.[test,mutation]'``)::
     python tools/mutation.py --report --diffs guidance  # with each survivor's diff
     python tools/mutation.py qp --verify tests/test_mutants_qp.py  # the open survivors against new tests, by hand
 
+After each run the verdicts are kept in the repository, ``tools/mutation_state/<module>/`` (commit them): a new
+checkout has no ``.mutation/``, and its first run restores them, so that only the functions changed since are
+tried again (mutmut keeps a verdict while its function's hash is unchanged, and retries the functions that an
+edited test file covered: add tests in new files to keep the verdicts of the others).
+
 The score is ``killed / (mutants tried - equivalent)``: a timeout counts as killed (the mutant made the tests
 hang), a mutant that no selected test reaches ("no tests") counts as survived, and the survivors read and
 found equivalent (``tools/mutation_equivalent.toml``, each group with its reason) are left out.
@@ -51,6 +56,14 @@ EQUIVALENT = ROOT / "tools" / "mutation_equivalent.toml"
 SKIP_SLOWER = "skip_slower.json"
 #: The random draws of untried mutants (``--sample``), in the module's work folder.
 SAMPLES = "samples.json"
+#: The verdicts kept in the repository, one folder per module (``save`` / ``restore``): mutmut's results live in
+#: ``.mutation/``, which a new checkout does not have, and they cost hours of CPU.
+STATE = ROOT / "tools" / "mutation_state"
+#: What of mutmut's per-file records is kept: the verdicts, the hashes of the functions they are for (mutmut
+#: keeps a verdict only while its function's hash is unchanged) and the durations its time-outs use. The source
+#: spans are left out: mutmut writes them again when it makes the mutants.
+KEPT = ("exit_code_by_key", "hash_by_function_name", "type_check_error_by_key", "durations_by_key",
+        "estimated_durations_by_key")
 
 #: Tests that are slow, start subprocesses (where mutmut's test-to-function map cannot see) or time
 #: things; no module's subset runs them.
@@ -168,6 +181,66 @@ def mutated_files(name: str) -> tuple[str, ...]:
     """The files of a module that its work folder mutates (all, unless restricted with ``--only``)."""
     only = WORK / name / "only"
     return tuple(only.read_text(encoding="utf-8").split()) if only.exists() else MODULES[name].files
+
+
+def _mutmut_version() -> str:
+    from importlib.metadata import version
+
+    return version("mutmut")
+
+
+def _write_json(path: Path, data: object) -> None:
+    """Write ``data`` as JSON, one key a line (so that git stores a change as a small delta), atomically."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    part = path.with_name(path.name + ".part")
+    part.write_text(json.dumps(data, indent=0, sort_keys=True) + "\n", encoding="utf-8")
+    part.replace(path)
+
+
+def save(name: str) -> None:
+    """Keep a module's verdicts in the repository (``tools/mutation_state/<name>/``): mutmut's records of each
+    file (only ``KEPT``), its test statistics, and this script's records of cheaper runs and samples."""
+    mutants = WORK / name / "mutants"
+    if not mutants.is_dir():
+        return
+    out = STATE / f"{name}.part"  # written whole, then put in place of the last
+    shutil.rmtree(out, ignore_errors=True)
+    for meta in sorted(mutants.rglob("*.py.meta")):
+        data = json.loads(meta.read_text(encoding="utf-8"))
+        _write_json(out / meta.relative_to(mutants), {k: data[k] for k in KEPT if k in data})
+    for path, kept in ((mutants / "mutmut-stats.json", "mutmut-stats.json"), (WORK / name / SKIP_SLOWER, SKIP_SLOWER),
+                       (WORK / name / SAMPLES, SAMPLES), (WORK / name / "only", "only")):
+        if path.exists():
+            (out / kept).write_text(path.read_text(encoding="utf-8"), encoding="utf-8")
+    _write_json(out / "mutmut.json", {"mutmut": _mutmut_version()})
+    shutil.rmtree(STATE / name, ignore_errors=True)
+    out.rename(STATE / name)
+
+
+def restore(name: str) -> bool:
+    """Give a new checkout's work folder the verdicts kept in the repository (:func:`save`), if it has none.
+
+    mutmut then makes the mutants again and keeps each verdict whose function is unchanged (the same hash);
+    the functions changed since are tried again. Kept verdicts of another mutmut version are not restored
+    (its mutants may be numbered differently). Returns whether anything was restored."""
+    kept = STATE / name
+    mutants = WORK / name / "mutants"
+    if not (kept / "mutmut.json").exists() or mutants.exists():
+        return False
+    version = json.loads((kept / "mutmut.json").read_text(encoding="utf-8"))["mutmut"]
+    if version != _mutmut_version():
+        print(f"{name}: the kept verdicts are mutmut {version}'s, this is {_mutmut_version()}: not restored "
+              "(the run starts again)", file=sys.stderr)
+        return False
+    for meta in sorted(kept.rglob("*.py.meta")):
+        data = json.loads(meta.read_text(encoding="utf-8"))
+        _write_json(mutants / meta.relative_to(kept), {"source_span_by_key": {}, "removed_span_by_key": {}, **data})
+    for path, target in (("mutmut-stats.json", mutants / "mutmut-stats.json"), (SKIP_SLOWER, WORK / name / SKIP_SLOWER),
+                         (SAMPLES, WORK / name / SAMPLES), ("only", WORK / name / "only")):
+        if (kept / path).exists():
+            target.write_text((kept / path).read_text(encoding="utf-8"), encoding="utf-8")
+    print(f"{name}: restored the verdicts kept in {kept}", flush=True)
+    return True
 
 
 def results(name: str) -> dict[str, str]:
@@ -368,6 +441,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--report", action="store_true", help="only print the table and the survivors")
     parser.add_argument("--diffs", action="store_true", help="print each survivor's diff")
     parser.add_argument("--fresh", action="store_true", help="forget earlier results and start again")
+    parser.add_argument("--save", action="store_true",
+                        help=f"only keep the verdicts in {STATE.relative_to(ROOT)} (done after every run)")
     parser.add_argument("--survivors", action="store_true",
                         help="run only the survivors not listed as equivalent again (after adding tests: mutmut "
                              "does not retry them itself)")
@@ -394,6 +469,13 @@ def main(argv: list[str] | None = None) -> int:
                              "selection whose score is a lower bound (docs/testing.md, the sampling plan)")
     args = parser.parse_args(argv)
     names = args.modules or list(MODULES)
+    for name in names:
+        if not args.fresh:
+            restore(name)
+    if args.save:
+        for name in names:
+            save(name)
+        return 0
     if not args.report:
         for name in names:
             if args.fresh:
@@ -412,6 +494,7 @@ def main(argv: list[str] | None = None) -> int:
                 verify(name, [k for k, st in sorted(results(name).items()) if st in NOT_KILLED and k not in same
                               and (not args.mutants or any(fnmatch.fnmatch(k, m) for m in args.mutants))],
                        args.skip_slower, args.verify)
+                save(name)
                 continue
             if args.sample:
                 again = draw(name, args.sample, args.seed, args.mutants)
@@ -419,6 +502,7 @@ def main(argv: list[str] | None = None) -> int:
                     continue
             print(f"{name}: running mutmut (log: {WORK / name / 'run.log'})", flush=True)
             code = run(name, args.max_children, again, tuple(args.only), args.skip_slower)
+            save(name)
             if code:
                 print(f"{name}: mutmut exited with {code}; see the log", file=sys.stderr)
     print(report(names, args.diffs))
