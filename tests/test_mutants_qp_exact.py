@@ -143,11 +143,13 @@ def _qp(**kw):
 
 @pytest.mark.parametrize(("kw", "message"), [
     ({"H": [["a", "b"], ["c", "d"]]}, r"^H must be an array of real numbers$"),
-    ({"H": np.ones(2)}, r"^H and A must be matrices \(got 1 and 2 dimensions\)$"),
-    ({"A": np.ones(2)}, r"^H and A must be matrices \(got 2 and 1 dimensions\)$"),
+    ({"H": np.ones(2)}, r"^H must be a matrix \(its ndim is 1; a parameter of one entry"),
+    ({"A": np.ones(2)}, r"^A must be a matrix \(its ndim is 1; "),
+    ({"B_q": np.ones((2, 1, 1))}, r"^B_q must be a matrix \(its ndim is 3; "),
     ({"H": np.ones((2, 3)), "A": np.ones((2, 3))},
      r"^H has shape \(2, 3\), must be \(2, 2\) for H \(2, 3\), A \(2, 3\), F_q \(2, 1\)$"),
-    ({"F_q": np.ones(2)}, r"^F_q has shape \(2,\), must be "),
+    ({"F_q": np.ones(2)}, r"^F_q must be a matrix \(its ndim is 1; a parameter of one entry is a matrix of "
+                          r"one column\)$"),  # round six's message said "must be (2, -1)"
     ({"hard": (2,)}, r"^hard \(\(2,\)\) must hold row indices in 0\.\.1$"),
     ({"shift": (0,)}, r"^shift must give one row in -1\.\.1 for each of the 2 rows$"),
 ])
@@ -182,3 +184,17 @@ def test_integer_data_are_float_arrays_and_answer_as_floats_everywhere():
     assert {qp.H.dtype, qp.A.dtype, qp.F_q.dtype, qp.B_q.dtype} == {np.dtype(float)}
     for name in ["exact", *(["daqp"] if "daqp" in available() else [])]:
         np.testing.assert_allclose(make_backend(name, qp).solve(np.array([1.0])).u, [-0.25, 1.25], rtol=1e-9)
+
+
+def test_a_parameter_beyond_the_float_range_gives_the_overflow_record_without_a_warning():
+    """F_q x overflows for x = 1e308 (F_q's entries are 10): the data are infinite, numpy's RuntimeWarning is not
+    raised, and the exact solver answers with its overflow record (failed, NaN inputs)."""
+    import warnings
+
+    qp = _qp(F_q=np.full((2, 1), 10.0))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        data = qp.instance(np.array([1e308]))
+        assert np.all(np.isinf(data.f)) and np.all(np.isfinite(data.b))
+        res = ExactSolver(qp).solve(np.array([1e308]))
+    assert res.status == "failed" and res.message == "overflow" and np.all(np.isnan(res.u))

@@ -100,9 +100,11 @@ class ParametricQP:
                 object.__setattr__(self, name, np.asarray(getattr(self, name), dtype=float))
             except (TypeError, ValueError):
                 raise ParameterError(f"{name} must be an array of real numbers") from None
-        if self.H.ndim != 2 or self.A.ndim != 2:
-            raise ParameterError(f"H and A must be matrices (got {self.H.ndim} and {self.A.ndim} dimensions)")
-        n, m, p = self.H.shape[0], self.A.shape[0], self.F_q.shape[1] if self.F_q.ndim == 2 else -1
+        for name in ("H", "A", "F_q", "B_q"):
+            if getattr(self, name).ndim != 2:
+                raise ParameterError(f"{name} must be a matrix (its ndim is {getattr(self, name).ndim}; a "
+                                     "parameter of one entry is a matrix of one column)")
+        n, m, p = self.H.shape[0], self.A.shape[0], self.F_q.shape[1]
         for name, arr, shape in (("H", self.H, (n, n)), ("A", self.A, (m, n)), ("F_q", self.F_q, (n, p)),
                                  ("B_q", self.B_q, (m, p))):
             if arr.shape != shape:
@@ -147,8 +149,10 @@ class ParametricQP:
         return tuple(i for i in range(self.A.shape[0]) if i not in self.dropped)
 
     def instance(self, x: np.ndarray) -> QPData:
-        """The QP for parameter ``x``."""
-        return QPData(self.H, self.F_q @ x, self.A, self.B_q @ x, self.hard)
+        """The QP for parameter ``x``. A parameter beyond the float range gives infinite data, silently: the
+        solvers answer it with their overflow record."""
+        with np.errstate(over="ignore", invalid="ignore"):
+            return QPData(self.H, self.F_q @ x, self.A, self.B_q @ x, self.hard)
 
 
 @dataclass(frozen=True)
@@ -168,7 +172,9 @@ class QPResult:
     slack : float
         Largest violation ``max(A u - b)`` over the soft rows (dropped ones included), 0 when optimal.
     active : tuple of int
-        Rows of ``A`` that hold with equality at ``u``.
+        Rows of ``A`` that hold with equality at ``u`` with a positive multiplier (the optimum's active
+        set). Empty when the exact solver's soft phase answered by cutting planes: its last working set is
+        of cuts (sums of the broken soft rows, module :mod:`gmt_mpc.qp.exact`), not of rows.
     multipliers : numpy.ndarray or None
         Lagrange multipliers, one per row of ``A`` (0 for inactive and dropped rows); None when the
         backend gives none.
