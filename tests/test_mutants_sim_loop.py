@@ -5,9 +5,13 @@ import numpy as np
 import pytest
 
 from gmt_mpc import config
+from gmt_mpc.errors import SimulationError
+from gmt_mpc.sim import jit
+from gmt_mpc.sim.exogenous import generate
 from gmt_mpc.sim.loop import simulate
 from gmt_mpc.sim.record import GUIDANCE_COLUMNS
 from tests.conftest import LOW_START
+from tests.test_jit_cache import _script, _tiny, cache  # noqa: F401  (cache: a fixture)
 
 WALL_TIMES = [GUIDANCE_COLUMNS.index("qp_us")]  # the only column that is not a function of the scenario
 
@@ -34,3 +38,35 @@ def test_a_short_last_guidance_period_is_the_start_of_a_whole_one(engine, rates,
         ga, gb = (np.delete(r.vehicles[v].guidance, WALL_TIMES, axis=1) for r in (a, b))
         assert ga.shape[0] == gb.shape[0] == 11
         np.testing.assert_array_equal(ga, gb)
+
+
+def test_of_two_segments_that_start_together_the_later_one_is_flown():
+    """target.segments may share a start (TargetConfig.validate: starts in order, equal allowed); the later in
+    the list wins, so the target flies as with that segment alone. Its acceleration, by hand: x = x0 + v t +
+    a t^2 / 2 after the start, sampled at the start of each control step (the exact double integrator)."""
+    both = "target.segments=[{start_s = 0.5, accel_mps2 = [1.0, 0.0]}, {start_s = 0.5, accel_mps2 = [0.0, 2.0]}]"
+    alone = "target.segments=[{start_s = 0.5, accel_mps2 = [0.0, 2.0]}]"
+    a, b = (generate(config.load("paper-nominal", ["duration_s=1", "target.velocity_mps=[0.0, 0.0]", s]))
+            for s in (both, alone))
+    np.testing.assert_array_equal(a.target, b.target)
+    t = a.t
+    y = np.where(t > 0.5, 0.5 * 2.0 * np.maximum(t - 0.5, 0.0) ** 2, 0.0)
+    np.testing.assert_allclose(a.target[:, [2, 4]], np.c_[np.zeros_like(t), y] + a.target[0, [2, 4]], atol=1e-12)
+
+
+@pytest.mark.usefixtures("cache")  # an empty binary cache of its own
+def test_a_compiler_killed_by_a_signal_is_named_by_the_signal(tmp_path):
+    cc = _script(tmp_path / "killedcc", "kill -KILL $$\n")
+    with pytest.raises(SimulationError, match=r"failed \(killed by SIGKILL, no output\)$"):
+        jit.compile_source(jit.c_source(_tiny(2.0)), cc)
+
+
+def test_the_binary_cache_defaults_to_the_xdg_cache_then_the_home_cache(tmp_path, monkeypatch):
+    monkeypatch.delenv("GMT_MPC_CACHE", raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert jit.cache_dir() == tmp_path / "xdg" / "gmt-mpc"
+    monkeypatch.delenv("XDG_CACHE_HOME")
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    assert jit.cache_dir() == tmp_path / "home" / ".cache" / "gmt-mpc"
+    monkeypatch.setenv("GMT_MPC_CACHE", str(tmp_path / "mine"))
+    assert jit.cache_dir() == tmp_path / "mine"

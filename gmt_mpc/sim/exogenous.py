@@ -203,13 +203,9 @@ class _ControlSource:
             self.sums.append(self._planar(b)[3])
 
     def _accel(self, t: np.ndarray) -> np.ndarray:
-        accel = np.zeros((t.size, 2))
-        if self.starts.size and np.all(np.diff(self.starts) >= 0):  # each step's segment by bisection
-            accel[:] = np.vstack([np.zeros(2), self.table])[np.searchsorted(self.starts, t, side="right")]
-        else:  # later segments win where they overlap
-            for start, acc in zip(self.starts, self.table, strict=True):
-                accel[t >= start] = acc
-        return accel
+        """The target's commanded acceleration at times ``t``: the last segment started, by bisection (the
+        starts are in order, ``TargetConfig.validate``; of equal starts the last wins), zero before the first."""
+        return np.vstack([np.zeros(2), *self.table])[np.searchsorted(self.starts, t, side="right")]
 
     def _planar(self, b: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple[np.ndarray, np.ndarray]]:
         """Times, ``[x, dx, y, dy]`` and accelerations of block ``b``'s rows, and the sums at the next block."""
