@@ -103,3 +103,11 @@ def test_nothing_to_save_or_restore(tool) -> None:
     tool.save("qp")  # never run
     assert not (tool.STATE / "qp").exists()
     assert not tool.restore("qp")
+
+
+def test_a_patch_release_of_the_same_series_restores(tool, monkeypatch) -> None:
+    _work_folder(tool, "qp")
+    tool.save("qp")
+    (tool.WORK / "qp").rename(tool.WORK / "old")
+    monkeypatch.setattr(tool, "_mutmut_version", lambda: "3.10.2")
+    assert tool.restore("qp")

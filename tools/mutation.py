@@ -221,14 +221,14 @@ def restore(name: str) -> bool:
     """Give a new checkout's work folder the verdicts kept in the repository (:func:`save`), if it has none.
 
     mutmut then makes the mutants again and keeps each verdict whose function is unchanged (the same hash);
-    the functions changed since are tried again. Kept verdicts of another mutmut version are not restored
-    (its mutants may be numbered differently). Returns whether anything was restored."""
+    the functions changed since are tried again. Kept verdicts of another mutmut series (3.10, 3.11) are not
+    restored (its mutants may be numbered differently). Returns whether anything was restored."""
     kept = STATE / name
     mutants = WORK / name / "mutants"
     if not (kept / "mutmut.json").exists() or mutants.exists():
         return False
     version = json.loads((kept / "mutmut.json").read_text(encoding="utf-8"))["mutmut"]
-    if version != _mutmut_version():
+    if version.split(".")[:2] != _mutmut_version().split(".")[:2]:  # a release series numbers its mutants alike
         print(f"{name}: the kept verdicts are mutmut {version}'s, this is {_mutmut_version()}: not restored "
               "(the run starts again)", file=sys.stderr)
         return False
