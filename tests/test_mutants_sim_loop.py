@@ -70,3 +70,24 @@ def test_the_binary_cache_defaults_to_the_xdg_cache_then_the_home_cache(tmp_path
     assert jit.cache_dir() == tmp_path / "home" / ".cache" / "gmt-mpc"
     monkeypatch.setenv("GMT_MPC_CACHE", str(tmp_path / "mine"))
     assert jit.cache_dir() == tmp_path / "mine"
+
+
+def test_the_engines_build_time_leaves_out_the_compile(monkeypatch):
+    """Engine.build_s is the graph's build and code generation only (benchmarks/closed_loop.py prints it beside
+    the compile): a compile of 0.3 s inside the build is left out of it, and the two together are the build's
+    wall time measured around it."""
+    import time
+    from pathlib import Path
+
+    from gmt_mpc.sim import compiled
+
+    def slow_compile(*functions, extra=""):
+        time.sleep(0.3)
+        return list(functions), Path("never-loaded.so"), 0.3
+
+    monkeypatch.setattr(jit, "compiled", slow_compile)
+    t0 = time.perf_counter()
+    eng = compiled._build(config.load("paper-nominal", ["duration_s=1"]))
+    outer = time.perf_counter() - t0
+    assert eng.compile_s == 0.3 and eng.binary == Path("never-loaded.so")
+    assert 0.0 < eng.build_s <= outer - 0.3
