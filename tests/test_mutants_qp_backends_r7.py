@@ -168,28 +168,30 @@ def test_the_result_names_the_rows_left_out(name):
 # -- ExternalBackend.kept_multipliers: the solver's multipliers back on the kept rows --------------------------
 
 def _general_and_box_qp(repeated):
-    """Row 0 general (u1 + u2 <= 1), then bound rows: u1 <= 1, -u2 <= 1 (u2 >= -1) and, when ``repeated``,
-    a second, looser u1 <= 2 first (row 1), so that the tight u1 row is row 2."""
+    """Rows 0, 1 general (u1 + u2 <= 1, u1 - u2 <= 1), then bound rows: u1 <= 1, -u2 <= 1 (u2 >= -1) and,
+    when ``repeated``, a second, looser u1 <= 2 first (row 2), so that the tight u1 row is row 3."""
     if repeated:
-        return _qp([[1.0, 1.0], [1.0, 0.0], [1.0, 0.0], [0.0, -1.0]], np.zeros((2, 1)), [[1.0], [2.0], [1.0], [1.0]])
-    return _qp([[1.0, 1.0], [1.0, 0.0], [0.0, -1.0]], np.zeros((2, 1)), [[1.0], [1.0], [1.0]])
+        return _qp([[1.0, 1.0], [1.0, -1.0], [1.0, 0.0], [1.0, 0.0], [0.0, -1.0]], np.zeros((2, 1)),
+                   [[1.0], [1.0], [2.0], [1.0], [1.0]])
+    return _qp([[1.0, 1.0], [1.0, -1.0], [1.0, 0.0], [0.0, -1.0]], np.zeros((2, 1)), [[1.0], [1.0], [1.0], [1.0]])
 
 
 @pytest.mark.parametrize("repeated", [False, True])
 def test_kept_multipliers_put_the_signed_box_multipliers_on_their_rows(repeated):
-    """z_box = (3, -1.5): u1's upper row gets 3, u2's lower row 1.5; the general row its own 2. Columns (a
-    solver's (m, 1) arrays) give the same; without box multipliers (None) the bound rows get 0."""
+    """z_box = (3, -1.5): u1's (tight) upper row gets 3, u2's lower row 1.5; the general rows their own
+    (2, 0.5). Columns (a solver's (m, 1) arrays) give the same; without box multipliers (None) the bound rows
+    get 0."""
     backend = ExternalBackend(_general_and_box_qp(repeated))
     assert backend._repeated is repeated
     b = backend._fbq[2:] @ np.ones(1)
-    expected = [2.0, 0.0, 3.0, 1.5] if repeated else [2.0, 3.0, 1.5]
-    for lam_general, z_box in ((np.array([2.0]), np.array([3.0, -1.5])),
-                               (np.array([[2.0]]), np.array([[3.0], [-1.5]]))):
+    expected = [2.0, 0.5, 0.0, 3.0, 1.5] if repeated else [2.0, 0.5, 3.0, 1.5]
+    for lam_general, z_box in ((np.array([2.0, 0.5]), np.array([3.0, -1.5])),
+                               (np.array([[2.0], [0.5]]), np.array([[3.0], [-1.5]]))):
         lam = backend.kept_multipliers(b, lam_general, z_box)
         assert lam.shape == (len(expected),)
         np.testing.assert_array_equal(lam, expected)
-    np.testing.assert_array_equal(backend.kept_multipliers(b, np.array([2.0]), None),
-                                  [2.0] + [0.0] * (len(expected) - 1))
+    np.testing.assert_array_equal(backend.kept_multipliers(b, np.array([2.0, 0.5]), None),
+                                  [2.0, 0.5] + [0.0] * (len(expected) - 2))
 
 
 @pytest.mark.parametrize("name", ADAPTERS)
@@ -369,8 +371,7 @@ def test_casadi_warm_starts_reach_the_plugin():
 
 @pytest.mark.skipif("casadi:hpipm" not in available(), reason="CasADi's hpipm plugin not available")
 def test_casadi_hpipm_solves_a_qp_of_bounds_only():
-    """Without general rows the adapter's one zero row has uba = +inf (CasADi's own conic default): hpipm
-    then solves it, (1, 1) by hand for u1, u2 <= 1 and min 1/2 |u|^2 - 5 (u1 + u2)."""
+    """Without general rows the adapter gives CasADi one zero row with uba = +inf: hpipm solves that, (1, 1) by hand for u1, u2 <= 1 and min 1/2 |u|^2 - 5 (u1 + u2)."""
     qp = _qp([[1.0, 0.0], [0.0, 1.0]], [[-5.0], [-5.0]], [[1.0], [1.0]])
     res = make_backend("casadi:hpipm", qp).solve(np.array([1.0]))
     assert res.status == QPStatus.OPTIMAL
