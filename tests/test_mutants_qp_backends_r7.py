@@ -371,7 +371,8 @@ def test_casadi_warm_starts_reach_the_plugin():
 
 @pytest.mark.skipif("casadi:hpipm" not in available(), reason="CasADi's hpipm plugin not available")
 def test_casadi_hpipm_solves_a_qp_of_bounds_only():
-    """Without general rows the adapter gives CasADi one zero row with uba = +inf: hpipm solves that, (1, 1) by hand for u1, u2 <= 1 and min 1/2 |u|^2 - 5 (u1 + u2)."""
+    """Without general rows the adapter gives CasADi one zero row with uba = +inf: hpipm solves that, (1, 1)
+    by hand for u1, u2 <= 1 and min 1/2 |u|^2 - 5 (u1 + u2)."""
     qp = _qp([[1.0, 0.0], [0.0, 1.0]], [[-5.0], [-5.0]], [[1.0], [1.0]])
     res = make_backend("casadi:hpipm", qp).solve(np.array([1.0]))
     assert res.status == QPStatus.OPTIMAL
