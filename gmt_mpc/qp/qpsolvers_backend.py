@@ -94,7 +94,10 @@ class QpsolversBackend(ExternalBackend):
         return lambda: self._call(problem)
 
     def _solve(self, x: np.ndarray, f: np.ndarray, b: np.ndarray) -> Answer:
-        sol = self._call(self.problem(f, b))
+        problem = self.problem(f, b)
+        if problem.lb is not None and problem.ub is not None and np.any(problem.lb > problem.ub):
+            return self.failure("crossed bounds (lb > ub)")  # OSQP and SCS raise on them, as the CasADi plugins
+        sol = self._call(problem)
         ok = bool(sol.found) and sol.x is not None
         u = sol.x if sol.x is not None else np.full(self.H.shape[0], np.nan)
         lam = None
