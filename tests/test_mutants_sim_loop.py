@@ -9,7 +9,7 @@ from gmt_mpc.errors import SimulationError
 from gmt_mpc.sim import jit
 from gmt_mpc.sim.exogenous import generate
 from gmt_mpc.sim.loop import simulate
-from gmt_mpc.sim.record import GUIDANCE_COLUMNS
+from gmt_mpc.sim.record import CONTROL_COLUMNS, GUIDANCE_COLUMNS
 from tests.conftest import LOW_START
 from tests.test_jit_cache import _script, _tiny, cache  # noqa: F401  (cache: a fixture)
 
@@ -91,3 +91,45 @@ def test_the_engines_build_time_leaves_out_the_compile(monkeypatch):
     outer = time.perf_counter() - t0
     assert eng.compile_s == 0.3 and eng.binary == Path("never-loaded.so")
     assert 0.0 < eng.build_s <= outer - 0.3
+
+
+@pytest.mark.parametrize("engine", ["python", "stepwise", "compiled"])
+def test_a_scenario_moved_12_km_east_flies_the_same_run(engine):
+    """Everything the loop computes is relative to the target, so the target and the vehicles moved 12 km east
+    (beyond DIVERGED_RANGE = 1e4 m from the origin: a divergence test comparing an axis with another axis's
+    target coordinate stops the run at once) give the same run, moved, to rounding at 12 km (1e-11 seen)."""
+    here = _run(1.0, engine)  # LOW_START: 1 m up at (0.5, 0.5), the target at the origin
+    east = _run(1.0, engine, "initial.xi=[1.0,0.0,12000.5,0.0,0.5,0.0]", "target.position_m=[12000.0, 0.0]")
+    x = CONTROL_COLUMNS.index("x")
+    for v in here.vehicles:
+        moved = east.vehicles[v].control.copy()
+        assert moved.shape == here.vehicles[v].control.shape == (100, len(CONTROL_COLUMNS))  # no divergence
+        moved[:, x] -= 12000.0
+        np.testing.assert_allclose(moved, here.vehicles[v].control, rtol=0.0, atol=1e-9)
+
+
+
+@pytest.mark.parametrize(("u", "status", "slack"), [(0.0, "softened", 0.25), (-0.7, "failed", 0.0),
+                                                    (0.0, "none", 0.0)])
+def test_a_loops_override_is_taken_whole_whatever_its_answer(u, status, slack):
+    """The compiled loop's override ``[given, u, status code, slack, us]`` (Python's answer to a QP the graph
+    could not settle) replaces each output, by hand: an answer of exactly 0 included (the flag, not the
+    answer, says it is given); nothing is left unresolved; the QP counts as called unless its status is NONE.
+    Without the flag, the graph's own answer: the loop's first_move where the closed form holds."""
+    from gmt_mpc.qp.problem import QPStatus
+    from gmt_mpc.sim import compiled
+    from gmt_mpc.sim.record import status_code
+
+    scenario = config.load("constrained", ["duration_s=1"])
+    loop = compiled.engine(scenario).guid[0].loop("z")
+    fn = compiled._loop_function(loop, "t")
+    p = np.zeros(loop.qp.B_q.shape[1])  # (16 rows, 6 parameters)
+    code = status_code(QPStatus(status))
+    e_a, got_code, got_slack, us, unresolved, called = (float(o) for o in fn(p, [1.0, u, code, slack, 17.0]))
+    assert (e_a, got_code, got_slack, us, unresolved, called) == (u, code, slack, 17.0, 0.0, float(status != "none"))
+    # a parameter whose closed form breaks a bound: the graph settles the QP itself (called, timed as NaN)
+    p = np.array([0.3, -0.1, 0.05, -2.0, 0.5, 0.5])
+    free = [float(o) for o in fn(p, np.zeros(5))]
+    u_star, settled, *_ = loop.first_move(p)
+    assert settled == QPStatus.OPTIMAL
+    np.testing.assert_equal(free, [u_star, status_code(QPStatus.OPTIMAL), 0.0, np.nan, 0.0, 1.0])
