@@ -147,6 +147,8 @@ def mutmut_config(module: Module, only: tuple[str, ...] = ()) -> dict:
         "pytest_add_cli_args_test_selection": ["tests"],
         "pytest_add_cli_args": ["-p", "no:cacheprovider", *(a for t in EXCLUDED for a in ("--deselect", t))],
         "use_git_change_detection": False,
+        # tests that read the docs (docs/outputs.md is the rendered schema) find them beside the copied tests
+        "also_copy": ["docs"],
         # each mutant's tests run in a process forked from one that has only collected the tests: mutmut's
         # default forks from the process that ran the clean tests, whose caches (the compiled engine's graphs)
         # hold unmutated code, so a mutant of the guidance law went unseen by every test of the compiled engine.
@@ -172,7 +174,7 @@ def prepare(name: str, only: tuple[str, ...] = ()) -> Path:
     if only:
         (folder / "only").write_text("\n".join(only), encoding="utf-8")
     only = mutated_files(name)
-    for link in ("gmt_mpc", "tests"):
+    for link in ("gmt_mpc", "tests", "docs"):
         target = folder / link
         if not target.is_symlink():
             target.symlink_to(ROOT / link)
