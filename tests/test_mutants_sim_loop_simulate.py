@@ -40,3 +40,77 @@ def test_the_progress_bar_leaves_no_line_behind():
     bar = _progress_bar(10, True)
     assert bar is not None and bar.leave is False and bar.total == 10
     bar.close()
+
+
+def test_bad_engines_and_log_rates_are_named_exactly():
+    from gmt_mpc.errors import ParameterError
+    from gmt_mpc.sim.loop import choose_engine, log_stride
+
+    sc = config.load("paper-nominal", ["duration_s=1"])
+    with pytest.raises(ParameterError, match=r"^engine \('nosuch'\) must be one of 'auto', 'compiled', 'python', "
+                                             r"'stepwise'$"):
+        choose_engine(sc, "nosuch")
+    with pytest.raises(ParameterError, match=r"^log_rate_hz \(3\.0\) must be rates\.control_hz \(100\.0\) divided by "
+                                             r"a whole number \(e\.g\. 100, 50, 25, 20, 10 Hz\)$"):
+        log_stride(sc, 3.0)
+
+
+def test_the_thread_count_follows_the_cpu_affinity_and_accepts_one(monkeypatch):
+    """No $GMT_MPC_THREADS: the cores this process may run on (its affinity, as under taskset), not the machine's;
+    GMT_MPC_THREADS=1 is a valid request (one thread, as in sweep workers)."""
+    import os
+
+    from gmt_mpc.sim import compiled
+
+    monkeypatch.delenv(compiled.THREADS_VARIABLE, raising=False)
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {3})
+    monkeypatch.setattr(os, "cpu_count", lambda: 8)
+    assert compiled.threads() == 1
+    monkeypatch.setenv(compiled.THREADS_VARIABLE, "1")
+    assert compiled.threads() == 1
+    monkeypatch.setenv(compiled.THREADS_VARIABLE, "2")
+    assert compiled.threads() == 2
+
+
+def test_a_sine_acceleration_error_by_hand():
+    """sensors.accel_error_mode = "sine": accel_error_mps2 * sin(2 pi t / accel_error_period_s) at each guidance
+    step t = j / guidance_hz (schema.Sensors)."""
+    import numpy as np
+
+    from gmt_mpc.sim.exogenous import generate
+
+    exo = generate(config.load("paper-nominal", ["duration_s=3", "sensors.accel_error_mode='sine'",
+                                                 "sensors.accel_error_period_s=2.0"]))
+    t = np.arange(30) * 0.1
+    np.testing.assert_allclose(exo.accel_error, np.sin(np.pi * t)[:, None] * np.array([-0.5, -0.4, 0.1]),
+                               rtol=0.0, atol=1e-15)
+
+
+def test_rows_across_a_block_boundary_are_the_runs_rows():
+    """Exogenous.rows(k0, k1) has the k1 - k0 + 1 target rows of steps k0..k1, wherever the blocks of
+    BLOCK_STEPS steps begin and end, each the row target_at gives for its step (read from its block alone)."""
+    import numpy as np
+
+    from gmt_mpc.sim.exogenous import BLOCK_STEPS, generate
+
+    exo = generate(config.load("paper-nominal", ["duration_s=700", "target.velocity_mps=[1.0, 0.5]"]))
+    assert exo.n_c > 2 * BLOCK_STEPS
+    for k0, k1 in ((BLOCK_STEPS - 5, BLOCK_STEPS), (BLOCK_STEPS - 5, 2 * BLOCK_STEPS), (0, 2 * BLOCK_STEPS + 3),
+                   (BLOCK_STEPS, BLOCK_STEPS + 1), (2 * BLOCK_STEPS, exo.n_c)):
+        rows = exo.rows(k0, k1)
+        assert rows.target.shape[0] == rows.t.shape[0] == k1 - k0 + 1 and rows.w.shape[0] == k1 - k0
+        np.testing.assert_array_equal(rows.target, exo.target_at(np.arange(k0, k1 + 1)))
+        np.testing.assert_array_equal(rows.t, np.arange(k0, k1 + 1) * 0.01)
+
+
+def test_ctrl_c_while_the_logs_are_closed_keeps_the_whole_run_and_says_when(monkeypatch):
+    """A SIGINT as RunLogs.close starts is held until the logs are whole (deferred_signals), then the result is
+    marked interrupted at the run's end, with every row."""
+    from gmt_mpc.sim import record
+    from tests.test_interrupted_streams import _signal_on
+
+    _signal_on(monkeypatch, record.RunLogs, "close", 1)
+    res = simulate(config.load("paper-nominal", ["duration_s=1"]), progress=False, engine="python")
+    assert res.interrupted and res.steps == 100
+    assert res.notes == ["interrupted at t = 1.00 s, as the logs were closed; logs kept up to there"]
+    assert all(v.control.shape[0] == 100 for v in res.vehicles.values())

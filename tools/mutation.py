@@ -114,7 +114,7 @@ MODULES = {
                        (*_SIM_TESTS, *(f"tests/test_{f}.py" for f in (
                            "streamed_logs", "csv_stream", "engines", "compiled_alone", "compiled_regions",
                            "compiled_threads", "compiled_driver", "exogenous_blocks", "exogenous_shared",
-                           "jit_cache", "mutants_sim_loop", "mutants_sim_loop_simulate")))),
+                           "jit_cache", "mutants_sim_loop", "mutants_sim_loop_simulate", "interrupted_streams")))),
     "mpc": Module(("gmt_mpc/mpc.py",),
                   ("tests/test_mpc.py", "tests/test_mpc_contracts.py", "tests/test_mutants_mpc.py", *_QP_TESTS)),
     # the solver and its checks; the adapters of the external backends are "qp-backends"
