@@ -114,3 +114,49 @@ def test_ctrl_c_while_the_logs_are_closed_keeps_the_whole_run_and_says_when(monk
     assert res.interrupted and res.steps == 100
     assert res.notes == ["interrupted at t = 1.00 s, as the logs were closed; logs kept up to there"]
     assert all(v.control.shape[0] == 100 for v in res.vehicles.values())
+
+
+def test_a_loop_with_too_many_regions_is_left_to_python_and_flies_the_same(monkeypatch):
+    """A QP with more than MAX_REGIONS candidate sets gets no explicit law in the graph: its loop Function
+    answers (NaN, not ok) for every parameter, so Python settles each call, and the compiled engine's run is
+    still the python engine's (MAX_REGIONS set to 1 so that the constrained scenario's QPs all exceed it)."""
+    import numpy as np
+
+    from gmt_mpc.sim import compiled
+    from tests.conftest import LOW_START
+
+    sc = config.load("constrained", ["duration_s=1", *LOW_START])  # 1 m up: the altitude QP from the first steps
+    monkeypatch.setattr(compiled, "MAX_REGIONS", 1)
+    monkeypatch.setattr(compiled, "_ENGINES", {})  # a graph built under the smaller limit
+    loop = compiled.engine(sc).guid[0].loop("z")
+    fn = compiled._enumeration(loop)
+    e_a, ok = (float(o) for o in fn(np.array([0.3, -0.1, 0.05, -2.0, 0.5, 0.5])))
+    assert np.isnan(e_a) and ok == 0.0
+    a = simulate(sc, progress=False, engine="compiled")
+    b = simulate(sc, progress=False, engine="python")
+    assert a.python_qp_steps > 0
+    for v in a.vehicles:
+        np.testing.assert_allclose(a.vehicles[v].control, b.vehicles[v].control, rtol=0.0, atol=1e-9)
+
+
+def test_each_missing_compiler_warns_once_for_its_own_reason(monkeypatch, tmp_path):
+    """No such compiler: a CompileWarning naming the variable and its value, once per reason, so a second,
+    different request warns again (without the record of warnings being reset)."""
+    import warnings
+
+    from gmt_mpc.errors import CompileWarning
+    from gmt_mpc.sim import jit
+    from tests.test_jit_cache import _tiny
+
+    monkeypatch.setenv("GMT_MPC_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setattr(jit, "_WARNED", set())
+    monkeypatch.delenv("CC", raising=False)
+    said = []
+    for var, value in (("GMT_MPC_CC", "nosuchcc"), ("GMT_MPC_CC", "nosuchcc"), ("GMT_MPC_CC", "othercc")):
+        monkeypatch.setenv(var, value)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            assert jit.compiled(_tiny(2.0))[1] is None
+        said.append([str(w.message).split(";")[0] for w in caught if w.category is CompileWarning])
+    assert said == [["GMT_MPC_CC=nosuchcc: no such C compiler on the path"], [],
+                    ["GMT_MPC_CC=othercc: no such C compiler on the path"]]
