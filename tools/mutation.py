@@ -97,13 +97,13 @@ MODULES = {
                       ("tests/test_control.py", "tests/test_thrust_eq54.py", "tests/test_attitude_step.py")),
     # round seven: the summary and the run's files are also checked by the files of the streamed logs, the
     # CSV stream, the outputs' schema and the CLI (output.py's folder rules); their first runs without them
-    # left 224 of output's mutants with no test
+    # left 224 of output's mutants with no test. Not test_reliability.py: its SIGHUP test fails under mutmut
     "metrics": Module(("gmt_mpc/metrics.py",), ("tests/test_summary_known_log.py", "tests/test_run_output.py",
                                                 "tests/test_outputs_schema.py", "tests/test_streamed_logs.py")),
     "output": Module(("gmt_mpc/output.py",), ("tests/test_atomic_write.py", "tests/test_run_output.py",
                                               "tests/test_csv_stream.py", "tests/test_streamed_logs.py",
                                               "tests/test_outputs_schema.py", "tests/test_cli.py",
-                                              "tests/test_hardening.py", "tests/test_reliability.py")),
+                                              "tests/test_hardening.py")),
     "config": Module(("gmt_mpc/config/*",),
                      ("tests/test_config.py", "tests/test_config_boundaries.py", "tests/test_overrides.py")),
     # the simulator in two work folders (a file added to a folder later would get no test statistics: mutmut
