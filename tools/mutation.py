@@ -92,7 +92,8 @@ _QP_TESTS = ("tests/test_qp.py", "tests/test_constraints.py", "tests/test_backen
 _SIM_TESTS = ("tests/test_sim.py", "tests/test_camera_yaw.py", "tests/test_sim_guidance_law.py",
               "tests/test_hardening.py", "tests/test_logs.py", "tests/test_mutants_sim.py")
 MODULES = {
-    "guidance": Module(("gmt_mpc/guidance.py",), ("tests/test_guidance.py", "tests/test_guidance_contracts.py")),
+    "guidance": Module(("gmt_mpc/guidance.py",), ("tests/test_guidance.py", "tests/test_guidance_contracts.py",
+                                                   "tests/test_mutants_core_r7.py")),
     "control": Module(("gmt_mpc/control.py",),
                       ("tests/test_control.py", "tests/test_thrust_eq54.py", "tests/test_attitude_step.py")),
     "metrics": Module(("gmt_mpc/metrics.py",), ("tests/test_summary_known_log.py",)),
