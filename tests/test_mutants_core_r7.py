@@ -2,17 +2,21 @@
 (tools/mutation.py, mutmut 3.10) found untested. Each test states the behaviour independently of the code: a
 hand-derived value, a property, or the exact message a user reads."""
 
+import math
 import os
 import re
 import sys
 import warnings
 
+import numpy as np
 import pytest
 
 import gmt_mpc
-from gmt_mpc import build, config
+from gmt_mpc import ErrorModel, LinearMPC, build, config
 from gmt_mpc import guidance as gd
+from gmt_mpc.control import FeedbackLinearisation, attitude_step
 from gmt_mpc.errors import LemmaWarning
+from gmt_mpc.models import quadrotor as qm
 
 # --- guidance ---------------------------------------------------------------------------------------------
 
@@ -83,3 +87,34 @@ def test_the_reference_filter_refuses_a_state_of_the_wrong_length():
     for wrong in ([0.0, 0.0], [0.0, 0.0, 0.0, 0.0]):
         with pytest.raises(ValueError, match=r"zip\(\) argument 2 is (shorter|longer) than argument 1"):
             f.advance(wrong, 1.0)
+
+
+# --- control ----------------------------------------------------------------------------------------------
+
+
+def test_a_free_fall_demand_beyond_the_vertical_gives_a_quarter_turn_not_the_tilt_limit():
+    """In free fall (a_z = -g) a horizontal demand needs the thrust horizontal: phi_r or theta_r = -pi/2 exactly
+    (eq. 54, asin(-1)); with tilt limits above pi/2 (allowed: the rule is > 0) nothing clips it. The sine's
+    quotient rounds to just below -1 for some headings: asin would give NaN there, and the clip to [-1, 1] keeps
+    it -pi/2 (asin's slope at -1 is infinite: a rounding of 1e-16 in the sine moves the angle by 2e-8)."""
+    params = qm.QuadrotorParams(attitude_limits=(2.0, 2.0, math.pi))
+    fl = FeedbackLinearisation(params)
+    r = 50.0
+    for psi in np.linspace(-3.0, 3.0, 61):
+        # a_des against the body's y axis (phi) and against its x axis (theta), heading psi
+        phi_r = float(fl.attitude_reference([-r * math.sin(psi), r * math.cos(psi), -params.g], psi)[0])
+        theta_r = float(fl.attitude_reference([-r * math.cos(psi), -r * math.sin(psi), -params.g], psi)[1])
+        assert phi_r == pytest.approx(-math.pi / 2, abs=1e-7), psi
+        assert theta_r == pytest.approx(-math.pi / 2, abs=1e-7), psi
+
+
+def test_the_control_functions_errors_name_them():
+    """CasADi's error for a wrong call names the Function: each is named after what it computes."""
+    params = qm.QuadrotorParams()
+    fl = FeedbackLinearisation(params)
+    step = attitude_step(params, LinearMPC(ErrorModel(0.01, "exact"), P=20, N=5, Q=[1e4, 10.0, 1e3], R=0.1))
+    for fn, name in ((fl.attitude_inputs, "fl_attitude"), (fl.thrust, "fl_thrust"),
+                     (fl.attitude_reference, "fl_reference"), (fl.motors, "mixing_inverse"),
+                     (step, "attitude_step")):
+        with pytest.raises(RuntimeError, match=rf"^Error in Function::call for '{name}' \[SXFunction\]"):
+            fn(*[0.0] * (fn.n_in() + 1))
