@@ -97,7 +97,7 @@ MODULES = {
     "control": Module(("gmt_mpc/control.py",),
                       ("tests/test_control.py", "tests/test_thrust_eq54.py", "tests/test_attitude_step.py",
                        "tests/test_mutants_core_r7.py")),
-    "metrics": Module(("gmt_mpc/metrics.py",), ("tests/test_summary_known_log.py",)),
+    "metrics": Module(("gmt_mpc/metrics.py",), ("tests/test_summary_known_log.py", "tests/test_mutants_core_r7.py")),
     "output": Module(("gmt_mpc/output.py",), ("tests/test_atomic_write.py", "tests/test_run_output.py")),
     "config": Module(("gmt_mpc/config/*",),
                      ("tests/test_config.py", "tests/test_config_boundaries.py", "tests/test_overrides.py")),
