@@ -2,22 +2,32 @@
 (tools/mutation.py, mutmut 3.10) found untested. Each test states the behaviour independently of the code: a
 hand-derived value, a property, or the exact message a user reads."""
 
+import dataclasses
+import errno
+import fcntl
+import json
 import math
 import os
 import re
+import shutil
 import sys
+import tempfile
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 import gmt_mpc
-from gmt_mpc import ErrorModel, LinearMPC, build, config, metrics
+from gmt_mpc import ErrorModel, LinearMPC, build, config, metrics, output
 from gmt_mpc import guidance as gd
+from gmt_mpc.config import sources
+from gmt_mpc.config.schema import NMPC
 from gmt_mpc.control import FeedbackLinearisation, attitude_step
-from gmt_mpc.errors import LemmaWarning
+from gmt_mpc.errors import ConfigError, LemmaWarning, OutputError, ParameterError, ParameterTypeError
 from gmt_mpc.models import quadrotor as qm
 from gmt_mpc.nmpc import Outcome
+from gmt_mpc.qp.problem import QPStatus
 from gmt_mpc.sim.record import CONTROL_COLUMNS, GUIDANCE_COLUMNS, SimResult, VehicleLog
 
 # --- guidance ---------------------------------------------------------------------------------------------
@@ -224,3 +234,673 @@ def test_summarise_a_known_result():
     v = s["vehicles"]["proposed"]
     assert v["first_loss_s"] == 0.04  # logged row 2 is control step 4
     assert (v["max_abs_ex_true"], v["max_abs_ey_true"]) == (0.0, 3.0)
+
+
+# --- output -----------------------------------------------------------------------------------------------
+
+
+def test_folder_path_refuses_what_names_no_folder_of_its_own(tmp_path):
+    assert output.folder_path("out", "runs/x") == Path("runs/x")
+    assert output.folder_path("out", tmp_path / "a") == tmp_path / "a"  # a PathLike
+    with pytest.raises(ParameterTypeError, match=r"^out \(3\) must be a path$"):
+        output.folder_path("out", 3)
+    for bad in ("", ".", "..", "/", "a/..", "a\0b"):
+        with pytest.raises(ParameterError) as info:
+            output.folder_path("out", bad)
+        assert str(info.value) == (f"out ({bad!r}) must name a folder of its own, e.g. runs/x "
+                                   "(not '', '.', '..' or '/')")
+
+
+def test_output_file_names_a_file_with_its_suffix_and_makes_its_folder(tmp_path):
+    path = output.output_file("plot", tmp_path / "new" / "f.PNG", ".png")  # the suffix in any case
+    assert path == tmp_path / "new" / "f.PNG" and (tmp_path / "new").is_dir() and not path.exists()
+    assert output.output_file("log", tmp_path / "g.anything") == tmp_path / "g.anything"  # no suffix asked
+    for bad in ("", ".", "..", "x/.."):
+        with pytest.raises(ParameterError) as info:
+            output.output_file("plot", bad)
+        assert str(info.value) == f"plot ({bad!r}) must name a file"
+    with pytest.raises(ParameterError) as info:
+        output.output_file("plot", tmp_path / "f.jpg", ".png")
+    assert str(info.value) == f"plot ({str(tmp_path / 'f.jpg')!r}) must end in .png"
+    with pytest.raises(OutputError) as info:
+        output.output_file("plot", tmp_path / "new")
+    assert str(info.value) == f"plot ({str(tmp_path / 'new')!r}) is a folder; give a file name"
+
+
+def test_make_folder_says_what_is_in_the_way(tmp_path, monkeypatch):
+    assert output.make_folder("out", tmp_path / "a" / "b") is True and (tmp_path / "a" / "b").is_dir()
+    assert output.make_folder("out", tmp_path / "a" / "b") is False  # already there
+    (tmp_path / "file").write_text("x")
+    (tmp_path / "to-a").symlink_to(tmp_path / "a")
+    (tmp_path / "dangling").symlink_to(tmp_path / "nothing")
+    assert output.make_folder("out", tmp_path / "to-a") is False  # a link to a folder is a folder
+    cases = ((tmp_path / "file", "exists and is not a folder"),
+             (tmp_path / "dangling", "exists and is a dangling symbolic link"),
+             (tmp_path / "file" / "sub", ": a part of the path is not a folder"))
+    for path, says in cases:
+        with pytest.raises(OutputError) as info:
+            output.make_folder("out", path)
+        assert str(info.value) == f"out {str(path)!r}{'' if says[0] == ':' else ' '}{says}"
+
+    def read_only(self, *args, **kwargs):
+        raise OSError(errno.EROFS, "Read-only file system", str(self))
+
+    monkeypatch.setattr(Path, "mkdir", read_only)
+    with pytest.raises(OutputError) as info:
+        output.make_folder("out", tmp_path / "ro")
+    assert str(info.value) == f"out {str(tmp_path / 'ro')!r} cannot be created: Read-only file system"
+    # made meanwhile by another process: not created here; a file made meanwhile is in the way
+    raced = tmp_path / "raced"
+
+    def made_meanwhile(self, *args, **kwargs):
+        os.mkdir(self) if self.name == "raced" else self.write_text("x")
+        raise FileExistsError(errno.EEXIST, "File exists", str(self))
+
+    monkeypatch.setattr(Path, "mkdir", made_meanwhile)
+    assert output.make_folder("out", raced) is False and raced.is_dir()
+    with pytest.raises(OutputError) as info:
+        output.make_folder("out", tmp_path / "raced-file")
+    assert str(info.value) == f"out {str(tmp_path / 'raced-file')!r}: a part of the path is not a folder"
+
+
+def _locked(path):
+    """Whether another open of ``path`` finds it locked (flock locks are per open file: this process too)."""
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return True
+    finally:
+        os.close(fd)
+    return False
+
+
+def test_hold_locks_the_folder_until_release_which_removes_it_if_made_and_empty(tmp_path):
+    held = output.hold("out", tmp_path / "made")
+    assert held.created is True and held.note is None and _locked(tmp_path / "made")
+    assert output.hold("out", tmp_path / "made") is None  # held: not given twice
+    with held as same:
+        assert same is held
+    assert held.fd is None and not (tmp_path / "made").exists() and not _locked(tmp_path)
+    (tmp_path / "old").mkdir()
+    with output.hold("out", tmp_path / "old") as kept:
+        assert kept.created is False and _locked(tmp_path / "old")
+    assert (tmp_path / "old").is_dir() and not _locked(tmp_path / "old")  # not made here: kept
+    with output.hold("out", tmp_path / "full") as full:
+        (tmp_path / "full" / "f").write_text("x")
+    assert full.fd is None and (tmp_path / "full" / "f").exists()  # made here but not empty: kept
+    full.release()  # twice is harmless
+    assert os.listdir(tmp_path / "full") == ["f"]  # the writability probe left nothing
+
+
+def test_hold_says_why_a_folder_cannot_be_held(tmp_path, monkeypatch):
+    real_open, real_flock = os.open, fcntl.flock
+    closed = []
+    monkeypatch.setattr(os, "close", lambda fd, close=os.close: (closed.append(fd), close(fd)))
+
+    def no_open(path, *args):
+        raise OSError(errno.EMFILE, "Too many open files")
+
+    monkeypatch.setattr(os, "open", no_open)
+    with pytest.raises(OutputError) as info:
+        output.hold("out", tmp_path / "a")
+    assert str(info.value) == f"out {str(tmp_path / 'a')!r} cannot be opened: Too many open files"
+    monkeypatch.setattr(os, "open", real_open)
+
+    def no_locks(fd, op):
+        raise OSError(errno.ENOLCK, "No locks available")
+
+    monkeypatch.setattr(fcntl, "flock", no_locks)
+    with pytest.raises(OutputError) as info:
+        output.hold("out", tmp_path / "b")
+    assert str(info.value) == f"out {str(tmp_path / 'b')!r} cannot be locked: No locks available"
+    assert closed  # its descriptor closed
+    for code in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):  # held elsewhere: None, no error
+
+        def busy(fd, op, code=code):
+            raise OSError(code, os.strerror(code))
+
+        monkeypatch.setattr(fcntl, "flock", busy)
+        assert output.hold("out", tmp_path / "c") is None
+    monkeypatch.setattr(fcntl, "flock", real_flock)
+
+    def read_only(*args, **kwargs):
+        raise OSError(errno.EROFS, "Read-only file system")
+
+    monkeypatch.setattr(tempfile, "TemporaryFile", read_only)
+    with pytest.raises(OutputError) as info:
+        output.hold("out", tmp_path / "d")
+    assert str(info.value) == f"out {str(tmp_path / 'd')!r} is not writable: Read-only file system"
+    assert not (tmp_path / "d").exists() and not _locked(tmp_path)  # released: the folder it made removed
+
+
+def test_entries_and_run_files(tmp_path):
+    for name in (".summary.json.part-x1", "notes.txt", ".hidden", "a.part-1", "b"):
+        (tmp_path / name).write_text("")
+    assert sorted(output.entries(tmp_path)) == [".hidden", "a.part-1", "b", "notes.txt"]
+    for name in ("scenario.toml", "timeseries.csv", "timeseries.npz", "summary.json", "fig1.png",
+                 ".timeseries.csv.part-abc.csv"):
+        assert output.is_run_file(name), name
+    for name in ("notes.txt", "summary.json.bak", "part-x", ".hidden", "png", "a.part-1"):
+        assert not output.is_run_file(name), name
+
+
+def test_run_folder_takes_the_next_free_name_and_says_so(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    sc = config.load("paper-nominal", ["seed=7"])
+    with output.run_folder(None, sc) as first:
+        assert first.path == Path("runs/paper-nominal-seed7") and first.note is None
+        (first.path / "summary.json").write_text("{}")
+    with output.run_folder(None, sc) as second:  # not empty: the next name
+        assert second.path == Path("runs/paper-nominal-seed7-2")
+        assert second.note == ("runs/paper-nominal-seed7 exists; writing to runs/paper-nominal-seed7-2 instead "
+                               "(pass force=True to overwrite)")
+        with output.run_folder(None, sc) as third:  # -2 is held (and empty): -3
+            assert third.path == Path("runs/paper-nominal-seed7-3")
+        with pytest.raises(OutputError) as info:
+            output.run_folder("runs/paper-nominal-seed7-2", sc, force=True)
+        assert str(info.value) == ("out 'runs/paper-nominal-seed7-2' is being written by another run; force "
+                                   "cannot take it over")
+    Path("empty").mkdir()
+    (Path("empty") / ".timeseries.csv.part-1.csv").write_text("")  # an interrupted write's leftover
+    with output.run_folder("empty", sc) as held:
+        assert held.path == Path("empty") and held.note is None and os.listdir("empty") == []
+
+
+def test_force_clears_a_run_folder_summary_first_and_refuses_a_foreign_one(tmp_path, monkeypatch):
+    folder = tmp_path / "run"
+    folder.mkdir()
+    names = ("fig1.png", "scenario.toml", "summary.json", "timeseries.csv", "timeseries.npz")
+    for name in names:
+        (folder / name).write_text("x")
+    gone = []
+    unlink = Path.unlink
+    monkeypatch.setattr(Path, "unlink", lambda self, *a: (gone.append(self.name), unlink(self, *a)))
+    sc = config.load("paper-nominal")
+    with output.run_folder(folder, sc, force=True) as held:
+        assert held.path == folder and held.note is None and os.listdir(folder) == []
+    assert gone[0] == "summary.json" and sorted(gone) == sorted(names)
+    for foreign in ("notes.txt", "timeseries.csv"):  # a file a run does not write; a run's name, not a file
+        (folder / "summary.json").write_text("x")
+        (folder / foreign).mkdir() if foreign == "timeseries.csv" else (folder / foreign).write_text("x")
+        with pytest.raises(OutputError) as info:
+            output.run_folder(folder, sc, force=True)
+        assert str(info.value) == (f"out {str(folder)!r} holds {foreign!r}, which is not a run's file; force only "
+                                   "overwrites a run folder")
+        assert (folder / "summary.json").exists() and not _locked(folder)  # nothing deleted, released
+        shutil.rmtree(folder / foreign) if foreign == "timeseries.csv" else (folder / foreign).unlink()
+
+
+def test_check_space_refuses_less_than_needed(tmp_path, monkeypatch):
+    usage = shutil.disk_usage(tmp_path)
+    monkeypatch.setattr(shutil, "disk_usage", lambda path: usage._replace(free=5 * 2**20))
+    output.check_space("out", tmp_path, 5 * 2**20)  # exactly enough
+    with pytest.raises(OutputError) as info:
+        output.check_space("out", tmp_path, 7.4 * 2**20)
+    assert str(info.value) == f"out {str(tmp_path)!r} has 5 MB free; the results need about 7 MB"
+
+
+def test_a_failed_write_names_the_file_and_the_reason_when_the_error_has_no_strerror(tmp_path):
+    def fails(path):
+        raise OSError("the writer gave up")
+
+    with pytest.raises(OutputError) as info:
+        output.atomic_write(tmp_path / "f.txt", fails)
+    assert str(info.value) == f"cannot write {str(tmp_path / 'f.txt')!r}: the writer gave up"
+
+
+STATUS_NAMES = [s.value for s in QPStatus]  # code = index
+
+
+def _result(**changes):
+    """A hand-made run of paper-nominal: 80 control steps (8 guidance steps), every 2nd control step logged;
+    random logs with NaN bounds, status codes, and numbers that need an exponent."""
+    rng = np.random.default_rng(5)
+    control = {c: rng.normal(size=40) for c in ("z", "x", "y", "phi", "dpsi", "c_x", "c_y")}
+    control["in_view"] = rng.integers(0, 2, size=40)
+    guidance = {c: rng.normal(size=8) * 10.0 ** rng.integers(-7, 7, size=8)
+                for c in ("t", "gamma", "lambda", "e_x", "z_hat", "z_0", "slack")}
+    guidance["u_min_x"] = [np.nan, -1.0, np.nan, -2.5, np.nan, np.nan, -1e-5, 3e12]
+    for col in ("qp_status", "qp_status_x", "qp_status_y"):
+        guidance[col] = rng.integers(0, len(QPStatus), size=8)
+    log = _known_log(control, guidance, n_c=40, n_g=8)
+    exo = _Exo()
+    exo.n_c = 80
+    fields = dict(scenario=config.load("paper-nominal"), exo=exo, vehicles={"proposed": log}, steps=80,
+                  sim_wall_s=0.5, log_stride=2)
+    return SimResult(**{**fields, **changes})
+
+
+def test_the_csv_is_the_same_whatever_its_block_and_each_field_is_its_number(tmp_path):
+    result = _result()
+    output.write_csv(result, tmp_path / "whole.csv")
+    whole = (tmp_path / "whole.csv").read_text(encoding="utf-8")
+    for block in (1, 3, 7):
+        output.write_csv(result, tmp_path / f"b{block}.csv", block=block)
+        assert (tmp_path / f"b{block}.csv").read_text(encoding="utf-8") == whole, block
+    cols, table = output.guidance_table(result)  # every guidance step by default
+    assert table.shape[0] == 8 and list(table[:, 0]) == list(np.arange(0, 80, 10) * 0.01)
+    lines = whole.splitlines()
+    assert lines[0].split(",") == cols and len(lines) == 9
+    status = {c for c in cols if c.rpartition(".")[2] in ("qp_status", "qp_status_x", "qp_status_y")}
+    assert len(status) == 3
+    seen = set()
+    for line, row in zip(lines[1:], table, strict=True):
+        for col, field, value in zip(cols, line.split(","), row, strict=True):
+            if col in status:
+                assert field == STATUS_NAMES[int(value)]
+            elif math.isnan(value):
+                assert field == ""
+            else:
+                assert field == f"{value:.10g}" and float(field) == float(f"{value:.10g}")
+            seen.add("e" if "e" in field else "nan" if field == "" else "status" if col in status else "plain")
+    assert seen == {"e", "nan", "status", "plain"}  # each kind of field was met
+
+
+def test_write_run_summary_npz_notes_and_a_streamed_guidance_log(tmp_path):
+    streamed = tmp_path / "guidance.proposed.npy"
+    plain = _result()
+    np.save(streamed, plain.vehicles["proposed"].guidance)
+    log = VehicleLog(plain.vehicles["proposed"].control, np.load(streamed, mmap_mode="r"), {"guidance": streamed})
+    result = _result(vehicles={"proposed": log}, streamed={"guidance.proposed": streamed}, notes=["a note"],
+                     interrupted=True)
+    summary = output.write_run(result, tmp_path / "run", plots=False)
+    text = (tmp_path / "run" / "summary.json").read_text(encoding="utf-8")
+    assert text.splitlines()[:2] == ["{", '  "scenario": "paper-nominal",']  # indented by 2
+    assert json.loads(text) == summary
+    assert summary["notes"] == ["a note"] and summary["interrupted"] is True  # the run's own, kept
+    assert summary["files"] == ["scenario.toml", "timeseries.csv", "timeseries.npz", "guidance.proposed.npy"]
+    with np.load(tmp_path / "run" / "timeseries.npz") as z:
+        assert list(z["qp_status_names"]) == STATUS_NAMES
+        assert "proposed.control" in z.files and "proposed.guidance" not in z.files  # in its own file
+    output.write_run(plain, tmp_path / "plain", plots=False)
+    with np.load(tmp_path / "plain" / "timeseries.npz") as z:
+        np.testing.assert_array_equal(z["proposed.guidance"], plain.vehicles["proposed"].guidance)
+
+
+def test_a_summary_is_strict_json_a_nan_is_never_written(tmp_path):
+    with pytest.raises(ValueError, match="JSON compliant"):
+        output.write_run(_result(sim_wall_s=math.nan), tmp_path, plots=False)  # a NaN wall time (hand-made)
+    assert not (tmp_path / "summary.json").exists()
+
+
+def test_a_failed_write_still_writes_the_summary_and_says_what_was_kept(tmp_path, monkeypatch):
+    def full(result, path, block=None):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(output, "write_csv", full)
+    folder = tmp_path / "run"
+    with pytest.raises(OutputError) as info:
+        output.write_run(_result(notes=["a note"]), folder, plots=False)
+    failure = f"cannot write {str(folder / 'timeseries.csv')!r}: No space left on device"
+    assert str(info.value) == f"{failure}; kept in {str(folder)!r}: scenario.toml, summary.json"
+    summary = json.loads((folder / "summary.json").read_text(encoding="utf-8"))
+    assert summary["notes"] == ["a note", f"{failure}; files lists what was written"]
+    assert summary["files"] == ["scenario.toml"] and summary["interrupted"] is False
+
+
+def test_a_failed_summary_is_the_error_and_a_first_failure_comes_first(tmp_path, monkeypatch):
+    write = output.atomic_write
+    failing = set()
+
+    def atomic_write(path, fn):
+        if path.name in failing:
+            raise OutputError(f"{path.name} failed")
+        write(path, fn)
+
+    monkeypatch.setattr(output, "atomic_write", atomic_write)
+    failing.add("summary.json")
+    with pytest.raises(OutputError) as info:
+        output.write_run(_result(), tmp_path / "a", plots=False)
+    assert str(info.value) == (f"summary.json failed; kept in {str(tmp_path / 'a')!r}: scenario.toml, "
+                               "timeseries.csv, timeseries.npz")
+    failing.add("scenario.toml")
+    with pytest.raises(OutputError) as info:
+        output.write_run(_result(), tmp_path / "b", plots=False)
+    assert str(info.value) == f"scenario.toml failed; kept in {str(tmp_path / 'b')!r}: nothing"
+
+
+def test_ctrl_c_while_writing_writes_the_summary_then_stops_and_other_errors_pass_through(tmp_path, monkeypatch):
+    def interrupted(result, path, block=None):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(output, "write_csv", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        output.write_run(_result(notes=["a note"]), tmp_path / "a", plots=False)
+    summary = json.loads((tmp_path / "a" / "summary.json").read_text(encoding="utf-8"))
+    assert summary["interrupted"] is True and summary["files"] == ["scenario.toml"]
+    assert summary["notes"] == ["a note", "interrupted while writing the results; files lists what was written"]
+
+    def broken(result, path, block=None):
+        raise ValueError("a bug in a writer")
+
+    monkeypatch.setattr(output, "write_csv", broken)
+    with pytest.raises(ValueError, match=r"^a bug in a writer$"):
+        output.write_run(_result(), tmp_path / "b", plots=False)
+    assert sorted(os.listdir(tmp_path / "b")) == ["scenario.toml"]  # no summary of a bug
+
+
+def test_text_files_are_utf8_whatever_the_locale(tmp_path):
+    import locale
+
+    before = locale.setlocale(locale.LC_CTYPE)
+    locale.setlocale(locale.LC_CTYPE, "C")  # an ASCII locale: open()'s default encoding is ASCII
+    try:
+        assert locale.getpreferredencoding(False).lower() in ("ansi_x3.4-1968", "ascii", "us-ascii")
+        output.write_text(tmp_path / "t.txt", "z\u2080 \u2265 L_C, caf\u00e9")
+        result = _result(scenario=config.load("paper-nominal", ["description=caf\u00e9 \u2014 Lemma 1"]))
+        output.write_run(result, tmp_path / "run", plots=False)
+    finally:
+        locale.setlocale(locale.LC_CTYPE, before)
+    assert (tmp_path / "t.txt").read_bytes() == "z\u2080 \u2265 L_C, caf\u00e9".encode()
+    assert "caf\u00e9 \u2014 Lemma 1".encode() in (tmp_path / "run" / "scenario.toml").read_bytes()
+
+
+def test_hold_and_run_folder_name_the_parameter_in_their_errors(tmp_path, monkeypatch):
+    (tmp_path / "file").write_text("x")
+    (tmp_path / "to-file").symlink_to(tmp_path / "file")
+    for path in (tmp_path / "file", tmp_path / "to-file"):  # a link to a file is not a folder either
+        with pytest.raises(OutputError) as info:
+            output.hold("out", path)
+        assert str(info.value) == f"out {str(path)!r} exists and is not a folder"
+    sc = config.load("paper-nominal")
+    with pytest.raises(OutputError) as info:
+        output.run_folder(tmp_path / "file", sc)
+    assert str(info.value) == f"out {str(tmp_path / 'file')!r} exists and is not a folder"
+    with pytest.raises(ParameterError) as info:
+        output.run_folder("", sc)
+    assert str(info.value) == "out ('') must name a folder of its own, e.g. runs/x (not '', '.', '..' or '/')"
+
+
+def test_hold_opens_only_a_folder_and_probes_that_folder(tmp_path, monkeypatch):
+    # a folder replaced by a file between its check and its open (another process): refused at the open
+    (tmp_path / "now-a-file").write_text("x")
+    monkeypatch.setattr(output, "make_folder", lambda param, path: False)
+    with pytest.raises(OutputError) as info:
+        output.hold("out", tmp_path / "now-a-file")
+    assert str(info.value) == f"out {str(tmp_path / 'now-a-file')!r} cannot be opened: Not a directory"
+    monkeypatch.undo()
+    # the writability probe is made in the folder itself (here the only place that refuses it)
+    real = tempfile.TemporaryFile
+
+    def refuses_there(*args, dir=None, **kwargs):
+        if dir is not None and Path(dir) == tmp_path / "ro":
+            raise OSError(errno.EROFS, "Read-only file system")
+        return real(*args, dir=dir, **kwargs)
+
+    monkeypatch.setattr(tempfile, "TemporaryFile", refuses_there)
+    with pytest.raises(OutputError) as info:
+        output.hold("out", tmp_path / "ro")
+    assert str(info.value) == f"out {str(tmp_path / 'ro')!r} is not writable: Read-only file system"
+    with output.hold("out", tmp_path / "rw") as held:
+        assert held is not None
+
+
+def test_check_space_reads_the_folders_own_file_system(tmp_path):
+    output.check_space("out", tmp_path, 1.0)  # one byte: there is room
+    with pytest.raises(OutputError, match=r" MB free; the results need about "):
+        output.check_space("out", tmp_path, float(shutil.disk_usage(tmp_path).free) * 4 + 2**40)
+
+
+def test_output_file_names_the_parameter_when_its_folder_is_in_the_way(tmp_path):
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(OutputError) as info:
+        output.output_file("plot", tmp_path / "file" / "f.png", ".png")
+    assert str(info.value) == f"plot {str(tmp_path / 'file')!r} exists and is not a folder"
+
+
+def test_run_folder_clears_a_leftover_of_its_own_folder_whatever_the_working_folder(tmp_path, monkeypatch):
+    (tmp_path / "cwd").mkdir()
+    monkeypatch.chdir(tmp_path / "cwd")  # an empty working folder
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / ".summary.json.part-1.json").write_text("")  # an interrupted write's leftover
+    with output.run_folder(tmp_path / "run", config.load("paper-nominal")) as held:
+        assert held.path == tmp_path / "run" and os.listdir(tmp_path / "run") == []
+
+
+# --- config -----------------------------------------------------------------------------------------------
+
+
+def _nmpc_error(flies=True, **changes):
+    """The ConfigError of NMPC.validate at a 10 Hz guidance period (horizon '2s' = 20 steps), or None."""
+    try:
+        dataclasses.replace(NMPC(), **changes).validate("nmpc", 0.1, flies)
+    except ConfigError as exc:
+        return str(exc)
+    return None
+
+
+def test_every_nmpc_rule_with_its_message_and_its_boundary():
+    accepted = (dict(horizon=100), dict(horizon=101, flies=False), dict(plan_max_age=19), dict(max_iter=1),
+                dict(Q=(0.5, 0.0, 30.0)), dict(Q_z=(0.5, 0.0, 0.0)), dict(height_m=0.5), dict(margin_m=0.0),
+                dict(fallback=()), dict(fallback=("ipopt", "sqp-rti:piqp")), dict(safe_input="hover"))
+    for changes in accepted:
+        assert _nmpc_error(**changes) is None, changes
+    refused = {
+        "nmpc.horizon ('abc') must be an integer number of steps or seconds like '3s'": dict(horizon="abc"),
+        "nmpc.plan_max_age ('x') must be an integer number of steps or seconds like '3s'": dict(plan_max_age="x"),
+        ("nmpc.horizon (101, 101 steps) must be at most 100 steps of 1/rates.guidance_hz: the OCP's build grows "
+         "as P^2.5 (3 s and 140 MB at 100 steps, 18 s at 200), and at 100 one real-time step takes about a 10 Hz "
+         "period (docs/nmpc.md)"): dict(horizon=101),
+        ("nmpc.plan_max_age (20, 20 steps) must be shorter than nmpc.horizon ('2s', 20 steps): the plan has no "
+         "input beyond it"): dict(plan_max_age=20),
+        "nmpc.safe_input ('hovr') must be one of 'linear-mpc', 'hover' (did you mean 'hover'?)":
+            dict(safe_input="hovr"),
+        "nmpc.fallback (['ipopt', 'ipopt']) must not repeat a name or nmpc.solver ('sqp-rti:qpoases')":
+            dict(fallback=("ipopt", "ipopt")),
+        "nmpc.fallback (['sqp-rti:qpoases']) must not repeat a name or nmpc.solver ('sqp-rti:qpoases')":
+            dict(fallback=("sqp-rti:qpoases",)),
+        "nmpc.Q[1] (-1.0) must be >= 0": dict(Q=(30.0, -1.0, 30.0)),
+        "nmpc.Q_z[2] (-1.0) must be >= 0": dict(Q_z=(30.0, 10.0, -1.0)),
+        ("nmpc.Q[0] (0.0) and nmpc.Q_z[0] (30.0) must be > 0 (the footprint centre and the altitude are "
+         "tracked)"): dict(Q=(0.0, 10.0, 30.0)),
+        ("nmpc.Q[0] (30.0) and nmpc.Q_z[0] (0.0) must be > 0 (the footprint centre and the altitude are "
+         "tracked)"): dict(Q_z=(0.0, 10.0, 0.0)),
+        "nmpc.R (0.0) must be > 0 (eq. 49)": dict(R=0.0),
+        'nmpc.height_m (0.0) must be > 0 (m) or "z0"': dict(height_m=0.0),
+        "nmpc.height_m ('z1') must be > 0 (m) or \"z0\"": dict(height_m="z1"),
+        "nmpc.margin_m (-0.5) must be >= 0": dict(margin_m=-0.5),
+        "nmpc.slack_penalty (0.0) must be > 0": dict(slack_penalty=0.0),
+        "nmpc.max_iter (0) must be >= 1": dict(max_iter=0),
+        "nmpc.tolerance (0.0) must be > 0": dict(tolerance=0.0),
+        "nmpc.deadline_fraction (0.0) must be > 0": dict(deadline_fraction=0.0),
+    }
+    for message, changes in refused.items():
+        assert _nmpc_error(**changes) == message, changes
+
+
+def test_scenario_rules_at_their_boundaries_and_the_name_message():
+    period = (1.0 / 10.0) * (1 - 1e-9)  # one 10 Hz guidance period, less the rule's relative 1e-9
+    assert config.load("paper-nominal", duration_s=period).duration_s == period
+    refused = {
+        ("name ('bad name!') must be a plain name of up to 100 letters, digits, '_', '.', '+', '-', starting "
+         "with a letter or digit (it names the run folder)"): dict(name="bad name!"),
+        "duration_s (1.0) must be at least one guidance period, 1/rates.guidance_hz (2 s)":
+            dict(duration_s=1.0, overrides=["rates.guidance_hz=0.5"]),  # 0.5 Hz: a 2 s period
+        "rates.guidance_hz (0.0) must be > 0": dict(duration_s=0.5, overrides=["rates.guidance_hz=0.0"]),
+        "seed (1.5) must be int": dict(scenario=dataclasses.replace(config.load("paper-nominal"), seed=1.5)),
+        "target.accel_scale (-1.0) must be >= 0": dict(overrides=["target.accel_scale=-1"]),
+        "disturbance.translational_scale (-1.0) must be >= 0": dict(overrides=["disturbance.translational_scale=-1"]),
+    }
+    for message, how in refused.items():
+        with pytest.raises(ConfigError) as info:
+            if "scenario" in how:
+                how["scenario"].validate()  # built in Python: its types checked as a file's are
+            else:
+                config.load("paper-nominal", how.pop("overrides", []), **how)
+        assert str(info.value) == message
+
+
+def test_a_free_form_table_takes_any_key():
+    sc = config.load("paper-nominal", ["nmpc.settings.print_level=0", "nmpc.settings.linear_solver=mumps"])
+    assert sc.nmpc.settings == {"print_level": 0, "linear_solver": "mumps"}
+
+
+def test_bundled_descriptions_are_their_files_first_lines_whatever_the_locale():
+    import locale
+    import tomllib
+    from importlib import resources
+
+    expected = {}
+    for entry in resources.files("gmt_mpc.scenarios").iterdir():
+        if entry.name.endswith(".toml"):
+            text = entry.read_bytes().decode("utf-8")
+            expected[entry.name[:-5]] = tomllib.loads(text)["description"].strip().splitlines()[0]
+    assert any(not d.isascii() for d in expected.values())  # one holds non-ASCII text (a UTF-8 file)
+    before = locale.setlocale(locale.LC_CTYPE)
+    locale.setlocale(locale.LC_CTYPE, "C")
+    try:
+        names = config.bundled()
+    finally:
+        locale.setlocale(locale.LC_CTYPE, before)
+    assert names == expected and list(names) == sorted(expected)
+
+
+def _fifo_guard(seconds=10.0):
+    """Fail instead of hanging: an open() that waits for a FIFO's writer is interrupted."""
+    import signal
+
+    def timeout(signum, frame):
+        raise TimeoutError("open() waited for a writer")
+
+    old = signal.signal(signal.SIGALRM, timeout)
+    signal.setitimer(signal.ITIMER_REAL, seconds)
+    return lambda: (signal.setitimer(signal.ITIMER_REAL, 0), signal.signal(signal.SIGALRM, old))
+
+
+def test_a_scenario_file_must_be_a_regular_file_of_bounded_size(tmp_path, monkeypatch):
+    fifo = tmp_path / "s.toml"
+    os.mkfifo(fifo)
+    done = _fifo_guard()
+    try:
+        with pytest.raises(ConfigError) as info:
+            config.load(fifo)
+    finally:
+        done()
+    assert str(info.value) == f"cannot read scenario file {str(fifo)!r}: not a regular file"
+    limit = sources.MAX_FILE_BYTES
+    big = tmp_path / "big.toml"
+    with open(big, "wb") as fh:
+        fh.truncate(limit + 1)
+    with pytest.raises(ConfigError) as info:
+        config.load(big)
+    assert str(info.value) == (f"cannot read scenario file {str(big)!r}: {limit + 1} bytes, more than the {limit} "
+                               "a scenario file may have")
+    # exactly the limit is read whole: its last byte matters
+    head = b"#"
+    tail = b"\nseed = 7"
+    exact = tmp_path / "exact.toml"
+    exact.write_bytes(head + b"x" * (limit - len(head) - len(tail)) + tail)
+    assert exact.stat().st_size == limit
+    assert sources.read(exact) == {"seed": 7}
+
+
+def test_a_scenario_file_that_grows_after_its_size_check_is_read_up_to_the_limit_and_one_byte(tmp_path,
+                                                                                                monkeypatch):
+    limit = sources.MAX_FILE_BYTES
+    line = b"seed = 1\n"
+    grown = tmp_path / "grown.toml"
+    # bytes 0 .. limit: a seed, then a comment whose newline is byte limit (the last one read)
+    grown.write_bytes(line + b"#" + b"x" * (limit - len(line) - 1) + b"\nduration_s = 5.0\n")
+    real = os.fstat
+
+    def small(fd):  # as if the file had been 100 bytes when it was checked
+        st = real(fd)
+        return os.stat_result((*tuple(st)[:6], 100, *tuple(st)[7:10]))
+
+    monkeypatch.setattr(os, "fstat", small)
+    assert sources.read(grown) == {"seed": 1}
+
+
+def test_a_missing_scenario_file_says_why(tmp_path):
+    with pytest.raises(ConfigError) as info:
+        config.load(tmp_path / "none.toml")
+    assert str(info.value) == f"cannot read scenario file {str(tmp_path / 'none.toml')!r}: No such file or directory"
+
+
+def _config_error(*args, **kwargs):
+    with pytest.raises(ConfigError) as info:
+        config.load(*args, **kwargs)
+    return str(info.value)
+
+
+def test_override_values_are_one_line_and_not_nested_too_deeply():
+    assert _config_error("paper-nominal", ["description=a\nb"]) == (
+        "overrides description: the value 'a\\nb' holds a newline or control character; a value is one line")
+    assert config.load("paper-nominal", ["description=a\tb"]).description == "a\tb"  # a tab is one line
+    deep = "[" * 5000 + "]" * 5000
+    assert _config_error("paper-nominal", [f"initial.xi={deep}"]) == (
+        "overrides initial.xi: the value is nested too deeply")
+
+
+def test_a_scenario_file_nested_too_deeply(tmp_path):
+    path = tmp_path / "deep.toml"
+    path.write_text("description = " + "[" * 5000 + "]" * 5000 + "\n", encoding="utf-8")
+    assert _config_error(path) == f"invalid TOML in {path}: nested too deeply"
+
+
+def test_the_nmpc_rules_through_a_scenario():
+    assert _config_error("paper-nominal", ["nmpc.R=0"]) == "nmpc.R (0.0) must be > 0 (eq. 49)"
+    flies = ["vehicles=['proposed', 'nmpc-fov']", "nmpc.horizon=101"]
+    assert _config_error("paper-nominal", flies).startswith("nmpc.horizon (101, 101 steps) must be at most 100")
+    assert config.load("paper-nominal", ["nmpc.horizon=101"]).nmpc.horizon == 101  # no nmpc-fov: not built
+
+
+def test_load_takes_one_override_or_a_list_of_strings():
+    assert config.load("paper-nominal", "seed=3").seed == 3
+    for bad in (5, ["seed=3", 4]):
+        with pytest.raises(ParameterTypeError) as info:
+            config.load("paper-nominal", bad)
+        assert str(info.value) == f"overrides ({bad!r}) must be a list of 'KEY=VALUE' strings"
+    with pytest.raises(ParameterTypeError) as info:
+        sources.read(5)
+    assert str(info.value) == "source (5) must be a bundled scenario name or a path to a TOML file"
+
+
+def test_a_file_named_like_a_bundled_scenario_is_not_read_and_the_warning_names_the_caller(tmp_path,
+                                                                                            monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    Path("paper-nominal").write_text("seed = 9\n", encoding="utf-8")
+    seen = []
+
+    def spy(message, category=None, stacklevel=1, **kwargs):
+        read_frame = sys._getframe(1)  # the frame that warned: read's
+        seen.append((str(message), category, sys._getframe(stacklevel) is read_frame.f_back))
+
+    monkeypatch.setattr(warnings, "warn", spy)
+    assert sources.read("paper-nominal") != {"seed": 9}  # the bundled one
+    assert seen[0] == ("'paper-nominal' is the bundled scenario, not the file 'paper-nominal' here (write "
+                       "./paper-nominal for that one)", UserWarning, True)
+    assert config.load("paper-nominal").seed == 0 and config.load("./paper-nominal").seed == 9
+
+
+def test_a_bundled_scenario_with_non_ascii_text_loads_whatever_the_locale():
+    import locale
+
+    before = locale.setlocale(locale.LC_CTYPE)
+    locale.setlocale(locale.LC_CTYPE, "C")
+    try:
+        sc = config.load("paper-accel-error")
+    finally:
+        locale.setlocale(locale.LC_CTYPE, before)
+    assert not sc.description.isascii()
+
+
+def test_an_unknown_key_is_shown_on_one_line_as_written(tmp_path):
+    path = tmp_path / "keys.toml"
+    path.write_text('"a\\nb" = 1\n', encoding="utf-8")  # a key holding a newline
+    assert _config_error(path) == "unknown key a\\nb"
+    path.write_text('"a\\\\b" = 1\n', encoding="utf-8")  # a key holding a backslash: printable, as it is
+    assert _config_error(path) == "unknown key a\\b"
+
+
+def test_union_fields_keep_an_integer_convert_to_float_and_refuse_none_and_infinities():
+    sc = config.load("paper-nominal", ["nmpc.settings.max_iter=1", "nmpc.height_m=2"])
+    assert sc.nmpc.settings == {"max_iter": 1} and type(sc.nmpc.settings["max_iter"]) is int
+    assert sc.nmpc.height_m == 2.0 and type(sc.nmpc.height_m) is float  # float | str: the number as a float
+    assert _config_error("paper-nominal", ["nmpc.height_m=inf"]) == "nmpc.height_m (inf) must be finite"
+    assert _config_error("paper-nominal", ["rates.control_hz=inf"]) == "rates.control_hz (inf) must be finite"
+    built = config.load("paper-nominal")
+    with pytest.raises(ConfigError) as info:
+        dataclasses.replace(built, nmpc=dataclasses.replace(built.nmpc, horizon=None)).validate()
+    assert str(info.value) == "nmpc.horizon (None) must be int or str"

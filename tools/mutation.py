@@ -98,9 +98,11 @@ MODULES = {
                       ("tests/test_control.py", "tests/test_thrust_eq54.py", "tests/test_attitude_step.py",
                        "tests/test_mutants_core_r7.py")),
     "metrics": Module(("gmt_mpc/metrics.py",), ("tests/test_summary_known_log.py", "tests/test_mutants_core_r7.py")),
-    "output": Module(("gmt_mpc/output.py",), ("tests/test_atomic_write.py", "tests/test_run_output.py")),
+    "output": Module(("gmt_mpc/output.py",), ("tests/test_atomic_write.py", "tests/test_run_output.py",
+                                               "tests/test_mutants_core_r7.py")),
     "config": Module(("gmt_mpc/config/*",),
-                     ("tests/test_config.py", "tests/test_config_boundaries.py", "tests/test_overrides.py")),
+                     ("tests/test_config.py", "tests/test_config_boundaries.py", "tests/test_overrides.py",
+                      "tests/test_mutants_core_r7.py")),
     # the simulator in two work folders (a file added to a folder later would get no test statistics: mutmut
     # collects them once per folder): the guidance and attitude periods and the logs, then the loops and engines
     "sim": Module(tuple(f"gmt_mpc/sim/{f}.py" for f in ("vehicle", "inner", "camera", "record")),
