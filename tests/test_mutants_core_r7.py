@@ -865,6 +865,7 @@ def test_a_file_named_like_a_bundled_scenario_is_not_read_and_the_warning_names_
 
     def spy(message, category=None, stacklevel=1, **kwargs):
         read_frame = sys._getframe(1)  # the frame that warned: read's
+        category = UserWarning if category is None else category  # warnings.warn's default
         seen.append((str(message), category, sys._getframe(stacklevel) is read_frame.f_back))
 
     monkeypatch.setattr(warnings, "warn", spy)
@@ -904,3 +905,32 @@ def test_union_fields_keep_an_integer_convert_to_float_and_refuse_none_and_infin
     with pytest.raises(ConfigError) as info:
         dataclasses.replace(built, nmpc=dataclasses.replace(built.nmpc, horizon=None)).validate()
     assert str(info.value) == "nmpc.horizon (None) must be int or str"
+
+
+def test_defaults_of_load_set_key_and_nmpc_validate():
+    assert config.load().name == "paper-nominal"  # the default scenario
+    assert _config_error(sed=1) == "unknown key sed (did you mean seed?)"  # no 'overrides: ' context here
+    assert _config_error("paper-nominal", ["sed=1"]) == "overrides: unknown key sed (did you mean seed?)"
+    with pytest.raises(ConfigError, match=r"^nmpc\.horizon \(101, 101 steps\) must be at most 100 steps"):
+        dataclasses.replace(NMPC(), horizon=101).validate("nmpc", 0.1)  # flies by default
+
+
+# --- mpc --------------------------------------------------------------------------------------------------
+
+
+def _mpc():
+    return LinearMPC(ErrorModel(0.1, "exact"), P=10, N=3, Q=[30, 10, 30], R=1.0)
+
+
+def test_a_bound_given_after_calls_without_it_is_applied():
+    """The hot path keeps one entry per type of each bound: an entry made for calls without a bound must not
+    answer a call with it (each case's bound is active: its answer differs from the unbounded one)."""
+    e = np.array([2.0, -1.0, 0.0])
+    for bound, state in (({"lower": 1.5}, e), ({"upper": -1.5}, -e), ({"u_min": -1.0}, e), ({"u_max": 1.0}, -e)):
+        m = _mpc()
+        free = m.solve_constrained(state).u
+        m.solve_constrained(state)  # the entry without bounds, used once
+        got = m.solve_constrained(state, **bound).u
+        want = _mpc().solve_constrained(state, **bound).u  # a fresh controller: the general path
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-12, err_msg=str(bound))
+        assert np.max(np.abs(want - free)) > 0.1, bound
