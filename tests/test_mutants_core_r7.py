@@ -934,3 +934,41 @@ def test_a_bound_given_after_calls_without_it_is_applied():
         want = _mpc().solve_constrained(state, **bound).u  # a fresh controller: the general path
         np.testing.assert_allclose(got, want, rtol=0, atol=1e-12, err_msg=str(bound))
         assert np.max(np.abs(want - free)) > 0.1, bound
+
+
+def test_the_hot_path_answers_a_sequence_as_fresh_controllers_do():
+    """Close states in a row (the previous set holds: a hit) and jumps (a miss), bounds that bind or not: the
+    same input, status and slack as a controller that has seen no call before."""
+    rng = np.random.default_rng(3)
+    bounds = {"lower": 1.0, "u_min": -3.0}
+    m = _mpc()
+    e = np.array([2.0, -1.0, 0.0])
+    for k in range(40):
+        e = e + rng.normal(scale=0.02, size=3) if k % 7 else rng.normal(scale=2.0, size=3)
+        got, want = m.solve_constrained(e, **bounds), _mpc().solve_constrained(e.tolist(), **bounds)
+        # the same optimum (unique: H is positive definite), from a region's map or a walk: equal to rounding;
+        # not the active set, which at a degenerate optimum depends on the path (a fresh walk may leave out a
+        # row with a zero multiplier that a kept region holds)
+        np.testing.assert_allclose(got.u, want.u, rtol=1e-12, atol=1e-12, err_msg=str(k))
+        assert (got.status, got.slack) == (want.status, want.slack), k
+
+
+def test_after_a_hot_call_other_states_and_bounds_are_answered_or_refused_as_on_the_general_path():
+    bounds = {"lower": 1.5, "u_min": -3.0}
+    e = np.array([2.0, -1.0, 0.0])
+    m = _mpc()
+    m.solve_constrained(e, **bounds)
+    m.solve_constrained(e, **bounds)  # the entry has the bounds' values now
+    # the same types of bounds with other values: the new values apply
+    np.testing.assert_array_equal(m.solve_constrained(e, lower=1.0, u_min=-3.0).u,
+                                  _mpc().solve_constrained(e, lower=1.0, u_min=-3.0).u)
+    m.solve_constrained(e, **bounds)
+    # an integer state (the compiled test has no signature for it): its float64 copy's answer
+    np.testing.assert_array_equal(m.solve_constrained(np.array([2, -1, 0]), **bounds).u,
+                                  _mpc().solve_constrained(e, **bounds).u)
+    for bad, message in ((np.array([1.0, 2.0]), r"^e has length 2, must have length 3$"),
+                         (np.array([1.0, 2.0, 3.0, 4.0]), r"^e has length 4, must have length 3$"),
+                         (np.array([np.nan, 0.0, 0.0]), r"^e \(\[nan, 0\.0, 0\.0\]\) must be finite$")):
+        m.solve_constrained(e, **bounds)
+        with pytest.raises(ParameterError, match=message):
+            m.solve_constrained(bad, **bounds)

@@ -113,7 +113,8 @@ MODULES = {
                            "compiled_threads", "compiled_driver", "exogenous_blocks", "exogenous_shared",
                            "jit_cache", "mutants_sim_loop")))),
     "mpc": Module(("gmt_mpc/mpc.py",),
-                  ("tests/test_mpc.py", "tests/test_mpc_contracts.py", "tests/test_mutants_mpc.py", *_QP_TESTS)),
+                  ("tests/test_mpc.py", "tests/test_mpc_contracts.py", "tests/test_mutants_mpc.py", *_QP_TESTS,
+                   "tests/test_mutants_core_r7.py")),
     # the solver and its checks; the adapters of the external backends are "qp-backends"
     "qp": Module(tuple(f"gmt_mpc/qp/{f}.py" for f in ("problem", "exact", "kernels", "policy")),
                  (*_QP_TESTS, "tests/test_exact_regions.py", "tests/test_region_kernel.py",
