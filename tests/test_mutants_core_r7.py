@@ -972,3 +972,20 @@ def test_after_a_hot_call_other_states_and_bounds_are_answered_or_refused_as_on_
         m.solve_constrained(e, **bounds)
         with pytest.raises(ParameterError, match=message):
             m.solve_constrained(bad, **bounds)
+
+
+def test_a_constrained_loop_answers_with_the_exact_solver_by_default():
+    from gmt_mpc.mpc import ConstrainedMPC
+    from gmt_mpc.qp import ExactSolver
+
+    m = _mpc()
+    layout, values = m.bounds(lower=1.5)
+    loop = ConstrainedMPC(m, layout)  # no solver named
+    assert isinstance(loop.backend, ExactSolver) and loop.backend is loop.exact
+    np.testing.assert_array_equal(loop.policy.answer(np.concatenate(([2.0, -1.0, 0.0], values))).u,
+                                  m.solve_constrained([2.0, -1.0, 0.0], lower=1.5).u)
+
+
+def test_an_integer_bound_too_large_for_a_float_is_refused_as_not_finite():
+    with pytest.raises(ParameterError, match=r"^lower \(1000+\) must be finite$"):
+        _mpc().solve_constrained(np.array([2.0, -1.0, 0.0]), lower=10**400)
