@@ -92,20 +92,24 @@ _QP_TESTS = ("tests/test_qp.py", "tests/test_constraints.py", "tests/test_backen
 _SIM_TESTS = ("tests/test_sim.py", "tests/test_camera_yaw.py", "tests/test_sim_guidance_law.py",
               "tests/test_hardening.py", "tests/test_logs.py", "tests/test_mutants_sim.py")
 MODULES = {
-    "guidance": Module(("gmt_mpc/guidance.py",), ("tests/test_guidance.py", "tests/test_guidance_contracts.py")),
+    "guidance": Module(("gmt_mpc/guidance.py",), ("tests/test_guidance.py", "tests/test_guidance_contracts.py",
+                                                   "tests/test_mutants_core_r7.py")),
     "control": Module(("gmt_mpc/control.py",),
-                      ("tests/test_control.py", "tests/test_thrust_eq54.py", "tests/test_attitude_step.py")),
+                      ("tests/test_control.py", "tests/test_thrust_eq54.py", "tests/test_attitude_step.py",
+                       "tests/test_mutants_core_r7.py")),
     # round seven: the summary and the run's files are also checked by the files of the streamed logs, the
     # CSV stream, the outputs' schema and the CLI (output.py's folder rules); their first runs without them
     # left 224 of output's mutants with no test. Not test_reliability.py: its SIGHUP test fails under mutmut
     "metrics": Module(("gmt_mpc/metrics.py",), ("tests/test_summary_known_log.py", "tests/test_run_output.py",
-                                                "tests/test_outputs_schema.py", "tests/test_streamed_logs.py")),
+                                                "tests/test_outputs_schema.py", "tests/test_streamed_logs.py",
+                                                "tests/test_mutants_core_r7.py")),
     "output": Module(("gmt_mpc/output.py",), ("tests/test_atomic_write.py", "tests/test_run_output.py",
                                               "tests/test_csv_stream.py", "tests/test_streamed_logs.py",
                                               "tests/test_outputs_schema.py", "tests/test_cli.py",
-                                              "tests/test_hardening.py")),
+                                              "tests/test_hardening.py", "tests/test_mutants_core_r7.py")),
     "config": Module(("gmt_mpc/config/*",),
-                     ("tests/test_config.py", "tests/test_config_boundaries.py", "tests/test_overrides.py")),
+                     ("tests/test_config.py", "tests/test_config_boundaries.py", "tests/test_overrides.py",
+                      "tests/test_mutants_core_r7.py")),
     # the simulator in two work folders (a file added to a folder later would get no test statistics: mutmut
     # collects them once per folder): the guidance and attitude periods and the logs, then the loops and engines
     "sim": Module(tuple(f"gmt_mpc/sim/{f}.py" for f in ("vehicle", "inner", "camera", "record")),
@@ -116,7 +120,8 @@ MODULES = {
                            "compiled_threads", "compiled_driver", "exogenous_blocks", "exogenous_shared",
                            "jit_cache", "mutants_sim_loop", "mutants_sim_loop_simulate", "interrupted_streams")))),
     "mpc": Module(("gmt_mpc/mpc.py",),
-                  ("tests/test_mpc.py", "tests/test_mpc_contracts.py", "tests/test_mutants_mpc.py", *_QP_TESTS)),
+                  ("tests/test_mpc.py", "tests/test_mpc_contracts.py", "tests/test_mutants_mpc.py", *_QP_TESTS,
+                   "tests/test_mutants_core_r7.py")),
     # the solver and its checks; the adapters of the external backends are "qp-backends"
     "qp": Module(tuple(f"gmt_mpc/qp/{f}.py" for f in ("problem", "exact", "kernels", "policy")),
                  (*_QP_TESTS, "tests/test_exact_regions.py", "tests/test_region_kernel.py",
