@@ -59,6 +59,8 @@ def finite_vector(name: str, value: object, size: int) -> np.ndarray:
     """Return ``value`` as a finite float vector of length ``size``."""
     try:
         arr = np.asarray(value, dtype=float).reshape(-1)
+    except OverflowError:  # an int beyond the float range
+        raise ParameterError(f"{name} must be finite (an entry is too large for a float)") from None
     except (TypeError, ValueError) as exc:
         raise ParameterTypeError(f"{name} ({value!r}) must be a vector of {size} real numbers") from exc
     if arr.size != size:

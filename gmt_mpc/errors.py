@@ -3,10 +3,14 @@
 Every error gmt-mpc raises on purpose derives from :class:`GmtMpcError`, so a caller (and the CLI) can
 catch one type. Bad values are also :class:`ValueError`, bad types also :class:`TypeError`, so code that
 expects the built-in types keeps working. The warning classes (:class:`LemmaWarning`, :class:`CompileWarning`)
-are here too. Messages name the library's parameters (``overrides``, ``resume=True``); the CLI names its flags.
+are here too, with :func:`caller_level` (so that a warning points at the user's line). Messages name the
+library's parameters (``overrides``, ``resume=True``); the CLI names its flags.
 """
 
 from __future__ import annotations
+
+import os
+import sys
 
 
 class GmtMpcError(Exception):
@@ -64,3 +68,13 @@ class LemmaWarning(UserWarning):
 class CompileWarning(UserWarning):
     """A graph runs uncompiled (CasADi's virtual machine: the same results, slower) although compiling was not
     turned off: no such compiler, a failed compile, an unusable binary cache or a binary that does not load."""
+
+
+def caller_level() -> int:
+    """The ``stacklevel`` of the first frame outside this package, for the function that calls this one to
+    warn with: the warning points at the user's line, however deep in the package it was raised."""
+    root = os.path.dirname(os.path.abspath(__file__))
+    frame, level = sys._getframe(2), 2  # 1 is the function that warns
+    while frame is not None and os.path.abspath(frame.f_code.co_filename).startswith(root + os.sep):
+        frame, level = frame.f_back, level + 1
+    return level

@@ -7,8 +7,6 @@ check of the simulation uses the camera's actual angles.
 from __future__ import annotations
 
 import math
-import os
-import sys
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -17,7 +15,7 @@ import numpy as np
 
 from . import _scalar as sc
 from . import _validate as v
-from .errors import LemmaWarning
+from .errors import LemmaWarning, caller_level
 
 
 @dataclass(frozen=True)
@@ -99,15 +97,6 @@ def z0_lemma1(z_mt_hat: float, L_C: float, margin: float = 0.0) -> float:
     return L_C + z_mt_hat + v.nonnegative("margin", margin)
 
 
-def _caller_level() -> int:
-    """The ``stacklevel`` of the first frame outside this package: a warning points at the user's call."""
-    root = os.path.dirname(os.path.abspath(__file__))
-    frame, level = sys._getframe(2), 2  # 1 is the function that warns
-    while frame is not None and os.path.abspath(frame.f_code.co_filename).startswith(root + os.sep):
-        frame, level = frame.f_back, level + 1
-    return level
-
-
 def z0_offset(z_mt_hat: float, dz0: float, L_C: float, warn: bool = True, name: str = "dz0") -> float:
     """``z_0 = z_mt_hat + dz0``, a fixed offset above the target (Table 3's Delta z0).
 
@@ -139,7 +128,7 @@ def z0_offset(z_mt_hat: float, dz0: float, L_C: float, warn: bool = True, name: 
                       "the sufficient condition of Lemma 3 is then not guaranteed. To silence it: say why in the "
                       "scenario's description (mention 'Lemma 1'), or set guidance.z0_mode = \"lemma1\", or "
                       "warnings.filterwarnings(\"ignore\", category=gmt_mpc.errors.LemmaWarning)", LemmaWarning,
-                      stacklevel=_caller_level())
+                      stacklevel=caller_level())
     return z_mt_hat + dz0
 
 

@@ -118,10 +118,14 @@ def output_file(param: str, out: str | Path, suffix: str | None = None) -> Path:
 
 def make_folder(param: str, path: Path) -> bool:
     """Create folder ``path`` (and its parents); True if it was created. One-line OutputError otherwise."""
-    if path.is_dir():
-        return False
-    if path.is_symlink() or path.exists():
-        what = "a dangling symbolic link" if path.is_symlink() and not path.exists() else "not a folder"
+    try:  # Python 3.11's is_dir raises for a name the file system refuses (too long), where 3.12's says False
+        if path.is_dir():
+            return False
+        exists, link = path.exists(), path.is_symlink()
+    except OSError as exc:
+        raise OutputError(f"{param} {str(path)!r} cannot be used: {_reason(exc)}") from None
+    if link or exists:
+        what = "a dangling symbolic link" if link and not exists else "not a folder"
         raise OutputError(f"{param} {str(path)!r} exists and is {what}")
     try:
         path.mkdir(parents=True)

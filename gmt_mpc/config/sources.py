@@ -11,7 +11,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from ..errors import ConfigError, ParameterTypeError
+from ..errors import ConfigError, ParameterTypeError, caller_level
 from .overrides import apply_override, set_key
 from .schema import Scenario
 from .toml_io import from_dict
@@ -50,7 +50,7 @@ def read(source: str | Path) -> dict[str, Any]:
     if isinstance(source, str) and source in names:
         if path.is_file():
             warnings.warn(f"{source!r} is the bundled scenario, not the file {source!r} here (write ./{source} "
-                          "for that one)", UserWarning, stacklevel=2)
+                          "for that one)", UserWarning, stacklevel=caller_level())
         text = resources.files("gmt_mpc.scenarios").joinpath(f"{source}.toml").read_text(encoding="utf-8")
         where = f"scenario {source!r}"
     elif isinstance(source, str) and not source.endswith(".toml") and not path.exists():
