@@ -30,7 +30,9 @@ def test_a_target_exactly_on_the_image_edge_is_in_view():
     for target in ([2.0 * tan_x, 0.0, 0.0], [0.0, 2.0 * tan_y, 0.0], [-2.0 * tan_x, -2.0 * tan_y, 0.0]):
         inside, cx, cy = np.array(view(x, target)).ravel()
         assert max(abs(cx), abs(cy)) == 1.0 and inside == 1.0
-        beyond = np.nextafter(np.array(target), np.sign(target) * np.inf)
+        edge = np.array(target)
+        beyond = np.where(edge != 0.0, np.nextafter(edge, np.copysign(np.inf, edge)), edge)  # the edge's axes only
+        assert np.all(np.isfinite(beyond)) and np.count_nonzero(beyond != edge) == np.count_nonzero(edge)
         assert np.array(view(x, beyond)).ravel()[0] == 0.0
 
 
@@ -89,8 +91,8 @@ def test_both_loops_get_the_qp_solvers_settings():
 def test_the_altitude_loops_input_bounds_by_hand():
     """Eq. (54)'s thrust within the collective range and the tilt limits, row by row of a constrained run:
     hi = sqrt(T_max^2 - a_x^2 - a_y^2) - g, lo = max(sqrt(T_min^2 - a_x^2 - a_y^2), |a_x| / tan(theta_max),
-    |a_y| / tan(phi_max)) - g, both shifted by the reference's acceleration (read off hi: u_max_z = hi - ddz_r),
-    u_min_z = min(lo, hi) - ddz_r."""
+    |a_y| / tan(phi_max)) - g, both shifted by the reference's acceleration ddz_r, which is read off u_max_z
+    (u_max_z = hi - ddz_r): so this checks lo against hi, not the shift itself (its sign is not logged)."""
     from gmt_mpc.build import translational_mpc
     from gmt_mpc.sim.vehicle import VehicleGuidance
 

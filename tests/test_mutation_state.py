@@ -111,3 +111,26 @@ def test_a_patch_release_of_the_same_series_restores(tool, monkeypatch) -> None:
     (tool.WORK / "qp").rename(tool.WORK / "old")
     monkeypatch.setattr(tool, "_mutmut_version", lambda: "3.10.2")
     assert tool.restore("qp")
+
+
+def test_a_save_stopped_between_its_renames_loses_nothing(tool, monkeypatch) -> None:
+    from pathlib import Path
+
+    meta = _work_folder(tool, "qp")
+    tool.save("qp")
+    real = Path.rename
+
+    def stop_at_the_new_state(self, target):
+        if self.name == "qp.part":
+            raise KeyboardInterrupt
+        return real(self, target)
+
+    monkeypatch.setattr(Path, "rename", stop_at_the_new_state)
+    with pytest.raises(KeyboardInterrupt):
+        tool.save("qp")
+    monkeypatch.setattr(Path, "rename", real)
+    assert not (tool.STATE / "qp").exists() and (tool.STATE / "qp.old").exists()
+    (tool.WORK / "qp").rename(tool.WORK / "lost")  # a new checkout after the stopped save
+    assert tool.restore("qp")
+    restored = json.loads((tool.WORK / "qp/mutants/gmt_mpc/qp/base.py.meta").read_text(encoding="utf-8"))
+    assert restored["exit_code_by_key"] == meta["exit_code_by_key"]

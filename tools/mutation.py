@@ -229,8 +229,12 @@ def save(name: str) -> None:
         if path.exists():
             (out / kept).write_text(path.read_text(encoding="utf-8"), encoding="utf-8")
     _write_json(out / "mutmut.json", {"mutmut": _mutmut_version()})
-    shutil.rmtree(STATE / name, ignore_errors=True)
+    old = STATE / f"{name}.old"  # the last state stays whole until the new one is in place (restore reads it)
+    shutil.rmtree(old, ignore_errors=True)
+    if (STATE / name).exists():
+        (STATE / name).rename(old)
     out.rename(STATE / name)
+    shutil.rmtree(old, ignore_errors=True)
 
 
 def restore(name: str) -> bool:
@@ -239,7 +243,7 @@ def restore(name: str) -> bool:
     mutmut then makes the mutants again and keeps each verdict whose function is unchanged (the same hash);
     the functions changed since are tried again. Kept verdicts of another mutmut series (3.10, 3.11) are not
     restored (its mutants may be numbered differently). Returns whether anything was restored."""
-    kept = STATE / name
+    kept = STATE / name if (STATE / name).exists() else STATE / f"{name}.old"  # a save stopped between renames
     mutants = WORK / name / "mutants"
     if not (kept / "mutmut.json").exists() or mutants.exists():
         return False
@@ -269,6 +273,40 @@ def results(name: str) -> dict[str, str]:
         for key, code in data.get("exit_code_by_key", {}).items():
             out[key] = status_by_exit_code[code]
     return out
+
+
+def _function(key: str) -> str:
+    """The mangled function name of a mutant (``gmt_mpc.qp.exact.xǁExactSolverǁsolve__mutmut_3`` ->
+    ``xǁExactSolverǁsolve``), as mutmut's records key the functions' hashes."""
+    return key.rsplit("__mutmut_", 1)[0].rsplit(".", 1)[1]
+
+
+def stale(name: str) -> set[str]:
+    """The mutants with a verdict whose function has changed since (its hash in mutmut's record is not the
+    current source's, or the function is gone): their next run tries them again, and the score leaves them
+    out. mutmut hashes each function as it makes the mutants; this hashes the current files the same way."""
+    from mutmut.mutation.file_mutation import mutate_file_contents
+    from mutmut.utils.file_utils import change_cwd
+
+    folder = prepare(name)
+    out: set[str] = set()
+    with change_cwd(folder):  # mutmut reads its configuration from the work folder
+        for meta in sorted((folder / "mutants").rglob("*.py.meta")):
+            rel = meta.relative_to(folder / "mutants").with_suffix("")
+            src = ROOT / rel
+            now = (mutate_file_contents(str(rel), src.read_text(encoding="utf-8")).hash_by_function_name
+                   if src.exists() else {})
+            data = json.loads(meta.read_text(encoding="utf-8"))
+            kept = data.get("hash_by_function_name", {})
+            out |= {k for k, c in data.get("exit_code_by_key", {}).items()
+                    if c is not None and kept.get(_function(k)) != now.get(_function(k))}
+    return out
+
+
+def current(name: str) -> dict[str, str]:
+    """:func:`results`, with the verdicts of changed functions (:func:`stale`) as ``"stale"`` (not tried)."""
+    old = stale(name)
+    return {k: "stale" if k in old else s for k, s in results(name).items()}
 
 
 def run(name: str, max_children: int, mutants: list[str] | None = None, only: tuple[str, ...] = (),
@@ -325,10 +363,11 @@ def sample_scores(name: str) -> list[str]:
     """One line per recorded draw: its verdicts so far and the kill rate's 95 % Wilson interval, the estimate
     for the mutants it was drawn from."""
     path = WORK / name / SAMPLES
-    statuses, same = results(name), equivalent()
+    statuses, same = current(name), equivalent()
     lines = []
     for d in json.loads(path.read_text(encoding="utf-8")) if path.exists() else []:
         tried = [k for k in d["mutants"] if statuses.get(k) in KILLED | NOT_KILLED and k not in same]
+        left = sum(statuses.get(k) not in KILLED | NOT_KILLED for k in d["mutants"])
         killed = sum(statuses[k] in KILLED for k in tried)
         n = len(tried)
         if not n:
@@ -337,7 +376,9 @@ def sample_scores(name: str) -> list[str]:
         ci = binomtest(killed, n).proportion_ci(0.95, method="wilson")
         lines.append(f"{name}: sample (seed {d['seed']}{', ' + ' '.join(d['patterns']) if d['patterns'] else ''}) of "
                      f"{len(d['mutants'])} of {d['drawn_from']} untried: {n} tried, {killed} killed ({p:.1%}; 95 % "
-                     f"interval {ci.low:.1%} - {ci.high:.1%})")
+                     f"interval {ci.low:.1%} - {ci.high:.1%})"
+                     + (f"; {left} of the draw not tried yet (reset or gone): the estimate is over the others"
+                        if left else ""))
     return lines
 
 
@@ -417,10 +458,15 @@ def report(names: list[str], diffs: bool) -> str:
     same = equivalent()
     survivors: list[tuple[str, str, str]] = []
     total = [0, 0, 0]
+    notes = []
     for name in names:
-        statuses = results(name)
+        statuses = current(name)
         if not statuses:  # never run
             continue
+        changed = sum(s == "stale" for s in statuses.values())
+        if changed:
+            notes.append(f"\n{name}: {changed} verdicts are for functions changed since (counted as not yet tried: "
+                         "the next run tries them again)")
         killed, tried, eq, frac = score(statuses, same)
         total = [total[0] + killed, total[1] + tried, total[2] + eq]
         pending = sum(s not in KILLED | NOT_KILLED for s in statuses.values())
@@ -431,6 +477,7 @@ def report(names: list[str], diffs: bool) -> str:
     if total[1] > total[2]:
         lines.append(f"| **all** | | | {total[0]} | {total[1] - total[0]} | {total[2]} | | "
                      f"{total[0] / (total[1] - total[2]):.1%} | |")
+    lines += notes
     for name in names:
         limits = skipped_slower(name)
         if limits:
@@ -518,7 +565,8 @@ def main(argv: list[str] | None = None) -> int:
                     continue
             print(f"{name}: running mutmut (log: {WORK / name / 'run.log'})", flush=True)
             code = run(name, args.max_children, again, tuple(args.only), args.skip_slower)
-            save(name)
+            if code == 0 or not args.fresh:  # a stopped --fresh run holds part of the verdicts only: not kept
+                save(name)
             if code:
                 print(f"{name}: mutmut exited with {code}; see the log", file=sys.stderr)
     print(report(names, args.diffs))
