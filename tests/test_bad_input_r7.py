@@ -18,7 +18,7 @@ def test_an_output_folder_name_too_long_is_a_one_line_error(tmp_path, capsys):
     assert cli.main(args) == cli.EXIT_OUTPUT  # 3: the results cannot be written (docs/reliability.md)
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and err.startswith("gmt-mpc: error: --out ")
-    assert err.endswith("cannot be used: File name too long")
+    assert err == f"gmt-mpc: error: --out {str(out)!r} cannot be used: File name too long"
 
 
 def test_a_bound_too_large_for_a_float_is_named():
