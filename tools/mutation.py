@@ -360,11 +360,11 @@ def draw(name: str, size: int, seed: int, patterns: list[str] | None) -> list[st
     return chosen
 
 
-def sample_scores(name: str) -> list[str]:
-    """One line per recorded draw: its verdicts so far and the kill rate's 95 % Wilson interval, the estimate
-    for the mutants it was drawn from."""
+def sample_scores(name: str, statuses: dict[str, str]) -> list[str]:
+    """One line per recorded draw: its verdicts so far (``statuses``, :func:`current`'s) and the kill rate's
+    95 % Wilson interval, the estimate for the mutants it was drawn from."""
     path = WORK / name / SAMPLES
-    statuses, same = current(name), equivalent()
+    same = equivalent()
     lines = []
     for d in json.loads(path.read_text(encoding="utf-8")) if path.exists() else []:
         tried = [k for k in d["mutants"] if statuses.get(k) in KILLED | NOT_KILLED and k not in same]
@@ -460,8 +460,8 @@ def report(names: list[str], diffs: bool) -> str:
     survivors: list[tuple[str, str, str]] = []
     total = [0, 0, 0]
     notes = []
-    for name in names:
-        statuses = current(name)
+    by_name = {name: current(name) for name in names}  # current() hashes every mutated file: once per module
+    for name, statuses in by_name.items():
         if not statuses:  # never run
             continue
         changed = sum(s == "stale" for s in statuses.values())
@@ -486,7 +486,7 @@ def report(names: list[str], diffs: bool) -> str:
                          f"{', '.join(f'{v:g}' for v in sorted(set(limits.values())))} s (--skip-slower): "
                          "its score is a lower bound")
     for name in names:
-        lines += sample_scores(name)
+        lines += sample_scores(name, by_name[name])
     lines += ["", "Survivors not listed as equivalent:"]
     for name, key, status in survivors:
         lines.append(f"- {name}: `{key}` ({status})")
