@@ -6,6 +6,7 @@ the partial results."""
 
 import json
 import math
+import os
 import signal
 import subprocess
 import sys
@@ -50,6 +51,29 @@ def test_a_stop_signal_during_a_solve_stops_the_step(problem, monkeypatch, name,
     assert s.age == 0  # the step did not count itself failed (nothing after the solve ran)
 
 
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+@pytest.mark.parametrize("name", ["ipopt", "sqpmethod:qrqp"])
+def test_a_stop_signal_as_the_callback_is_entered_stops_the_step(problem, monkeypatch, name, sig):
+    """The signal's handler runs as the callback is entered, before its ``try`` (Python runs pending
+    handlers at a function's start): CasADi takes the KeyboardInterrupt for the callback's error and IPOPT
+    ends the solve as a plain ``User_Requested_Stop``. Unfixed, the step counted as failed and the run went
+    on (the CLI test below timed out in CI): the stop's record must stop it."""
+    s = nsolver.NMPCSolver(problem, name, {}, math.inf, 200, 1e-10, fallback=["ipopt"] if name != "ipopt" else ())
+    calls = []
+    inner = nsolver.Deadline.eval_buffer
+
+    def entered(self, arg, res):
+        calls.append(1)
+        if len(calls) == 2:
+            signal.raise_signal(sig)
+        return inner(self, arg, res)
+
+    monkeypatch.setattr(nsolver.Deadline, "eval_buffer", entered)
+    with stops.stopping_on_signals(), pytest.raises(KeyboardInterrupt):
+        s.step(FAR)
+    assert len(calls) == 2 and s.age == 0
+
+
 def test_ctrl_c_during_an_ipopt_solve_stops_the_cli_run(tmp_path):
     """Long IPOPT solves (tolerance 1e-12, no deadline; the review's command): Ctrl-C lands in one and the run
     stops within seconds, exit 130, summary interrupted. Unfixed, the run went on (the test's timeout). A
@@ -61,16 +85,17 @@ def test_ctrl_c_during_an_ipopt_solve_stops_the_cli_run(tmp_path):
             [sys.executable, "-m", "gmt_mpc.cli", "run", "constrained", "--no-plots", "--quiet", "--out", str(out),
              "--set", "duration_s=60", "--set", 'nmpc.solver="ipopt"', "--set", 'vehicles=["proposed","nmpc-fov"]',
              "--set", "nmpc.horizon=60", "--set", "nmpc.deadline_fraction=1000", "--set", "nmpc.max_iter=3000",
-             "--set", "nmpc.tolerance=1e-12"], stderr=subprocess.PIPE, text=True)
+             "--set", "nmpc.tolerance=1e-12"], stderr=subprocess.PIPE, text=True,
+            env={**os.environ, "PYTHONFAULTHANDLER": "1"})
         time.sleep(delay)
         assert proc.poll() is None, "the run ended before the interrupt"
         proc.send_signal(signal.SIGINT)
         try:
             _, err = proc.communicate(timeout=10)
         except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.communicate()
-            pytest.fail("the run went on after Ctrl-C")
+            proc.send_signal(signal.SIGABRT)  # faulthandler prints where the run was
+            _, err = proc.communicate()
+            pytest.fail(f"the run went on after Ctrl-C; where it was:\n{err[-4000:]}")
         assert proc.returncode == 130, err
         assert "interrupted" in err and "Traceback" not in err
         if (out / "summary.json").exists():

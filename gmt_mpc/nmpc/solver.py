@@ -208,8 +208,9 @@ class Deadline(ca.Callback):
     A signal's handler runs at the next Python code, which during a solve is this callback, and CasADi
     swallows the KeyboardInterrupt it raises: raised in :meth:`eval_buffer`, it is caught there
     (:attr:`stopped`) and the solve stopped; raised in SWIG's code around it, IPOPT returns
-    ``NonIpopt_Exception_Thrown`` and ``sqpmethod`` raises a RuntimeError naming it (:func:`interrupted`).
-    :meth:`NMPCSolver._attempts` raises KeyboardInterrupt again in each case.
+    ``NonIpopt_Exception_Thrown`` and ``sqpmethod`` raises a RuntimeError naming it; raised as
+    :meth:`eval_buffer` is entered, IPOPT stops as asked by the callback (:func:`interrupted` reads the
+    stop's record). :meth:`NMPCSolver._attempts` raises KeyboardInterrupt again in each case.
     """
 
     def __init__(self) -> None:
@@ -447,11 +448,19 @@ class NMPCSolver:
 
 def interrupted(failure: RuntimeError | Mapping[str, Any]) -> bool:
     """Whether a solve's exception or stats are CasADi's report of a stop signal (Ctrl-C, SIGTERM) whose
-    KeyboardInterrupt was raised around the :class:`Deadline` callback: a RuntimeError naming it (or raised
-    after a stop, :func:`gmt_mpc.stops.stopped_by_signal`), or IPOPT's ``NonIpopt_Exception_Thrown``, which
-    only an exception raised in that callback (the one Python code of a solve) gives here."""
+    KeyboardInterrupt was raised inside the solve: a stop recorded under
+    :func:`gmt_mpc.stops.stopping_on_signals` (whatever the solver made of its KeyboardInterrupt), a
+    RuntimeError naming it, or IPOPT's ``NonIpopt_Exception_Thrown``, which only an exception raised in
+    the :class:`Deadline` callback (the one Python code of a solve) gives here.
+
+    The record matters: a KeyboardInterrupt raised as the callback is entered, before its ``try``, is taken
+    by CasADi for the callback's error and ends IPOPT's solve as a plain ``User_Requested_Stop``; without
+    the record the step counted as failed and the run went on (CI, tests/test_nmpc_interrupt.py).
+    """
+    if stops.stop_requested() is not None:
+        return True
     if isinstance(failure, RuntimeError):
-        return "KeyboardInterrupt" in str(failure) or stops.stopped_by_signal(failure)
+        return "KeyboardInterrupt" in str(failure)
     return failure.get("return_status") == "NonIpopt_Exception_Thrown"
 
 
