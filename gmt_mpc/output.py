@@ -184,9 +184,11 @@ def hold(param: str, path: Path) -> Held | None:
     try:
         with tempfile.TemporaryFile(dir=path, prefix=f".probe{_PART}"):
             pass
-    except OSError as exc:
+    except BaseException as exc:  # Ctrl-C during the probe included: the lock is not kept
         held.release()
-        raise OutputError(f"{param} {str(path)!r} is not writable: {_reason(exc)}") from None
+        if isinstance(exc, OSError):
+            raise OutputError(f"{param} {str(path)!r} is not writable: {_reason(exc)}") from None
+        raise
     return held
 
 
@@ -216,25 +218,31 @@ def run_folder(out: str | Path | None, scenario: config.Scenario, force: bool = 
         if held is None and force and i == 1:
             raise OutputError(f"out {str(base)!r} is being written by another run; force cannot take it over")
         if held is not None:
-            if not entries(cand) or force:
-                if os.listdir(cand):
-                    _clear(held, os.listdir(cand))
-                if i > 1:
-                    held.note = f"{base} exists; writing to {cand} instead (pass force=True to overwrite)"
-                return held
+            try:
+                if not entries(cand) or force:
+                    if os.listdir(cand):
+                        _clear(held.path, os.listdir(cand))
+                    if i > 1:
+                        held.note = f"{base} exists; writing to {cand} instead (pass force=True to overwrite)"
+                    return held
+            except BaseException:  # an error, or Ctrl-C while force deletes: the lock is not kept
+                held.release()
+                raise
             held.release()
         i += 1
 
 
-def _clear(held: Held, entries: list[str]) -> None:
+def _clear(folder: Path, entries: list[str]) -> None:
     """Delete a previous result from a held folder: summary.json first, so it never describes a mix."""
-    foreign = sorted(e for e in entries if not is_run_file(e) or not (held.path / e).is_file())
+    foreign = sorted(e for e in entries if not is_run_file(e) or not (folder / e).is_file())
     if foreign:
-        held.release()
-        raise OutputError(f"out {str(held.path)!r} holds {foreign[0]!r}, which is not a run's file; force only "
+        raise OutputError(f"out {str(folder)!r} holds {foreign[0]!r}, which is not a run's file; force only "
                           "overwrites a run folder")
     for name in sorted(entries, key=lambda e: e != SUMMARY):
-        (held.path / name).unlink()
+        try:
+            (folder / name).unlink()
+        except OSError as exc:
+            raise OutputError(f"out {str(folder)!r}: {name!r} could not be deleted: {_reason(exc)}") from None
 
 
 def check_space(param: str, folder: Path, need: float) -> None:

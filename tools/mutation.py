@@ -107,7 +107,7 @@ MODULES = {
                                               "tests/test_csv_stream.py", "tests/test_streamed_logs.py",
                                               "tests/test_outputs_schema.py", "tests/test_cli.py",
                                               "tests/test_hardening.py", "tests/test_mutants_core_r7.py",
-                                              "tests/test_bad_input_r7.py")),
+                                              "tests/test_bad_input_r7.py", "tests/test_output_folder_stops.py")),
     "config": Module(("gmt_mpc/config/*",),
                      ("tests/test_config.py", "tests/test_config_boundaries.py", "tests/test_overrides.py",
                       "tests/test_mutants_core_r7.py")),
