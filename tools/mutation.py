@@ -132,7 +132,8 @@ MODULES = {
     "qp-backends": Module(tuple(f"gmt_mpc/qp/{f}.py" for f in ("base", "registry", "daqp_backend", "osqp_backend",
                                                                 "qpsolvers_backend", "casadi_backend")),
                           ("tests/test_backends.py", "tests/test_constraints.py", "tests/test_mutants_qp_backends.py",
-                           "tests/test_mutants_qp_backends_r7.py", "tests/test_backend_crossed_bounds.py")),
+                           "tests/test_mutants_qp_backends_r7.py", "tests/test_backend_crossed_bounds.py",
+                           "tests/test_backend_equal_bounds.py")),
 }
 
 #: Lines not mutated: CasADi symbol names are labels only (a wrong size fails when the graph is built).
