@@ -15,6 +15,7 @@ import warnings
 
 import numpy as np
 
+from ..stops import stopped_by_signal
 from .exact import ExactSolver
 from .problem import ParametricQP, QPResult, QPStatus, validate
 from .registry import Backend
@@ -65,7 +66,9 @@ class Fallback:
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore")
                     res = self.backend.solve(x)
-        except Exception:  # any backend error is reported, never a crash of the run
+        except Exception as exc:  # any backend error is reported, never a crash of the run...
+            if stopped_by_signal(exc):  # ...but a stop (Ctrl-C) that a C extension made an error of its own
+                raise KeyboardInterrupt from exc
             res = None
         us = (time.perf_counter_ns() - t0) / 1e3
         if res is None:
