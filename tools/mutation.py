@@ -130,7 +130,7 @@ MODULES = {
                  (*_QP_TESTS, "tests/test_exact_regions.py", "tests/test_region_kernel.py",
                   "tests/test_exact_soft_phase.py", "tests/test_exact_hot_path.py", "tests/test_mutants_qp.py",
                   "tests/test_mutants_qp_kernels.py", "tests/test_mutants_qp_exact.py",
-                  "tests/test_stop_in_a_backend.py")),
+                  "tests/test_stop_in_a_backend.py", "tests/test_mutants_qp_r8.py")),
     "qp-backends": Module(tuple(f"gmt_mpc/qp/{f}.py" for f in ("base", "registry", "daqp_backend", "osqp_backend",
                                                                 "qpsolvers_backend", "casadi_backend")),
                           ("tests/test_backends.py", "tests/test_constraints.py", "tests/test_mutants_qp_backends.py",
