@@ -105,12 +105,16 @@ def test_rows_across_a_block_boundary_are_the_runs_rows():
 
 def test_ctrl_c_while_the_logs_are_closed_keeps_the_whole_run_and_says_when(monkeypatch):
     """A SIGINT as RunLogs.close starts is held until the logs are whole (deferred_signals), then the result is
-    marked interrupted at the run's end, with every row."""
+    marked interrupted at the run's end, with every row. Under stopping_on_signals, as the CLI runs: a process
+    started in the background inherits SIGINT ignored (mutmut's runs here), and then a held signal is
+    delivered to that disposition, as it should be."""
+    from gmt_mpc import stops
     from gmt_mpc.sim import record
     from tests.test_interrupted_streams import _signal_on
 
     _signal_on(monkeypatch, record.RunLogs, "close", 1)
-    res = simulate(config.load("paper-nominal", ["duration_s=1"]), progress=False, engine="python")
+    with stops.stopping_on_signals():
+        res = simulate(config.load("paper-nominal", ["duration_s=1"]), progress=False, engine="python")
     assert res.interrupted and res.steps == 100
     assert res.notes == ["interrupted at t = 1.00 s, as the logs were closed; logs kept up to there"]
     assert all(v.control.shape[0] == 100 for v in res.vehicles.values())
