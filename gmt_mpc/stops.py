@@ -78,8 +78,16 @@ def stop_requested() -> int | None:
     return _STOPS[-1] if _STOPS else None
 
 
-def stopped_by_signal(exc: BaseException) -> bool:
-    """Whether ``exc`` is a stop: a KeyboardInterrupt, or any error raised after a stop signal arrived."""
-    return isinstance(exc, KeyboardInterrupt) or stop_requested() is not None
+def stops_received() -> int:
+    """How many stop signals :func:`stopping_on_signals` has received (the mark for :func:`stopped_by_signal`'s
+    ``since``)."""
+    return len(_STOPS)
+
+
+def stopped_by_signal(exc: BaseException | None, since: int = 0) -> bool:
+    """Whether ``exc`` is a stop: a KeyboardInterrupt, or any error (or ``None``: any outcome) after a stop
+    signal arrived, after the first ``since`` of them (:func:`stops_received` as a call began: a stop a caller
+    caught and went on from does not count again)."""
+    return isinstance(exc, KeyboardInterrupt) or len(_STOPS) > since
 
 

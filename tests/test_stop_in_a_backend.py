@@ -43,9 +43,28 @@ def test_a_stop_turned_into_a_backend_error_stops_the_solve(sig):
         policy.solve(np.array([1.0]))
 
 
+def _solved(policy):
+    """``policy.solve`` at x = 1; a KeyboardInterrupt out of it fails the test (not the session)."""
+    try:
+        return policy.solve(np.array([1.0]))
+    except KeyboardInterrupt:
+        pytest.fail("the backend's error was taken for a stop")
+
+
 def test_a_backend_error_without_a_stop_is_answered_by_the_exact_solver():
     policy = Fallback(QP, Raising(None), make_backend("exact", QP))
     with stops.stopping_on_signals():
-        res, outcome, _ = policy.solve(np.array([1.0]))
+        res, outcome, _ = _solved(policy)
+    assert outcome == QPStatus.RAISED and res.solver == "exact"
+    np.testing.assert_allclose(res.u, [1.0, -0.5], atol=1e-12)
+
+
+def test_a_stop_caught_before_the_solve_does_not_count_again():
+    """A caller that caught a Ctrl-C and went on (a notebook): a later backend error is a backend error."""
+    policy = Fallback(QP, Raising(None), make_backend("exact", QP))
+    with stops.stopping_on_signals():
+        with pytest.raises(KeyboardInterrupt):
+            signal.raise_signal(signal.SIGINT)
+        res, outcome, _ = _solved(policy)
     assert outcome == QPStatus.RAISED and res.solver == "exact"
     np.testing.assert_allclose(res.u, [1.0, -0.5], atol=1e-12)

@@ -121,7 +121,8 @@ MODULES = {
                        (*_SIM_TESTS, *(f"tests/test_{f}.py" for f in (
                            "streamed_logs", "csv_stream", "engines", "compiled_alone", "compiled_regions",
                            "compiled_threads", "compiled_driver", "exogenous_blocks", "exogenous_shared",
-                           "jit_cache", "mutants_sim_loop", "mutants_sim_loop_simulate", "interrupted_streams")))),
+                           "jit_cache", "mutants_sim_loop", "mutants_sim_loop_simulate", "interrupted_streams",
+                           "stops_since")))),
     "mpc": Module(("gmt_mpc/mpc.py",),
                   ("tests/test_mpc.py", "tests/test_mpc_contracts.py", "tests/test_mutants_mpc.py", *_QP_TESTS,
                    "tests/test_mutants_core_r7.py")),
@@ -393,10 +394,10 @@ def skipped_slower(name: str) -> dict[str, float | None]:
 
 
 def verify(name: str, keys: list[str], skip_slower: float | None, files: list[str] | None = None) -> dict[str, bool]:
-    """Run each named mutant against the module's current test files by hand (``MUTANT_UNDER_TEST``, the tests
-    fastest first, new ones first of all; or only the test ``files``), and record a failure as a kill in
-    mutmut's results (a quicker ``--survivors`` after adding tests; not while mutmut runs in the folder).
-    Returns ``{mutant: killed}``."""
+    """Run each named mutant by hand (``MUTANT_UNDER_TEST``) against the current tests that cover its function
+    in mutmut's statistics, slow ones included (fastest first, new ones first of all; or against every test of
+    the test ``files``), and record a failure as a kill in mutmut's results (a quicker ``--survivors`` after
+    adding tests; not while mutmut runs in the folder). Returns ``{mutant: killed}``."""
     from mutmut.stats import status_by_exit_code
 
     folder = WORK / name / "mutants"
@@ -409,8 +410,14 @@ def verify(name: str, keys: list[str], skip_slower: float | None, files: list[st
         env["GMT_MPC_MUTATION_SKIP_SLOWER"] = str(skip_slower)
     cli = mutmut_config(MODULES[name])["pytest_add_cli_args"]
 
+    covering = {} if files else json.loads((folder / "mutmut-stats.json").read_text(encoding="utf-8"))[
+        "tests_by_mangled_function_name"]
+
     def tests(mutant: str) -> int:
-        return subprocess.run([sys.executable, "-P", "-m", "pytest", "-x", "-q", *cli, "tests"], cwd=ROOT,
+        chosen = sorted(covering.get(mutant.rsplit("__mutmut_", 1)[0], ())) if mutant and covering else ["tests"]
+        if not chosen:  # no test reaches the function: nothing can kill the mutant
+            return 0
+        return subprocess.run([sys.executable, "-P", "-m", "pytest", "-x", "-q", *cli, *chosen], cwd=ROOT,
                               env=dict(env, MUTANT_UNDER_TEST=mutant), capture_output=True, check=False).returncode
 
     # the work folder holds the code as mutmut last copied it: the current tests must pass on it unmutated,
@@ -524,9 +531,9 @@ def main(argv: list[str] | None = None) -> int:
                              "per work folder and later adds only new tests, so a function added or changed since is "
                              "mapped to too few tests (its survivors may then be run again with --survivors)")
     parser.add_argument("--verify", nargs="*", metavar="TEST_FILE",
-                        help="run the survivors not listed as equivalent against the current tests (or only these "
-                             "test files) by hand and record the kills (quicker than --survivors; not while mutmut "
-                             "runs on the module)")
+                        help="run the survivors not listed as equivalent against the current tests that cover "
+                             "their functions, slow ones included (or every test of these test files) by hand and "
+                             "record the kills (quicker than --survivors; not while mutmut runs on the module)")
     parser.add_argument("--sample", type=int, metavar="N",
                         help="run N of the untried mutants (of those matching --mutants, if given), drawn uniformly "
                              "at random: a sampling plan when the whole does not fit (recorded in samples.json)")

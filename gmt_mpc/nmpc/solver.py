@@ -390,6 +390,7 @@ class NMPCSolver:
         x0 = np.concatenate([self.plan.reshape(-1), self.slack.reshape(-1)])
         args: dict[str, Any] = {"x0": x0, "p": p, "lbx": ocp.lbx, "ubx": ocp.ubx, "ubg": ocp.ubg}
         iterations = -1
+        since = stops.stops_received()
         for k, (solver, dual) in enumerate(self.chain):
             if k and self.deadline.passed():
                 break
@@ -398,10 +399,10 @@ class NMPCSolver:
                     res = solver(**(dict(args, lam_x0=self.lam_x, lam_g0=self.lam_g) if dual else args))
                 stats = solver.stats()
             except RuntimeError as exc:  # CasADi raises on NaN in the problem's functions (a NaN parameter)...
-                if self.deadline.take_stop() or interrupted(exc):  # ...and on a stop signal: stop the run
+                if self.deadline.take_stop() or interrupted(exc, since):  # ...and on a stop signal: stop the run
                     raise KeyboardInterrupt from exc
                 continue
-            if self.deadline.take_stop() or interrupted(stats):
+            if self.deadline.take_stop() or interrupted(stats, since):
                 raise KeyboardInterrupt
             iterations = max(iterations, 0) + int(stats.get("iter_count", 0))
             if stats.get("success", False):
@@ -446,10 +447,11 @@ class NMPCSolver:
         return Move(u, outcome, us, iterations, float(stats.get("step_norm", math.nan)))
 
 
-def interrupted(failure: RuntimeError | Mapping[str, Any]) -> bool:
+def interrupted(failure: RuntimeError | Mapping[str, Any], since: int = 0) -> bool:
     """Whether a solve's exception or stats are CasADi's report of a stop signal (Ctrl-C, SIGTERM) whose
     KeyboardInterrupt was raised inside the solve: a stop recorded under
-    :func:`gmt_mpc.stops.stopping_on_signals` (whatever the solver made of its KeyboardInterrupt), a
+    :func:`gmt_mpc.stops.stopping_on_signals` after the first ``since`` (whatever the solver made of its
+    KeyboardInterrupt; a stop a caller caught before the solve and went on from does not count), a
     RuntimeError naming it, or IPOPT's ``NonIpopt_Exception_Thrown``, which only an exception raised in
     the :class:`Deadline` callback (the one Python code of a solve) gives here.
 
@@ -457,7 +459,7 @@ def interrupted(failure: RuntimeError | Mapping[str, Any]) -> bool:
     by CasADi for the callback's error and ends IPOPT's solve as a plain ``User_Requested_Stop``; without
     the record the step counted as failed and the run went on (CI, tests/test_nmpc_interrupt.py).
     """
-    if stops.stop_requested() is not None:
+    if stops.stopped_by_signal(None, since):
         return True
     if isinstance(failure, RuntimeError):
         return "KeyboardInterrupt" in str(failure)

@@ -15,7 +15,7 @@ import warnings
 
 import numpy as np
 
-from ..stops import stopped_by_signal
+from ..stops import stopped_by_signal, stops_received
 from .exact import ExactSolver
 from .problem import ParametricQP, QPResult, QPStatus, validate
 from .registry import Backend
@@ -59,6 +59,7 @@ class Fallback:
         the exact solver itself is kept: solving again would give the same one, later).
         """
         t0 = time.perf_counter_ns()
+        since = stops_received()
         try:
             if self.trusted:
                 res: QPResult | None = self.backend.solve(x)
@@ -67,7 +68,7 @@ class Fallback:
                     warnings.simplefilter("ignore")
                     res = self.backend.solve(x)
         except Exception as exc:  # any backend error is reported, never a crash of the run...
-            if stopped_by_signal(exc):  # ...but a stop (Ctrl-C) that a C extension made an error of its own
+            if stopped_by_signal(exc, since):  # ...but a stop (Ctrl-C) a C extension made an error of its own
                 raise KeyboardInterrupt from exc
             res = None
         us = (time.perf_counter_ns() - t0) / 1e3

@@ -35,7 +35,7 @@ from ..config import Scenario
 from ..errors import LemmaWarning, ParameterError, SimulationError
 from ..models.quadrotor import PHI, PSI, THETA, X, Y, Z
 from ..mpc import LinearMPC
-from ..stops import deferred_signals
+from ..stops import deferred_signals, stopped_by_signal, stops_received
 from . import compiled
 from .exogenous import Exogenous, generate
 from .inner import FILTER_ORDER, ReferencePeriod, initial_state, period_function
@@ -126,12 +126,15 @@ def simulate(scenario: Scenario | str | Path, progress: bool | None = None, engi
         widths = [k.z_loop.qp.B_q.shape[1] for k in guid]
     bar = _progress_bar(n_g, progress)
     t_start = time.perf_counter()
+    since = stops_received()
     try:
         if eng is not None:
             compiled.run(eng, exo, x0, logs, qp_calls, outcome, bar)
         else:
             _run_python(scenario, guid, name, exo, x0, logs, outcome, bar)
-    except KeyboardInterrupt:
+    except BaseException as exc:  # a stop, or an error a library made of it (DM.__array__: a SystemError)
+        if not stopped_by_signal(exc, since):
+            raise
         result.interrupted = True
         done = min(outcome.periods * n, n_c)
         result.notes.append(f"interrupted at t = {done * h:.2f} s; logs kept up to there")
