@@ -168,6 +168,21 @@ def test_rows_that_cannot_break_do_not_hide_one_that_can(method):
 
 
 @pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("loose", [1, 3])
+def test_loose_rows_that_cannot_break_leave_the_least_violation_exact(method, loose):
+    """A full box -4 <= u <= 4, soft u >= 5 and one or three rows u <= 1e12 ("no bound", as a loose output
+    bound is written): no input in the box can break the loose rows, and the least violation is 1, at
+    u = 4 only (slack 1). Beside rows of size 1e12, HiGHS's absolute tolerances would not see the row of
+    size 1, which the soft phase's LP therefore leaves out (its comment)."""
+    A = np.vstack([[1.0], [-1.0], [-1.0], np.ones((loose, 1))])
+    B_q = np.r_[4.0, 4.0, -5.0, np.full(loose, 1e12)][:, None]
+    qp = ParametricQP(H=np.eye(1), A=A, F_q=np.zeros((1, 1)), B_q=B_q, hard=(0, 1))
+    r = ExactSolver(qp, method).solve(np.array([1.0]))
+    assert r.status == QPStatus.SOFTENED
+    assert r.u.tolist() == [4.0] and r.slack == pytest.approx(1.0, rel=1e-12)
+
+
+@pytest.mark.parametrize("method", METHODS)
 def test_a_row_that_can_break_only_near_a_lower_bound_below_one(method):
     """Box u in [0.5, 1]; soft u >= 0.75 (largest value of -u in the box: -0.5 > -0.75, it can break) and
     0.5 u <= 0.15. The total violation max(0, 0.75 - u) + max(0, 0.5 u - 0.15) is 0.6 - 0.5 u on
@@ -298,3 +313,30 @@ def test_an_unconverged_finish_is_failed_even_at_an_optimal_point(monkeypatch):
     monkeypatch.setattr(exact, "primal_active_set", unconverged)
     r = solver.solve(np.array([1.0]))
     assert r.status == QPStatus.FAILED and r.u.tolist() == [0.0]
+
+
+# -- the robust path's answer through its region, beside a dropped row -------------------------------------
+def test_the_regions_method_answers_as_the_nnls_method_beside_a_dropped_row():
+    """Random strictly convex QPs (2 inputs, 4 rows and a row with no input, seeds 0-24), 6 parameters each:
+    the regions method (cached regions, walks, and the robust path when a walk fails, whose set's region
+    then answers) gives the nnls method's answer (the robust path alone): the same status, u to 1e-9, and
+    the slack (the largest violation: at least the dropped row's, -b of that row; an optimal answer has a
+    dropped row that holds and slack 0)."""
+    robust = 0
+    for seed in range(25):
+        rng = np.random.default_rng(seed)
+        m = rng.normal(size=(2, 2))
+        A = np.vstack([rng.normal(size=(4, 2)), np.zeros((1, 2))])
+        qp = ParametricQP(H=m @ m.T + 0.3 * np.eye(2), A=A, F_q=rng.normal(size=(2, 2)) * 3.0,
+                          B_q=np.c_[rng.uniform(0.2, 1.0, 5), rng.normal(size=5) * 0.3])
+        regions, nnls = ExactSolver(qp), ExactSolver(qp, "nnls")
+        for x in rng.normal(size=(6, 2)):
+            a, b = regions.solve(x), nnls.solve(x)
+            assert a.status == b.status, (seed, x)
+            np.testing.assert_allclose(a.u, b.u, rtol=1e-9, atol=1e-9)
+            assert a.slack == pytest.approx(b.slack, rel=1e-9, abs=1e-12)
+            assert a.dropped == (4,)
+            broken = -(qp.B_q[4] @ x)  # the dropped row's violation
+            assert a.slack >= broken and (a.status == QPStatus.OPTIMAL) <= (broken <= 0.0 and a.slack == 0.0)
+        robust += regions.robust
+    assert robust > 0
