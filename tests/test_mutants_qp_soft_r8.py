@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy import sparse
 from scipy.optimize import linprog
 
 import gmt_mpc.qp.exact as exact
@@ -340,3 +341,50 @@ def test_the_regions_method_answers_as_the_nnls_method_beside_a_dropped_row():
             assert a.slack >= broken and (a.status == QPStatus.OPTIMAL) <= (broken <= 0.0 and a.slack == 0.0)
         robust += regions.robust
     assert robust > 0
+
+
+# -- a property of every softened answer: lexicographic, against linprog and a second QP solver ----------------
+@pytest.mark.parametrize("scale", [1e-3, 1.0, 1e3])
+def test_every_softened_answer_is_the_lexicographic_optimum(scale):
+    """Random QPs (2 or 3 inputs in a full box, 4 soft rows whose bounds the box cannot all meet, seeds 0-11)
+    at parameters of size 1e-3, 1 and 1e3: each softened answer is inside the box exactly, its total soft
+    violation is linprog's least V* (to 1e-9 of the rows' size), and its input is the least-cost one among
+    those of violation V*: Clarabel's (an interior-point QP solver, through qpsolvers) on the QP in (u, s)
+    min 1/2 u'Hu + f'u  s.t.  a_s u - s <= b_s, s >= 0, sum s <= V*, the box, to 1e-6 of the scale."""
+    qpsolvers = pytest.importorskip("qpsolvers")
+    if "clarabel" not in qpsolvers.available_solvers:
+        pytest.skip("Clarabel is not installed")
+    softened = 0
+    for seed in range(12):
+        rng = np.random.default_rng(seed)
+        n, ns = int(rng.integers(2, 4)), 4
+        m = rng.normal(size=(n, n))
+        H = m @ m.T + 0.5 * np.eye(n)
+        a_s = rng.normal(size=(ns, n))
+        lo, hi = rng.uniform(0.2, 1.0, n), rng.uniform(0.2, 1.0, n)
+        A = np.vstack([np.eye(n), -np.eye(n), a_s])
+        B_q = np.r_[hi, lo, np.abs(a_s) @ np.maximum(lo, hi) * rng.uniform(-0.6, 0.3, ns) - 0.2][:, None]
+        qp = ParametricQP(H=H, A=A, F_q=rng.normal(size=(n, 1)), B_q=B_q, hard=tuple(range(2 * n)))
+        for method in METHODS:
+            x = np.array([scale])
+            r = ExactSolver(qp, method).solve(x)
+            if r.status != QPStatus.SOFTENED:
+                assert r.status == QPStatus.OPTIMAL
+                continue
+            softened += 1
+            d = qp.instance(x)
+            b_s, a_h, b_h = d.b[2 * n:], d.A[: 2 * n], d.b[: 2 * n]
+            assert np.all(r.u <= hi * scale) and np.all(r.u >= -lo * scale)  # exactly
+            v_star = least_total_violation(a_s, b_s, a_h, b_h)
+            size = scale * (1.0 + np.abs(B_q).sum())
+            assert total_violation(a_s, b_s, r.u) == pytest.approx(v_star, abs=1e-9 * size)
+            P = np.zeros((n + ns, n + ns))
+            P[:n, :n] = H
+            G = np.block([[a_s, -np.eye(ns)], [np.zeros((ns, n)), -np.eye(ns)], [np.zeros((1, n)), np.ones((1, ns))],
+                          [a_h, np.zeros((2 * n, ns))]])
+            h = np.r_[b_s, np.zeros(ns), v_star, b_h]
+            ref = qpsolvers.solve_qp(sparse.csc_matrix(P), np.r_[d.f, np.zeros(ns)], sparse.csc_matrix(G), h,
+                                     solver="clarabel", tol_gap_abs=1e-12, tol_gap_rel=1e-12, tol_feas=1e-12)
+            assert ref is not None
+            np.testing.assert_allclose(r.u, ref[:n], atol=1e-6 * scale)
+    assert softened >= 6
