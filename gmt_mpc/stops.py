@@ -84,10 +84,10 @@ def stops_received() -> int:
     return len(_STOPS)
 
 
-def stopped_by_signal(exc: BaseException | None, since: int = 0) -> bool:
-    """Whether ``exc`` is a stop: a KeyboardInterrupt, or any error (or ``None``: any outcome) after a stop
-    signal arrived, after the first ``since`` of them (:func:`stops_received` as a call began: a stop a caller
-    caught and went on from does not count again)."""
+def stopped_by_signal(exc: BaseException, since: int = 0) -> bool:
+    """Whether ``exc`` is a stop: a KeyboardInterrupt, or any error raised after a stop signal arrived, after
+    the first ``since`` of them (:func:`stops_received` as a call began: a stop a caller caught and went on
+    from does not count again)."""
     return isinstance(exc, KeyboardInterrupt) or len(_STOPS) > since
 
 

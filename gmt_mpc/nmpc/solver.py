@@ -459,7 +459,7 @@ def interrupted(failure: RuntimeError | Mapping[str, Any], since: int = 0) -> bo
     by CasADi for the callback's error and ends IPOPT's solve as a plain ``User_Requested_Stop``; without
     the record the step counted as failed and the run went on (CI, tests/test_nmpc_interrupt.py).
     """
-    if stops.stopped_by_signal(None, since):
+    if stops.stops_received() > since:
         return True
     if isinstance(failure, RuntimeError):
         return "KeyboardInterrupt" in str(failure)
