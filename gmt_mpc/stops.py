@@ -4,7 +4,8 @@ A batch scheduler sends SIGTERM, a closed terminal SIGHUP; the command treats bo
 (:func:`stopping_on_signals`). A stop is recorded, so that an error a C extension makes of the
 KeyboardInterrupt raised inside its call (SWIG reports a failed argument conversion) is still known to be
 the stop (:func:`stopped_by_signal`). :func:`deferred_signals` holds them while a summary or a manifest is
-written, then delivers them.
+written, then delivers them. A Ctrl-C that a C library took with its own handler is given back with
+:func:`retake_sigint`.
 """
 
 from __future__ import annotations
@@ -91,3 +92,16 @@ def stopped_by_signal(exc: BaseException, since: int = 0) -> bool:
     return isinstance(exc, KeyboardInterrupt) or len(_STOPS) > since
 
 
+
+
+def retake_sigint() -> None:
+    """Raise SIGINT again, for the handler Python has now: call it when a C library reports that it was
+    interrupted.
+
+    OSQP, SCS and ECOS (and CasADi's OSQP and SuperSCS plugins) install their own SIGINT handler for the
+    length of a solve, end the solve early when a Ctrl-C arrives, and report it only in their status; Python's
+    handler never runs. Raised again, the signal is what it would have been without the library: a recorded
+    stop under :func:`stopping_on_signals`, a KeyboardInterrupt under Python's default handler, nothing if
+    SIGINT is ignored (docs/reliability.md, "Where a stop signal is not kept").
+    """
+    signal.raise_signal(signal.SIGINT)

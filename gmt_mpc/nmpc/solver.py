@@ -296,7 +296,11 @@ class RealTimeIteration:
             return ca.conic("nmpc_rti", self._plugin, self._sparsity, self._opts)
 
     def _solve(self, qp: dict[str, Any]) -> tuple[dict[str, Any], bool]:
-        res = self.conic(**qp)
+        try:
+            res = self.conic(**qp)
+        except RuntimeError:
+            casadi_backend.give_back_sigint(self.conic.stats())
+            raise
         ok = bool(self.conic.stats().get("success", False)) and bool(np.all(np.isfinite(np.array(res["x"]))))
         return res, ok
 

@@ -18,6 +18,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from ..stops import retake_sigint
 from .base import Answer, ExternalBackend, silent_stdout
 from .problem import ParametricQP
 
@@ -34,6 +35,14 @@ QUIET: dict[str, dict[str, Any]] = {
     "highs": {"highs": {"output_flag": False}},
     "superscs": {"superscs": {"verbose": 0}},
 }
+
+
+def give_back_sigint(stats: Mapping[str, Any]) -> None:
+    """Raise SIGINT again if a plugin's ``stats`` say it took one: CasADi's OSQP plugin ends a solve that
+    OSQP's own handler interrupted with a RuntimeError and ``return_status`` "interrupted"
+    (:func:`gmt_mpc.stops.retake_sigint`). SuperSCS reports no status: a Ctrl-C it takes is lost."""
+    if stats.get("return_status") == "interrupted":
+        retake_sigint()
 
 
 def _structure(plugin: str, n: int, m: int) -> dict[str, Any]:
@@ -143,7 +152,11 @@ class CasadiBackend(ExternalBackend):
         if self.crossed(b):  # conic raises on lbx > ubx; as rows it was an infeasible QP
             return self.failure("crossed bounds (lbx > ubx)")
         self._x[:] = x
-        self._call()
+        try:
+            self._call()
+        except RuntimeError:
+            give_back_sigint(self._buf.stats())
+            raise
         stats = self._buf.stats()
         ok = self._buf.ret() == 0 and bool(stats.get("success", False))
         lam = None

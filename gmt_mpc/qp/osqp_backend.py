@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
+from ..stops import retake_sigint
 from .base import Answer, ExternalBackend, one_solver
 from .problem import ParametricQP
 
@@ -49,6 +50,7 @@ class OsqpBackend(ExternalBackend):
         self._solver.setup(P=sp.csc_matrix(np.triu(self.H)), q=np.zeros(n), A=sp.csc_matrix(a), l=self._l.copy(),
                            u=self._u.copy(), **self.settings)
         self._solved = osqp.SolverStatus.OSQP_SOLVED
+        self._sigint = osqp.SolverStatus.OSQP_SIGINT
 
     def _args(self, f: np.ndarray, b: np.ndarray) -> dict[str, np.ndarray] | None:
         """OSQP's ``update`` arguments (``q`` and the bounds) for ``f`` and ``b``; None when some ``lb > ub``."""
@@ -81,6 +83,8 @@ class OsqpBackend(ExternalBackend):
             return self.failure("crossed bounds (lb > ub)")
         self._solver.update(**args)
         res = self._solver.solve(raise_error=False)
+        if res.info.status_val == self._sigint:  # OSQP took a Ctrl-C with its own handler: give it back
+            retake_sigint()
         ok = res.info.status_val == self._solved
         lam = None
         if self._m:

@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
 
+from ..stops import retake_sigint
 from .base import Answer, ExternalBackend
 from .problem import ParametricQP
 
@@ -24,6 +25,16 @@ PACKAGES = {"clarabel": "clarabel", "cvxopt": "cvxopt", "daqp": "daqp", "ecos": 
 
 #: Where the solvers' extras keep an iteration count.
 ITERATION_KEYS = ("iter", "iterations", "num_iter", "iters")
+
+#: The solvers that install their own SIGINT handler during a solve, and how their extras report a Ctrl-C they
+#: took: OSQP's status OSQP_SIGINT (10), SCS's status_val SCS_SIGINT (-5), ECOS's exitFlag ECOS_SIGINT (-4).
+#: ECOS reports an interrupted solve as a reduced-accuracy answer when it has one (its exit flag 10 + k):
+#: that stop is lost (docs/reliability.md).
+INTERRUPTED: dict[str, Callable[[Mapping[str, Any]], bool]] = {
+    "osqp": lambda extras: getattr(extras.get("info"), "status_val", None) == 10,
+    "scs": lambda extras: extras.get("status_val") == -5,
+    "ecos": lambda extras: extras.get("exitFlag") == -4,
+}
 
 
 def installed() -> tuple[str, ...]:
@@ -98,6 +109,8 @@ class QpsolversBackend(ExternalBackend):
         if problem.lb is not None and problem.ub is not None and np.any(problem.lb > problem.ub):
             return self.failure("crossed bounds (lb > ub)")  # OSQP and SCS raise on them, as the CasADi plugins
         sol = self._call(problem)
+        if self.solver in INTERRUPTED and INTERRUPTED[self.solver](sol.extras or {}):  # the library took a Ctrl-C
+            retake_sigint()
         ok = bool(sol.found) and sol.x is not None
         u = sol.x if sol.x is not None else np.full(self.H.shape[0], np.nan)
         lam = None
