@@ -102,8 +102,11 @@ def test_a_ctrl_c_a_library_took_is_a_recorded_stop(name, n, settings):
 def test_under_pythons_default_handler_it_is_a_keyboard_interrupt():
     """Outside the command (a library user's script): what Python's default handler gives, no record."""
     backend = make_backend("osqp", _dense_qp(100), OSQP_LONG)
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
-    _interrupted(lambda: backend.solve(np.ones(1)))
+    old = signal.signal(signal.SIGINT, signal.default_int_handler)  # a background process inherits SIG_IGN
+    try:
+        _interrupted(lambda: backend.solve(np.ones(1)))
+    finally:
+        signal.signal(signal.SIGINT, old)
     assert stops.stops_received() == 0
 
 
