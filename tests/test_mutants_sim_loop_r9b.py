@@ -19,7 +19,7 @@ import pytest
 from gmt_mpc import config
 from gmt_mpc.errors import CompileWarning, SimulationError
 from gmt_mpc.sim import exogenous, jit
-from tests.test_jit_cache import CC, _script, _tiny, cache  # noqa: F401  (cache: a fixture)
+from tests.test_jit_cache import CC, _alive, _script, _tiny, cache  # noqa: F401  (cache: a fixture)
 
 needs_cc = pytest.mark.skipif(CC is None, reason="no C compiler")
 
@@ -190,6 +190,43 @@ def test_the_compiler_runs_in_a_session_and_process_group_of_its_own(tmp_path):
     pid, pgrp, session = map(int, stat.groups())
     assert pgrp == pid and session == pid
     assert session != os.getsid(0) and pgrp != os.getpgrp()
+
+
+@pytest.mark.skipif(os.name != "posix", reason="process groups")
+@pytest.mark.usefixtures("cache")
+def test_an_interrupted_compile_returns_at_once_with_the_group_killed(tmp_path, monkeypatch):
+    """An interrupt while the compiler runs: its whole group is killed then and there, so the caller gets
+    the KeyboardInterrupt at once, not when what the compiler started (a child sleeping 20 s) ends, and both
+    are gone (tests/test_jit_cache.py's test of the same interrupt has no time bound: it passes, 60 s later,
+    when the group is not the compiler's own and only the sleep's end frees the wait)."""
+    pids = tmp_path / "pids"
+    cc = _script(tmp_path / "slowcc", f"sleep 20 &\necho $$ $! > {pids}.tmp\nmv {pids}.tmp {pids}\nwait\n")
+    communicate, raised = subprocess.Popen.communicate, []
+
+    def interrupted(self, *args, **kwargs):
+        if self.args[0] != cc:
+            return communicate(self, *args, **kwargs)
+        deadline = time.monotonic() + 10
+        while not pids.exists() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        raised.append(time.monotonic())
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(subprocess.Popen, "communicate", interrupted)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            jit.compile_source(jit.c_source(_tiny(2.0)), cc)
+        assert time.monotonic() - raised[0] < 5
+        driver, child = map(int, pids.read_text().split())
+        deadline = time.monotonic() + 5
+        while (_alive(driver) or _alive(child)) and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert not _alive(driver) and not _alive(child)
+    finally:
+        if pids.exists():
+            for pid in map(int, pids.read_text().split()):
+                if _alive(pid):
+                    os.kill(pid, 9)
 
 
 @pytest.mark.usefixtures("cache")
