@@ -257,13 +257,23 @@ def test_an_interrupt_after_the_compiler_ended_is_raised_as_it_came(tmp_path, mo
 
 @pytest.mark.usefixtures("cache")
 def test_the_fallback_warning_points_at_the_caller_of_compiled(monkeypatch):
+    """Its stacklevel names the frame that called jit.compiled (here), counting the package's frames only:
+    mutmut's trampolines (tools/mutation.py) add a frame of their own to every call, which a user's run
+    does not have."""
     monkeypatch.setenv("GMT_MPC_CC", "nosuchcc")
-    with warnings.catch_warnings(record=True) as got:
-        warnings.simplefilter("always")
-        line = sys._getframe().f_lineno + 1
-        jit.compiled(_tiny(2.0))
-    compile_warnings = [w for w in got if issubclass(w.category, CompileWarning)]
-    assert [(w.filename, w.lineno) for w in compile_warnings] == [(__file__, line)]
+    here, seen = sys._getframe(), []
+
+    def spy(message, category=None, stacklevel=1, **kwargs):
+        frames, frame = [], sys._getframe(1)  # from the frame that warned outwards
+        while frame is not None:
+            if f"{os.sep}mutmut{os.sep}" not in frame.f_code.co_filename:
+                frames.append(frame)
+            frame = frame.f_back
+        seen.append((category, frames[stacklevel - 1] is here))
+
+    monkeypatch.setattr(warnings, "warn", spy)
+    jit.compiled(_tiny(2.0))
+    assert seen == [(CompileWarning, True)]
 
 
 @pytest.mark.parametrize("text", ["[1, 2]", '"a string"', "3", "null"])
