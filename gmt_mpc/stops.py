@@ -74,6 +74,14 @@ def stopping_on_signals(signals: tuple[int, ...] = SIGNALS, only_default: bool =
             _STOPS.clear()
 
 
+def signal_name(signum: int) -> str:
+    """``"SIGKILL"`` for 9; ``"signal 40"`` for a signal Python has no name for (the real-time ones)."""
+    try:
+        return signal.Signals(signum).name
+    except ValueError:
+        return f"signal {signum}"
+
+
 def stop_requested() -> int | None:
     """The last stop signal received under :func:`stopping_on_signals`, or None."""
     return _STOPS[-1] if _STOPS else None

@@ -25,7 +25,7 @@ from multiprocessing.connection import Connection, wait
 from typing import Any
 
 from .errors import ConfigError, GmtMpcError
-from .stops import SIGNALS
+from .stops import SIGNALS, signal_name
 
 #: Seconds between a worker's checks that its parent is still there.
 ORPHAN_POLL_S = 0.5
@@ -92,7 +92,7 @@ def _reap(proc: Any, conn: Connection) -> Lost:
     proc.join()
     conn.close()
     code = proc.exitcode
-    return Lost(f"killed by {signal.Signals(-code).name}" if code and code < 0 else f"exit code {code}")
+    return Lost(f"killed by {signal_name(-code)}" if code and code < 0 else f"exit code {code}")
 
 
 class LocalWorkers:

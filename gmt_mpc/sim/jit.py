@@ -37,6 +37,7 @@ from typing import Any
 import casadi as ca
 
 from ..errors import CompileWarning, SimulationError
+from ..stops import signal_name
 
 #: Compiler flags. ``-fno-math-errno`` lets sqrt be one instruction (the same correctly rounded result);
 #: nothing that reassociates or fuses floating-point operations, so the results stay the Python engine's.
@@ -130,7 +131,7 @@ def _run(cmd: list[str]) -> subprocess.CompletedProcess[str]:
 
 def _failure(proc: subprocess.CompletedProcess[str]) -> str:
     """How a compile failed: the exit code (or signal), then stderr, else stdout, else ``no output``."""
-    code = (f"killed by {signal.Signals(-proc.returncode).name}" if proc.returncode < 0
+    code = (f"killed by {signal_name(-proc.returncode)}" if proc.returncode < 0
             else f"exit code {proc.returncode}")
     text = proc.stderr.strip() or proc.stdout.strip()
     return f"{code}: {text[:500]}" if text else f"{code}, no output"
