@@ -22,22 +22,29 @@ FAR_START = ("initial.xi=[20.0,0.0,-15.0,0.0,-15.0,0.0]", "initial.allow_below_e
 
 
 class _Bar:
-    """A progress bar that records, at each update, the periods the logs hold as final and its own count."""
+    """A progress bar that records, at each update, how far the run is (``clock()``) and its own count."""
 
-    def __init__(self, final: list[int]) -> None:
-        self.n, self.final, self.seen = 0, final, []
+    def __init__(self, clock) -> None:
+        self.n, self.clock, self.seen = 0, clock, []
 
     def update(self, k: int) -> None:
         self.n += k  # as tqdm: a count that is not a number is an error
-        self.seen.append((self.final[-1], self.n))
+        self.seen.append((self.clock(), self.n))
 
     def close(self) -> None:
         pass
 
 
-def _recorded(monkeypatch: pytest.MonkeyPatch) -> list[_Bar]:
-    """simulate's progress bars replaced by :class:`_Bar`, which sees RunLogs.done's periods."""
-    final, bars = [0], []
+def _recorded(monkeypatch: pytest.MonkeyPatch, clock) -> list[_Bar]:
+    """simulate's progress bars replaced by :class:`_Bar` reading ``clock``."""
+    bars: list[_Bar] = []
+    monkeypatch.setattr(loop, "_progress_bar", lambda total, progress: bars.append(_Bar(clock)) or bars[-1])
+    return bars
+
+
+def _final_periods(monkeypatch: pytest.MonkeyPatch):
+    """A clock: the periods the run's logs were last told are final (RunLogs.done)."""
+    final = [0]
     done = record.RunLogs.done
 
     def spy(self: record.RunLogs, periods: int) -> None:
@@ -45,15 +52,27 @@ def _recorded(monkeypatch: pytest.MonkeyPatch) -> list[_Bar]:
         done(self, periods)
 
     monkeypatch.setattr(record.RunLogs, "done", spy)
-    monkeypatch.setattr(loop, "_progress_bar", lambda total, progress: bars.append(_Bar(final)) or bars[-1])
-    return bars
+    return lambda: final[-1]
+
+
+def _periods_guided(monkeypatch: pytest.MonkeyPatch, vehicles: int):
+    """A clock: the guidance periods begun, from the vehicles' guidance steps (the python engines')."""
+    steps = [0]
+    step = veh.VehicleGuidance.step
+
+    def spy(self, *args):
+        steps[0] += 1
+        return step(self, *args)
+
+    monkeypatch.setattr(veh.VehicleGuidance, "step", spy)
+    return lambda: steps[0] // vehicles
 
 
 def test_the_compiled_engines_bar_counts_the_periods_done(monkeypatch):
     """Chunks and the periods flown alone (the 1 m start needs Python's altitude QPs) both advance the bar by
     the periods they made final: after each update it shows the periods in the logs, and at the end every
     guidance period of the run (11 for 1.05 s at 10 Hz, the last one short)."""
-    bars = _recorded(monkeypatch)
+    bars = _recorded(monkeypatch, _final_periods(monkeypatch))
     res = simulate(config.load("paper-nominal", ["duration_s=1.05", *LOW_START]), progress=True, engine="compiled")
     assert res.python_qp_steps > 0  # periods were flown alone
     (bar,) = bars
@@ -63,8 +82,8 @@ def test_the_compiled_engines_bar_counts_the_periods_done(monkeypatch):
 
 def test_the_python_engines_bar_moves_25_periods_at_a_time(monkeypatch):
     """The python engine advances the bar at periods 0, 25, 50, ... to 25 periods further, capped at the run's
-    periods: with 26 periods (2.6 s), to 25 after period 0 and to 26 after period 25."""
-    bars = _recorded(monkeypatch)
+    periods: with 26 periods (2.6 s), to 25 once period 0 is flown and to 26 once period 25 is."""
+    bars = _recorded(monkeypatch, _periods_guided(monkeypatch, 2))  # paper-nominal's two vehicles
     simulate(config.load("paper-nominal", ["duration_s=2.6", *LOW_START]), progress=True, engine="python")
     (bar,) = bars
     assert bar.seen == [(1, 25), (26, 26)]
@@ -181,16 +200,20 @@ def test_the_library_on_one_thread_flies_the_run_of_two(monkeypatch):
                               np.delete(two.vehicles[v].guidance, QP_US, 1), equal_nan=True)
 
 
-def test_the_divergence_test_reads_the_target_at_each_periods_end(monkeypatch):
-    """With DIVERGED_RANGE at 2 m the 1 m start is 'diverged' once a vehicle is 2 m from the moving target on an
-    axis: the compiled engine (the target's end position from its blocks of inputs) stops at the period the
-    python engine (the target row at the period's end) stops at."""
-    monkeypatch.setattr(veh, "DIVERGED_RANGE", 2.0)
+@pytest.mark.parametrize(("name", "overrides", "far", "diverges"), [
+    ("paper-nominal", LOW_START, 2.0, True),  # from 1 m up: 2 m from the target at 0.6 s
+    ("constrained", (), 4.0, False),  # the target off at 1.5 m/s^2 (6.75 m in 3 s), the vehicles within 4 m
+])
+def test_the_divergence_test_reads_the_target_at_each_periods_end(name, overrides, far, diverges, monkeypatch):
+    """With DIVERGED_RANGE made small a run is 'diverged' once a vehicle is that far from the target on an axis:
+    the compiled engine (the target's end positions from its blocks of inputs) stops where the python engine
+    (the target row at the period's end) stops, or flies the whole run with it."""
+    monkeypatch.setattr(veh, "DIVERGED_RANGE", far)
     monkeypatch.setattr(compiled, "_ENGINES", {})  # a graph with the smaller range
-    sc = config.load("paper-nominal", ["duration_s=3", *LOW_START])
+    sc = config.load(name, ["duration_s=3", *overrides])
     a = simulate(sc, progress=False, engine="compiled")
     b = simulate(sc, progress=False, engine="python")
-    assert b.diverged_at_s is not None and 0.0 < b.diverged_at_s < 3.0
+    assert (b.diverged_at_s is not None) is diverges and b.steps == (round(b.diverged_at_s * 100) if diverges else 300)
     assert (a.diverged_at_s, a.diverged_vehicle, a.steps) == (b.diverged_at_s, b.diverged_vehicle, b.steps)
 
 
