@@ -125,7 +125,7 @@ def test_a_period_that_keeps_asking_for_answers_is_an_error_after_one_try_per_lo
 
     def asking(self: compiled._Call) -> None:
         call(self)
-        if self.res[-1].size < compiled.CHUNK:  # a single period's aux (a chunk's holds CHUNK of them)
+        if self.args[1].size == compiled.HEAD:  # a single period (a chunk's head holds CHUNK periods')
             evaluations.append(1)
             self.res[-1][lay.UNRESOLVED] = 1.0
 
