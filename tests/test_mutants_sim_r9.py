@@ -15,8 +15,18 @@ import pytest
 
 from gmt_mpc import build
 from gmt_mpc.qp import QPStatus, policy
-from gmt_mpc.sim.record import (CONTROL_COLUMNS, GUIDANCE_COLUMNS, ChunkedNpy, RunLogs, SimResult, VehicleLog,
-                                _mapped, read_blocks, read_rows, status_code)
+from gmt_mpc.sim.record import (
+    CONTROL_COLUMNS,
+    GUIDANCE_COLUMNS,
+    ChunkedNpy,
+    RunLogs,
+    SimResult,
+    VehicleLog,
+    _mapped,
+    read_blocks,
+    read_rows,
+    status_code,
+)
 from gmt_mpc.sim.vehicle import VehicleGuidance, guidance_law, state_names
 
 NC, NG = len(CONTROL_COLUMNS), len(GUIDANCE_COLUMNS)
@@ -263,7 +273,7 @@ def test_rows_written_past_the_last_final_period_survive_the_window_being_emptie
         assert logs.base == 4 and c.shape == (2, 6, NC)
         _fill(logs, 7, 3, 2, 2)
         logs.done(10)
-        vehicles, paths = logs.close()
+        vehicles, _ = logs.close()
         for v, name in enumerate("ab"):
             np.testing.assert_array_equal(vehicles[name].control, _expected(2, range(0, 20, stride), NC)[v])
             np.testing.assert_array_equal(vehicles[name].guidance_rows(0, 10), _expected(2, range(10), NG)[v])
