@@ -374,6 +374,22 @@ def test_control_rows_at_float_step_numbers_of_a_thinned_streamed_run(tmp_path):
     np.testing.assert_array_equal(res.control_at("a", np.array([2.0, 6.0])), full[[2, 6]])
 
 
+def test_control_rows_at_kept_steps_come_from_memory(tmp_path):
+    """Steps the thinned log keeps are its rows (SimResult.control_at: "from the kept log"): the streamed
+    file is read only for the others, so with it gone the kept steps are still there, the others not."""
+    full = np.arange(10.0 * NC).reshape(10, NC)
+    f = ChunkedNpy(tmp_path / "control.npy", NC)
+    f.append(full)
+    f.close()
+    log = VehicleLog(full[::2].copy(), np.empty((0, NG)), {"control": tmp_path / "control.npy"})
+    res = _result({"a": log}, steps=10, stride=2)
+    (tmp_path / "control.npy").unlink()
+    np.testing.assert_array_equal(res.control_at("a", [0, 4, 8]), full[[0, 4, 8]])
+    assert res.control_at("a", []).shape == (0, NC)
+    with pytest.raises(FileNotFoundError):
+        res.control_at("a", [0, 3])
+
+
 def test_a_guidance_frame_has_every_row_of_a_log_longer_than_its_columns():
     g = np.arange(40.0 * NG).reshape(40, NG)  # 40 rows > 32 columns
     frame = _result({"proposed": VehicleLog(np.empty((0, NC)), g)}).guidance_frame()
