@@ -116,7 +116,8 @@ MODULES = {
     "sim": Module(tuple(f"gmt_mpc/sim/{f}.py" for f in ("vehicle", "inner", "camera", "record")),
                   (*_SIM_TESTS, "tests/test_streamed_logs.py", "tests/test_csv_stream.py", "tests/test_engines.py",
                    "tests/test_mutants_sim_r7.py", "tests/test_altitude_bounds_shift.py",
-                   "tests/test_streamed_log_order.py", "tests/test_mutants_sim_r9.py")),
+                   "tests/test_streamed_log_order.py", "tests/test_mutants_sim_r9.py",
+                   "tests/test_guidance_rows_start.py")),
     "sim-loop": Module(tuple(f"gmt_mpc/sim/{f}.py" for f in ("loop", "compiled", "exogenous", "jit")),
                        (*_SIM_TESTS, *(f"tests/test_{f}.py" for f in (
                            "streamed_logs", "csv_stream", "engines", "compiled_alone", "compiled_regions",

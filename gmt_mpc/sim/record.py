@@ -81,7 +81,10 @@ class VehicleLog:
         return out
 
     def guidance_rows(self, start: int, stop: int) -> np.ndarray:
-        """Guidance steps ``start .. stop - 1`` of the guidance-rate log (a copy when it is streamed)."""
+        """Guidance steps ``start .. stop - 1`` of the guidance-rate log (a copy when it is streamed); a negative
+        ``start`` is refused (a streamed read would seek into the file's header)."""
+        if start < 0:
+            raise ParameterError(f"guidance_rows: start ({start}) must be >= 0 (a guidance step)")
         if "guidance" not in self.files:
             return self.guidance[start:stop]
         return read_rows(self.files["guidance"], start, stop)
