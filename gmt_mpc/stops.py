@@ -103,13 +103,25 @@ def stopped_by_signal(exc: BaseException, since: int = 0) -> bool:
 
 
 def retake_sigint() -> None:
-    """Raise SIGINT again, for the handler Python has now: call it when a C library reports that it was
-    interrupted.
+    """Send SIGINT again, to the main thread and the handler Python has now: call it when a C library reports
+    that it was interrupted.
 
-    OSQP, SCS and ECOS (and CasADi's OSQP and SuperSCS plugins) install their own SIGINT handler for the
-    length of a solve, end the solve early when a Ctrl-C arrives, and report it only in their status; Python's
-    handler never runs. Raised again, the signal is what it would have been without the library: a recorded
-    stop under :func:`stopping_on_signals`, a KeyboardInterrupt under Python's default handler, nothing if
-    SIGINT is ignored (docs/reliability.md, "Where a stop signal is not kept").
+    OSQP, SCS and ECOS (and CasADi's OSQP plugin) install their own SIGINT handler for the length of a solve,
+    end the solve early when a Ctrl-C arrives, and report it only in their status; Python's handler never
+    runs. Sent again, the signal is what it would have been without the library: a recorded stop under
+    :func:`stopping_on_signals`, a KeyboardInterrupt under Python's default handler, and, where SIGINT is
+    ignored (a sweep's workers), nothing more than the solve the library cut short, which the fallback policy
+    answers (docs/reliability.md, "Where a stop signal is not kept"). From another thread (a Dask worker's
+    task) it reaches the main thread at once rather than when the task ends.
     """
-    signal.raise_signal(signal.SIGINT)
+    signal.pthread_kill(threading.main_thread().ident or 0, signal.SIGINT)
+
+
+def reclaim_sigint() -> None:
+    """Install SIGINT's Python handler again at the C level (main thread only): ECOS leaves its own handler
+    installed after some exits (``ECOS_OUTCONE``, ``ECOS_FATAL``: they return without removing it), and every
+    later Ctrl-C of the process would be taken by it."""
+    if threading.current_thread() is threading.main_thread():
+        handler = signal.getsignal(signal.SIGINT)
+        if handler is not None:
+            signal.signal(signal.SIGINT, handler)

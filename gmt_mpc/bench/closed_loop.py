@@ -11,13 +11,22 @@ from ..qp import available
 from ..sim.loop import simulate
 
 
+def _flown(sc: Any) -> Any:
+    """The closed loop of scenario ``sc``; a run a stop (Ctrl-C) cut short raises KeyboardInterrupt: its
+    figures are a part of the scenario's, and would be tabled as the whole."""
+    res = simulate(sc, progress=False)
+    if res.interrupted:
+        raise KeyboardInterrupt
+    return res
+
+
 def closed_loop_benchmark(scenario: str = "paper-nominal", solvers: Sequence[str] | None = None,
                           overrides: Sequence[str] = ()) -> dict[str, dict[str, Any]]:
     """Each backend drives the same scenario: wall time, fallbacks, QP failures, gamma_min, retention."""
     out = {}
     for name in solvers or available():
         sc = load(scenario, [*overrides, f'translational.qp_solver="{name}"'])
-        res = simulate(sc, progress=False)
+        res = _flown(sc)
         s = summarise(res)
         out[name] = {"wall_s": res.sim_wall_s, "diverged_at_s": s["diverged_at_s"],
                      **{f"{v}.{k}": s["vehicles"][v][k] for v in s["vehicles"]
@@ -36,7 +45,7 @@ def nmpc_closed_loop_benchmark(scenario: str = "paper-nominal", solvers: Sequenc
     out = {}
     for name in solvers:
         sc = load(scenario, [*overrides, 'vehicles=["nmpc-fov"]', f'nmpc.solver="{name}"'])
-        res = simulate(sc, progress=False)
+        res = _flown(sc)
         v = summarise(res)["vehicles"]["nmpc-fov"]
         out[f"nmpc:{name}"] = {"wall_s": res.sim_wall_s, **{f"nlp_{k}_us": x for k, x in v["nlp_solve_us"].items()},
                                "nlp_iter_median": v["nlp_iterations"]["median"], "nlp_failures": v["nlp_failures"],

@@ -298,8 +298,8 @@ class RealTimeIteration:
     def _solve(self, qp: dict[str, Any]) -> tuple[dict[str, Any], bool]:
         try:
             res = self.conic(**qp)
-        except RuntimeError:
-            casadi_backend.give_back_sigint(self.conic.stats())
+        except RuntimeError as exc:
+            casadi_backend.give_back_sigint(exc, self.conic.stats())
             raise
         ok = bool(self.conic.stats().get("success", False)) and bool(np.all(np.isfinite(np.array(res["x"]))))
         return res, ok

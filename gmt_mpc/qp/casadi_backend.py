@@ -37,11 +37,12 @@ QUIET: dict[str, dict[str, Any]] = {
 }
 
 
-def give_back_sigint(stats: Mapping[str, Any]) -> None:
-    """Raise SIGINT again if a plugin's ``stats`` say it took one: CasADi's OSQP plugin ends a solve that
-    OSQP's own handler interrupted with a RuntimeError and ``return_status`` "interrupted"
-    (:func:`gmt_mpc.stops.retake_sigint`). SuperSCS reports no status: a Ctrl-C it takes is lost."""
-    if stats.get("return_status") == "interrupted":
+def give_back_sigint(exc: RuntimeError, stats: Mapping[str, Any]) -> None:
+    """Send SIGINT again if a plugin's error and ``stats`` say it took one: CasADi's OSQP plugin ends a solve
+    that OSQP's own handler interrupted with a RuntimeError from ``osqp_solve`` and ``return_status``
+    "interrupted" (:func:`gmt_mpc.stops.retake_sigint`; the stats of an error raised before the solve are
+    the last solve's). SuperSCS reports no status: a Ctrl-C it takes is lost."""
+    if "osqp_solve" in str(exc) and stats.get("return_status") == "interrupted":
         retake_sigint()
 
 
@@ -154,8 +155,8 @@ class CasadiBackend(ExternalBackend):
         self._x[:] = x
         try:
             self._call()
-        except RuntimeError:
-            give_back_sigint(self._buf.stats())
+        except RuntimeError as exc:
+            give_back_sigint(exc, self._buf.stats())
             raise
         stats = self._buf.stats()
         ok = self._buf.ret() == 0 and bool(stats.get("success", False))

@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-from ..stops import retake_sigint
+from ..stops import reclaim_sigint, retake_sigint
 from .base import Answer, ExternalBackend
 from .problem import ParametricQP
 
@@ -27,11 +27,11 @@ PACKAGES = {"clarabel": "clarabel", "cvxopt": "cvxopt", "daqp": "daqp", "ecos": 
 ITERATION_KEYS = ("iter", "iterations", "num_iter", "iters")
 
 #: The solvers that install their own SIGINT handler during a solve, and how their extras report a Ctrl-C they
-#: took: OSQP's status OSQP_SIGINT (10), SCS's status_val SCS_SIGINT (-5), ECOS's exitFlag ECOS_SIGINT (-4).
-#: ECOS reports an interrupted solve as a reduced-accuracy answer when it has one (its exit flag 10 + k):
-#: that stop is lost (docs/reliability.md).
+#: took: OSQP's status "interrupted" (OSQP_SIGINT), SCS's status_val SCS_SIGINT (-5), ECOS's exitFlag
+#: ECOS_SIGINT (-4). ECOS reports an interrupted solve as a reduced-accuracy answer when it has one (its exit
+#: flag 10 + k): that stop is lost (docs/reliability.md).
 INTERRUPTED: dict[str, Callable[[Mapping[str, Any]], bool]] = {
-    "osqp": lambda extras: getattr(extras.get("info"), "status_val", None) == 10,
+    "osqp": lambda extras: getattr(extras.get("info"), "status", None) == "interrupted",
     "scs": lambda extras: extras.get("status_val") == -5,
     "ecos": lambda extras: extras.get("exitFlag") == -4,
 }
@@ -109,8 +109,10 @@ class QpsolversBackend(ExternalBackend):
         if problem.lb is not None and problem.ub is not None and np.any(problem.lb > problem.ub):
             return self.failure("crossed bounds (lb > ub)")  # OSQP and SCS raise on them, as the CasADi plugins
         sol = self._call(problem)
-        if self.solver in INTERRUPTED and INTERRUPTED[self.solver](sol.extras or {}):  # the library took a Ctrl-C
-            retake_sigint()
+        if self.solver in INTERRUPTED:
+            reclaim_sigint()  # ECOS may have left its own handler installed
+            if INTERRUPTED[self.solver](sol.extras or {}):  # the library took a Ctrl-C
+                retake_sigint()
         ok = bool(sol.found) and sol.x is not None
         u = sol.x if sol.x is not None else np.full(self.H.shape[0], np.nan)
         lam = None
