@@ -12,7 +12,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from gmt_mpc import config, memory
+from gmt_mpc import build, config, memory
 from gmt_mpc.build import translational_mpc
 from gmt_mpc.config.world import Disturbance, Target, TerrainConfig
 from gmt_mpc.qp.problem import QPStatus
@@ -162,6 +162,7 @@ def test_simulate_silences_the_lemma_warning_and_nothing_else(monkeypatch):
     scenario below Lemma 1's bound (dz0 2.8 m < L_C, Table 3) runs without warning or error, and any other
     warning of the check is still shown."""
     _warned_inside_check(monkeypatch)
+    monkeypatch.setattr(build, "_PASSED", set())  # checked afresh, whatever ran before in this process
     sc = config.load("paper-nominal", ["duration_s=0.1", "guidance.dz0_m=2.8", 'description="check"'])
     with warnings.catch_warnings(record=True) as seen:
         warnings.simplefilter("always")
