@@ -140,7 +140,7 @@ MODULES = {
                           ("tests/test_backends.py", "tests/test_constraints.py", "tests/test_mutants_qp_backends.py",
                            "tests/test_mutants_qp_backends_r7.py", "tests/test_backend_crossed_bounds.py",
                            "tests/test_backend_equal_bounds.py", "tests/test_library_sigint.py",
-                           "tests/test_library_sigint_quiet.py")),
+                           "tests/test_library_sigint_quiet.py", "tests/test_osqp_interrupted.py")),
 }
 
 #: Lines not mutated: CasADi symbol names are labels only (a wrong size fails when the graph is built).

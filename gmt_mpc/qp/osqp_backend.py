@@ -17,6 +17,16 @@ from .problem import ParametricQP
 DEFAULTS = {"verbose": False, "warm_starting": True}
 
 
+def interrupted(info: Any) -> bool:
+    """Whether an OSQP solve's ``info`` reports a Ctrl-C that OSQP's own SIGINT handler took (OSQP_SIGINT).
+
+    Read by this backend and by ``qpsolvers:osqp``, whose ``extras["info"]`` is OSQP's info.
+    """
+    import osqp  # installed: an OSQP solve made the info
+
+    return getattr(info, "status_val", None) == osqp.SolverStatus.OSQP_SIGINT
+
+
 class OsqpBackend(ExternalBackend):
     """OSQP's own API. ``settings`` override :data:`DEFAULTS`; ``warm_starting=False`` solves cold.
 
@@ -50,7 +60,6 @@ class OsqpBackend(ExternalBackend):
         self._solver.setup(P=sp.csc_matrix(np.triu(self.H)), q=np.zeros(n), A=sp.csc_matrix(a), l=self._l.copy(),
                            u=self._u.copy(), **self.settings)
         self._solved = osqp.SolverStatus.OSQP_SOLVED
-        self._sigint = osqp.SolverStatus.OSQP_SIGINT
 
     def _args(self, f: np.ndarray, b: np.ndarray) -> dict[str, np.ndarray] | None:
         """OSQP's ``update`` arguments (``q`` and the bounds) for ``f`` and ``b``; None when some ``lb > ub``."""
@@ -83,7 +92,7 @@ class OsqpBackend(ExternalBackend):
             return self.failure("crossed bounds (lb > ub)")
         self._solver.update(**args)
         res = self._solver.solve(raise_error=False)
-        if res.info.status_val == self._sigint:  # OSQP took a Ctrl-C with its own handler: give it back
+        if interrupted(res.info):  # OSQP took a Ctrl-C with its own handler: give it back
             retake_sigint()
         ok = res.info.status_val == self._solved
         lam = None

@@ -10,6 +10,7 @@ import scipy.sparse as sp
 
 from ..stops import reclaim_sigint, retake_sigint
 from .base import Answer, ExternalBackend
+from .osqp_backend import interrupted as osqp_interrupted
 from .problem import ParametricQP
 
 try:  # qpsolvers is a core dependency, but keep the registry importable without it
@@ -27,11 +28,11 @@ PACKAGES = {"clarabel": "clarabel", "cvxopt": "cvxopt", "daqp": "daqp", "ecos": 
 ITERATION_KEYS = ("iter", "iterations", "num_iter", "iters")
 
 #: The solvers that install their own SIGINT handler during a solve, and how their extras report a Ctrl-C they
-#: took: OSQP's status "interrupted" (OSQP_SIGINT), SCS's status_val SCS_SIGINT (-5), ECOS's exitFlag
+#: took: OSQP's status OSQP_SIGINT (read as by the ``osqp`` backend), SCS's status_val SCS_SIGINT (-5), ECOS's exitFlag
 #: ECOS_SIGINT (-4). ECOS reports an interrupted solve as a reduced-accuracy answer when it has one (its exit
 #: flag 10 + k): that stop is lost (docs/reliability.md).
 INTERRUPTED: dict[str, Callable[[Mapping[str, Any]], bool]] = {
-    "osqp": lambda extras: getattr(extras.get("info"), "status", None) == "interrupted",
+    "osqp": lambda extras: osqp_interrupted(extras.get("info")),
     "scs": lambda extras: extras.get("status_val") == -5,
     "ecos": lambda extras: extras.get("exitFlag") == -4,
 }
