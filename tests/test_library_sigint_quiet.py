@@ -9,7 +9,6 @@ Python's again; and a SIGINT given back from another thread reaches the main thr
 
 from __future__ import annotations
 
-import ctypes
 import os
 import signal
 import subprocess
@@ -22,26 +21,13 @@ import numpy as np
 import pytest
 
 from gmt_mpc import stops
-from gmt_mpc.qp import ParametricQP
 from gmt_mpc.qp.registry import available, make_backend
+from tests.test_library_sigint import _c_handler
+from tests.test_library_sigint import _dense_qp as _qp
 
 pytestmark = pytest.mark.skipif(sys.platform != "linux", reason="reads the C handler with Linux's sigaction")
 
 GIVING_BACK = ("osqp", "qpsolvers:osqp", "qpsolvers:scs", "qpsolvers:ecos", "casadi:osqp")
-_LIBC = ctypes.CDLL(None, use_errno=True)
-
-
-def _c_handler() -> int:
-    buf = ctypes.create_string_buffer(512)
-    assert _LIBC.sigaction(signal.SIGINT, None, buf) == 0
-    return ctypes.c_void_p.from_buffer(buf).value or 0
-
-
-def _qp(n: int, seed: int = 0) -> ParametricQP:
-    rng = np.random.default_rng(seed)
-    m = rng.standard_normal((n, n))
-    return ParametricQP(m @ m.T + 1e-3 * np.eye(n), rng.standard_normal((2 * n, n)),
-                        rng.standard_normal((n, 1)), rng.random((2 * n, 1)))
 
 
 @pytest.fixture
