@@ -112,8 +112,7 @@ def test_under_pythons_default_handler_it_is_a_keyboard_interrupt():
 
 def test_an_ignored_sigint_stays_ignored():
     """A process that ignores SIGINT (a sweep's worker; a job a script starts with ``&``): the interrupted solve
-    is a failed answer
-    (a cap of 10^6 iterations, about 40 s here, should the signal miss the solve)."""
+    is a failed answer (a cap of 10^6 iterations, about 40 s here, should the signal miss the solve)."""
     backend = make_backend("osqp", _dense_qp(100), dict(OSQP_LONG, max_iter=10**6))
     old = signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
