@@ -7,6 +7,7 @@ from hypothesis import strategies as st
 from gmt_mpc import build, config
 from gmt_mpc.models.target import TargetModel
 from gmt_mpc.sim import exogenous
+from tests.one_piece import target_in_one_piece
 
 SC = config.load("constrained", ["duration_s=700"])  # 70,000 steps: three blocks
 EXO = exogenous.generate(SC)
@@ -14,14 +15,7 @@ EXO = exogenous.generate(SC)
 
 def test_whole_sequences_equal_the_one_piece_computation():
     """The double integrator summed over the whole run at once (the definition), then the terrain."""
-    h = 1.0 / SC.rates.control_hz
-    t = np.arange(EXO.n_c + 1) * h
-    accel = np.zeros((t.size, 2))
-    for seg in SC.target.segments:
-        accel[t >= seg.start_s - 1e-12] = seg.accel_mps2
-    p0, v0 = np.array(SC.target.position_m), np.array(SC.target.velocity_mps)
-    vel = v0 + np.vstack([np.zeros(2), np.cumsum(accel[:-1] * h, axis=0)])
-    pos = p0 + np.vstack([np.zeros(2), np.cumsum(vel[:-1] * h + 0.5 * accel[:-1] * h * h, axis=0)])
+    t, accel, vel, pos = target_in_one_piece(SC, EXO.n_c)
     assert EXO.n_c > 2 * exogenous.BLOCK_STEPS
     np.testing.assert_array_equal(EXO.t, t)
     np.testing.assert_array_equal(EXO.target[:, [2, 4]], pos)

@@ -199,25 +199,29 @@ def _alive(pid: int) -> bool:
 @pytest.mark.skipif(os.name != "posix", reason="process groups")
 def test_an_interrupted_compile_kills_the_compilers_process_group(cache, tmp_path, monkeypatch):
     """The fake compiler starts a child (as cc starts cc1) and waits; KeyboardInterrupt arrives while the
-    caller waits for it. Both must be gone afterwards, not only the driver."""
+    caller waits for it. Both must be gone afterwards, not only the driver, and at once: the caller gets the
+    KeyboardInterrupt within 5 s, not when the child's 20 s sleep ends (which alone would free the wait were
+    the group not the compiler's own)."""
     pids = tmp_path / "pids"
-    cc = _script(tmp_path / "slowcc", f'sleep 60 &\necho $$ $! > {pids}.tmp\nmv {pids}.tmp {pids}\nwait\n')
-    communicate = subprocess.Popen.communicate
+    cc = _script(tmp_path / "slowcc", f"sleep 20 &\necho $$ $! > {pids}.tmp\nmv {pids}.tmp {pids}\nwait\n")
+    communicate, raised = subprocess.Popen.communicate, []
 
     def interrupted(self, *args, **kwargs):
         if self.args[0] != cc:
             return communicate(self, *args, **kwargs)
-        deadline = time.monotonic() + 30
+        deadline = time.monotonic() + 10
         while not pids.exists() and time.monotonic() < deadline:
             time.sleep(0.01)
+        raised.append(time.monotonic())
         raise KeyboardInterrupt
 
     monkeypatch.setattr(subprocess.Popen, "communicate", interrupted)
     try:
         with pytest.raises(KeyboardInterrupt):
             jit.compile_source(jit.c_source(_tiny(2.0)), cc)
+        assert time.monotonic() - raised[0] < 5
         driver, child = map(int, pids.read_text().split())
-        deadline = time.monotonic() + 10
+        deadline = time.monotonic() + 5
         while (_alive(driver) or _alive(child)) and time.monotonic() < deadline:
             time.sleep(0.01)
         assert not _alive(driver) and not _alive(child)

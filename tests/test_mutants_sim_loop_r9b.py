@@ -19,7 +19,8 @@ import pytest
 from gmt_mpc import config
 from gmt_mpc.errors import CompileWarning, SimulationError
 from gmt_mpc.sim import exogenous, jit
-from tests.test_jit_cache import CC, _alive, _script, _tiny, cache  # noqa: F401  (cache: a fixture)
+from tests.one_piece import target_in_one_piece
+from tests.test_jit_cache import CC, _script, _tiny, cache  # noqa: F401  (cache: a fixture)
 
 needs_cc = pytest.mark.skipif(CC is None, reason="no C compiler")
 
@@ -85,14 +86,7 @@ def test_sequences_of_many_blocks_are_the_one_piece_double_integrator(small_bloc
                    "{start_s = 0.33, accel_mps2 = [-1.0, 2.0]}]")
     exo = exogenous.generate(sc)
     assert exo._source.blocks == exo.n_c // small_blocks + 1 >= 7
-    h = 1.0 / sc.rates.control_hz
-    t = np.arange(exo.n_c + 1) * h
-    accel = np.zeros((t.size, 2))
-    for seg in sc.target.segments:
-        accel[t >= seg.start_s - 1e-12] = seg.accel_mps2
-    p0, v0 = np.array(sc.target.position_m), np.array(sc.target.velocity_mps)
-    vel = v0 + np.vstack([np.zeros(2), np.cumsum(accel[:-1] * h, axis=0)])
-    pos = p0 + np.vstack([np.zeros(2), np.cumsum(vel[:-1] * h + 0.5 * accel[:-1] * h * h, axis=0)])
+    _, accel, vel, pos = target_in_one_piece(sc, exo.n_c)
     np.testing.assert_array_equal(exo.target[:, [2, 4]], pos)
     np.testing.assert_array_equal(exo.target[:, [3, 5]], vel)
     np.testing.assert_array_equal(exo.target_accel[:, :2], accel)
@@ -190,43 +184,6 @@ def test_the_compiler_runs_in_a_session_and_process_group_of_its_own(tmp_path):
     pid, pgrp, session = map(int, stat.groups())
     assert pgrp == pid and session == pid
     assert session != os.getsid(0) and pgrp != os.getpgrp()
-
-
-@pytest.mark.skipif(os.name != "posix", reason="process groups")
-@pytest.mark.usefixtures("cache")
-def test_an_interrupted_compile_returns_at_once_with_the_group_killed(tmp_path, monkeypatch):
-    """An interrupt while the compiler runs: its whole group is killed then and there, so the caller gets
-    the KeyboardInterrupt at once, not when what the compiler started (a child sleeping 20 s) ends, and both
-    are gone (tests/test_jit_cache.py's test of the same interrupt has no time bound: it passes, 60 s later,
-    when the group is not the compiler's own and only the sleep's end frees the wait)."""
-    pids = tmp_path / "pids"
-    cc = _script(tmp_path / "slowcc", f"sleep 20 &\necho $$ $! > {pids}.tmp\nmv {pids}.tmp {pids}\nwait\n")
-    communicate, raised = subprocess.Popen.communicate, []
-
-    def interrupted(self, *args, **kwargs):
-        if self.args[0] != cc:
-            return communicate(self, *args, **kwargs)
-        deadline = time.monotonic() + 10
-        while not pids.exists() and time.monotonic() < deadline:
-            time.sleep(0.01)
-        raised.append(time.monotonic())
-        raise KeyboardInterrupt
-
-    monkeypatch.setattr(subprocess.Popen, "communicate", interrupted)
-    try:
-        with pytest.raises(KeyboardInterrupt):
-            jit.compile_source(jit.c_source(_tiny(2.0)), cc)
-        assert time.monotonic() - raised[0] < 5
-        driver, child = map(int, pids.read_text().split())
-        deadline = time.monotonic() + 5
-        while (_alive(driver) or _alive(child)) and time.monotonic() < deadline:
-            time.sleep(0.01)
-        assert not _alive(driver) and not _alive(child)
-    finally:
-        if pids.exists():
-            for pid in map(int, pids.read_text().split()):
-                if _alive(pid):
-                    os.kill(pid, 9)
 
 
 @pytest.mark.usefixtures("cache")
