@@ -13,7 +13,10 @@ from __future__ import annotations
 import contextlib
 import signal
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
+from typing import Any, TypeVar
+
+T = TypeVar("T")
 
 #: The signals that stop a command the way Ctrl-C does.
 SIGNALS = tuple(getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, name))
@@ -30,14 +33,43 @@ def deferred_signals() -> Iterator[None]:
         yield
         return
     caught: list[int] = []
-    old = {s: signal.signal(s, lambda signum, _frame: caught.append(signum)) for s in SIGNALS}
-    try:
+    old: dict[int, Any] = {}
+    try:  # a stop that lands while the handlers are installed leaves those installed so far restored
+        for s in SIGNALS:
+            old[s] = signal.signal(s, lambda signum, _frame: caught.append(signum))
         yield
     finally:
         for s, handler in old.items():
             signal.signal(s, handler)
         for s in dict.fromkeys(caught):
             signal.raise_signal(s)
+
+
+def held_whole(step: Callable[[], T]) -> tuple[T, bool]:
+    """``step()`` run whole under :func:`deferred_signals`, whatever stop signals arrive: ``(its value, whether
+    one came)``.
+
+    A signal held while ``step`` ran is delivered after it and counted here, not raised. One that lands before
+    the signals are held (a few bytecodes as the block is entered: Python's handler raises KeyboardInterrupt
+    there) comes before ``step`` started, so ``step`` is run then. For last writes that a stop must not lose
+    (a run's logs closed and its streamed files finished). A KeyboardInterrupt that ``step`` raises itself
+    (none can come from a held signal) is raised.
+    """
+    stopped = False
+    while True:
+        started = finished = False
+        try:
+            with deferred_signals():
+                started = True
+                value = step()
+                finished = True
+        except KeyboardInterrupt:
+            if started and not finished:
+                raise
+            stopped = True
+            if not finished:
+                continue
+        return value, stopped
 
 
 _STOPS: list[int] = []  # the stop signals received while stopping_on_signals() is active
@@ -64,8 +96,11 @@ def stopping_on_signals(signals: tuple[int, ...] = SIGNALS, only_default: bool =
     if not outer:
         _STOPS.clear()
     keep = (signal.default_int_handler, _stop)
-    old = {s: signal.signal(s, _stop) for s in signals if not only_default or signal.getsignal(s) in keep}
-    try:
+    old: dict[int, Any] = {}
+    try:  # as in deferred_signals: a stop while the handlers are installed restores those installed so far
+        for s in signals:
+            if not only_default or signal.getsignal(s) in keep:
+                old[s] = signal.signal(s, _stop)
         yield
     finally:
         for s, handler in old.items():

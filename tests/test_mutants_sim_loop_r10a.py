@@ -1,17 +1,14 @@
 """sim/loop.py's simulate: what sim-loop's round-ten survivors (part A) found untested: the rule check reused
-across a sweep worker's seeds, the memory check of a streamed run, the note of a log stride of 2, and a
-Ctrl-C that lands just before the logs' closing holds signals (a file of its own: mutmut 3.10 retries every
-verdict of the functions an edited test file covered)."""
+across a sweep worker's seeds, the memory check of a streamed run, and the note of a log stride of 2 (a file of its
+own: mutmut 3.10 retries every verdict of the functions an edited test file covered). The Ctrl-C that lands
+just before the logs' closing holds signals, which this reading found, is tests/test_held_whole.py's."""
 
-import contextlib
-import signal
 from dataclasses import replace
 
 import pytest
 
-from gmt_mpc import build, config, memory, stops
+from gmt_mpc import build, config, memory
 from gmt_mpc.errors import ConfigError
-from gmt_mpc.sim import loop
 from gmt_mpc.sim.loop import simulate
 
 
@@ -60,25 +57,3 @@ def test_a_log_stride_of_two_is_said_in_the_notes(stream, tmp_path):
     assert res.log_stride == 2 and res.vehicles["proposed"].control.shape[0] == 50
     assert res.notes == ["the control-rate figures are over 1 in 2 control steps (50 Hz, --log-rate), not every step"
                          + ("; the full-rate series is in control.<vehicle>.npy" if stream else "")]
-
-
-def test_a_ctrl_c_just_before_the_logs_are_closed_still_gives_a_summary(monkeypatch):
-    """A SIGINT that arrives as simulate starts closing the logs, before deferred_signals holds the signals (a
-    window of a few bytecodes: the SIGINT is raised here just before the real deferred_signals is entered):
-    simulate still returns a result marked interrupted, and metrics.summarise makes the run's summary of it."""
-    from gmt_mpc import metrics
-
-    real = loop.deferred_signals
-
-    @contextlib.contextmanager
-    def signalled_first():
-        signal.raise_signal(signal.SIGINT)
-        with real():
-            yield
-
-    monkeypatch.setattr(loop, "deferred_signals", signalled_first)
-    with stops.stopping_on_signals():  # as the CLI runs (and whatever SIGINT disposition this process inherited)
-        res = simulate(config.load("paper-nominal", ["duration_s=1"]), progress=False, engine="python")
-    assert res.interrupted and res.steps == 100
-    summary = metrics.summarise(res)
-    assert summary["interrupted"] is True and summary["simulated_s"] == 1.0

@@ -35,7 +35,7 @@ from ..config import Scenario
 from ..errors import LemmaWarning, ParameterError, SimulationError
 from ..models.quadrotor import PHI, PSI, THETA, X, Y, Z
 from ..mpc import LinearMPC
-from ..stops import deferred_signals, stopped_by_signal, stops_received
+from ..stops import held_whole, stopped_by_signal, stops_received
 from . import compiled
 from .exogenous import Exogenous, generate
 from .inner import FILTER_ORDER, ReferencePeriod, initial_state, period_function
@@ -138,19 +138,13 @@ def simulate(scenario: Scenario | str | Path, progress: bool | None = None, engi
         result.interrupted = True
         done = min(outcome.periods * n, n_c)
         result.notes.append(f"interrupted at t = {done * h:.2f} s; logs kept up to there")
-    finally:
-        result.sim_wall_s = time.perf_counter() - t_start
-        if bar is not None:
-            bar.close()
-        logs.done(outcome.periods)
-        try:
-            with deferred_signals():  # the last window and the files' ends are written whole
-                result.vehicles, result.streamed = logs.close()
-        except KeyboardInterrupt:  # held until the logs were closed: they are complete up to where the run got
-            if not result.interrupted:
-                result.interrupted = True
-                result.notes.append(f"interrupted at t = {min(outcome.periods * n, n_c) * h:.2f} s, as the logs "
-                                    f"were closed; logs kept up to there")
+    finally:  # the last window and the files' ends are written whole, and a stop then is kept (held_whole)
+        (result.sim_wall_s, (result.vehicles, result.streamed)), late = held_whole(
+            lambda: _close(logs, bar, outcome.periods, t_start))
+        if late and not result.interrupted:  # the logs are complete up to where the run got
+            result.interrupted = True
+            result.notes.append(f"interrupted at t = {min(outcome.periods * n, n_c) * h:.2f} s, as the logs "
+                                f"were closed; logs kept up to there")
     if name != "compiled":
         qp_calls = [k.qp_calls for k in guid]
     done = min(outcome.periods * n, n_c)
@@ -163,6 +157,17 @@ def simulate(scenario: Scenario | str | Path, progress: bool | None = None, engi
     result.python_qp_steps = outcome.python_qp_steps
     result.qp_calls = {v: np.array(qp_calls[i]).reshape(-1, widths[i]) for i, v in enumerate(names)}
     return result
+
+
+def _close(logs: RunLogs, bar: Any, periods: int, t_start: float) -> tuple[float, tuple[dict[str, VehicleLog],
+                                                                                   dict[str, Path]]]:
+    """The end of a run (safe to call again when a stop came before it began): its wall time in s, the progress
+    bar closed, the first ``periods`` made final and ``logs.close()``'s logs and streamed files."""
+    wall = time.perf_counter() - t_start
+    if bar is not None:
+        bar.close()
+    logs.done(periods)
+    return wall, logs.close()
 
 
 def make_vehicle(scenario: Scenario, kind: str, mpc: LinearMPC) -> VehicleGuidance:
