@@ -60,3 +60,15 @@ def test_the_command_line_names_its_flag_for_a_log_rate_of_zero(tmp_path, capsys
                      "--out", str(out)]) == 2
     assert capsys.readouterr().err.strip() == "gmt-mpc: error: --log-rate (0.0) must be > 0"
     assert not out.exists()
+
+
+@pytest.mark.parametrize("rate", [1e-307, 5e-324])
+def test_a_log_rate_so_small_that_the_ratio_overflows_is_refused_in_one_line(rate, tmp_path, capsys):
+    """100 Hz / 1e-307 Hz is inf in floating point (round(inf) raised OverflowError: a traceback, exit 1): the
+    rate is below 1 / duration_s, and that is what the user is told (a reader of round ten's survivors found
+    it)."""
+    with pytest.raises(ParameterError, match=r"^log_rate_hz \(.*\) must be at least 1 / duration_s \(0\.333333 Hz\)"):
+        log_stride(config.load("paper-nominal", ["duration_s=3"]), rate)
+    assert cli.main(["run", "--set", "duration_s=3", "--log-rate", repr(rate), "--stream", "--no-plots", "--quiet",
+                     "--out", str(tmp_path / "run")]) == 2
+    assert capsys.readouterr().err.strip().startswith(f"gmt-mpc: error: --log-rate ({rate!r}) must be at least 1 /")

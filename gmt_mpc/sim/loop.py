@@ -186,13 +186,13 @@ def log_stride(scenario: Scenario, log_rate_hz: float | None) -> int:
         return 1
     rate = v_.positive("log_rate_hz", log_rate_hz)
     ratio = scenario.rates.control_hz / rate
+    if ratio > scenario.duration_s * scenario.rates.control_hz:  # first: a rate near 0 makes ratio inf (no round)
+        raise ParameterError(f"log_rate_hz ({log_rate_hz}) must be at least 1 / duration_s "
+                             f"({1.0 / scenario.duration_s:g} Hz): a slower rate keeps no row after the first")
     if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
         examples = ", ".join(f"{scenario.rates.control_hz / k:g}" for k in (1, 2, 4, 5, 10))
         raise ParameterError(f"log_rate_hz ({log_rate_hz}) must be rates.control_hz ({scenario.rates.control_hz}) "
                              f"divided by a whole number (e.g. {examples} Hz)")
-    if ratio > scenario.duration_s * scenario.rates.control_hz:
-        raise ParameterError(f"log_rate_hz ({log_rate_hz}) must be at least 1 / duration_s "
-                             f"({1.0 / scenario.duration_s:g} Hz): a slower rate keeps no row after the first")
     return round(ratio)
 
 
