@@ -8,7 +8,10 @@ uniformly within ``+-|accel_error_mps2|`` every step. The checks are properties 
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
+import pytest
 from scipy import stats
 
 from gmt_mpc import config
@@ -57,3 +60,38 @@ def test_sensors_none_measure_exactly():
     exo = exogenous.generate(config.load("paper-nominal", ["duration_s=2", "sensors.mode='none'"]))
     assert exo.uav_error.shape == (20, 3) and exo.mt_error.shape == (20, 3)
     assert not exo.uav_error.any() and not exo.mt_error.any()
+
+
+def _with_sensors(scenario, **kw):
+    return replace(scenario, sensors=replace(scenario.sensors, **kw)).validate()
+
+
+#: ints as a Sensors built in Python may hold them (a TOML file or an override makes them floats: toml_io);
+#: validate accepts an int of any size, this one is above int64's range
+INTS = ((-1, 0, 2), (2**64 + 1, 0, -3))
+
+
+@pytest.mark.parametrize("mode", ["bias", "sine", "uniform"])
+def test_integer_acceleration_errors_give_the_sequence_of_their_floats(mode):
+    base = config.load("paper-nominal", ["duration_s=3", f"sensors.accel_error_mode='{mode}'",
+                                         "sensors.accel_error_period_s=2.0"])
+    for ints in INTS:
+        floats = tuple(float(i) for i in ints)
+        a, b = (exogenous.generate(_with_sensors(base, accel_error_mps2=d)).accel_error for d in (ints, floats))
+        assert a.dtype == b.dtype == np.float64 and a.shape == b.shape == (30, 3)
+        assert np.array_equal(a, b)
+        if mode == "bias":  # eq. (53) as printed: the constant itself at every step
+            assert np.array_equal(a, np.tile(floats, (30, 1)))
+
+
+@pytest.mark.parametrize("mode", ["uniform", "bias"])
+def test_integer_sensor_bounds_draw_as_their_floats(mode):
+    base = config.load("paper-nominal", ["duration_s=3", f"sensors.mode='{mode}'"])
+    for ints in ((0, 1, 0), (2**64 + 1, 0, 2)):
+        floats = tuple(float(i) for i in ints)
+        a, b = (exogenous.generate(_with_sensors(base, uav_error_m=d, mt_error_m=d[::-1])) for d in (ints, floats))
+        for name, bound in (("uav_error", np.array(floats)), ("mt_error", np.array(floats[::-1]))):
+            x, y = getattr(a, name), getattr(b, name)
+            assert x.dtype == y.dtype == np.float64 and x.shape == y.shape == (30, 3)
+            assert np.array_equal(x, y)
+            assert np.all(np.abs(x) <= bound) and not x[:, bound == 0].any()  # a zero bound: no error
