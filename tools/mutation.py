@@ -110,7 +110,7 @@ MODULES = {
                                               "tests/test_bad_input_r7.py", "tests/test_output_folder_stops.py")),
     "config": Module(("gmt_mpc/config/*",),
                      ("tests/test_config.py", "tests/test_config_boundaries.py", "tests/test_overrides.py",
-                      "tests/test_mutants_core_r7.py")),
+                      "tests/test_mutants_core_r7.py", "tests/test_config_huge_int.py")),
     # the simulator in two work folders (a file added to a folder later would get no test statistics: mutmut
     # collects them once per folder): the guidance and attitude periods and the logs, then the loops and engines
     "sim": Module(tuple(f"gmt_mpc/sim/{f}.py" for f in ("vehicle", "inner", "camera", "record")),
@@ -125,7 +125,8 @@ MODULES = {
                            "jit_cache", "mutants_sim_loop", "mutants_sim_loop_simulate", "interrupted_streams",
                            "stops_since", "mutants_sim_loop_r9a", "mutants_sim_loop_r9b", "signal_names",
                            "mutants_sim_loop_r9c", "mutants_sim_loop_r9d", "jit_no_library", "mutants_sim_loop_r10a",
-                           "held_whole", "mutants_sim_loop_r10c", "mutants_sim_loop_r10b")))),
+                           "held_whole", "mutants_sim_loop_r10c", "mutants_sim_loop_r10b",
+                           "mutants_sim_loop_r10d")))),
     "mpc": Module(("gmt_mpc/mpc.py",),
                   ("tests/test_mpc.py", "tests/test_mpc_contracts.py", "tests/test_mutants_mpc.py", *_QP_TESTS,
                    "tests/test_mutants_core_r7.py")),

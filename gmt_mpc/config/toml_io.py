@@ -63,7 +63,11 @@ def _convert(value: Any, tp: Any, where: str) -> Any:
         kind = {float: "a number", bool: "true or false"}.get(tp, getattr(tp, "__name__", str(tp)))
         raise ConfigError(f"{where} ({value!r}) must be {kind}")
     if tp is float:
-        out = float(value)
+        try:
+            out = float(value)
+        except OverflowError:  # an int beyond float's range; its size, not its digits (str() stops at 4300)
+            raise ConfigError(f"{where} (an integer of {value.bit_length()} bits) must be finite: it is too large "
+                              "for a float") from None
         if not math.isfinite(out):
             raise ConfigError(f"{where} ({value!r}) must be finite")
         return out
