@@ -67,3 +67,36 @@ def test_uniform_acceleration_estimate_errors_are_drawn_within_their_bounds():
     assert np.unique(a[:, 0]).size == a.shape[0]
     assert np.array_equal(generate(config.load("paper-nominal", [*over, "seed=3"])).accel_error, a)
     assert not np.array_equal(generate(config.load("paper-nominal", [*over, "seed=4"])).accel_error, a)
+
+
+@pytest.fixture(scope="module")
+def one_move_z():
+    """paper-nominal's altitude loop with a one-move horizon (translational.N = 1): a single input, bounded."""
+    sc = config.load("paper-nominal", ["translational.N=1"])
+    loop = VehicleGuidance(sc, True, translational_mpc(sc)).loop("z")
+    return loop, _enumeration(loop)
+
+
+@pytest.mark.parametrize("state", [(0.13, -0.13, 0.19, 0.14), (0.43, 0.70, -0.36, 0.48)])
+def test_at_the_edge_of_the_input_bound_the_graph_meets_the_bound_exactly_as_the_solver(one_move_z, state):
+    """``[e, de, int e, lower]`` below its bound, ``u_min = -10``, and ``u_max`` bisected down to the smallest
+    value the exact solver still calls "optimal": there the move the output bound needs lies on or just
+    past ``u_max`` (inside the tolerance), and the solver clips it into the hard bound. The graph settles the
+    QP with the solver's move, never above ``u_max`` (a hard bound holds exactly)."""
+    loop, graph = one_move_z
+
+    def x_at(u_max: float) -> np.ndarray:
+        return np.array([*state, -10.0, u_max])
+
+    lo, hi = -9.99, 10.0  # softened at lo, optimal at hi
+    assert loop.exact.solve(x_at(lo)).status == "softened" and loop.exact.solve(x_at(hi)).status == "optimal"
+    while hi - lo > 1e-15 * abs(hi):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if loop.exact.solve(x_at(mid)).status == "optimal" else (mid, hi)
+    for u_max in (hi, hi + 1e-12 * abs(hi), hi + 1e-10 * abs(hi)):
+        online = loop.exact.solve(x_at(u_max))
+        assert online.status == "optimal" and online.u[0] <= u_max
+        e_a, ok = (float(v) for v in graph(x_at(u_max)))
+        assert ok == 1.0
+        assert e_a <= u_max
+        assert e_a == pytest.approx(online.u[0], rel=1e-12, abs=0.0)
