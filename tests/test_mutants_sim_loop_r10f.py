@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import ctypes
 import re
+import sys
 import warnings
 from pathlib import Path
 
@@ -122,6 +123,7 @@ def test_each_unusable_cache_directory_is_warned_about_once(tmp_path, monkeypatc
                     [f"the binary cache {second} cannot be used"], []]
 
 
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's dlopen messages (path: reason)")
 @pytest.mark.usefixtures("cache")
 def test_each_library_that_does_not_load_is_warned_about_once_with_the_loaders_reason(tmp_path, monkeypatch):
     """A compiler that writes a file that is no library: two graphs are two libraries, each warned about
