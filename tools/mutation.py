@@ -127,7 +127,7 @@ MODULES = {
                            "mutants_sim_loop_r9c", "mutants_sim_loop_r9d", "jit_no_library", "mutants_sim_loop_r10a",
                            "held_whole", "mutants_sim_loop_r10c", "mutants_sim_loop_r10b",
                            "mutants_sim_loop_r10d", "mutants_sim_loop_r10e",
-                           "mutants_sim_loop_r10f", "mutants_sim_loop_r10g")))),
+                           "mutants_sim_loop_r10f", "mutants_sim_loop_r10g", "mutants_sim_loop_r10h")))),
     "mpc": Module(("gmt_mpc/mpc.py",),
                   ("tests/test_mpc.py", "tests/test_mpc_contracts.py", "tests/test_mutants_mpc.py", *_QP_TESTS,
                    "tests/test_mutants_core_r7.py")),
