@@ -41,8 +41,14 @@ def deferred_signals() -> Iterator[None]:
     finally:
         for s, handler in old.items():
             signal.signal(s, handler)
-        for s in dict.fromkeys(caught):
-            signal.raise_signal(s)
+        first: BaseException | None = None
+        for s in dict.fromkeys(caught):  # every one held is delivered; the first exception a handler raises is
+            try:  # raised after the others were delivered
+                signal.raise_signal(s)
+            except BaseException as exc:
+                first = first or exc
+        if first is not None:
+            raise first
 
 
 def held_whole(step: Callable[[], T]) -> tuple[T, bool]:
@@ -53,7 +59,13 @@ def held_whole(step: Callable[[], T]) -> tuple[T, bool]:
     the signals are held (a few bytecodes as the block is entered: Python's handler raises KeyboardInterrupt
     there) comes before ``step`` started, so ``step`` is run then. For last writes that a stop must not lose
     (a run's logs closed and its streamed files finished). A KeyboardInterrupt that ``step`` raises itself
-    (none can come from a held signal) is raised.
+    (none can come from a held signal) is raised; so is an error ``step`` raises, unless a stop was held
+    meanwhile, whose KeyboardInterrupt then replaces it (the error is its ``__context__``).
+
+    Where it stops holding: inside an outer :func:`deferred_signals` block the signals are held by that block,
+    so a stop is reported by it, after, not counted here; and a second signal within the few bytecodes after
+    the block (the bookkeeping of this function, or :func:`deferred_signals` putting the handlers back)
+    escapes as a KeyboardInterrupt, or, when it lands as the handlers are put back, leaves a later one held.
     """
     stopped = False
     while True:

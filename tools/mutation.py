@@ -110,7 +110,8 @@ MODULES = {
                                               "tests/test_bad_input_r7.py", "tests/test_output_folder_stops.py")),
     "config": Module(("gmt_mpc/config/*",),
                      ("tests/test_config.py", "tests/test_config_boundaries.py", "tests/test_overrides.py",
-                      "tests/test_mutants_core_r7.py", "tests/test_config_huge_int.py")),
+                      "tests/test_mutants_core_r7.py", "tests/test_config_huge_int.py",
+                      "tests/test_review_r10.py")),
     # the simulator in two work folders (a file added to a folder later would get no test statistics: mutmut
     # collects them once per folder): the guidance and attitude periods and the logs, then the loops and engines
     "sim": Module(tuple(f"gmt_mpc/sim/{f}.py" for f in ("vehicle", "inner", "camera", "record")),

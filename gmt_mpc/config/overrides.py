@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import sys
 import tomllib
 import typing
 from collections.abc import Sequence
@@ -37,6 +38,8 @@ def parse_value(param: str, key: str, text: str) -> Any:
         if any(c in text for c in "[]{}\"'=,"):
             raise ConfigError(f"{param} {key}: cannot parse value {text!r} as TOML") from None
         return text
+    except ValueError:  # tomllib reads an integer with int(), which refuses more digits than Python's limit
+        raise ConfigError(f"{param} {key}: an integer of more than {sys.get_int_max_str_digits()} digits") from None
 
 
 def assignment(key: str, value: Any) -> str:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import difflib
 import os
 import stat
+import sys
 import tomllib
 import warnings
 from importlib import resources
@@ -64,6 +65,9 @@ def read(source: str | Path) -> dict[str, Any]:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"invalid TOML in {where}: {exc}") from None
+    except ValueError:  # tomllib reads an integer with int(), which refuses more digits than Python's limit
+        raise ConfigError(f"invalid TOML in {where}: an integer of more than {sys.get_int_max_str_digits()} "
+                          "digits") from None
     except RecursionError:
         raise ConfigError(f"invalid TOML in {where}: nested too deeply") from None
 
