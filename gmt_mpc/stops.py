@@ -13,13 +13,27 @@ from __future__ import annotations
 import contextlib
 import signal
 import threading
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from typing import Any, TypeVar
 
 T = TypeVar("T")
 
 #: The signals that stop a command the way Ctrl-C does.
 SIGNALS = tuple(getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, name))
+
+
+@contextlib.contextmanager
+def _handled(signals: Iterable[int], handler: Callable[[int, Any], Any]) -> Iterator[None]:
+    """``handler`` for each of ``signals`` for the duration of the block, then the handlers they had; a stop
+    that lands while they are installed leaves those installed so far restored."""
+    old: dict[int, Any] = {}
+    try:
+        for s in signals:
+            old[s] = signal.signal(s, handler)
+        yield
+    finally:
+        for s, before in old.items():
+            signal.signal(s, before)
 
 
 @contextlib.contextmanager
@@ -33,14 +47,10 @@ def deferred_signals() -> Iterator[None]:
         yield
         return
     caught: list[int] = []
-    old: dict[int, Any] = {}
-    try:  # a stop that lands while the handlers are installed leaves those installed so far restored
-        for s in SIGNALS:
-            old[s] = signal.signal(s, lambda signum, _frame: caught.append(signum))
-        yield
+    try:
+        with _handled(SIGNALS, lambda signum, _frame: caught.append(signum)):
+            yield
     finally:
-        for s, handler in old.items():
-            signal.signal(s, handler)
         first: BaseException | None = None
         for s in dict.fromkeys(caught):  # every one held is delivered; the first exception a handler raises is
             try:  # raised after the others were delivered
@@ -108,15 +118,10 @@ def stopping_on_signals(signals: tuple[int, ...] = SIGNALS, only_default: bool =
     if not outer:
         _STOPS.clear()
     keep = (signal.default_int_handler, _stop)
-    old: dict[int, Any] = {}
-    try:  # as in deferred_signals: a stop while the handlers are installed restores those installed so far
-        for s in signals:
-            if not only_default or signal.getsignal(s) in keep:
-                old[s] = signal.signal(s, _stop)
-        yield
+    try:
+        with _handled((s for s in signals if not only_default or signal.getsignal(s) in keep), _stop):
+            yield
     finally:
-        for s, handler in old.items():
-            signal.signal(s, handler)
         if not outer:
             _STOPS.clear()
 

@@ -28,9 +28,9 @@ PACKAGES = {"clarabel": "clarabel", "cvxopt": "cvxopt", "daqp": "daqp", "ecos": 
 ITERATION_KEYS = ("iter", "iterations", "num_iter", "iters")
 
 #: The solvers that install their own SIGINT handler during a solve, and how their extras report a Ctrl-C they
-#: took: OSQP's status OSQP_SIGINT (read as by the ``osqp`` backend), SCS's status_val SCS_SIGINT (-5), ECOS's exitFlag
-#: ECOS_SIGINT (-4). ECOS reports an interrupted solve as a reduced-accuracy answer when it has one (its exit
-#: flag 10 + k): that stop is lost (docs/reliability.md).
+#: took: OSQP's status OSQP_SIGINT (read as by the ``osqp`` backend), SCS's status_val SCS_SIGINT (-5),
+#: ECOS's exitFlag ECOS_SIGINT (-4). ECOS reports an interrupted solve as a reduced-accuracy answer when it
+#: has one (its exit flag 10 + k): that stop is lost (docs/reliability.md).
 INTERRUPTED: dict[str, Callable[[Mapping[str, Any]], bool]] = {
     "osqp": lambda extras: osqp_interrupted(extras.get("info")),
     "scs": lambda extras: extras.get("status_val") == -5,
